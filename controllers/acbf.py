@@ -1,0 +1,161 @@
+r"""ACBF rows (30)-(36) for spherical obstacles, via the closest point of the rod segment.
+
+For obstacle l (centre :math:`o`, radius :math:`r` already inflated by the caller), the point
+of the composite object closest to it (30) is :math:`x_\epsilon = \epsilon x_1 + (1-\epsilon)x_2`
+with
+
+.. math::
+
+    \epsilon^* = \mathrm{clip}\Big(\frac{(o-x_2)^T x_{12}}{\|x_{12}\|^2}, 0, 1\Big),\quad
+    d = x_{\epsilon^*} - o,\quad n = d/\|d\|,\quad h = \|d\| - r .
+
+Because :math:`\epsilon^*` minimises :math:`\|x_\epsilon - o\|`, :math:`\dot h = n^Tv_\epsilon`
+exactly. The candidate ACBF (32)/(35) is :math:`h_1 = \dot h + \gamma h`, and with
+:math:`P_n = I - nn^T`, :math:`a_k = u_k + d_k(\theta)`, :math:`d_k = -v_k\odot\theta_k/m_k`:
+
+.. math::
+
+    \dot h_1 = \frac{\|P_nv_\epsilon\|^2}{\|d\|} + \gamma n^Tv_\epsilon
+    + \dot\epsilon^*\Big(n^Tv_{12} + \frac{(P_nx_{12})^Tv_\epsilon}{\|d\|}\Big)
+    + n^T(\epsilon^* a_1 + (1-\epsilon^*)a_2)
+
+so :math:`L_gh_1 = [\epsilon^*n^T, (1-\epsilon^*)n^T]`,
+:math:`L_Yh_1 = [-\epsilon^*(n\odot v_1)^T/m_1, -(1-\epsilon^*)(n\odot v_2)^T/m_2]`, and
+:math:`L_fh_1` holds the rest. The :math:`\dot\epsilon^*` term (zero when
+:math:`\epsilon^*` is clamped) depends on velocities only; the paper freezes
+:math:`\epsilon^*` (option ``include_eps_rate = False``). The safe constraint (33)/(36) is
+
+.. math::
+
+    L_fh_1 + L_Yh_1\hat\theta_{j^*} + L_gh_1u - \|L_Yh_1\|\varphi \ge -\alpha_c h_1 .
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controllers.model import TransportModel
+
+__all__ = ["AcbfParams", "BarrierRows", "ObstacleBarriers"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class AcbfParams:
+    """Settings of the ACBF rows.
+
+    Attributes:
+        gamma: gamma of (32) [1/s].
+        alpha: slope of the class-K function alpha(h1) = alpha * h1 of (33) [1/s].
+        include_eps_rate: include the d(eps*)/dt term in L_f h1.
+        margin: safety margin added to every obstacle radius [m].
+        slack_penalty: linear penalty per unit of obstacle slack in the safety QP [-].
+    """
+
+    gamma: float = 1.0
+    alpha: float = 6.0
+    include_eps_rate: bool = False
+    margin: float = 0.05
+    slack_penalty: float = 1e4
+
+    def __post_init__(self) -> None:
+        if self.gamma <= 0 or self.alpha <= 0:
+            raise ValueError("gamma and alpha must be positive")
+        if self.margin < 0 or self.slack_penalty <= 0:
+            raise ValueError("margin must be non-negative and slack_penalty positive")
+
+
+@dataclass(frozen=True)
+class BarrierRows:
+    """Barrier values and Lie derivatives for every obstacle at one state.
+
+    Attributes:
+        eps: closest-point parameter eps*, shape (n,).
+        h: clearance h = ||d|| - r, shape (n,) [m].
+        h1: candidate ACBF h1 = hdot + gamma h, shape (n,) [m/s].
+        Lf: L_f h1, shape (n,).
+        Lg: L_g h1, shape (n, 6).
+        LY: L_Y h1, shape (n, 6).
+    """
+
+    eps: FloatArray
+    h: FloatArray
+    h1: FloatArray
+    Lf: FloatArray
+    Lg: FloatArray
+    LY: FloatArray
+
+
+class ObstacleBarriers:
+    """Closest points, h, h1 and the rows (36) for a set of spherical obstacles."""
+
+    def __init__(
+        self, model: TransportModel, params: AcbfParams, centers: FloatArray, radii: FloatArray
+    ) -> None:
+        """Args:
+            model: model (24).
+            params: ACBF settings.
+            centers: obstacle centres, shape (n, 3) [m].
+            radii: obstacle radii as the controller must keep clear of them (inflated), (n,) [m].
+        """
+        self.model = model
+        self.params = params
+        self.centers = np.asarray(centers, dtype=float).reshape(-1, 3)
+        self.radii = np.asarray(radii, dtype=float).reshape(-1)
+        self.count = self.centers.shape[0]
+
+    def closest(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """eps* of (30) and h per obstacle at x, each shape (n,)."""
+        rows = self.rows(x)
+        return rows.eps, rows.h
+
+    def rows(self, x: FloatArray) -> BarrierRows:
+        """Barrier values and Lie derivatives at x (see the module docstring)."""
+        x1, v1, x2, v2 = x[0:3], x[3:6], x[6:9], x[9:12]
+        x12 = x1 - x2
+        v12 = v1 - v2
+        q = float(x12 @ x12)
+        w = self.centers - x2  # (n, 3)
+        s = w @ x12
+        raw = s / q
+        eps = np.clip(raw, 0.0, 1.0)
+        d = x2 + eps[:, None] * x12 - self.centers
+        dist = np.maximum(np.sqrt(np.einsum("ij,ij->i", d, d)), 1e-12)
+        n = d / dist[:, None]
+        h = dist - self.radii
+        ve = v2 + eps[:, None] * v12
+        hdot = np.einsum("ij,ij->i", n, ve)
+        gamma = self.params.gamma
+        h1 = hdot + gamma * h
+        pve = ve - hdot[:, None] * n
+        Lf = np.einsum("ij,ij->i", pve, pve) / dist + gamma * hdot
+        if self.params.include_eps_rate:
+            interior = (raw > 0.0) & (raw < 1.0)
+            sdot = -float(v2 @ x12) + w @ v12
+            qdot = 2.0 * float(x12 @ v12)
+            eps_dot = np.where(interior, (sdot * q - s * qdot) / (q * q), 0.0)
+            px12 = x12[None, :] - (n @ x12)[:, None] * n
+            Lf = Lf + eps_dot * (n @ v12 + np.einsum("ij,ij->i", px12, ve) / dist)
+        one_m = 1.0 - eps
+        Lg = np.concatenate((eps[:, None] * n, one_m[:, None] * n), axis=1)
+        inv_m = self.model.inv_mass_per_param
+        vv = np.concatenate((v1, v2))
+        LY = -Lg * vv[None, :] * inv_m[None, :]
+        return BarrierRows(eps, h, h1, Lf, Lg, LY)
+
+    def constraints(
+        self, rows: BarrierRows, theta_hat: FloatArray, phi: float
+    ) -> tuple[FloatArray, FloatArray]:
+        r"""Rows (36) as :math:`G u \le b`: :math:`G = -L_gh_1`,
+        :math:`b = L_fh_1 + L_Yh_1\hat\theta - \|L_Yh_1\|\varphi + \alpha_c h_1`.
+
+        Returns:
+            ``(G, b)`` of shapes (n, 6) and (n,).
+        """
+        LY_norm = np.sqrt(np.einsum("ij,ij->i", rows.LY, rows.LY))
+        b = rows.Lf + rows.LY @ theta_hat - LY_norm * phi + self.params.alpha * rows.h1
+        return -rows.Lg, b

@@ -1,0 +1,139 @@
+r"""The adaptive CLF and the nominal controller ACLF-QP (27)-(29).
+
+CLF (not given by the paper; our choice). With :math:`e_k = x_k - x_k^{goal}`,
+
+.. math::
+
+    V(x) = \sum_{k=1}^{2} \begin{bmatrix} e_k \\ v_k \end{bmatrix}^T (P_c\otimes I_3)
+           \begin{bmatrix} e_k \\ v_k \end{bmatrix},\qquad
+    P_c = \begin{bmatrix} p_{11} & p_{12} \\ p_{12} & p_{22}\end{bmatrix} \succ 0 .
+
+Condition (17) holds in the error coordinates with :math:`c_1, c_2` the extreme eigenvalues of
+:math:`P_c`. Its Lie derivatives along (24) are
+
+.. math::
+
+    L_fV = \sum_k 2(p_{11}e_k + p_{12}v_k)^T v_k,\quad
+    L_gV = [\,2(p_{12}e_1+p_{22}v_1)^T,\ 2(p_{12}e_2+p_{22}v_2)^T\,],\quad
+    L_YV = [\,-2(p_{12}e_1+p_{22}v_1)^T\mathrm{diag}(v_1)/m_1,\ \ldots\,].
+
+Condition (18) with unbounded input: the infimum over u is :math:`-\infty` unless
+:math:`L_gV = 0`, that is :math:`v_k = -(p_{12}/p_{22})e_k`; there :math:`L_YV = 0` and
+:math:`L_fV = -2(p_{12}/p_{22})V`, so (18) holds if and only if :math:`2p_{12}/p_{22} \ge c_3`
+(see :func:`clf_rate_margin`; the input box (25) limits this to a region around the goal). The
+default :math:`P_c = [[1.5, .5], [.5, .5]]` is the Lyapunov matrix of the PD gains kp = 1, kd = 2
+and gives margin 1.0 at :math:`c_3 = 1`.
+
+ACLF-QP with a slack :math:`\delta\ge 0` (penalty :math:`p_\delta`) so that it is always
+feasible; :math:`\delta > 0` is counted:
+
+.. math::
+
+    \min_{u,\delta} \tfrac12 u^T H u + \tfrac12 p_\delta\delta^2 \quad\text{s.t.}\quad
+    L_fV + L_YV\hat\theta_{j^*} + \|L_YV\|\varphi + L_gV u \le -c_3V + \delta,\quad
+    u_{min}\le u\le u_{max}.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controllers.model import TransportModel
+
+__all__ = ["AclfParams", "ClfRows", "QuadraticClf", "clf_rate_margin"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class AclfParams:
+    """Settings of the CLF and of the ACLF-QP.
+
+    Attributes:
+        c3: decay rate c3 of (18) and (28) [1/s].
+        clf_matrix: P_c as ((p11, p12), (p12, p22)) [-].
+        h_weight: H = h_weight * I_6 in (27) [-].
+        slack_penalty: quadratic penalty on the CLF slack (rows are unit-scaled) [-].
+    """
+
+    c3: float = 1.0
+    clf_matrix: tuple[tuple[float, float], tuple[float, float]] = ((1.5, 0.5), (0.5, 0.5))
+    h_weight: float = 1.0
+    slack_penalty: float = 1e6
+
+    def __post_init__(self) -> None:
+        Pc = np.asarray(self.clf_matrix, dtype=float)
+        if Pc.shape != (2, 2) or not np.allclose(Pc, Pc.T) or np.linalg.eigvalsh(Pc)[0] <= 0:
+            raise ValueError("clf_matrix must be a symmetric positive-definite 2x2 matrix")
+        if self.c3 <= 0 or self.h_weight <= 0 or self.slack_penalty <= 0:
+            raise ValueError("c3, h_weight and slack_penalty must be positive")
+
+
+def clf_rate_margin(params: AclfParams) -> float:
+    r"""Margin :math:`2p_{12}/p_{22} - c_3` of the sufficient condition for (18); >= 0 passes."""
+    (_, p12), (_, p22) = params.clf_matrix
+    return 2.0 * p12 / p22 - params.c3
+
+
+@dataclass(frozen=True)
+class ClfRows:
+    """Value and Lie derivatives of V at one state.
+
+    Attributes:
+        V: the CLF value.
+        LfV: drift derivative.
+        LgV: input derivative, shape (6,).
+        LYV: parameter derivative, shape (6,).
+    """
+
+    V: float
+    LfV: float
+    LgV: FloatArray
+    LYV: FloatArray
+
+
+class QuadraticClf:
+    """The quadratic CLF V above for fixed goals."""
+
+    def __init__(self, model: TransportModel, params: AclfParams, goal: FloatArray) -> None:
+        """Args:
+            model: model (24).
+            params: CLF settings.
+            goal: goal positions of drone 1 and 2, shape (2, 3) [m].
+        """
+        self.model = model
+        self.params = params
+        self.goal = np.asarray(goal, dtype=float).reshape(2, 3)
+        (self.p11, self.p12), (_, self.p22) = params.clf_matrix
+
+    def value(self, x: FloatArray) -> float:
+        """V(x)."""
+        e = np.stack((x[0:3], x[6:9])) - self.goal
+        v = np.stack((x[3:6], x[9:12]))
+        return float(self.p11 * np.sum(e * e) + 2 * self.p12 * np.sum(e * v) + self.p22 * np.sum(v * v))
+
+    def rows(self, x: FloatArray) -> ClfRows:
+        """V and its Lie derivatives along (24) at x."""
+        e = np.concatenate((x[0:3] - self.goal[0], x[6:9] - self.goal[1]))
+        v = np.concatenate((x[3:6], x[9:12]))
+        V = float(self.p11 * e @ e + 2 * self.p12 * e @ v + self.p22 * v @ v)
+        grad_e = 2 * (self.p11 * e + self.p12 * v)
+        grad_v = 2 * (self.p12 * e + self.p22 * v)
+        LfV = float(grad_e @ v)
+        LgV = grad_v
+        LYV = -grad_v * v * self.model.inv_mass_per_param
+        return ClfRows(V, LfV, LgV, LYV)
+
+    def constraint(self, x: FloatArray, theta_hat: FloatArray, phi: float) -> tuple[FloatArray, float]:
+        r"""Row (28) as :math:`a^T u \le b`: :math:`a = L_gV`,
+        :math:`b = -c_3V - L_fV - L_YV\hat\theta - \|L_YV\|\varphi`.
+
+        Returns:
+            ``(a, b)`` with ``a`` shape (6,).
+        """
+        r = self.rows(x)
+        b = -self.params.c3 * r.V - r.LfV - float(r.LYV @ theta_hat) - float(np.linalg.norm(r.LYV)) * phi
+        return r.LgV, b

@@ -1,0 +1,84 @@
+r"""Deadlock detection and the small perturbation of Sec. IV-C.
+
+A deadlock is an unstable equilibrium where the safety filter cancels the nominal input: the
+transport stands still away from its goal. It is declared when, for a window of
+:math:`T_w`, every drone speed stays below :math:`v_{tol}` while the largest goal error stays
+above :math:`e_{tol}`. The perturbation then adds a random acceleration of norm :math:`a_p`
+(drawn from the seeded generator, the same to both drones so the rod is not stretched) to the
+nominal input for :math:`T_p`, before the safety filter, which keeps it safe.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["DeadlockMonitor", "DeadlockParams"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class DeadlockParams:
+    """Settings of the deadlock detector.
+
+    Attributes:
+        enabled: detect and perturb.
+        speed_tol: v_tol, speed below which a drone is at rest [m/s].
+        goal_tol: e_tol, goal error above which the transport has not arrived [m].
+        window: T_w, time at rest before a deadlock is declared [s].
+        magnitude: a_p, norm of the perturbation [m/s^2].
+        duration: T_p, time the perturbation is applied [s].
+        seed: seed of the perturbation directions.
+    """
+
+    enabled: bool = True
+    speed_tol: float = 0.02
+    goal_tol: float = 0.1
+    window: float = 1.0
+    magnitude: float = 1.0
+    duration: float = 0.2
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if min(self.speed_tol, self.goal_tol, self.window, self.magnitude, self.duration) <= 0:
+            raise ValueError("deadlock tolerances, window, magnitude and duration must be positive")
+
+
+class DeadlockMonitor:
+    """Counts time at rest and hands out perturbations."""
+
+    def __init__(self, params: DeadlockParams, goal: FloatArray, dt: float) -> None:
+        self.params = params
+        self.goal = np.asarray(goal, dtype=float).reshape(2, 3)
+        self.rng = np.random.default_rng(params.seed)
+        self.window_steps = max(1, math.ceil(params.window / dt - 1e-9))
+        self.duration_steps = max(1, math.ceil(params.duration / dt - 1e-9))
+        self._rest = 0
+        self._left = 0
+        self._push = np.zeros(6)
+        self.count = 0
+
+    def perturbation(self, x: FloatArray) -> FloatArray:
+        """The perturbation to add to the nominal input at x, shape (6,) (zeros when none)."""
+        if not self.params.enabled:
+            return np.zeros(6)
+        if self._left > 0:
+            self._left -= 1
+            return self._push
+        p = self.params
+        slow = max(np.linalg.norm(x[3:6]), np.linalg.norm(x[9:12])) < p.speed_tol
+        far = max(np.linalg.norm(x[0:3] - self.goal[0]), np.linalg.norm(x[6:9] - self.goal[1])) > p.goal_tol
+        self._rest = self._rest + 1 if (slow and far) else 0
+        if self._rest < self.window_steps:
+            return np.zeros(6)
+        direction = self.rng.normal(size=3)
+        direction *= p.magnitude / np.linalg.norm(direction)
+        self._push = np.concatenate((direction, direction))
+        self._left = self.duration_steps - 1
+        self._rest = 0
+        self.count += 1
+        return self._push

@@ -1,0 +1,60 @@
+r"""The estimation-error bound :math:`\varphi` of Lemma 1, eq. (11).
+
+.. math::
+
+    \|\tilde\theta_j(t)\| \le \varphi(t) := \|\tilde\vartheta\|
+    \exp\Big(-\int_0^t \frac{\lambda_{min}(\Omega\Omega^T)}{1+\rho\|\Omega\|_F^2}\,d\tau\Big)
+
+with :math:`\tilde\vartheta_i = \theta_{max,i} - \theta_{min,i}` for the box S (Remark 1).
+
+In discrete time the update law (10) with forward Euler gives
+:math:`\tilde\theta_{k+1} = (I - \Delta t\,\Omega\Omega^T/c)\,\tilde\theta_k`,
+:math:`c = 1 + \rho\|\Omega\|_F^2`, whose contraction factor is
+:math:`\max_i |1 - \Delta t\lambda_i/c|`. That equals :math:`1 - \Delta t\lambda_{min}/c \le
+e^{-\Delta t\lambda_{min}/c}` while :math:`\Delta t\lambda_{max}/c \le 1`, so the paper's factor
+is used then; otherwise the larger discrete factor is used, so the bound never fails.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["ErrorBound", "max_estimation_error"]
+
+FloatArray = NDArray[np.float64]
+
+
+def max_estimation_error(theta_min: FloatArray, theta_max: FloatArray) -> float:
+    r""":math:`\|\tilde\vartheta\|` of Remark 1 for the box :math:`S=[\theta_{min},\theta_{max}]`."""
+    return float(np.linalg.norm(np.asarray(theta_max) - np.asarray(theta_min)))
+
+
+class ErrorBound:
+    r"""Keeps :math:`\varphi` of (11) and advances it one control step at a time."""
+
+    def __init__(self, theta_min: FloatArray, theta_max: FloatArray, rho: float) -> None:
+        self.phi = max_estimation_error(theta_min, theta_max)
+        self.rho = rho
+        self.discrete_corrections = 0  # steps where dt*lambda_max/c > 1
+
+    def advance(self, omega_t: FloatArray, dt: float) -> float:
+        r"""Advances :math:`\varphi` over one step with :math:`\Omega^T` of that step, shape (12, 6).
+
+        Returns:
+            The new :math:`\varphi`.
+        """
+        gram = omega_t.T @ omega_t  # Omega Omega^T, (6, 6)
+        c = 1.0 + self.rho * float(np.trace(gram))
+        lam = np.linalg.eigvalsh(gram)
+        lam_min = max(float(lam[0]), 0.0)
+        factor = math.exp(-dt * lam_min / c)
+        if dt * float(lam[-1]) / c > 1.0:
+            discrete = max(abs(1.0 - dt * float(lam[0]) / c), abs(1.0 - dt * float(lam[-1]) / c))
+            if discrete > factor:
+                factor = discrete
+                self.discrete_corrections += 1
+        self.phi *= factor
+        return self.phi

@@ -1,0 +1,96 @@
+r"""The rigid-rod constraint (26)/(38), in three readings chosen by name.
+
+With :math:`x_{12} = x_1 - x_2`, :math:`v_{12} = v_1 - v_2`, :math:`c = \tfrac12(\|x_{12}\|^2-L^2)`
+and the estimated drag accelerations :math:`d_k = -v_k\odot\hat\theta_k/m_k`, each variant is one
+equality row :math:`a^T u = b` with :math:`a = [x_{12}^T, -x_{12}^T]`:
+
+``literal``
+    (38) as printed, :math:`F^Tu = 0` with :math:`F = [x_{12}; -x_{12}]\,dt`: :math:`b = 0`.
+    It ignores the centripetal term :math:`\|v_{12}\|^2` of :math:`\ddot c`, so the rod only
+    ever stretches.
+``velocity``
+    The discrete velocity-level reading of (26), :math:`x_{12}(k)^T v_{12}(k+1) = 0` with
+    :math:`v_{12}(k+1) = v_{12} + \Delta t(u_1-u_2+d_1-d_2)`:
+    :math:`\Delta t\,a^Tu = -x_{12}^Tv_{12} - \Delta t\,x_{12}^T(d_1-d_2)`.
+``exact``
+    The second-order condition :math:`\ddot c = -k_d\dot c - k_p c` (Baumgarte stabilisation),
+    with :math:`\ddot c = \|v_{12}\|^2 + x_{12}^T(u_1-u_2+d_1-d_2)`:
+    :math:`a^Tu = -\|v_{12}\|^2 - x_{12}^T(d_1-d_2) - k_d x_{12}^Tv_{12} - k_p c`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controllers.model import TransportModel
+
+__all__ = ["ROD_CONSTRAINTS", "RodConstraint", "RodParams"]
+
+FloatArray = NDArray[np.float64]
+
+ROD_CONSTRAINTS = ("literal", "velocity", "exact")
+
+
+@dataclass(frozen=True)
+class RodParams:
+    """Settings of the rigid-rod constraint.
+
+    Attributes:
+        variant: ``"literal"``, ``"velocity"`` or ``"exact"``.
+        baumgarte_kp: position gain k_p of the ``exact`` variant [1/s^2].
+        baumgarte_kd: velocity gain k_d of the ``exact`` variant [1/s].
+    """
+
+    variant: str = "exact"
+    baumgarte_kp: float = 100.0
+    baumgarte_kd: float = 20.0
+
+    def __post_init__(self) -> None:
+        if self.variant not in ROD_CONSTRAINTS:
+            raise ValueError(f"rod constraint must be one of {ROD_CONSTRAINTS}, got {self.variant!r}")
+        if self.baumgarte_kp < 0 or self.baumgarte_kd < 0:
+            raise ValueError("Baumgarte gains must be non-negative")
+
+
+class RodConstraint:
+    """Builds the rod's equality row for the safety-filter QP."""
+
+    def __init__(self, model: TransportModel, params: RodParams, length: float, dt: float) -> None:
+        """Args:
+            model: model (24), for the estimated drag terms.
+            params: variant and gains.
+            length: rod length L [m].
+            dt: control step [s], used by ``literal`` and ``velocity``.
+        """
+        self.model = model
+        self.params = params
+        self.length = length
+        self.dt = dt
+
+    def row(self, x: FloatArray, theta_hat: FloatArray) -> tuple[FloatArray, float]:
+        """The equality :math:`a^Tu = b` at x.
+
+        Returns:
+            ``(a, b)``, ``a`` of shape (6,).
+        """
+        x12 = x[0:3] - x[6:9]
+        v12 = x[3:6] - x[9:12]
+        a = np.concatenate((x12, -x12))
+        variant = self.params.variant
+        if variant == "literal":
+            return a * self.dt, 0.0
+        d = self.model.drag_acceleration(x, theta_hat)
+        d12 = float(x12 @ (d[0:3] - d[3:6]))
+        if variant == "velocity":
+            return a * self.dt, -float(x12 @ v12) - self.dt * d12
+        c = 0.5 * (float(x12 @ x12) - self.length**2)
+        b = (
+            -float(v12 @ v12)
+            - d12
+            - self.params.baumgarte_kd * float(x12 @ v12)
+            - self.params.baumgarte_kp * c
+        )
+        return a, b

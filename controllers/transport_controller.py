@@ -1,0 +1,202 @@
+r"""The whole control stack of Fig. 2, one step at a time.
+
+Per control step at state :math:`x`:
+
+1. identification errors (5) of every model, performance index (16), switching (Sec. III-B)
+   pick :math:`j^*`; :math:`\hat\theta_{j^*}` and :math:`\varphi` (11) are read;
+2. ACLF-QP (27)-(29) gives :math:`u_{ref}` (plus a deadlock perturbation when one is due);
+3. the safety filter (37)-(40) gives :math:`u` (or :math:`u = u_{ref}` when it is off);
+4. filters (3)-(4), update law (10), :math:`\varphi` and the integral of (16) advance with
+   :math:`(x, u)`.
+
+The controller sees only the 12-vector state; it knows nothing of the plant behind it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controllers.acbf import AcbfParams, ObstacleBarriers
+from controllers.aclf import AclfParams, QuadraticClf
+from controllers.deadlock import DeadlockMonitor, DeadlockParams
+from controllers.error_bound import ErrorBound
+from controllers.identification import EstimationParams, IdentificationBank
+from controllers.model import TransportModel
+from controllers.qp import QpSettings
+from controllers.rod import RodConstraint, RodParams
+from controllers.safety_filter import SLACK_TOL, AclfQp, SafetyFilterQp
+from controllers.switching import LogicSwitch, PerformanceIndex, SwitchingParams
+
+__all__ = ["ControlStep", "ControllerConfig", "TransportController"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything the controller knows.
+
+    Attributes:
+        masses: drone masses of model (24) [kg], shape (2,).
+        goal: goal positions of drone 1 and 2, shape (2, 3) [m].
+        rod_length: L [m].
+        obstacle_centers: shape (n, 3) [m].
+        obstacle_radii: radii to keep clear of (already inflated), shape (n,) [m].
+        u_max: box bound on each input component [m/s^2].
+        safety_filter: False applies u_ref unfiltered (no ACBF, no rod row).
+        estimation, switching, aclf, acbf, rod, deadlock, qp: component settings.
+    """
+
+    masses: tuple[float, float]
+    goal: tuple[tuple[float, float, float], tuple[float, float, float]]
+    rod_length: float
+    obstacle_centers: tuple[tuple[float, float, float], ...]
+    obstacle_radii: tuple[float, ...]
+    u_max: float = 20.0
+    safety_filter: bool = True
+    estimation: EstimationParams = field(default_factory=EstimationParams)
+    switching: SwitchingParams = field(default_factory=SwitchingParams)
+    aclf: AclfParams = field(default_factory=AclfParams)
+    acbf: AcbfParams = field(default_factory=AcbfParams)
+    rod: RodParams = field(default_factory=RodParams)
+    deadlock: DeadlockParams = field(default_factory=DeadlockParams)
+    qp: QpSettings = field(default_factory=QpSettings)
+
+
+@dataclass
+class ControlStep:
+    """What one controller step decided, for the log.
+
+    Attributes:
+        u: applied input, shape (6,) [m/s^2].
+        u_ref: nominal (ACLF) input, perturbation included, shape (6,) [m/s^2].
+        j_star: selected model, 1-based as in the paper.
+        switched: the selection changed at this step.
+        theta_hat: estimate of the selected model, shape (6,) [N s/m].
+        phi: bound (11) used at this step.
+        J: performance index of every model, shape (N,).
+        h: clearance to every (inflated) obstacle, shape (n,) [m].
+        h1: ACBF h1 per obstacle, shape (n,) [m/s].
+        eps: closest-point parameter per obstacle, shape (n,).
+        aclf_found, acbf_found: the QP solved.
+        aclf_slack: CLF slack.
+        acbf_slack: rod slack then obstacle slacks, shape (n + 1,).
+        acbf_active: obstacle rows active at the solution, shape (n,).
+        perturbed: a deadlock perturbation is applied.
+        aclf_us, acbf_us: QP update + solve time [us].
+    """
+
+    u: FloatArray
+    u_ref: FloatArray
+    j_star: int
+    switched: bool
+    theta_hat: FloatArray
+    phi: float
+    J: FloatArray
+    h: FloatArray
+    h1: FloatArray
+    eps: FloatArray
+    aclf_found: bool
+    acbf_found: bool
+    aclf_slack: float
+    acbf_slack: FloatArray
+    acbf_active: NDArray[np.bool_]
+    perturbed: bool
+    aclf_us: float
+    acbf_us: float
+
+
+class TransportController:
+    """ACLF-QP nominal controller, rigid-rod row and ACBF-QP safety filter, with adaptation."""
+
+    def __init__(self, config: ControllerConfig, x0: FloatArray, dt: float) -> None:
+        """Args:
+            config: what the controller knows.
+            x0: initial state, shape (12,); sets Omega_0(0) = x0.
+            dt: control step [s].
+        """
+        self.config = config
+        self.dt = dt
+        self.model = TransportModel(tuple(config.masses))  # type: ignore[arg-type]
+        est = config.estimation
+        self.bank = IdentificationBank(self.model, est, np.asarray(x0, dtype=float))
+        self.bound = ErrorBound(np.asarray(est.theta_min), np.asarray(est.theta_max), est.rho)
+        self.index = PerformanceIndex(est.models, config.switching)
+        self.switch = LogicSwitch(config.switching, dt)
+        goal = np.asarray(config.goal, dtype=float)
+        self.clf = QuadraticClf(self.model, config.aclf, goal)
+        self.rod = RodConstraint(self.model, config.rod, config.rod_length, dt)
+        self.barriers = ObstacleBarriers(
+            self.model, config.acbf, np.asarray(config.obstacle_centers).reshape(-1, 3),
+            np.asarray(config.obstacle_radii)
+        )
+        self.deadlock = DeadlockMonitor(config.deadlock, goal, dt)
+        self.aclf_qp = AclfQp(config.aclf.h_weight, config.aclf.slack_penalty, config.u_max, config.qp)
+        self.safety_qp = SafetyFilterQp(
+            self.barriers.count, config.aclf.h_weight, config.acbf.slack_penalty, config.u_max, config.qp
+        )
+
+    def step(self, x: FloatArray) -> ControlStep:
+        """One control step at state x (shape (12,)); advances the adaptation with the result."""
+        x = np.asarray(x, dtype=float)
+        errors = self.bank.errors(x)
+        J = self.index.evaluate(errors)
+        switched = self.switch.update(J)
+        j = self.switch.current
+        theta_hat = self.bank.theta_hat[j].copy()
+        phi = self.bound.phi
+
+        a, b = self.clf.constraint(x, theta_hat, phi)
+        nominal = self.aclf_qp.solve(a, b)
+        push = self.deadlock.perturbation(x)
+        perturbed = bool(np.any(push))
+        u_ref = np.clip(nominal.u + push, -self.config.u_max, self.config.u_max)
+
+        rows = self.barriers.rows(x)
+        n_obs = self.barriers.count
+        if self.config.safety_filter:
+            G, bh = self.barriers.constraints(rows, theta_hat, phi)
+            rod_a, rod_b = self.rod.row(x, theta_hat)
+            safe = self.safety_qp.solve(u_ref, rod_a, rod_b, G, bh)
+            u = np.clip(safe.u, -self.config.u_max, self.config.u_max)
+            acbf_slack = np.maximum(safe.slack, 0.0)
+            active = (G @ u) >= bh - 1e-6 * np.maximum(1.0, np.abs(bh))
+            acbf_found, acbf_us = safe.result.found, safe.result.solve_time_us
+        else:
+            u = u_ref
+            acbf_slack = np.zeros(n_obs + 1)
+            active = np.zeros(n_obs, dtype=bool)
+            acbf_found, acbf_us = True, 0.0
+
+        self.bank.advance(x, u, self.dt, errors)
+        self.bound.advance(self.bank.omega_t, self.dt)
+        self.index.advance(self.dt)
+        return ControlStep(
+            u=u,
+            u_ref=u_ref,
+            j_star=j + 1,
+            switched=switched,
+            theta_hat=theta_hat,
+            phi=phi,
+            J=J,
+            h=rows.h,
+            h1=rows.h1,
+            eps=rows.eps,
+            aclf_found=nominal.result.found,
+            acbf_found=acbf_found,
+            aclf_slack=float(max(nominal.slack[0], 0.0)),
+            acbf_slack=acbf_slack,
+            acbf_active=active,
+            perturbed=perturbed,
+            aclf_us=nominal.result.solve_time_us,
+            acbf_us=acbf_us,
+        )
+
+    @staticmethod
+    def slack_used(value: float | FloatArray) -> bool:
+        """Whether a slack value counts as a relaxed constraint."""
+        return bool(np.any(np.asarray(value) > SLACK_TOL))

@@ -1,0 +1,56 @@
+"""What every plant offers the closed loop.
+
+Data flow is one way: the loop hands the plant an input, the plant returns the next
+12-vector state ``[x1, v1, x2, v2]`` and, through :meth:`Plant.signals`, the per-step signals
+it alone can measure (for example MuJoCo's contacts and rod load) for the log.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["Plant", "PlantDivergedError"]
+
+FloatArray = NDArray[np.float64]
+
+
+class PlantDivergedError(RuntimeError):
+    """The simulation produced a warning or a non-finite state; the message says when and what."""
+
+
+class Plant(Protocol):
+    """A plant of the transport.
+
+    Attributes:
+        kind: ``"pointmass"`` or ``"mujoco"``.
+        model_masses: masses the controller's model (24) must use for this plant [kg], (2,).
+        collision_radius: how far the transport's collision geometry reaches beyond the rod
+            segment between the drone centres [m] (0 for point masses).
+    """
+
+    kind: str
+    model_masses: tuple[float, float]
+    collision_radius: float
+
+    def reset(self) -> FloatArray:
+        """Puts the plant at the scenario's start and returns the state, shape (12,)."""
+        ...
+
+    def step(self, u: FloatArray) -> FloatArray:
+        """Holds input u (shape (6,), [m/s^2]) for one control step; returns the new state."""
+        ...
+
+    def signals(self) -> dict[str, FloatArray]:
+        """Per-control-step signals of the step just taken (name to array), for the log."""
+        ...
+
+    def initial_signals(self) -> dict[str, FloatArray]:
+        """Signals at the initial state (only those logged per state, like ``qpos``)."""
+        ...
+
+    def close(self) -> None:
+        """Releases resources."""
+        ...
