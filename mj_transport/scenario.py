@@ -1,0 +1,462 @@
+"""Scenario files (TOML): parsing, validation and the bundled registry.
+
+A scenario is read into frozen dataclasses. Every key is checked: unknown keys, wrong types
+or shapes, non-finite numbers and out-of-range values raise :class:`ScenarioError` naming the
+field, the value and what is allowed. The controller's settings map one to one onto the
+dataclasses of :mod:`controllers` (defaults are the paper's values). See the README for the
+list of keys.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controllers import (
+    ROD_CONSTRAINTS,
+    AcbfParams,
+    AclfParams,
+    ControllerConfig,
+    DeadlockParams,
+    EstimationParams,
+    QpSettings,
+    RodParams,
+    SwitchingParams,
+)
+from mj_transport.errors import ScenarioError
+
+__all__ = [
+    "PLANTS",
+    "Obstacle",
+    "PlantConfig",
+    "Scenario",
+    "Transport",
+    "bundled_scenarios",
+    "load_scenario",
+    "parse_scenario",
+    "segment_clearance",
+]
+
+PLANTS = ("pointmass", "mujoco")
+SCENARIO_DIR = Path(__file__).parent / "scenarios"
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A sphere.
+
+    Attributes:
+        center: centre [m].
+        radius: radius [m].
+    """
+
+    center: Vec3
+    radius: float
+
+
+@dataclass(frozen=True)
+class Transport:
+    """The rod and its two drones.
+
+    Attributes:
+        rod_length: L [m].
+        rod_mass: payload mass m [kg].
+        drone_mass: (m1, m2) [kg].
+        start: start positions of drone 1 and 2 [m].
+        goal: goal positions of drone 1 and 2 [m].
+    """
+
+    rod_length: float
+    rod_mass: float
+    drone_mass: tuple[float, float]
+    start: tuple[Vec3, Vec3]
+    goal: tuple[Vec3, Vec3]
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """The simulated world.
+
+    Attributes:
+        kind: ``"pointmass"`` or ``"mujoco"``.
+        drag: true theta, never read by the controller [N s/m].
+        physics_dt: MuJoCo time step; divides the control step [s].
+        gravity: magnitude of gravity along -z in MuJoCo; the controller compensates it [m/s^2].
+    """
+
+    kind: str
+    drag: tuple[float, ...]
+    physics_dt: float = 0.001
+    gravity: float = 9.81
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """The controller's settings as given by the scenario (everything but the geometry)."""
+
+    u_max: float = 20.0
+    safety_filter: bool = True
+    h_weight: float = 1.0
+    estimation: EstimationParams = field(default_factory=EstimationParams)
+    switching: SwitchingParams = field(default_factory=SwitchingParams)
+    aclf: AclfParams = field(default_factory=AclfParams)
+    acbf: AcbfParams = field(default_factory=AcbfParams)
+    rod: RodParams = field(default_factory=RodParams)
+    deadlock: DeadlockParams = field(default_factory=DeadlockParams)
+    qp: QpSettings = field(default_factory=QpSettings)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole scenario.
+
+    Attributes:
+        name: scenario name.
+        duration: simulated time [s].
+        control_dt: control step [s].
+        transport: rod and drones.
+        obstacles: spheres.
+        plant: the simulated world.
+        controller: controller settings.
+        goal_tolerance: arrival radius around each goal [m].
+        description: free text.
+    """
+
+    name: str
+    duration: float
+    control_dt: float
+    transport: Transport
+    obstacles: tuple[Obstacle, ...]
+    plant: PlantConfig
+    controller: ControllerSettings
+    goal_tolerance: float = 0.05
+    description: str = ""
+
+    @property
+    def steps(self) -> int:
+        """Number of control steps."""
+        return int(round(self.duration / self.control_dt))
+
+    def controller_config(self, masses: tuple[float, float], collision_radius: float) -> ControllerConfig:
+        """What the controller knows, for a plant with these model masses and collision radius.
+
+        Obstacle radii are inflated by ``collision_radius`` and the ACBF margin.
+
+        Raises:
+            ScenarioError: start or goal inside an inflated obstacle.
+        """
+        c = self.controller
+        inflate = collision_radius + c.acbf.margin
+        _check_free(self, inflate)
+        return ControllerConfig(
+            masses=masses,
+            goal=self.transport.goal,
+            rod_length=self.transport.rod_length,
+            obstacle_centers=tuple(o.center for o in self.obstacles),
+            obstacle_radii=tuple(o.radius + inflate for o in self.obstacles),
+            u_max=c.u_max,
+            safety_filter=c.safety_filter,
+            estimation=c.estimation,
+            switching=c.switching,
+            aclf=dataclasses.replace(c.aclf, h_weight=c.h_weight),
+            acbf=c.acbf,
+            rod=c.rod,
+            deadlock=c.deadlock,
+            qp=c.qp,
+        )
+
+
+def segment_clearance(p1: np.ndarray, p2: np.ndarray, center: np.ndarray, radius: float) -> float:
+    """Distance from the segment p1-p2 to the surface of a sphere (negative inside) [m]."""
+    d = p1 - p2
+    q = float(d @ d)
+    eps = 0.0 if q == 0.0 else float(np.clip((center - p2) @ d / q, 0.0, 1.0))
+    return float(np.linalg.norm(p2 + eps * d - center) - radius)
+
+
+def _check_free(s: Scenario, inflate: float) -> None:
+    for label in ("start", "goal"):
+        pts = np.asarray(getattr(s.transport, label), dtype=float)
+        for i, o in enumerate(s.obstacles):
+            clear = segment_clearance(pts[0], pts[1], np.asarray(o.center), o.radius + inflate)
+            if clear <= 0.0:
+                raise ScenarioError(
+                    f"transport.{label}",
+                    [list(p) for p in pts],
+                    f"the rod at its {label} lies inside obstacles[{i}] inflated to radius "
+                    f"{o.radius + inflate:.3f} m (clearance {clear:.3f} m); move it or the obstacle",
+                )
+
+
+# --- low-level readers -------------------------------------------------------------------------
+
+
+def _check_keys(table: Mapping[str, Any], allowed: set[str], path: str) -> None:
+    for key in table:
+        if key not in allowed:
+            name = f"{path}.{key}" if path else key
+            raise ScenarioError(name, table[key], f"unknown key; allowed here: {', '.join(sorted(allowed))}")
+
+
+def _table(raw: Mapping[str, Any], key: str, path: str, required: bool = False) -> Mapping[str, Any]:
+    name = f"{path}.{key}" if path else key
+    if key not in raw:
+        if required:
+            raise ScenarioError(name, None, "missing table")
+        return {}
+    value = raw[key]
+    if not isinstance(value, Mapping):
+        raise ScenarioError(name, value, "expected a table")
+    return value
+
+
+def _number(value: Any, name: str, unit: str = "") -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ScenarioError(name, value, f"expected a number{unit}")
+    if not math.isfinite(float(value)):
+        raise ScenarioError(name, value, f"expected a finite number{unit}")
+    return float(value)
+
+
+def _float(
+    raw: Mapping[str, Any],
+    key: str,
+    path: str,
+    default: float | None = None,
+    *,
+    positive: bool = False,
+    nonneg: bool = False,
+    unit: str = "",
+) -> float:
+    name = f"{path}.{key}" if path else key
+    if key not in raw:
+        if default is None:
+            raise ScenarioError(name, None, f"missing; expected a number{unit}")
+        return default
+    v = _number(raw[key], name, unit)
+    if positive and v <= 0:
+        raise ScenarioError(name, raw[key], f"expected a positive number{unit}")
+    if nonneg and v < 0:
+        raise ScenarioError(name, raw[key], f"expected a non-negative number{unit}")
+    return v
+
+
+def _vector(raw: Mapping[str, Any], key: str, path: str, n: int, default: Any = None, unit: str = "") -> tuple[float, ...]:
+    name = f"{path}.{key}" if path else key
+    if key not in raw:
+        if default is None:
+            raise ScenarioError(name, None, f"missing; expected a list of {n} numbers{unit}")
+        return tuple(default)
+    value = raw[key]
+    if not isinstance(value, list) or len(value) != n:
+        raise ScenarioError(name, value, f"expected a list of {n} numbers{unit}")
+    return tuple(_number(v, f"{name}[{i}]", unit) for i, v in enumerate(value))
+
+
+def _points(raw: Mapping[str, Any], key: str, path: str) -> tuple[Vec3, Vec3]:
+    name = f"{path}.{key}"
+    value = raw.get(key)
+    if not isinstance(value, list) or len(value) != 2 or not all(isinstance(p, list) and len(p) == 3 for p in value):
+        raise ScenarioError(name, value, "expected two points [[x, y, z], [x, y, z]] (drone 1, drone 2) [m]")
+    pts = tuple(tuple(_number(c, f"{name}[{i}][{j}]", " [m]") for j, c in enumerate(p)) for i, p in enumerate(value))
+    return pts  # type: ignore[return-value]
+
+
+def _params(cls: type, raw: Mapping[str, Any], path: str, skip: tuple[str, ...] = ()) -> Any:
+    """Reads a table into a frozen params dataclass, typed by the defaults of its fields."""
+    defaults = cls()
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.name not in skip}
+    _check_keys(raw, set(fields), path)
+    kwargs: dict[str, Any] = {}
+    for key, value in raw.items():
+        name = f"{path}.{key}"
+        default = getattr(defaults, key)
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ScenarioError(name, value, "expected true or false")
+            kwargs[key] = value
+        elif isinstance(default, int):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ScenarioError(name, value, "expected an integer")
+            kwargs[key] = value
+        elif isinstance(default, float):
+            kwargs[key] = _number(value, name)
+        elif isinstance(default, str):
+            if not isinstance(value, str):
+                raise ScenarioError(name, value, "expected a string")
+            kwargs[key] = value
+        elif isinstance(default, tuple) and default and isinstance(default[0], tuple):
+            shape = (len(default), len(default[0]))
+            if not isinstance(value, list) or len(value) != shape[0] or not all(
+                isinstance(r, list) and len(r) == shape[1] for r in value
+            ):
+                raise ScenarioError(name, value, f"expected a {shape[0]}x{shape[1]} list of lists of numbers")
+            kwargs[key] = tuple(tuple(_number(c, name) for c in r) for r in value)
+        elif isinstance(default, tuple):
+            kwargs[key] = _vector(raw, key, path, len(default))
+        else:  # pragma: no cover - every params field has one of the types above
+            raise TypeError(f"unsupported field type for {name}")
+    try:
+        return cls(**kwargs)
+    except ValueError as exc:
+        raise ScenarioError(path, dict(raw), str(exc)) from exc
+
+
+# --- the scenario ------------------------------------------------------------------------------
+
+
+def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
+    """Validates a scenario given as the dictionary read from TOML.
+
+    Raises:
+        ScenarioError: the first problem found, naming the field.
+    """
+    _check_keys(raw, {"name", "description", "duration", "control_dt", "transport", "obstacles", "plant",
+                      "controller", "metrics"}, "")
+    name = raw.get("name", Path(source).stem)
+    if not isinstance(name, str) or not name:
+        raise ScenarioError("name", name, "expected a non-empty string")
+    description = raw.get("description", "")
+    if not isinstance(description, str):
+        raise ScenarioError("description", description, "expected a string")
+    duration = _float(raw, "duration", "", positive=True, unit=" [s]")
+    control_dt = _float(raw, "control_dt", "", 0.01, positive=True, unit=" [s]")
+    if control_dt > duration:
+        raise ScenarioError("control_dt", control_dt, f"expected at most duration ({duration} s)")
+    steps = duration / control_dt
+    if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+        raise ScenarioError("duration", duration, f"expected a whole number of control steps of {control_dt} s")
+
+    tr = _table(raw, "transport", "", required=True)
+    _check_keys(tr, {"rod_length", "rod_mass", "drone_mass", "start", "goal"}, "transport")
+    rod_length = _float(tr, "rod_length", "transport", positive=True, unit=" [m]")
+    rod_mass = _float(tr, "rod_mass", "transport", nonneg=True, unit=" [kg]")
+    masses = _vector(tr, "drone_mass", "transport", 2, unit=" [kg]")
+    if min(masses) <= 0:
+        raise ScenarioError("transport.drone_mass", list(masses), "expected two positive masses [kg]")
+    start = _points(tr, "start", "transport")
+    goal = _points(tr, "goal", "transport")
+    for label, pts in (("start", start), ("goal", goal)):
+        gap = float(np.linalg.norm(np.subtract(pts[0], pts[1])))
+        if abs(gap - rod_length) > 1e-6 * max(1.0, rod_length):
+            raise ScenarioError(f"transport.{label}", [list(p) for p in pts],
+                                f"the two drones must be one rod length ({rod_length} m) apart; they are {gap:.6f} m apart")
+    transport = Transport(rod_length, rod_mass, (masses[0], masses[1]), start, goal)
+
+    obs_raw = raw.get("obstacles", [])
+    if not isinstance(obs_raw, list) or not all(isinstance(o, Mapping) for o in obs_raw):
+        raise ScenarioError("obstacles", obs_raw, "expected an array of tables [[obstacles]]")
+    obstacles = []
+    for i, o in enumerate(obs_raw):
+        path = f"obstacles[{i}]"
+        _check_keys(o, {"center", "radius"}, path)
+        center = _vector(o, "center", path, 3, unit=" [m]")
+        radius = _float(o, "radius", path, positive=True, unit=" [m]")
+        obstacles.append(Obstacle((center[0], center[1], center[2]), radius))
+
+    pl = _table(raw, "plant", "", required=True)
+    _check_keys(pl, {"kind", "drag", "physics_dt", "gravity"}, "plant")
+    kind = pl.get("kind", "pointmass")
+    if kind not in PLANTS:
+        raise ScenarioError("plant.kind", kind, f"expected one of {', '.join(PLANTS)}")
+    drag = _vector(pl, "drag", "plant", 6, unit=" [N s/m]")
+    physics_dt = _float(pl, "physics_dt", "plant", 0.001, positive=True, unit=" [s]")
+    ratio = control_dt / physics_dt
+    if kind == "mujoco" and (ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio):
+        raise ScenarioError("plant.physics_dt", physics_dt,
+                            f"expected a value that divides control_dt ({control_dt} s) a whole number of times")
+    gravity = _float(pl, "gravity", "plant", 9.81, nonneg=True, unit=" [m/s^2]")
+    plant = PlantConfig(kind, drag, physics_dt, gravity)
+
+    ctl = _table(raw, "controller", "")
+    sub = ("estimation", "switching", "aclf", "acbf", "rod", "deadlock", "qp")
+    _check_keys(ctl, {"u_max", "rod_constraint", "safety_filter", "h_weight", *sub}, "controller")
+    u_max = _float(ctl, "u_max", "controller", 20.0, positive=True, unit=" [m/s^2]")
+    h_weight = _float(ctl, "h_weight", "controller", 1.0, positive=True)
+    safety = ctl.get("safety_filter", True)
+    if not isinstance(safety, bool):
+        raise ScenarioError("controller.safety_filter", safety, "expected true or false")
+    variant = ctl.get("rod_constraint", "exact")
+    if variant not in ROD_CONSTRAINTS:
+        raise ScenarioError("controller.rod_constraint", variant, f"expected one of {', '.join(ROD_CONSTRAINTS)}")
+    estimation = _params(EstimationParams, _table(ctl, "estimation", "controller"), "controller.estimation")
+    theta = np.asarray(drag)
+    lo, hi = np.asarray(estimation.theta_min), np.asarray(estimation.theta_max)
+    if np.any(theta < lo) or np.any(theta > hi):
+        raise ScenarioError("plant.drag", list(drag),
+                            f"the true drag must lie in S = [theta_min, theta_max] (Assumption 1): "
+                            f"[{list(lo)}, {list(hi)}]")
+    rod_params = _params(RodParams, _table(ctl, "rod", "controller"), "controller.rod", skip=("variant",))
+    controller = ControllerSettings(
+        u_max=u_max,
+        safety_filter=safety,
+        h_weight=h_weight,
+        estimation=estimation,
+        switching=_params(SwitchingParams, _table(ctl, "switching", "controller"), "controller.switching"),
+        aclf=_params(AclfParams, _table(ctl, "aclf", "controller"), "controller.aclf", skip=("h_weight",)),
+        acbf=_params(AcbfParams, _table(ctl, "acbf", "controller"), "controller.acbf"),
+        rod=dataclasses.replace(rod_params, variant=variant),
+        deadlock=_params(DeadlockParams, _table(ctl, "deadlock", "controller"), "controller.deadlock"),
+        qp=_params(QpSettings, _table(ctl, "qp", "controller"), "controller.qp"),
+    )
+    met = _table(raw, "metrics", "")
+    _check_keys(met, {"goal_tolerance"}, "metrics")
+    goal_tol = _float(met, "goal_tolerance", "metrics", 0.05, positive=True, unit=" [m]")
+    scenario = Scenario(name, duration, control_dt, transport, tuple(obstacles), plant, controller,
+                        goal_tol, description)
+    _check_free(scenario, controller.acbf.margin)
+    return scenario
+
+
+def bundled_scenarios() -> list[str]:
+    """Names of the scenarios shipped with the package."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def _set_path(raw: dict[str, Any], dotted: str, value: Any) -> None:
+    parts = dotted.split(".")
+    node = raw
+    for p in parts[:-1]:
+        child = node.setdefault(p, {})
+        if not isinstance(child, dict):
+            raise ScenarioError(".".join(parts[:-1]), child, "expected a table")
+        node = child
+    node[parts[-1]] = value
+
+
+def read_scenario_toml(name_or_path: str) -> tuple[dict[str, Any], str]:
+    """Reads a bundled scenario by name, or a ``.toml`` file by path, without validating it."""
+    path = Path(name_or_path)
+    if path.suffix != ".toml":
+        if name_or_path in bundled_scenarios():
+            path = SCENARIO_DIR / f"{name_or_path}.toml"
+        else:
+            raise ScenarioError("SCENARIO", name_or_path,
+                                f"expected a bundled name ({', '.join(bundled_scenarios())}) or a path to a .toml file")
+    if not path.is_file():
+        raise ScenarioError("SCENARIO", str(path), "no such file")
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh), str(path)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(str(path), "malformed TOML", str(exc)) from exc
+
+
+def load_scenario(name_or_path: str, overrides: Mapping[str, Any] | None = None) -> Scenario:
+    """Loads and validates a scenario; ``overrides`` maps dotted keys to values set before checking.
+
+    Example: ``load_scenario("paper", {"plant.kind": "pointmass", "controller.switching.enabled": False})``.
+    """
+    raw, source = read_scenario_toml(name_or_path)
+    for key, value in (overrides or {}).items():
+        _set_path(raw, key, value)
+    return parse_scenario(raw, source)
