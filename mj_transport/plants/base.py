@@ -12,12 +12,14 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from mj_transport.errors import MjTransportError
+
 __all__ = ["Plant", "PlantDivergedError"]
 
 FloatArray = NDArray[np.float64]
 
 
-class PlantDivergedError(RuntimeError):
+class PlantDivergedError(MjTransportError, RuntimeError):
     """The simulation produced a warning or a non-finite state; the message says when and what."""
 
 

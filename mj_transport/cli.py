@@ -1,0 +1,281 @@
+"""The command line: ``mj-transport run | check | compare | bench | list``.
+
+Bad input prints one line naming the field, the value and what is allowed, and exits 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mj_transport.errors import MjTransportError, ScenarioError
+from mj_transport.scenario import PLANTS, Scenario, bundled_scenarios, load_scenario
+
+__all__ = ["main"]
+
+log = logging.getLogger("mj_transport")
+
+EXIT_OK, EXIT_VIOLATION, EXIT_USAGE = 0, 1, 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # noqa: D102 - argparse hook
+        self.exit(EXIT_USAGE, f"mj-transport: error: {message}\n")
+
+
+def _resolution(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--resolution: got {text!r}; expected WxH, e.g. 640x480") from None
+    if not (16 <= w <= 4096 and 16 <= h <= 4096):
+        raise argparse.ArgumentTypeError(f"--resolution: got {text!r}; width and height must be in 16..4096")
+    return w, h
+
+
+def _positive_float(name: str):  # type: ignore[no-untyped-def]
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}: got {text!r}; expected a number") from None
+        if not np.isfinite(v) or v <= 0:
+            raise argparse.ArgumentTypeError(f"{name}: got {text!r}; expected a positive number")
+        return v
+
+    return parse
+
+
+def _add_run_options(p: argparse.ArgumentParser, video: bool = True) -> None:
+    p.add_argument("scenario", help="bundled scenario name or path to a .toml file")
+    p.add_argument("--plant", help=f"override plant.kind ({' | '.join(PLANTS)})")
+    p.add_argument("--no-switching", action="store_true", help="keep model 1 (controller.switching.enabled = false)")
+    p.add_argument("--rod-constraint", help="override controller.rod_constraint (literal | velocity | exact)")
+    p.add_argument("--dt", type=_positive_float("--dt"), help="override control_dt [s]")
+    p.add_argument("--duration", type=_positive_float("--duration"), help="override duration [s]")
+    p.add_argument("--out", type=Path, help="output folder (default renders/<scenario>)")
+    if video:
+        p.add_argument("--no-video", action="store_true", help="skip video.mp4")
+        p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+        p.add_argument("--resolution", type=_resolution, default=(640, 480), help="video size WxH (640x480)")
+        p.add_argument("--fps", type=int, default=30, help="video frame rate (30)")
+        p.add_argument("--camera", default="follow", help="camera: follow, overview or any camera of the model")
+        p.add_argument("--quality", choices=("fast", "high"), default="fast", help="render look (fast)")
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    o: dict[str, Any] = {}
+    if args.plant is not None:
+        o["plant.kind"] = args.plant
+    if args.no_switching:
+        o["controller.switching.enabled"] = False
+    if args.rod_constraint is not None:
+        o["controller.rod_constraint"] = args.rod_constraint
+    if args.dt is not None:
+        o["control_dt"] = args.dt
+    if args.duration is not None:
+        o["duration"] = args.duration
+    return o
+
+
+def _scenario(args: argparse.Namespace, extra: dict[str, Any] | None = None) -> Scenario:
+    o = _overrides(args)
+    o.update(extra or {})
+    return load_scenario(args.scenario, o)
+
+
+def _progress(label: str):  # type: ignore[no-untyped-def]
+    from tqdm import tqdm
+
+    bar = tqdm(total=100, desc=label, unit="%", leave=False, disable=not sys.stderr.isatty())
+
+    def update(step: int, total: int) -> None:
+        bar.n = int(100 * step / total)
+        bar.refresh()
+        if step == total:
+            bar.close()
+
+    return update
+
+
+def _execute(scenario: Scenario, out: Path, args: argparse.Namespace | None) -> dict[str, Any]:
+    """Runs, writes log.npz and metrics.json (and video and plots when asked)."""
+    from mj_transport.loop import simulate
+    from mj_transport.metrics import compute_metrics
+
+    out.mkdir(parents=True, exist_ok=True)
+    run = simulate(scenario, _progress(f"{scenario.name} [{scenario.plant.kind}]"))
+    metrics = compute_metrics(run)
+    run.save(out / "log.npz")
+    with (out / "metrics.json").open("w") as fh:
+        json.dump(metrics, fh, indent=2)
+    if args is not None and not getattr(args, "no_plots", True):
+        from mj_transport.plots import write_plots
+
+        write_plots(run, metrics, out)
+    if args is not None and not getattr(args, "no_video", True):
+        from mj_transport.render import VideoOptions, render_video
+
+        opts = VideoOptions(width=args.resolution[0], height=args.resolution[1], fps=args.fps,
+                            camera=args.camera, quality=args.quality)
+        timing = render_video(run, out / "video.mp4", opts)
+        metrics["video"] = timing
+        with (out / "metrics.json").open("w") as fh:
+            json.dump(metrics, fh, indent=2)
+    return metrics
+
+
+def _summary(m: dict[str, Any]) -> str:
+    arr = m["arrival_time"]
+    return (
+        f"{m['scenario']} [{m['plant']}, switching {'on' if m['switching'] else 'off'}, rod {m['rod_constraint']}]: "
+        f"arrival {'none' if arr is None else f'{arr:.2f} s'}, min clearance {min(m['min_clearance'], default=float('nan')):.3f} m, "
+        f"contacts {m['contacts']}, rod length [{m['rod_length_min']:.4f}, {m['rod_length_max']:.4f}] m, "
+        f"switches {m['switch_count']}, model {m['selected_model']}, theta error {m['theta_error']:.3f}, "
+        f"controller {m['controller_step_us_median']:.0f} us/step"
+    )
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """``mj-transport run``."""
+    scenario = _scenario(args)
+    out = args.out or Path("renders") / scenario.name
+    m = _execute(scenario, out, args)
+    print(_summary(m))
+    print(f"wrote {out}/")
+    return EXIT_OK
+
+
+def violations(m: dict[str, Any], scenario: Scenario) -> list[str]:
+    """What a run violated: contacts and non-positive clearances, with where and when."""
+    found = []
+    for i, c in enumerate(m["min_clearance"]):
+        if c <= 0.0:
+            found.append(f"obstacle {i}: segment clearance {c:.4f} m at t = {m['min_clearance_time'][i]:.2f} s")
+    for i, c in enumerate(m.get("geometric_clearance", [])):
+        if c <= 0.0:
+            found.append(f"obstacle {i}: geometric clearance (MuJoCo) {c:.4f} m")
+    for i, n in enumerate(m.get("contact_steps_per_obstacle", [])):
+        if n > 0:
+            first = m.get("first_contact_time", [None] * (i + 1))[i]
+            pen = m.get("max_penetration", [0.0] * (i + 1))[i]
+            where = scenario.obstacles[i].center
+            found.append(f"obstacle {i} at {list(where)}: {n} physics steps in contact, first at t = {first} s, "
+                         f"max penetration {pen:.4f} m")
+    return found
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    """``mj-transport check``: exit 0 when nothing touched an obstacle, 1 otherwise."""
+    scenario = _scenario(args)
+    out = args.out or Path("renders") / f"{scenario.name}-check"
+    m = _execute(scenario, out, None)
+    bad = violations(m, scenario)
+    print(_summary(m))
+    if bad:
+        print("VIOLATED:")
+        for line in bad:
+            print(f"  {line}")
+        return EXIT_VIOLATION
+    print("OK: no contact, every clearance positive")
+    return EXIT_OK
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    """``mj-transport list``."""
+    for name in bundled_scenarios():
+        s = load_scenario(name)
+        print(f"{name:16s} {s.plant.kind:9s} {s.duration:5.1f} s  {len(s.obstacles)} obstacles  {s.description}")
+    return EXIT_OK
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    """``mj-transport bench``: medians of the controller step and the whole loop step."""
+    overrides: dict[str, Any] = {}
+    if args.plant is not None:
+        overrides["plant.kind"] = args.plant
+    scenario = load_scenario(args.scenario, overrides)
+    from mj_transport.loop import simulate
+
+    runs = [simulate(scenario) for _ in range(args.repeat)]
+    ctl = np.concatenate([r["controller_us"] for r in runs])
+    loop = np.concatenate([r["controller_us"] + r["plant_us"] for r in runs])
+    aclf = np.concatenate([r["aclf_us"] for r in runs])
+    acbf = np.concatenate([r["acbf_us"] for r in runs])
+    plant = np.concatenate([r["plant_us"] for r in runs])
+    wall = float(np.median([r.wall_time for r in runs]))
+    result = {
+        "scenario": scenario.name,
+        "plant": scenario.plant.kind,
+        "models": scenario.controller.estimation.models,
+        "steps": scenario.steps,
+        "repeat": args.repeat,
+        "controller_step_us_median": float(np.median(ctl)),
+        "controller_step_us_p99": float(np.percentile(ctl, 99)),
+        "aclf_qp_us_median": float(np.median(aclf)),
+        "acbf_qp_us_median": float(np.median(acbf)),
+        "plant_step_us_median": float(np.median(plant)),
+        "loop_step_us_median": float(np.median(loop)),
+        "loop_step_us_p99": float(np.percentile(loop, 99)),
+        "wall_time_s_median": wall,
+        "realtime_factor": scenario.duration / wall,
+    }
+    for k, v in result.items():
+        print(f"{k:28s} {v:.1f}" if isinstance(v, float) else f"{k:28s} {v}")
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=2))
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser."""
+    p = _Parser(prog="mj-transport", description=__doc__)
+    p.add_argument("-v", "--verbose", action="store_true", help="log progress")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    r = sub.add_parser("run", help="run a scenario; write metrics.json, log.npz, plots and video")
+    _add_run_options(r)
+    r.set_defaults(func=cmd_run)
+    c = sub.add_parser("check", help="run a scenario; exit 1 on any contact or non-positive clearance")
+    _add_run_options(c, video=False)
+    c.set_defaults(func=cmd_check)
+    ls = sub.add_parser("list", help="the bundled scenarios")
+    ls.set_defaults(func=cmd_list)
+    b = sub.add_parser("bench", help="time the controller step and the loop step (medians)")
+    b.add_argument("scenario", nargs="?", default="paper")
+    b.add_argument("--plant", help=f"plant ({' | '.join(PLANTS)})")
+    b.add_argument("--repeat", type=int, default=1, help="number of runs (1)")
+    b.add_argument("--json", type=Path, help="write the figures to this JSON file")
+    b.set_defaults(func=cmd_bench)
+    try:
+        from mj_transport.compare import add_compare_parser
+    except ImportError:
+        pass
+    else:
+        add_compare_parser(sub)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``mj-transport``."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
+    try:
+        return int(args.func(args))
+    except ScenarioError as exc:
+        print(f"mj-transport: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except MjTransportError as exc:
+        print(f"mj-transport: {exc}", file=sys.stderr)
+        return EXIT_VIOLATION
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,91 @@
+"""Metrics of a recorded run, as written to ``metrics.json``."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from controllers.safety_filter import SLACK_TOL
+from mj_transport.loop import RunLog
+
+__all__ = ["arrival_time", "compute_metrics"]
+
+
+def arrival_time(t: np.ndarray, x: np.ndarray, goal: np.ndarray, tol: float) -> float | None:
+    """The time after which both drones stay within ``tol`` of their goals, or None [s]."""
+    err = np.maximum(np.linalg.norm(x[:, 0:3] - goal[0], axis=1), np.linalg.norm(x[:, 6:9] - goal[1], axis=1))
+    outside = np.nonzero(err > tol)[0]
+    if outside.size == 0:
+        return float(t[0])
+    last = int(outside[-1])
+    return None if last == len(t) - 1 else float(t[last + 1])
+
+
+def _f(v: Any) -> Any:
+    """JSON-friendly floats (lists of floats for arrays)."""
+    if isinstance(v, np.ndarray):
+        return [float(a) for a in v.ravel()]
+    return float(v)
+
+
+def compute_metrics(run: RunLog) -> dict[str, Any]:
+    """The metrics of the run (the keys listed in the README)."""
+    s = run.scenario
+    a = run.arrays
+    t, x, goal = a["t"], a["x"], a["goal"]
+    K = len(t) - 1
+    switch_idx = np.nonzero(a["switched"])[0]
+    final_err = np.array([np.linalg.norm(x[-1, 0:3] - goal[0]), np.linalg.norm(x[-1, 6:9] - goal[1])])
+    theta_true = a["theta_true"]
+    ctl = s.controller
+    # theta_hat logged at step k is the estimate used there; the final one is the last row.
+    theta_final = a["theta_hat"][-1]
+    m: dict[str, Any] = {
+        "scenario": s.name,
+        "plant": s.plant.kind,
+        "switching": ctl.switching.enabled,
+        "rod_constraint": ctl.rod.variant,
+        "safety_filter": ctl.safety_filter,
+        "control_dt": s.control_dt,
+        "duration": s.duration,
+        "steps": K,
+        "arrival_time": arrival_time(t, x, goal, s.goal_tolerance),
+        "goal_tolerance": s.goal_tolerance,
+        "final_goal_error": _f(final_err),
+        "min_clearance": _f(a["clearance"].min(axis=0)) if a["clearance"].size else [],
+        "min_clearance_time": _f(t[a["clearance"].argmin(axis=0)]) if a["clearance"].size else [],
+        "min_barrier_h": _f(a["h"].min(axis=0)) if a["h"].size else [],
+        "min_barrier_h1": _f(a["h1"].min(axis=0)) if a["h1"].size else [],
+        "collision_radius": run.collision_radius,
+        "safety_margin": ctl.acbf.margin,
+        "contacts": 0,
+        "rod_length_min": float(a["rod_length"].min()),
+        "rod_length_max": float(a["rod_length"].max()),
+        "rod_length_max_rel_error": float(np.abs(a["rod_length"] / s.transport.rod_length - 1).max()),
+        "switch_count": int(switch_idx.size),
+        "switch_times": _f(t[switch_idx]),
+        "selected_model": int(a["j_star"][-1]),
+        "theta_true": _f(theta_true),
+        "theta_hat": _f(theta_final),
+        "theta_error": float(np.abs(theta_final - theta_true).max()),
+        "phi_final": float(a["phi"][-1]),
+        "phi_discrete_corrections": int(a["phi_discrete_corrections"]),
+        "aclf_slack_steps": int(np.sum(a["aclf_slack"] > SLACK_TOL)),
+        "acbf_slack_steps": int(np.sum(np.any(a["acbf_slack"][:, 1:] > SLACK_TOL, axis=1))),
+        "rod_slack_steps": int(np.sum(a["acbf_slack"][:, 0] > SLACK_TOL)),
+        "aclf_failed_steps": int(np.sum(~a["aclf_found"])),
+        "acbf_failed_steps": int(np.sum(~a["acbf_found"])),
+        "acbf_active_steps": int(np.sum(np.any(a["acbf_active"], axis=1))),
+        "deadlock_perturbations": int(a["deadlock_count"]),
+        "u_max_abs": float(np.abs(a["u"]).max()),
+        "controller_step_us_median": float(np.median(a["controller_us"])),
+        "controller_step_us_p99": float(np.percentile(a["controller_us"], 99)),
+        "plant_step_us_median": float(np.median(a["plant_us"])),
+        "loop_step_us_median": float(np.median(a["controller_us"] + a["plant_us"])),
+        "wall_time": run.wall_time,
+        "realtime_factor": s.duration / run.wall_time if run.wall_time > 0 else None,
+    }
+    if "rod_axial_load" in a:
+        m["rod_axial_load_max"] = float(np.abs(a["rod_axial_load"]).max())
+    return m
