@@ -1,0 +1,326 @@
+r"""The MuJoCo model of a scenario, composed in code from ``models/scene.xml``.
+
+``models/transport.xml`` holds the transport (rod on a free joint, two drones on ball joints at its
+ends, six world-axis force actuators, sensors, cameras) with default numbers; ``models/scene.xml``
+includes it and adds floor, sky and lights. :func:`build_spec` reads the scene into a
+:class:`mujoco.MjSpec` and sets everything a scenario decides:
+
+* rod length :math:`L` (drone bodies at :math:`\mp L/2` on the rod's x axis, rod geoms from
+  :math:`-L/2` to :math:`L/2`), rod mass and inertia (uniform slender rod), drone masses;
+* the true drag :math:`\theta` as actuator bias, so the force on drone k along world axis i is
+  :math:`f = \mathrm{ctrl} - \theta_{k,i} v_{k,i}` at every physics step;
+* physics step, gravity :math:`(0, 0, -g)`;
+* obstacles ``obstacle_0..`` (static collision spheres), goal markers ``goal1``/``goal2``
+  (sites: visual only), the floor 1.5 m below the lowest point of interest;
+* the start pose: drone 1 at ``transport.start[0]`` (rod's -x end), drone 2 at
+  ``transport.start[1]`` (+x end); the rod's x axis points from drone 1 to drone 2. This is both
+  ``qpos0`` and the keyframe ``rest`` (with hover thrust as ``ctrl``).
+
+The per-scenario XML is never written to disk; :func:`scene_xml` serialises the spec for
+dm_control. :class:`ForceMap` is the one place where the controller's accelerations become
+actuator forces.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from mj_transport.scenario import Scenario
+
+__all__ = [
+    "ACTUATOR_NAMES",
+    "DRONE_BODIES",
+    "DRONE_SITES",
+    "FLOOR_BELOW",
+    "MODELS_DIR",
+    "SCENE_XML",
+    "TRANSPORT_COLLISION_GEOMS",
+    "ForceMap",
+    "build_model",
+    "build_spec",
+    "carried_masses",
+    "collision_radius",
+    "rod_quaternion",
+    "scene_xml",
+    "start_qpos",
+]
+
+_log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+
+MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+SCENE_XML = MODELS_DIR / "scene.xml"
+
+DRONE_BODIES = ("drone1", "drone2")
+DRONE_SITES = ("drone1_site", "drone2_site")
+ACTUATOR_NAMES = tuple(f"drone{k}_f{a}" for k in (1, 2) for a in "xyz")
+TRANSPORT_COLLISION_GEOMS = ("rod_collision", "drone1_collision", "drone2_collision")
+FLOOR_BELOW = 1.5
+"""Distance of the floor below the lowest start, goal or obstacle point [m]."""
+
+_MIN_MASS = 1e-9  # [kg] MuJoCo rejects massless moving bodies; a zero rod mass is clamped to this
+_MIN_INERTIA = 1e-12  # [kg m^2]
+_DRONE_INERTIA_PER_KG = (0.01, 0.01, 0.018)  # [m^2] a small quadrotor's inertia per kg of mass
+_GOAL_RADIUS = 0.08  # [m] size of the goal marker spheres
+
+
+def carried_masses(scenario: Scenario) -> tuple[float, float]:
+    r"""The mass each drone effectively carries: :math:`M_k = m_k + m_\mathrm{rod}/2` [kg].
+
+    Exact for translation of the rigid transport (the total mass is :math:`M_1 + M_2`); the rod's
+    rotational inertia differs from the split point-mass picture (see ``models/README.md``).
+    """
+    tr = scenario.transport
+    half = 0.5 * tr.rod_mass
+    return (tr.drone_mass[0] + half, tr.drone_mass[1] + half)
+
+
+class ForceMap:
+    r"""Accelerations of model (24) to actuator forces, with gravity compensated as a known term.
+
+    .. math::
+
+        \mathrm{ctrl}_k = M_k\,(u_k + g\,e_z),\qquad M_k = m_k + m_\mathrm{rod}/2
+
+    The actuators add the true drag :math:`-\theta_k \odot v_k`, so drone k (with half the rod)
+    obeys :math:`M_k \dot v_k = M_k u_k - \theta_k \odot v_k` in translation, model (24) with the
+    model masses :math:`M_k`.
+
+    Attributes:
+        scale: :math:`M_k` per actuator [kg], shape (6,).
+        offset: gravity compensation :math:`M_k g e_z` per actuator [N], shape (6,).
+    """
+
+    def __init__(self, masses: tuple[float, float], gravity: float) -> None:
+        """Args:
+            masses: carried masses :math:`(M_1, M_2)` [kg].
+            gravity: magnitude of gravity along -z [m/s^2].
+        """
+        self.scale = np.repeat(np.asarray(masses, dtype=float), 3)
+        self.offset = np.zeros(6)
+        self.offset[2] = masses[0] * gravity
+        self.offset[5] = masses[1] * gravity
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario) -> ForceMap:
+        """The map of a scenario's transport and gravity."""
+        return cls(carried_masses(scenario), scenario.plant.gravity)
+
+    def __call__(self, u: FloatArray, out: FloatArray | None = None) -> FloatArray:
+        """Forces for accelerations ``u`` (shape (6,), [m/s^2]); written into ``out`` if given [N]."""
+        if out is None:
+            return self.scale * u + self.offset
+        np.multiply(self.scale, u, out=out)
+        out += self.offset
+        return out
+
+
+def rod_quaternion(p1: FloatArray, p2: FloatArray) -> FloatArray:
+    """Unit quaternion (w, x, y, z) turning the rod's x axis onto the direction p1 -> p2.
+
+    The shortest rotation; a half turn about z when p2 - p1 points along -x.
+    """
+    a = np.asarray(p2, dtype=float) - np.asarray(p1, dtype=float)
+    a = a / np.linalg.norm(a)
+    ex = np.array([1.0, 0.0, 0.0])
+    c = float(ex @ a)
+    if c < -1.0 + 1e-12:
+        return np.array([0.0, 0.0, 0.0, 1.0])
+    q = np.concatenate(([1.0 + c], np.cross(ex, a)))
+    return q / np.linalg.norm(q)
+
+
+def start_qpos(scenario: Scenario) -> FloatArray:
+    """``qpos`` with the drones at ``transport.start`` and unrotated drones, shape (15,)."""
+    p1, p2 = (np.asarray(p, dtype=float) for p in scenario.transport.start)
+    q = rod_quaternion(p1, p2)
+    return np.concatenate((0.5 * (p1 + p2), q, [1.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]))
+
+
+def _quat_to_mat(q: FloatArray) -> FloatArray:
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, np.asarray(q, dtype=float))
+    return mat.reshape(3, 3)
+
+
+def _look_at_xyaxes(eye: FloatArray, target: FloatArray) -> FloatArray:
+    """Camera x and y axes (world frame) of a level camera at ``eye`` looking at ``target``."""
+    z = eye - target
+    z = z / np.linalg.norm(z)
+    x = np.cross([0.0, 0.0, 1.0], z)
+    if np.linalg.norm(x) < 1e-9:
+        x = np.array([1.0, 0.0, 0.0])
+    x = x / np.linalg.norm(x)
+    y = np.cross(z, x)
+    return np.concatenate((x, y))
+
+
+def _workspace(scenario: Scenario) -> tuple[FloatArray, float, float]:
+    """Centre [m], radius [m] of a sphere around starts, goals and obstacles, and the lowest z [m]."""
+    tr = scenario.transport
+    pts = [np.asarray(p, dtype=float) for p in (*tr.start, *tr.goal)]
+    radii = [0.0] * len(pts)
+    for o in scenario.obstacles:
+        pts.append(np.asarray(o.center, dtype=float))
+        radii.append(o.radius)
+    arr = np.array(pts)
+    lo = (arr - np.array(radii)[:, None]).min(axis=0)
+    hi = (arr + np.array(radii)[:, None]).max(axis=0)
+    center = 0.5 * (lo + hi)
+    radius = max(float(np.max(np.linalg.norm(arr - center, axis=1) + radii)), 1.0)
+    return center, radius, float(lo[2])
+
+
+def build_spec(scenario: Scenario) -> mujoco.MjSpec:
+    """The scene of a scenario as an editable spec (see the module docstring for what is set)."""
+    tr = scenario.transport
+    pl = scenario.plant
+    spec = mujoco.MjSpec.from_file(str(SCENE_XML))
+    half = 0.5 * tr.rod_length
+
+    spec.option.timestep = pl.physics_dt
+    spec.option.gravity = [0.0, 0.0, -pl.gravity]
+
+    # Rod: uniform slender rod, mass clamped away from zero.
+    rod_mass = tr.rod_mass
+    if rod_mass < _MIN_MASS:
+        _log.info("rod mass %g kg clamped to %g kg (MuJoCo needs a massive moving body)", rod_mass, _MIN_MASS)
+        rod_mass = _MIN_MASS
+    rod_col = spec.geom("rod_collision")
+    r_rod = float(rod_col.size[0])
+    i_axial = max(0.5 * rod_mass * r_rod**2, _MIN_INERTIA)
+    i_trans = max(rod_mass * (tr.rod_length**2 / 12.0 + r_rod**2 / 4.0), _MIN_INERTIA)
+    rod = spec.body("rod")
+    rod.mass = rod_mass
+    rod.inertia = [i_axial, i_trans, i_trans]
+    rod.ipos = [0.0, 0.0, 0.0]
+    for name in ("rod_visual", "rod_collision"):
+        spec.geom(name).fromto = [-half, 0.0, 0.0, half, 0.0, 0.0]
+
+    # Drones at the rod's ends.
+    for k, (name, sign) in enumerate(zip(DRONE_BODIES, (-1.0, 1.0), strict=True)):
+        body = spec.body(name)
+        body.pos = [sign * half, 0.0, 0.0]
+        m = tr.drone_mass[k]
+        body.mass = m
+        body.inertia = [m * c for c in _DRONE_INERTIA_PER_KG]
+
+    # True drag as actuator bias: force = ctrl - theta * v.
+    for name, theta in zip(ACTUATOR_NAMES, pl.drag, strict=True):
+        act = spec.actuator(name)
+        bias = np.zeros(10)
+        bias[2] = -theta
+        act.biasprm = bias
+
+    # Start pose as qpos0 and as the keyframe "rest".
+    qpos = start_qpos(scenario)
+    rod.pos = qpos[0:3]
+    rod.quat = qpos[3:7]
+    force_map = ForceMap.from_scenario(scenario)
+    key = spec.key("rest")
+    key.qpos = qpos
+    key.qvel = np.zeros(12)
+    key.ctrl = force_map(np.zeros(6))
+    key.time = 0.0
+
+    # Follow camera: keep its world-frame offset and orientation for any start orientation.
+    rot = _quat_to_mat(qpos[3:7])
+    follow = spec.camera("follow")
+    offset_world = np.array([0.0, -4.0, 1.5]) * max(1.0, tr.rod_length)
+    follow.pos = rot.T @ offset_world
+    axes = _look_at_xyaxes(offset_world, np.zeros(3))
+    follow.alt.xyaxes = np.concatenate((rot.T @ axes[:3], rot.T @ axes[3:]))
+
+    # Overview camera framing starts, goals and obstacles.
+    center, radius, z_low = _workspace(scenario)
+    overview = spec.camera("overview")
+    fovy = float(overview.fovy)
+    dist = 1.1 * radius / np.sin(np.deg2rad(0.5 * fovy))
+    direction = np.array([0.55, -0.72, 0.42])
+    eye = center + dist * direction / np.linalg.norm(direction)
+    overview.pos = eye
+    overview.alt.xyaxes = _look_at_xyaxes(eye, center)
+    spec.stat.center = center
+    spec.stat.extent = 2.0 * radius
+
+    spec.geom("floor").pos = [center[0], center[1], z_low - FLOOR_BELOW]
+
+    for i, o in enumerate(scenario.obstacles):
+        spec.worldbody.add_geom(
+            name=f"obstacle_{i}",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[o.radius, 0.0, 0.0],
+            pos=list(o.center),
+            material="obstacle",
+            contype=1,
+            conaffinity=1,
+            group=1,
+        )
+    for k, g in enumerate(tr.goal, start=1):
+        spec.worldbody.add_site(
+            name=f"goal{k}",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[_GOAL_RADIUS, 0.0, 0.0],
+            pos=list(g),
+            material="goal",
+            group=1,
+        )
+    return spec
+
+
+def build_model(scenario: Scenario) -> mujoco.MjModel:
+    """The compiled scene of a scenario."""
+    return build_spec(scenario).compile()
+
+
+def scene_xml(scenario: Scenario) -> str:
+    """The scene of a scenario as one self-contained MJCF string (for dm_control)."""
+    spec = build_spec(scenario)
+    spec.compile()
+    return str(spec.to_xml())
+
+
+def _segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> float:
+    d = b - a
+    q = float(d @ d)
+    t = 0.0 if q == 0.0 else float(np.clip((p - a) @ d / q, 0.0, 1.0))
+    return float(np.linalg.norm(a + t * d - p))
+
+
+def collision_radius(model: mujoco.MjModel) -> float:
+    """How far the transport's collision geoms reach beyond the segment between the drone centres [m].
+
+    Measured at ``qpos0`` from the compiled model: a sphere reaches its centre's distance to the
+    segment plus its radius; a capsule the larger such distance of its two end points plus its
+    radius (a capsule is the hull of its end spheres); any other geom its centre's distance plus
+    its bounding radius ``geom_rbound`` (conservative).
+    """
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    a, b = (data.site_xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, s)] for s in DRONE_SITES)
+    reach = 0.0
+    for name in TRANSPORT_COLLISION_GEOMS:
+        gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+        if gid < 0:
+            raise KeyError(f"collision geom {name!r} not in the model")
+        p = data.geom_xpos[gid]
+        gtype = model.geom_type[gid]
+        size = model.geom_size[gid]
+        if gtype == mujoco.mjtGeom.mjGEOM_SPHERE:
+            r = _segment_distance(p, a, b) + size[0]
+        elif gtype == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            axis = data.geom_xmat[gid].reshape(3, 3)[:, 2]
+            ends = (p + size[1] * axis, p - size[1] * axis)
+            r = max(_segment_distance(e, a, b) for e in ends) + size[0]
+        else:
+            r = _segment_distance(p, a, b) + model.geom_rbound[gid]
+        reach = max(reach, float(r))
+    return reach
