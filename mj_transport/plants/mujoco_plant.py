@@ -1,0 +1,284 @@
+r"""The transport simulated by MuJoCo: a rigid rod on a free joint, two drones on ball joints.
+
+The controller's input :math:`u = [u_1, u_2]` (accelerations of model (24), [m/s^2]) is held for
+one control step (zero-order hold) of :math:`n = \Delta t_c / \Delta t_p` physics steps and becomes
+the actuator forces
+
+.. math::
+
+    \mathrm{ctrl}_k = M_k\,(u_k + g\,e_z),\qquad M_k = m_k + m_\mathrm{rod}/2,
+
+gravity being compensated as a known term (:class:`mj_transport.mjcf_model.ForceMap`). The
+actuators add the true drag :math:`-\theta_k \odot v_k` inside MuJoCo at every physics step, so
+the physics loop runs no Python per step for forces. The state handed back is read from the
+sensors ``droneK_pos``/``droneK_vel`` (world frame) and is already in the controller's order
+``[x1, v1, x2, v2]``.
+
+Stepping is MuJoCo's split step ``mj_step2`` then ``mj_step1`` (as dm_control does), so after each
+physics step positions, velocities, sensors and contacts describe the new state. After each control
+step, any new MuJoCo warning or a non-finite state raises :class:`PlantDivergedError` naming the
+simulated time and the warning: MuJoCo would otherwise reset the state silently.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from mj_transport.mjcf_model import (
+    ACTUATOR_NAMES,
+    DRONE_BODIES,
+    TRANSPORT_COLLISION_GEOMS,
+    ForceMap,
+    build_model,
+    carried_masses,
+    collision_radius,
+)
+from mj_transport.plants.base import PlantDivergedError
+from mj_transport.scenario import Scenario
+
+__all__ = ["MujocoPlant", "obstacle_geom_ids", "rod_axial_load", "transport_geom_ids"]
+
+_log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+_STATE_SENSORS = ("drone1_pos", "drone1_vel", "drone2_pos", "drone2_vel")
+
+
+def _id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
+    i = int(mujoco.mj_name2id(model, obj, name))
+    if i < 0:
+        raise KeyError(f"{obj.name[6:].lower()} {name!r} not in the model")
+    return i
+
+
+def obstacle_geom_ids(model: mujoco.MjModel) -> IntArray:
+    """Ids of the geoms ``obstacle_0, obstacle_1, ...`` in order, shape (n_obs,)."""
+    ids = []
+    while (i := mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle_{len(ids)}")) >= 0:
+        ids.append(i)
+    return np.asarray(ids, dtype=np.int64)
+
+
+def transport_geom_ids(model: mujoco.MjModel) -> IntArray:
+    """Ids of the transport's collision geoms (rod, drone 1, drone 2), shape (3,)."""
+    return np.asarray([_id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in TRANSPORT_COLLISION_GEOMS],
+                      dtype=np.int64)
+
+
+def _warning_text(counts: NDArray[np.int64]) -> str:
+    return ", ".join(f"{mujoco.mjtWarning(i).name} x{int(c)}" for i, c in enumerate(counts) if c > 0)
+
+
+def rod_axial_load(state: FloatArray, f_int1: FloatArray, f_int2: FloatArray, f_act: FloatArray) -> FloatArray:
+    r"""Axial force the rod transmits at each end [N], tension positive, shape (2,).
+
+    The force the rod exerts on drone k is the drone's joint interaction force ``cfrc_int`` (what
+    its parent applies; MuJoCo leaves actuator forces out of it, since they enter as generalised
+    forces) minus the drone's actuator force:
+    :math:`f_k = f_{\mathrm{int},k} - (\mathrm{ctrl}_k - \theta_k \odot v_k)`. Tension pulls each
+    drone toward the rod's centre: :math:`T_1 = f_1\cdot a`, :math:`T_2 = -f_2\cdot a`, with
+    :math:`a` the unit vector from drone 1 to drone 2.
+
+    Args:
+        state: ``[x1, v1, x2, v2]``, shape (12,) [m, m/s].
+        f_int1: force part of ``cfrc_int`` of body ``drone1`` (world frame), shape (3,) [N].
+        f_int2: the same for ``drone2``, shape (3,) [N].
+        f_act: ``actuator_force`` of the six drone actuators, shape (6,) [N].
+    """
+    axis = state[6:9] - state[0:3]
+    t1 = float(axis @ (f_int1 - f_act[0:3]))
+    t2 = -float(axis @ (f_int2 - f_act[3:6]))
+    return np.array([t1, t2]) / float(np.sqrt(axis @ axis))
+
+
+class MujocoPlant:
+    """The MuJoCo plant of a scenario (implements :class:`mj_transport.plants.base.Plant`).
+
+    Attributes:
+        kind: ``"mujoco"``.
+        model_masses: carried masses :math:`M_k = m_k + m_\\mathrm{rod}/2` [kg], the masses model
+            (24) must use for this plant.
+        collision_radius: reach of the collision geoms beyond the drone-drone segment [m].
+        model: the compiled MuJoCo model.
+        data: its data.
+        n_sub: physics steps per control step.
+    """
+
+    kind = "mujoco"
+
+    def __init__(self, scenario: Scenario) -> None:
+        """Args:
+            scenario: the scenario; ``plant.physics_dt`` must divide ``control_dt``.
+        """
+        self.scenario = scenario
+        self.model = build_model(scenario)
+        self.data = mujoco.MjData(self.model)
+        self.model_masses = carried_masses(scenario)
+        self.collision_radius = collision_radius(self.model)
+        self.force_map = ForceMap.from_scenario(scenario)
+        self.n_sub = int(round(scenario.control_dt / scenario.plant.physics_dt))
+        m = self.model
+
+        self._key = _id(m, mujoco.mjtObj.mjOBJ_KEY, "rest")
+        adr = [int(m.sensor_adr[_id(m, mujoco.mjtObj.mjOBJ_SENSOR, s)]) for s in _STATE_SENSORS]
+        if adr != list(range(adr[0], adr[0] + 12, 3)):
+            raise ValueError(f"state sensors {_STATE_SENSORS} must be consecutive in the model")
+        self._state_slice = slice(adr[0], adr[0] + 12)
+        act = [_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in ACTUATOR_NAMES]
+        if act != list(range(act[0], act[0] + 6)):
+            raise ValueError(f"actuators {ACTUATOR_NAMES} must be consecutive in the model")
+        self._act_slice = slice(act[0], act[0] + 6)
+        self._drone_bodies = np.asarray([_id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in DRONE_BODIES])
+
+        self.obstacle_geoms = obstacle_geom_ids(m)
+        self.transport_geoms = transport_geom_ids(m)
+        self.n_obs = len(self.obstacle_geoms)
+        # Per geom: obstacle index or -1; transport membership.
+        self._obs_of_geom = np.full(m.ngeom, -1, dtype=np.int64)
+        self._obs_of_geom[self.obstacle_geoms] = np.arange(self.n_obs)
+        self._is_transport = np.zeros(m.ngeom, dtype=bool)
+        self._is_transport[self.transport_geoms] = True
+
+        self._contact_steps = np.zeros(self.n_obs, dtype=np.int64)
+        self._penetration = np.zeros(self.n_obs)
+        self._other_steps = 0
+        # Views into MjData, made once: MjData's buffers do not move.
+        d = self.data
+        self._warning_view = d.warning.number
+        self._warning_counts = self._warning_view.copy()
+        self._warning_norm = 0
+        self._dirty = True
+        self._ctrl_view = d.ctrl[self._act_slice]
+        self._state_view = d.sensordata[self._state_slice]
+        b1, b2 = (int(b) for b in self._drone_bodies)
+        self._cfrc_drones = (d.cfrc_int[b1, 3:6], d.cfrc_int[b2, 3:6])
+        self._act_force = d.actuator_force[self._act_slice]
+        self.reset()
+
+    # --- Plant protocol ------------------------------------------------------------------------
+
+    def reset(self) -> FloatArray:
+        """Drones at ``transport.start`` at rest, hover thrust; returns the state, shape (12,)."""
+        m, d = self.model, self.data
+        mujoco.mj_resetDataKeyframe(m, d, self._key)
+        mujoco.mj_step1(m, d)  # positions, velocities, sensors and contacts of the start state
+        self._warning_counts[:] = self._warning_view
+        self._warning_norm = int(self._warning_view.dot(self._warning_view))
+        self._reset_step_signals()
+        return self._state()
+
+    def step(self, u: FloatArray) -> FloatArray:
+        """Holds ``u`` (shape (6,), [m/s^2]) for one control step; returns the new state, shape (12,).
+
+        Raises:
+            PlantDivergedError: ``u`` is not finite, MuJoCo warned, or the state is not finite.
+        """
+        m, d = self.model, self.data
+        u = np.asarray(u, dtype=float)
+        if u.shape != (6,) or not math.isfinite(u.dot(u)):
+            raise PlantDivergedError(f"t = {d.time:.4f} s: input u must be 6 finite accelerations, got {u!r}")
+        self.force_map(u, self._ctrl_view)
+        if self._dirty:
+            self._reset_step_signals()
+        step1, step2 = mujoco.mj_step1, mujoco.mj_step2
+        for _ in range(self.n_sub):
+            step2(m, d)
+            step1(m, d)
+            if d.ncon:
+                self._record_contacts()
+        if self._warning_view.dot(self._warning_view) != self._warning_norm or not math.isfinite(
+            self._state_view.dot(self._state_view)
+        ):
+            self._raise_diverged(u)
+        return self._state_view.copy()
+
+    def signals(self) -> dict[str, FloatArray]:
+        """Signals of the control step just taken.
+
+        Returns:
+            ``qpos`` (nq,), ``qvel`` (nv,) at the end of the step; ``rod_axial_load`` (2,) [N] axial
+            force the rod transmits at drone 1's and drone 2's end in the last physics step,
+            tension positive; ``contact_steps`` (n_obs,) physics steps of this control step in which
+            a transport collision geom touched obstacle i; ``penetration`` (n_obs,) deepest
+            penetration into obstacle i [m] (0 when none); ``other_contact_steps`` (scalar) physics
+            steps with any other contact of the transport (the floor).
+        """
+        d = self.data
+        return {
+            "qpos": d.qpos.copy(),
+            "qvel": d.qvel.copy(),
+            "rod_axial_load": self.rod_axial_load(),
+            "contact_steps": self._contact_steps.astype(float),
+            "penetration": self._penetration.copy(),
+            "other_contact_steps": np.asarray(float(self._other_steps)),
+        }
+
+    def initial_signals(self) -> dict[str, FloatArray]:
+        """``qpos`` (nq,) and ``qvel`` (nv,) at the start."""
+        return {"qpos": self.data.qpos.copy(), "qvel": self.data.qvel.copy()}
+
+    def close(self) -> None:
+        """Nothing to release (MuJoCo's memory goes with the objects)."""
+
+    # --- measurements --------------------------------------------------------------------------
+
+    def rod_axial_load(self) -> FloatArray:
+        """Axial force of the rod at drone 1's and drone 2's end in the last physics step [N], (2,).
+
+        See :func:`rod_axial_load`; tension positive.
+        """
+        return rod_axial_load(self._state_view, self._cfrc_drones[0], self._cfrc_drones[1], self._act_force)
+
+    # --- internals -----------------------------------------------------------------------------
+
+    def _state(self) -> FloatArray:
+        return self._state_view.copy()
+
+    def _reset_step_signals(self) -> None:
+        self._contact_steps[:] = 0
+        self._penetration[:] = 0.0
+        self._other_steps = 0
+        self._dirty = False
+
+    def _record_contacts(self) -> None:
+        d = self.data
+        con = d.contact
+        geom = con.geom[: d.ncon]
+        is_tr = self._is_transport[geom]
+        touching = is_tr.any(axis=1)
+        if not touching.any():
+            return
+        self._dirty = True
+        obs = self._obs_of_geom[geom]
+        # Obstacle index of the other geom of each transport contact, -1 when it is not an obstacle.
+        other = np.where(is_tr[:, 0], obs[:, 1], obs[:, 0])[touching]
+        depth = -con.dist[: d.ncon][touching]
+        hit = other >= 0
+        if hit.any():
+            idx = other[hit]
+            self._contact_steps[np.unique(idx)] += 1
+            np.maximum.at(self._penetration, idx, np.maximum(depth[hit], 0.0))
+        if not hit.all():
+            self._other_steps += 1
+
+    def _raise_diverged(self, u: FloatArray) -> None:
+        """Raises for new MuJoCo warnings (they also flag non-finite qpos, qvel, qacc) or a bad state."""
+        d = self.data
+        new = self._warning_view - self._warning_counts
+        self._warning_counts[:] = self._warning_view
+        self._warning_norm = int(self._warning_view.dot(self._warning_view))
+        if new.any():
+            raise PlantDivergedError(
+                f"MuJoCo warned during the control step ending at t = {d.time:.4f} s "
+                f"({_warning_text(new)}); input u = {np.array2string(u, precision=3)}; MuJoCo "
+                "resets a diverged state, so the run stops here (lower plant.physics_dt or the input)"
+            )
+        bad = [n for n, a in (("qpos", d.qpos), ("qvel", d.qvel)) if not np.isfinite(a).all()]
+        raise PlantDivergedError(f"non-finite state at t = {d.time:.4f} s ({', '.join(bad) or 'sensors'})")
