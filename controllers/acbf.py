@@ -53,14 +53,18 @@ class AcbfParams:
         alpha: slope of the class-K function alpha(h1) = alpha * h1 of (33) [1/s].
         include_eps_rate: include the d(eps*)/dt term in L_f h1.
         margin: safety margin added to every obstacle radius [m].
-        slack_penalty: linear penalty per unit of obstacle slack in the safety QP [-].
+        slack_penalty: linear (exact) penalty per unit of rod or obstacle slack in the safety QP;
+            exact while it exceeds the rows' multipliers (about ``||H (u - u_ref)||`` <= 98 for
+            one active row with the paper's box). Larger values cost OSQP iterations: 1e4
+            took a median of 45 and a 90th percentile of 580 iterations on ``paper``, 1e2
+            took 20 and 35 [-].
     """
 
     gamma: float = 1.0
     alpha: float = 6.0
     include_eps_rate: bool = False
     margin: float = 0.05
-    slack_penalty: float = 1e4
+    slack_penalty: float = 1e2
 
     def __post_init__(self) -> None:
         if self.gamma <= 0 or self.alpha <= 0:
@@ -93,20 +97,20 @@ class BarrierRows:
 class ObstacleBarriers:
     """Closest points, h, h1 and the rows (36) for a set of spherical obstacles."""
 
-    def __init__(
-        self, model: TransportModel, params: AcbfParams, centers: FloatArray, radii: FloatArray
-    ) -> None:
+    def __init__(self, model: TransportModel, params: AcbfParams, centers: FloatArray, radii: FloatArray) -> None:
         """Args:
-            model: model (24).
-            params: ACBF settings.
-            centers: obstacle centres, shape (n, 3) [m].
-            radii: obstacle radii as the controller must keep clear of them (inflated), (n,) [m].
+        model: model (24).
+        params: ACBF settings.
+        centers: obstacle centres, shape (n, 3) [m].
+        radii: obstacle radii as the controller must keep clear of them (inflated), (n,) [m].
         """
         self.model = model
         self.params = params
         self.centers = np.asarray(centers, dtype=float).reshape(-1, 3)
         self.radii = np.asarray(radii, dtype=float).reshape(-1)
         self.count = self.centers.shape[0]
+        self._vel = np.r_[3:6, 9:12]
+        self._neg_inv_m = -model.inv_mass_per_param
 
     def closest(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         """eps* of (30) and h per obstacle at x, each shape (n,)."""
@@ -115,24 +119,24 @@ class ObstacleBarriers:
 
     def rows(self, x: FloatArray) -> BarrierRows:
         """Barrier values and Lie derivatives at x (see the module docstring)."""
-        x1, v1, x2, v2 = x[0:3], x[3:6], x[6:9], x[9:12]
-        x12 = x1 - x2
-        v12 = v1 - v2
+        x2, v2 = x[6:9], x[9:12]
+        x12 = x[0:3] - x2
+        v12 = x[3:6] - v2
         q = float(x12 @ x12)
         w = self.centers - x2  # (n, 3)
         s = w @ x12
         raw = s / q
-        eps = np.clip(raw, 0.0, 1.0)
-        d = x2 + eps[:, None] * x12 - self.centers
-        dist = np.maximum(np.sqrt(np.einsum("ij,ij->i", d, d)), 1e-12)
+        eps = np.minimum(np.maximum(raw, 0.0), 1.0)
+        d = np.outer(eps, x12) - w  # x_eps - o
+        dist = np.sqrt(np.einsum("ij,ij->i", d, d))
         n = d / dist[:, None]
-        h = dist - self.radii
-        ve = v2 + eps[:, None] * v12
+        ve = np.outer(eps, v12) + v2
         hdot = np.einsum("ij,ij->i", n, ve)
         gamma = self.params.gamma
+        h = dist - self.radii
         h1 = hdot + gamma * h
-        pve = ve - hdot[:, None] * n
-        Lf = np.einsum("ij,ij->i", pve, pve) / dist + gamma * hdot
+        # ||P_n v_eps||^2 = ||v_eps||^2 - (n^T v_eps)^2
+        Lf = (np.einsum("ij,ij->i", ve, ve) - hdot * hdot) / dist + gamma * hdot
         if self.params.include_eps_rate:
             interior = (raw > 0.0) & (raw < 1.0)
             sdot = -float(v2 @ x12) + w @ v12
@@ -140,16 +144,13 @@ class ObstacleBarriers:
             eps_dot = np.where(interior, (sdot * q - s * qdot) / (q * q), 0.0)
             px12 = x12[None, :] - (n @ x12)[:, None] * n
             Lf = Lf + eps_dot * (n @ v12 + np.einsum("ij,ij->i", px12, ve) / dist)
-        one_m = 1.0 - eps
-        Lg = np.concatenate((eps[:, None] * n, one_m[:, None] * n), axis=1)
-        inv_m = self.model.inv_mass_per_param
-        vv = np.concatenate((v1, v2))
-        LY = -Lg * vv[None, :] * inv_m[None, :]
+        Lg = np.empty((self.count, 6))
+        Lg[:, 0:3] = eps[:, None] * n
+        Lg[:, 3:6] = n - Lg[:, 0:3]
+        LY = Lg * (x[self._vel] * self._neg_inv_m)
         return BarrierRows(eps, h, h1, Lf, Lg, LY)
 
-    def constraints(
-        self, rows: BarrierRows, theta_hat: FloatArray, phi: float
-    ) -> tuple[FloatArray, FloatArray]:
+    def constraints(self, rows: BarrierRows, theta_hat: FloatArray, phi: float) -> tuple[FloatArray, FloatArray]:
         r"""Rows (36) as :math:`G u \le b`: :math:`G = -L_gh_1`,
         :math:`b = L_fh_1 + L_Yh_1\hat\theta - \|L_Yh_1\|\varphi + \alpha_c h_1`.
 

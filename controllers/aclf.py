@@ -29,18 +29,21 @@ feasible; :math:`\delta > 0` is counted:
 
 .. math::
 
-    \min_{u,\delta} \tfrac12 u^T H u + \tfrac12 p_\delta\delta^2 \quad\text{s.t.}\quad
+    \min_{u,\delta} \tfrac12 u^T H u + p_\delta\delta + \tfrac12\delta^2 \quad\text{s.t.}\quad
     L_fV + L_YV\hat\theta_{j^*} + \|L_YV\|\varphi + L_gV u \le -c_3V + \delta,\quad
     u_{min}\le u\le u_{max}.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from controllers.model import POS_INDEX as _POS
+from controllers.model import VEL_INDEX as _VEL
 from controllers.model import TransportModel
 
 __all__ = ["AclfParams", "ClfRows", "QuadraticClf", "clf_rate_margin"]
@@ -56,13 +59,15 @@ class AclfParams:
         c3: decay rate c3 of (18) and (28) [1/s].
         clf_matrix: P_c as ((p11, p12), (p12, p22)) [-].
         h_weight: H = h_weight * I_6 in (27) [-].
-        slack_penalty: quadratic penalty on the CLF slack (rows are unit-scaled) [-].
+        slack_penalty: linear (exact) penalty on the CLF slack, per unit of the unit-scaled
+            row; exact while it exceeds the row's multiplier, which is at most
+            ``||u|| <= u_max*sqrt(6)`` ~ 49 here [-].
     """
 
     c3: float = 1.0
     clf_matrix: tuple[tuple[float, float], tuple[float, float]] = ((1.5, 0.5), (0.5, 0.5))
     h_weight: float = 1.0
-    slack_penalty: float = 1e6
+    slack_penalty: float = 1e2
 
     def __post_init__(self) -> None:
         Pc = np.asarray(self.clf_matrix, dtype=float)
@@ -100,32 +105,30 @@ class QuadraticClf:
 
     def __init__(self, model: TransportModel, params: AclfParams, goal: FloatArray) -> None:
         """Args:
-            model: model (24).
-            params: CLF settings.
-            goal: goal positions of drone 1 and 2, shape (2, 3) [m].
+        model: model (24).
+        params: CLF settings.
+        goal: goal positions of drone 1 and 2, shape (2, 3) [m].
         """
         self.model = model
         self.params = params
         self.goal = np.asarray(goal, dtype=float).reshape(2, 3)
         (self.p11, self.p12), (_, self.p22) = params.clf_matrix
+        self._goal_flat = self.goal.reshape(6)
+        self._inv_m = model.inv_mass_per_param
 
     def value(self, x: FloatArray) -> float:
         """V(x)."""
-        e = np.stack((x[0:3], x[6:9])) - self.goal
-        v = np.stack((x[3:6], x[9:12]))
-        return float(self.p11 * np.sum(e * e) + 2 * self.p12 * np.sum(e * v) + self.p22 * np.sum(v * v))
+        return self.rows(x).V
 
     def rows(self, x: FloatArray) -> ClfRows:
         """V and its Lie derivatives along (24) at x."""
-        e = np.concatenate((x[0:3] - self.goal[0], x[6:9] - self.goal[1]))
-        v = np.concatenate((x[3:6], x[9:12]))
-        V = float(self.p11 * e @ e + 2 * self.p12 * e @ v + self.p22 * v @ v)
-        grad_e = 2 * (self.p11 * e + self.p12 * v)
-        grad_v = 2 * (self.p12 * e + self.p22 * v)
-        LfV = float(grad_e @ v)
-        LgV = grad_v
-        LYV = -grad_v * v * self.model.inv_mass_per_param
-        return ClfRows(V, LfV, LgV, LYV)
+        e = x[_POS] - self._goal_flat
+        v = x[_VEL]
+        ge = self.p11 * e + self.p12 * v  # half the gradient in e
+        gv = self.p12 * e + self.p22 * v  # half the gradient in v
+        V = float(e @ ge + v @ gv)
+        LgV = 2.0 * gv
+        return ClfRows(V, 2.0 * float(ge @ v), LgV, -LgV * v * self._inv_m)
 
     def constraint(self, x: FloatArray, theta_hat: FloatArray, phi: float) -> tuple[FloatArray, float]:
         r"""Row (28) as :math:`a^T u \le b`: :math:`a = L_gV`,
@@ -135,5 +138,6 @@ class QuadraticClf:
             ``(a, b)`` with ``a`` shape (6,).
         """
         r = self.rows(x)
-        b = -self.params.c3 * r.V - r.LfV - float(r.LYV @ theta_hat) - float(np.linalg.norm(r.LYV)) * phi
+        LYV = r.LYV
+        b = -self.params.c3 * r.V - r.LfV - float(LYV @ theta_hat) - math.sqrt(float(LYV @ LYV)) * phi
         return r.LgV, b

@@ -59,26 +59,37 @@ class DeadlockMonitor:
         self.duration_steps = max(1, math.ceil(params.duration / dt - 1e-9))
         self._rest = 0
         self._left = 0
-        self._push = np.zeros(6)
+        self._zero = np.zeros(6)
+        self._zero.flags.writeable = False
+        self._push = self._zero
         self.count = 0
+        self.active = False  # a perturbation was handed out at the last call
 
     def perturbation(self, x: FloatArray) -> FloatArray:
         """The perturbation to add to the nominal input at x, shape (6,) (zeros when none)."""
+        self.active = False
         if not self.params.enabled:
-            return np.zeros(6)
+            return self._zero
         if self._left > 0:
             self._left -= 1
+            self.active = True
             return self._push
         p = self.params
-        slow = max(np.linalg.norm(x[3:6]), np.linalg.norm(x[9:12])) < p.speed_tol
-        far = max(np.linalg.norm(x[0:3] - self.goal[0]), np.linalg.norm(x[6:9] - self.goal[1])) > p.goal_tol
-        self._rest = self._rest + 1 if (slow and far) else 0
+        v1, v2 = x[3:6], x[9:12]
+        slow = max(float(v1 @ v1), float(v2 @ v2)) < p.speed_tol**2
+        if slow:
+            e1, e2 = x[0:3] - self.goal[0], x[6:9] - self.goal[1]
+            far = max(float(e1 @ e1), float(e2 @ e2)) > p.goal_tol**2
+            self._rest = self._rest + 1 if far else 0
+        else:
+            self._rest = 0
         if self._rest < self.window_steps:
-            return np.zeros(6)
+            return self._zero
         direction = self.rng.normal(size=3)
         direction *= p.magnitude / np.linalg.norm(direction)
         self._push = np.concatenate((direction, direction))
         self._left = self.duration_steps - 1
         self._rest = 0
         self.count += 1
+        self.active = True
         return self._push

@@ -47,8 +47,14 @@ class ErrorBound:
             The new :math:`\varphi`.
         """
         gram = omega_t.T @ omega_t  # Omega Omega^T, (6, 6)
-        c = 1.0 + self.rho * float(np.trace(gram))
-        lam = np.linalg.eigvalsh(gram)
+        diag = gram.diagonal()
+        c = 1.0 + self.rho * float(diag.sum())
+        if np.count_nonzero(gram) <= diag.size:
+            # Diagonal, as it stays for model (24) with A0 = a0 I (each column of Omega^T lives
+            # in one velocity row); eigvalsh of a 6x6 costs ~10x more through numpy.
+            lam: FloatArray = np.sort(diag).astype(np.float64)
+        else:
+            lam = np.linalg.eigvalsh(gram).astype(np.float64)
         lam_min = max(float(lam[0]), 0.0)
         factor = math.exp(-dt * lam_min / c)
         if dt * float(lam[-1]) / c > 1.0:

@@ -112,6 +112,9 @@ class IdentificationBank:
         # M(x) are diagonal. The filters use that structure instead of 12x12 products.
         self._p = -1.0 / (2.0 * params.a0)
         self._vel_rows = np.r_[3:6, 9:12]
+        self._cols = np.arange(N_PARAM)
+        self._inv_m = model.inv_mass_per_param
+        self._mu_p = params.mu * self._p
 
     @property
     def omega(self) -> FloatArray:
@@ -129,8 +132,8 @@ class IdentificationBank:
     def M_diagonal(self, x: FloatArray) -> FloatArray:
         r"""Diagonal of :math:`M(x) = A_0 - \mu Y Y^T P` (M is diagonal here), shape (12,)."""
         m = np.full(N_STATE, self.params.a0)
-        v = x[self._vel_rows] * self.model.inv_mass_per_param
-        m[self._vel_rows] -= self.params.mu * self._p * v * v
+        v = x[self._vel_rows] * self._inv_m
+        m[self._vel_rows] -= self._mu_p * v * v
         return m
 
     def advance(self, x: FloatArray, u: FloatArray, dt: float, errors: FloatArray) -> None:
@@ -143,13 +146,17 @@ class IdentificationBank:
             errors: :math:`\omega_j` at ``x`` from :meth:`errors`, shape (N, 12).
         """
         omega_t = self.omega_t
-        denom = 1.0 + self.params.rho * float(np.sum(omega_t * omega_t))
+        gain = dt
+        if self.params.rho > 0.0:
+            gain = dt / (1.0 + self.params.rho * float(np.einsum("ij,ij->", omega_t, omega_t)))
         # theta_hat_j += dt * Omega omega_j / (1 + rho ||Omega||_F^2)
-        self.theta_hat = self.theta_hat + (dt / denom) * (errors @ omega_t)
+        self.theta_hat = self.theta_hat + gain * (errors @ omega_t)
         m = self.M_diagonal(x)
-        drift = self.model.f(x)
-        drift[self._vel_rows] += u
+        y_vel = -x[self._vel_rows] * self._inv_m  # the non-zero entries of Y(x)
+        drift = np.empty(N_STATE)
+        drift[0:3], drift[6:9] = x[3:6], x[9:12]  # f(x) + g(x) u
+        drift[self._vel_rows] = u
         self.omega0 = self.omega0 + dt * (m * (self.omega0 - x) + drift)
-        y = np.zeros_like(omega_t)
-        y[self._vel_rows, np.arange(6)] = -x[self._vel_rows] * self.model.inv_mass_per_param
-        self.omega_t = omega_t + dt * (m[:, None] * omega_t + y)
+        new = omega_t + dt * (m[:, None] * omega_t)
+        new[self._vel_rows, self._cols] += dt * y_vel
+        self.omega_t = new

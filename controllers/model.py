@@ -22,12 +22,12 @@ so that :math:`\dot v_k = u_k - v_k \odot \theta_k / m_k` (element-wise), model 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["N_INPUT", "N_PARAM", "N_STATE", "TransportModel", "split_state"]
+__all__ = ["N_INPUT", "N_PARAM", "N_STATE", "POS_INDEX", "VEL_INDEX", "TransportModel", "split_state"]
 
 N_STATE = 12
 N_INPUT = 6
@@ -35,9 +35,9 @@ N_PARAM = 6
 
 FloatArray = NDArray[np.float64]
 
-# Index sets into the 12-vector state.
-POS = (slice(0, 3), slice(6, 9))
-VEL = (slice(3, 6), slice(9, 12))
+# Index arrays into the 12-vector state.
+POS_INDEX = np.r_[0:3, 6:9]
+VEL_INDEX = np.r_[3:6, 9:12]
 
 
 def split_state(x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
@@ -61,16 +61,22 @@ class TransportModel:
     """
 
     masses: tuple[float, float]
+    _inv_m: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if len(self.masses) != 2 or min(self.masses) <= 0.0:
             raise ValueError(f"masses must be two positive numbers [kg], got {self.masses}")
+        object.__setattr__(self, "_inv_m", self.inv_mass_per_param)
 
     @property
     def inv_mass_per_param(self) -> FloatArray:
-        """:math:`1/m_k` repeated per parameter component, shape (6,)."""
+        """:math:`1/m_k` repeated per parameter component, shape (6,) (a fresh array)."""
         m1, m2 = self.masses
         return np.array([1 / m1] * 3 + [1 / m2] * 3)
+
+    def velocities(self, x: FloatArray) -> FloatArray:
+        """:math:`[v_1, v_2]`, shape (6,)."""
+        return x[VEL_INDEX]
 
     def f(self, x: FloatArray) -> FloatArray:
         """Drift :math:`f(x) = [v_1, 0, v_2, 0]`, shape (12,)."""
@@ -96,8 +102,7 @@ class TransportModel:
 
     def drag_acceleration(self, x: FloatArray, theta: FloatArray) -> FloatArray:
         r"""The velocity rows of :math:`Y(x)\theta`: :math:`-v_k\odot\theta_k/m_k`, shape (6,)."""
-        v = np.concatenate((x[3:6], x[9:12]))
-        return -v * theta * self.inv_mass_per_param
+        return -x[VEL_INDEX] * theta * self._inv_m
 
     def xdot(self, x: FloatArray, theta: FloatArray, u: FloatArray) -> FloatArray:
         r""":math:`\dot x = f(x) + Y(x)\theta + g(x)u`, shape (12,)."""

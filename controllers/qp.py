@@ -7,13 +7,14 @@ A :class:`QpProblem` is a fixed-size QP
     \\min_z \\tfrac12 z^T P z + q^T z \\quad\\text{s.t.}\\quad l \\le A z \\le u
 
 whose sparsity pattern is fixed at construction (``A_mask``, ``P_mask``). Each call to
-:meth:`QpProblem.solve` takes new numbers, scales every constraint row to unit norm (rows that
-are numerically zero are left as they are), updates OSQP, solves with warm start and returns a
-:class:`QpResult`: never a bare ``None``, never an exception for a failed solve.
+:meth:`QpProblem.solve` takes new numbers, scales every constraint row to unit norm, updates
+OSQP, solves with warm start and returns a :class:`QpResult`: never a bare ``None``, never
+an exception for a failed solve.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -44,13 +45,16 @@ class QpSettings:
         eps_rel: relative tolerance [-].
         max_iter: iteration limit.
         polishing: polish the solution (accurate active sets).
-        row_floor: rows with a norm below this are not scaled [-].
+        check_termination: iterations between termination checks (OSQP's default is 25).
+        row_floor: rows are divided by max(norm, row_floor); every row of this stack carries a
+            slack or box coefficient of 1, so none is ever that small [-].
     """
 
     eps_abs: float = 1e-6
     eps_rel: float = 1e-6
     max_iter: int = 4000
     polishing: bool = True
+    check_termination: int = 5
     row_floor: float = 1e-9
 
 
@@ -95,7 +99,8 @@ class QpProblem:
         self._A_pattern = sp.csc_matrix(A_mask.astype(float))
         # CSC stores column by column: these index the dense matrices in that order.
         self._P_idx = self._csc_indices(self._P_pattern)
-        self._A_idx = self._csc_indices(self._A_pattern)
+        A_rows, A_cols = self._csc_indices(self._A_pattern)
+        self._A_flat = A_rows * self.n + A_cols  # CSC order into the row-major dense A
         self._solver = osqp.OSQP()
         try:
             self._solver.setup(
@@ -108,12 +113,19 @@ class QpProblem:
                 eps_rel=settings.eps_rel,
                 max_iter=settings.max_iter,
                 polishing=settings.polishing,
+                check_termination=settings.check_termination,
                 warm_starting=True,
                 verbose=False,
             )
         except (ValueError, TypeError) as exc:  # pragma: no cover - structure is fixed in code
             raise QpError(f"OSQP setup failed: {exc}") from exc
-        self._P_dense_last: FloatArray | None = None
+        # The public wrapper's solve() copies every info field into a namespace and its update()
+        # refreshes a derivative cache: about 40 us per call through Python. The extension
+        # object it wraps offers the same update and solve calls without that; fall back to the
+        # public API if a future osqp release renames it.
+        self._ext = getattr(self._solver, "_solver", None)
+        if not all(hasattr(self._ext, a) for a in ("update_data_vec", "update_data_mat", "solve", "solution", "info")):
+            self._ext = None
 
     @staticmethod
     def _csc_indices(mat: sp.csc_matrix) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
@@ -123,50 +135,50 @@ class QpProblem:
 
     def solve(
         self,
-        P: FloatArray,
         q: FloatArray,
         A: FloatArray,
         lower: FloatArray,
         upper: FloatArray,
         fallback: FloatArray,
+        P: FloatArray | None = None,
     ) -> QpResult:
         """Solves the QP with these numbers, rows scaled to unit norm, warm started.
 
         Args:
-            P: cost matrix, shape (n, n), symmetric positive semi-definite.
             q: cost vector, shape (n,).
             A: constraint matrix, shape (m, n), zero outside ``A_mask``.
             lower: lower bounds, shape (m,), ``-inf`` allowed.
             upper: upper bounds, shape (m,), ``inf`` allowed.
             fallback: returned as ``x`` when the solve fails, shape (n,).
+            P: new cost matrix, shape (n, n), symmetric positive semi-definite; None keeps the
+                last one (set it on the first call).
 
         Returns:
             The :class:`QpResult`.
         """
         start = time.perf_counter()
-        norms = np.sqrt(np.einsum("ij,ij->i", A, A))
-        scale = np.where(norms > self.settings.row_floor, 1.0 / np.maximum(norms, 1e-300), 1.0)
-        As = A * scale[:, None]
-        lo = np.clip(lower * scale, -_INF, None)
-        hi = np.clip(upper * scale, None, _INF)
-        kwargs: dict[str, FloatArray] = {
-            "q": q,
-            "l": lo,
-            "u": hi,
-            "Ax": As[self._A_idx],
-        }
-        if self._P_dense_last is None or not np.array_equal(P, self._P_dense_last):
-            kwargs["Px"] = P[self._P_idx]
-            self._P_dense_last = P.copy()
-        self._solver.update(**kwargs)
-        res = self._solver.solve(raise_error=False)
+        scale = 1.0 / np.sqrt(np.maximum(np.einsum("ij,ij->i", A, A), self.settings.row_floor**2))
+        lo = np.maximum(lower * scale, -_INF)
+        hi = np.minimum(upper * scale, _INF)
+        Ax = (A * scale[:, None]).take(self._A_flat)
+        Px = None if P is None else np.ascontiguousarray(P[self._P_idx])
+        if self._ext is not None:
+            self._ext.update_data_vec(q=q, l=lo, u=hi)
+            self._ext.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
+            self._ext.solve()
+            info = self._ext.info
+            status_val, status, iters = int(info.status_val), str(info.status), int(info.iter)
+            x, y = self._ext.solution.x, self._ext.solution.y
+        else:  # pragma: no cover - public API path
+            kwargs: dict[str, FloatArray] = {"q": q, "l": lo, "u": hi, "Ax": Ax}
+            if Px is not None:
+                kwargs["Px"] = Px
+            self._solver.update(**kwargs)
+            res = self._solver.solve(raise_error=False)
+            status_val, status, iters = int(res.info.status_val), str(res.info.status), int(res.info.iter)
+            x, y = res.x, res.y
+        found = status_val in _SOLVED and x is not None and math.isfinite(float(x.sum()))
         elapsed = (time.perf_counter() - start) * 1e6
-        status = str(res.info.status)
-        x = res.x
-        found = int(res.info.status_val) in _SOLVED and x is not None
-        found = bool(found and np.all(np.isfinite(x)))
         if not found:
-            return QpResult(False, np.array(fallback, dtype=float), status, int(res.info.iter), elapsed,
-                            np.zeros(self.m))
-        return QpResult(True, np.array(x, dtype=float), status, int(res.info.iter), elapsed,
-                        np.array(res.y, dtype=float) * scale)
+            return QpResult(False, np.array(fallback, dtype=float), status, iters, elapsed, np.zeros(self.m))
+        return QpResult(True, np.array(x), status, iters, elapsed, y * scale)

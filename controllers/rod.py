@@ -60,10 +60,10 @@ class RodConstraint:
 
     def __init__(self, model: TransportModel, params: RodParams, length: float, dt: float) -> None:
         """Args:
-            model: model (24), for the estimated drag terms.
-            params: variant and gains.
-            length: rod length L [m].
-            dt: control step [s], used by ``literal`` and ``velocity``.
+        model: model (24), for the estimated drag terms.
+        params: variant and gains.
+        length: rod length L [m].
+        dt: control step [s], used by ``literal`` and ``velocity``.
         """
         self.model = model
         self.params = params
@@ -87,10 +87,5 @@ class RodConstraint:
         if variant == "velocity":
             return a * self.dt, -float(x12 @ v12) - self.dt * d12
         c = 0.5 * (float(x12 @ x12) - self.length**2)
-        b = (
-            -float(v12 @ v12)
-            - d12
-            - self.params.baumgarte_kd * float(x12 @ v12)
-            - self.params.baumgarte_kp * c
-        )
+        b = -float(v12 @ v12) - d12 - self.params.baumgarte_kd * float(x12 @ v12) - self.params.baumgarte_kp * c
         return a, b

@@ -6,7 +6,7 @@ ACLF-QP, variables :math:`z = [u, \delta]`:
 
 .. math::
 
-    \min \tfrac12 u^THu + \tfrac12 p_V\delta^2 \ \text{s.t.}\
+    \min \tfrac12 u^THu + p_V\delta + \tfrac12\delta^2 \ \text{s.t.}\
     L_gVu - \delta \le b_V,\ u_{min}\le u\le u_{max},\ \delta\ge 0 .
 
 Safety filter, variables :math:`z = [u, \delta_r, \delta_1..\delta_n]`:
@@ -19,7 +19,8 @@ Safety filter, variables :math:`z = [u, \delta_r, \delta_1..\delta_n]`:
 subject to the rod row :math:`b_r - \delta_r \le a_r^Tu \le b_r + \delta_r`, the box (39), the
 ACBF rows (40) :math:`G_lu - \delta_l \le b_l`, and :math:`\delta \ge 0`.
 
-Infeasibility policy: the slacks make both QPs always feasible. The linear penalty :math:`p_h`
+Every row is first divided by the norm of its input part (:func:`unit_rows`), so each slack is
+in input units [m/s^2]. Infeasibility policy: the slacks make both QPs always feasible. The linear penalty :math:`p_h`
 is exact: whenever the hard QP is feasible and its multipliers are below :math:`p_h` the slacks
 are zero. A step with a slack above ``slack_tol`` is counted (``aclf_slack_steps``,
 ``acbf_slack_steps``). If OSQP still fails (iteration limit), the ACLF falls back to
@@ -36,11 +37,31 @@ from numpy.typing import NDArray
 
 from controllers.qp import QpProblem, QpResult, QpSettings
 
-__all__ = ["AclfQp", "SafetyFilterQp", "SLACK_TOL"]
+__all__ = ["SLACK_TOL", "AclfQp", "SafetyFilterQp", "unit_rows"]
 
 FloatArray = NDArray[np.float64]
 
-SLACK_TOL = 1e-5  # [same unit as the row] a slack above this counts as a relaxed step
+SLACK_TOL = 1e-5  # [m/s^2] a slack above this counts as a relaxed step
+
+_ROW_FLOOR = 1e-9  # [-] input-part norms below this are not divided by
+
+
+def unit_rows(a: FloatArray, b: FloatArray | float) -> tuple[FloatArray, FloatArray]:
+    """Divides rows ``a u <= b`` by the norm of their input part.
+
+    A slack added to a unit row is then in input units [m/s^2] whatever the row's own scale
+    (``||L_g V||`` falls to 1e-4 near the goal), so one penalty and one tolerance fit every row.
+
+    Args:
+        a: input part of the rows, shape (k, 6) or (6,).
+        b: right-hand sides, shape (k,) or scalar.
+
+    Returns:
+        The scaled ``(a, b)``, shapes as given (``b`` as an array).
+    """
+    a2 = np.atleast_2d(a)
+    s = 1.0 / np.maximum(np.sqrt(np.einsum("ij,ij->i", a2, a2)), _ROW_FLOOR)
+    return (a2 * s[:, None]).reshape(np.shape(a)), np.asarray(b) * (s if np.ndim(b) else s[0])
 
 
 @dataclass
@@ -58,7 +79,20 @@ class QpOutcome:
     result: QpResult
 
 
-class AclfQp:
+class _FixedCost:
+    """Hands the (fixed) cost matrix to the solver on the first solve only."""
+
+    P: FloatArray
+    _P_sent: bool = False
+
+    def _P_once(self) -> FloatArray | None:
+        if self._P_sent:
+            return None
+        self._P_sent = True
+        return self.P
+
+
+class AclfQp(_FixedCost):
     """ACLF-QP (27)-(29) with one slack."""
 
     def __init__(self, h_weight: float, slack_penalty: float, u_max: float, settings: QpSettings) -> None:
@@ -69,8 +103,9 @@ class AclfQp:
         A_mask[1:7, 0:6] = np.eye(6, dtype=bool)
         A_mask[7, 6] = True
         self.qp = QpProblem(P_mask, A_mask, settings)
-        self.P = np.diag([h_weight] * 6 + [slack_penalty])
+        self.P = np.diag([h_weight] * 6 + [1.0])
         self.q = np.zeros(n)
+        self.q[6] = slack_penalty
         self.A = np.zeros((8, n))
         self.A[1:7, 0:6] = np.eye(6)
         self.A[7, 6] = 1.0
@@ -81,13 +116,14 @@ class AclfQp:
 
     def solve(self, a: FloatArray, b: float) -> QpOutcome:
         """Minimum-norm input with :math:`a^Tu \\le b` relaxed by the slack, in the box."""
-        self.A[0, 0:6] = a
-        self.upper[0] = b
-        res = self.qp.solve(self.P, self.q, self.A, self.lower, self.upper, self._fallback)
+        a_unit, b_unit = unit_rows(a, b)
+        self.A[0, 0:6] = a_unit
+        self.upper[0] = float(b_unit)
+        res = self.qp.solve(self.q, self.A, self.lower, self.upper, self._fallback, self._P_once())
         return QpOutcome(res.x[0:6], res.x[6:7], res)
 
 
-class SafetyFilterQp:
+class SafetyFilterQp(_FixedCost):
     """ACBF-QP (37)-(40) with rod and per-obstacle slacks."""
 
     def __init__(
@@ -127,11 +163,10 @@ class SafetyFilterQp:
         )
         self.u_max = u_max
         self._r0 = r0
+        self.obstacle_rows = np.arange(r0, r0 + n_obstacles)  # ACBF rows (40) in the QP
         self._last = np.zeros(n)
 
-    def solve(
-        self, u_ref: FloatArray, rod_a: FloatArray, rod_b: float, G: FloatArray, b: FloatArray
-    ) -> QpOutcome:
+    def solve(self, u_ref: FloatArray, rod_a: FloatArray, rod_b: float, G: FloatArray, b: FloatArray) -> QpOutcome:
         """The input closest to ``u_ref`` (in H) meeting the rod row and ACBF rows, relaxed.
 
         Args:
@@ -142,15 +177,17 @@ class SafetyFilterQp:
             b: ACBF right-hand sides, shape (n,).
         """
         self.q[0:6] = -self.h_weight * u_ref
-        self.A[0:2, 0:6] = rod_a
-        self.upper[0] = rod_b
-        self.lower[1] = rod_b
+        rod_unit, rod_b_unit = unit_rows(rod_a, rod_b)
+        G, b = unit_rows(G, b)
+        self.A[0:2, 0:6] = rod_unit
+        self.upper[0] = float(rod_b_unit)
+        self.lower[1] = float(rod_b_unit)
         r0, n_obs = self._r0, self.n_obs
         self.A[r0 : r0 + n_obs, 0:6] = G
         self.upper[r0 : r0 + n_obs] = b
         fallback = self._last.copy()
         fallback[0:6] = np.clip(fallback[0:6], -self.u_max, self.u_max)
-        res = self.qp.solve(self.P, self.q, self.A, self.lower, self.upper, fallback)
+        res = self.qp.solve(self.q, self.A, self.lower, self.upper, fallback, self._P_once())
         if res.found:
             self._last = res.x
         return QpOutcome(res.x[0:6], res.x[6:], res)

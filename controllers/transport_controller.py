@@ -14,7 +14,6 @@ The controller sees only the 12-vector state; it knows nothing of the plant behi
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,6 +31,8 @@ from controllers.safety_filter import SLACK_TOL, AclfQp, SafetyFilterQp
 from controllers.switching import LogicSwitch, PerformanceIndex, SwitchingParams
 
 __all__ = ["ControlStep", "ControllerConfig", "TransportController"]
+
+_ACTIVE_DUAL = 1e-7  # a positive multiplier above this marks an ACBF row as active
 
 FloatArray = NDArray[np.float64]
 
@@ -115,9 +116,9 @@ class TransportController:
 
     def __init__(self, config: ControllerConfig, x0: FloatArray, dt: float) -> None:
         """Args:
-            config: what the controller knows.
-            x0: initial state, shape (12,); sets Omega_0(0) = x0.
-            dt: control step [s].
+        config: what the controller knows.
+        x0: initial state, shape (12,); sets Omega_0(0) = x0.
+        dt: control step [s].
         """
         self.config = config
         self.dt = dt
@@ -131,8 +132,10 @@ class TransportController:
         self.clf = QuadraticClf(self.model, config.aclf, goal)
         self.rod = RodConstraint(self.model, config.rod, config.rod_length, dt)
         self.barriers = ObstacleBarriers(
-            self.model, config.acbf, np.asarray(config.obstacle_centers).reshape(-1, 3),
-            np.asarray(config.obstacle_radii)
+            self.model,
+            config.acbf,
+            np.asarray(config.obstacle_centers).reshape(-1, 3),
+            np.asarray(config.obstacle_radii),
         )
         self.deadlock = DeadlockMonitor(config.deadlock, goal, dt)
         self.aclf_qp = AclfQp(config.aclf.h_weight, config.aclf.slack_penalty, config.u_max, config.qp)
@@ -153,8 +156,9 @@ class TransportController:
         a, b = self.clf.constraint(x, theta_hat, phi)
         nominal = self.aclf_qp.solve(a, b)
         push = self.deadlock.perturbation(x)
-        perturbed = bool(np.any(push))
-        u_ref = np.clip(nominal.u + push, -self.config.u_max, self.config.u_max)
+        perturbed = self.deadlock.active
+        u_max = self.config.u_max
+        u_ref = np.minimum(np.maximum(nominal.u + push, -u_max), u_max) if perturbed else nominal.u
 
         rows = self.barriers.rows(x)
         n_obs = self.barriers.count
@@ -162,9 +166,10 @@ class TransportController:
             G, bh = self.barriers.constraints(rows, theta_hat, phi)
             rod_a, rod_b = self.rod.row(x, theta_hat)
             safe = self.safety_qp.solve(u_ref, rod_a, rod_b, G, bh)
-            u = np.clip(safe.u, -self.config.u_max, self.config.u_max)
+            # OSQP meets the box to its tolerance; clip so the plant never sees more than u_max.
+            u = np.minimum(np.maximum(safe.u, -u_max), u_max)
             acbf_slack = np.maximum(safe.slack, 0.0)
-            active = (G @ u) >= bh - 1e-6 * np.maximum(1.0, np.abs(bh))
+            active = safe.result.duals[self.safety_qp.obstacle_rows] > _ACTIVE_DUAL
             acbf_found, acbf_us = safe.result.found, safe.result.solve_time_us
         else:
             u = u_ref

@@ -11,7 +11,7 @@ import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -26,7 +26,7 @@ EXIT_OK, EXIT_VIOLATION, EXIT_USAGE = 0, 1, 2
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # noqa: D102 - argparse hook
+    def error(self, message: str) -> NoReturn:  # argparse hook: usage errors exit 2
         self.exit(EXIT_USAGE, f"mj-transport: error: {message}\n")
 
 
@@ -123,8 +123,9 @@ def _execute(scenario: Scenario, out: Path, args: argparse.Namespace | None) -> 
     if args is not None and not getattr(args, "no_video", True):
         from mj_transport.render import VideoOptions, render_video
 
-        opts = VideoOptions(width=args.resolution[0], height=args.resolution[1], fps=args.fps,
-                            camera=args.camera, quality=args.quality)
+        opts = VideoOptions(
+            width=args.resolution[0], height=args.resolution[1], fps=args.fps, camera=args.camera, quality=args.quality
+        )
         timing = render_video(run, out / "video.mp4", opts)
         metrics["video"] = timing
         with (out / "metrics.json").open("w") as fh:
@@ -134,9 +135,10 @@ def _execute(scenario: Scenario, out: Path, args: argparse.Namespace | None) -> 
 
 def _summary(m: dict[str, Any]) -> str:
     arr = m["arrival_time"]
+    least = min(m["min_clearance"], default=float("nan"))
     return (
         f"{m['scenario']} [{m['plant']}, switching {'on' if m['switching'] else 'off'}, rod {m['rod_constraint']}]: "
-        f"arrival {'none' if arr is None else f'{arr:.2f} s'}, min clearance {min(m['min_clearance'], default=float('nan')):.3f} m, "
+        f"arrival {'none' if arr is None else f'{arr:.2f} s'}, min clearance {least:.3f} m, "
         f"contacts {m['contacts']}, rod length [{m['rod_length_min']:.4f}, {m['rod_length_max']:.4f}] m, "
         f"switches {m['switch_count']}, model {m['selected_model']}, theta error {m['theta_error']:.3f}, "
         f"controller {m['controller_step_us_median']:.0f} us/step"
@@ -167,8 +169,10 @@ def violations(m: dict[str, Any], scenario: Scenario) -> list[str]:
             first = m.get("first_contact_time", [None] * (i + 1))[i]
             pen = m.get("max_penetration", [0.0] * (i + 1))[i]
             where = scenario.obstacles[i].center
-            found.append(f"obstacle {i} at {list(where)}: {n} physics steps in contact, first at t = {first} s, "
-                         f"max penetration {pen:.4f} m")
+            found.append(
+                f"obstacle {i} at {list(where)}: {n} physics steps in contact, first at t = {first} s, "
+                f"max penetration {pen:.4f} m"
+            )
     return found
 
 

@@ -53,7 +53,7 @@ class RunLog:
 
     def save(self, path: Path) -> None:
         """Writes the arrays to an ``.npz`` file."""
-        np.savez_compressed(path, **self.arrays)
+        np.savez_compressed(path, **self.arrays)  # type: ignore[arg-type]
 
 
 def _segment_clearance(x: FloatArray, centers: FloatArray, radii: FloatArray) -> FloatArray:

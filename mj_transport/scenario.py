@@ -144,7 +144,7 @@ class Scenario:
     @property
     def steps(self) -> int:
         """Number of control steps."""
-        return int(round(self.duration / self.control_dt))
+        return round(self.duration / self.control_dt)
 
     def controller_config(self, masses: tuple[float, float], collision_radius: float) -> ControllerConfig:
         """What the controller knows, for a plant with these model masses and collision radius.
@@ -250,7 +250,9 @@ def _float(
     return v
 
 
-def _vector(raw: Mapping[str, Any], key: str, path: str, n: int, default: Any = None, unit: str = "") -> tuple[float, ...]:
+def _vector(
+    raw: Mapping[str, Any], key: str, path: str, n: int, default: Any = None, unit: str = ""
+) -> tuple[float, ...]:
     name = f"{path}.{key}" if path else key
     if key not in raw:
         if default is None:
@@ -296,8 +298,10 @@ def _params(cls: type, raw: Mapping[str, Any], path: str, skip: tuple[str, ...] 
             kwargs[key] = value
         elif isinstance(default, tuple) and default and isinstance(default[0], tuple):
             shape = (len(default), len(default[0]))
-            if not isinstance(value, list) or len(value) != shape[0] or not all(
-                isinstance(r, list) and len(r) == shape[1] for r in value
+            if (
+                not isinstance(value, list)
+                or len(value) != shape[0]
+                or not all(isinstance(r, list) and len(r) == shape[1] for r in value)
             ):
                 raise ScenarioError(name, value, f"expected a {shape[0]}x{shape[1]} list of lists of numbers")
             kwargs[key] = tuple(tuple(_number(c, name) for c in r) for r in value)
@@ -320,8 +324,11 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     Raises:
         ScenarioError: the first problem found, naming the field.
     """
-    _check_keys(raw, {"name", "description", "duration", "control_dt", "transport", "obstacles", "plant",
-                      "controller", "metrics"}, "")
+    _check_keys(
+        raw,
+        {"name", "description", "duration", "control_dt", "transport", "obstacles", "plant", "controller", "metrics"},
+        "",
+    )
     name = raw.get("name", Path(source).stem)
     if not isinstance(name, str) or not name:
         raise ScenarioError("name", name, "expected a non-empty string")
@@ -348,8 +355,11 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     for label, pts in (("start", start), ("goal", goal)):
         gap = float(np.linalg.norm(np.subtract(pts[0], pts[1])))
         if abs(gap - rod_length) > 1e-6 * max(1.0, rod_length):
-            raise ScenarioError(f"transport.{label}", [list(p) for p in pts],
-                                f"the two drones must be one rod length ({rod_length} m) apart; they are {gap:.6f} m apart")
+            raise ScenarioError(
+                f"transport.{label}",
+                [list(p) for p in pts],
+                f"the two drones must be one rod length ({rod_length} m) apart; they are {gap:.6f} m apart",
+            )
     transport = Transport(rod_length, rod_mass, (masses[0], masses[1]), start, goal)
 
     obs_raw = raw.get("obstacles", [])
@@ -372,8 +382,11 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     physics_dt = _float(pl, "physics_dt", "plant", 0.001, positive=True, unit=" [s]")
     ratio = control_dt / physics_dt
     if kind == "mujoco" and (ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio):
-        raise ScenarioError("plant.physics_dt", physics_dt,
-                            f"expected a value that divides control_dt ({control_dt} s) a whole number of times")
+        raise ScenarioError(
+            "plant.physics_dt",
+            physics_dt,
+            f"expected a value that divides control_dt ({control_dt} s) a whole number of times",
+        )
     gravity = _float(pl, "gravity", "plant", 9.81, nonneg=True, unit=" [m/s^2]")
     plant = PlantConfig(kind, drag, physics_dt, gravity)
 
@@ -392,9 +405,11 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     theta = np.asarray(drag)
     lo, hi = np.asarray(estimation.theta_min), np.asarray(estimation.theta_max)
     if np.any(theta < lo) or np.any(theta > hi):
-        raise ScenarioError("plant.drag", list(drag),
-                            f"the true drag must lie in S = [theta_min, theta_max] (Assumption 1): "
-                            f"[{list(lo)}, {list(hi)}]")
+        raise ScenarioError(
+            "plant.drag",
+            list(drag),
+            f"the true drag must lie in S = [theta_min, theta_max] (Assumption 1): [{list(lo)}, {list(hi)}]",
+        )
     rod_params = _params(RodParams, _table(ctl, "rod", "controller"), "controller.rod", skip=("variant",))
     controller = ControllerSettings(
         u_max=u_max,
@@ -411,8 +426,9 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     met = _table(raw, "metrics", "")
     _check_keys(met, {"goal_tolerance"}, "metrics")
     goal_tol = _float(met, "goal_tolerance", "metrics", 0.05, positive=True, unit=" [m]")
-    scenario = Scenario(name, duration, control_dt, transport, tuple(obstacles), plant, controller,
-                        goal_tol, description)
+    scenario = Scenario(
+        name, duration, control_dt, transport, tuple(obstacles), plant, controller, goal_tol, description
+    )
     _check_free(scenario, controller.acbf.margin)
     return scenario
 
@@ -440,8 +456,11 @@ def read_scenario_toml(name_or_path: str) -> tuple[dict[str, Any], str]:
         if name_or_path in bundled_scenarios():
             path = SCENARIO_DIR / f"{name_or_path}.toml"
         else:
-            raise ScenarioError("SCENARIO", name_or_path,
-                                f"expected a bundled name ({', '.join(bundled_scenarios())}) or a path to a .toml file")
+            raise ScenarioError(
+                "SCENARIO",
+                name_or_path,
+                f"expected a bundled name ({', '.join(bundled_scenarios())}) or a path to a .toml file",
+            )
     if not path.is_file():
         raise ScenarioError("SCENARIO", str(path), "no such file")
     try:

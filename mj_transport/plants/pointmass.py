@@ -11,7 +11,7 @@ rod constraint, so its length is free to drift (the point of Fig. 11).
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from controllers.model import TransportModel
 
@@ -26,12 +26,12 @@ class PointMassPlant:
     kind = "pointmass"
     collision_radius = 0.0
 
-    def __init__(self, masses: tuple[float, float], drag: FloatArray, start: FloatArray, dt: float) -> None:
+    def __init__(self, masses: tuple[float, float], drag: ArrayLike, start: ArrayLike, dt: float) -> None:
         """Args:
-            masses: drone masses [kg].
-            drag: true theta, shape (6,) [N s/m].
-            start: start positions, shape (2, 3) [m].
-            dt: control step [s].
+        masses: drone masses [kg].
+        drag: true theta, shape (6,) [N s/m].
+        start: start positions, shape (2, 3) [m].
+        dt: control step [s].
         """
         self.model = TransportModel(masses)
         self.model_masses = masses

@@ -1,0 +1,42 @@
+"""mj_transport: adaptive safe control of two-drone rigid-payload transport, in MuJoCo.
+
+Public face: :func:`load_scenario` and :func:`bundled_scenarios` (the scenario registry),
+:func:`simulate` (the closed loop), :func:`compute_metrics`, and :func:`load`, a dm_control
+environment of a scenario for your own controllers. MuJoCo is imported only by what needs it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from mj_transport.errors import MjTransportError, ScenarioError
+from mj_transport.scenario import Scenario, bundled_scenarios, load_scenario
+
+__all__ = [
+    "MjTransportError",
+    "Scenario",
+    "ScenarioError",
+    "bundled_scenarios",
+    "compute_metrics",
+    "load",
+    "load_scenario",
+    "simulate",
+]
+
+
+def __getattr__(name: str) -> Any:
+    # Lazy: importing the package must not import MuJoCo (the loop imports it only for the MuJoCo
+    # plant, the environment always).
+    if name == "load":
+        from mj_transport.env import load
+
+        return load
+    if name == "simulate":
+        from mj_transport.loop import simulate
+
+        return simulate
+    if name == "compute_metrics":
+        from mj_transport.metrics import compute_metrics
+
+        return compute_metrics
+    raise AttributeError(f"module 'mj_transport' has no attribute {name!r}")
