@@ -56,7 +56,7 @@ class TransportPhysics(dm_mujoco.Physics):
         )
 
 
-class TransportTask(base.Task):  # type: ignore[misc]
+class TransportTask(base.Task):
     """Carry the rod from the scenario's start to its goal."""
 
     def __init__(self, scenario: Scenario, init_noise: float = 0.0, random: Any = None) -> None:
@@ -130,5 +130,5 @@ def load(scenario: Scenario | str, init_noise: float = 0.0, random: Any = None) 
         scenario = load_scenario(scenario, {"plant.kind": "mujoco"})
     physics = TransportPhysics.from_xml_string(scene_xml(scenario))
     task = TransportTask(scenario, init_noise=init_noise, random=random)
-    n_sub = int(round(scenario.control_dt / scenario.plant.physics_dt))
+    n_sub = round(scenario.control_dt / scenario.plant.physics_dt)
     return control.Environment(physics, task, time_limit=scenario.duration, n_sub_steps=n_sub)

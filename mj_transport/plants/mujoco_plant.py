@@ -60,7 +60,7 @@ def _id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
 
 def obstacle_geom_ids(model: mujoco.MjModel) -> IntArray:
     """Ids of the geoms ``obstacle_0, obstacle_1, ...`` in order, shape (n_obs,)."""
-    ids = []
+    ids: list[int] = []
     while (i := mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle_{len(ids)}")) >= 0:
         ids.append(i)
     return np.asarray(ids, dtype=np.int64)
@@ -123,7 +123,7 @@ class MujocoPlant:
         self.model_masses = carried_masses(scenario)
         self.collision_radius = collision_radius(self.model)
         self.force_map = ForceMap.from_scenario(scenario)
-        self.n_sub = int(round(scenario.control_dt / scenario.plant.physics_dt))
+        self.n_sub = round(scenario.control_dt / scenario.plant.physics_dt)
         m = self.model
 
         self._key = _id(m, mujoco.mjtObj.mjOBJ_KEY, "rest")

@@ -1,0 +1,83 @@
+"""The dm_control environment: specs, finite observations, determinism per seed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from dm_control.rl import control
+
+from mj_transport.env import load
+from mj_transport.scenario import load_scenario, segment_clearance
+
+N_STEPS = 50
+
+
+def _rollout(seed: int, init_noise: float = 0.1) -> np.ndarray:
+    env = load("paper", init_noise=init_noise, random=seed)
+    ts = env.reset()
+    states = [ts.observation["state"]]
+    action = np.array([1.0, 0.5, 0.2, 1.0, 0.5, 0.2])
+    for _ in range(N_STEPS):
+        ts = env.step(action)
+        states.append(ts.observation["state"])
+    return np.asarray(states)
+
+
+def test_specs_reset_and_step() -> None:
+    s = load_scenario("paper", {"plant.kind": "mujoco"})
+    env = load(s)
+    assert isinstance(env, control.Environment)
+    spec = env.action_spec()
+    assert spec.shape == (6,)
+    np.testing.assert_allclose(spec.minimum, -s.controller.u_max)
+    np.testing.assert_allclose(spec.maximum, s.controller.u_max)
+    assert env.control_timestep() == pytest.approx(s.control_dt)
+    n_obs = len(s.obstacles)
+    obs_spec = env.observation_spec()
+    expected = {"state": (12,), "positions": (2, 3), "velocities": (2, 3), "goal_error": (2,),
+                "clearance": (n_obs,), "rod_axial_load": (2,)}
+    assert {k: v.shape for k, v in obs_spec.items()} == expected
+    ts = env.reset()
+    assert ts.first()
+    for k, v in ts.observation.items():
+        obs_spec[k].validate(v)
+        assert np.all(np.isfinite(v)), k
+    start = np.asarray(s.transport.start)
+    np.testing.assert_allclose(ts.observation["positions"], start, atol=1e-9)
+    np.testing.assert_allclose(ts.observation["state"][[0, 1, 2, 6, 7, 8]], start.ravel(), atol=1e-9)
+    seg = [segment_clearance(start[0], start[1], np.asarray(o.center), o.radius) for o in s.obstacles]
+    np.testing.assert_allclose(ts.observation["clearance"], seg)
+    goal = np.asarray(s.transport.goal)
+    np.testing.assert_allclose(ts.observation["goal_error"], np.linalg.norm(start - goal, axis=1))
+    ts = env.step(np.zeros(6))
+    assert ts.mid()
+    assert ts.reward == pytest.approx(-np.mean(np.linalg.norm(start - goal, axis=1)), abs=1e-6)
+    np.testing.assert_allclose(ts.observation["velocities"], 0.0, atol=1e-9)  # hover holds
+    for v in ts.observation.values():
+        assert np.all(np.isfinite(v))
+
+
+def test_same_seed_same_trajectory_different_seeds_differ() -> None:
+    a, b, c = _rollout(1), _rollout(1), _rollout(2)
+    np.testing.assert_array_equal(a, b)
+    assert np.max(np.abs(a - c)) > 1e-3
+    assert np.max(np.abs(a[0, [3, 4, 5]])) > 0  # the perturbation is on
+
+
+def test_no_noise_starts_at_rest() -> None:
+    x = _rollout(5, init_noise=0.0)
+    np.testing.assert_allclose(x[0, [3, 4, 5, 9, 10, 11]], 0.0)
+    np.testing.assert_array_equal(x, _rollout(6, init_noise=0.0))
+
+
+def test_time_limit_ends_the_episode() -> None:
+    s = load_scenario("paper", {"plant.kind": "mujoco", "duration": 0.05})
+    env = load(s)
+    env.reset()
+    steps = 0
+    ts = env.step(np.zeros(6))
+    steps += 1
+    while not ts.last():
+        ts = env.step(np.zeros(6))
+        steps += 1
+    assert steps == 5

@@ -1,0 +1,152 @@
+"""MujocoPlant: agrees with model (24) where it should, reports contacts and divergence, measures loads."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mj_transport.contacts import geom_ids, geometric_clearance, summarize_contacts
+from mj_transport.plants import PlantDivergedError, PointMassPlant, make_plant
+from mj_transport.plants.mujoco_plant import MujocoPlant, obstacle_geom_ids, transport_geom_ids
+from mj_transport.scenario import load_scenario, segment_clearance
+
+AGREEMENT_TOL = 1e-3  # [m] drone positions, MuJoCo vs model (24), over 1 s at dt = 0.0005 s
+
+
+@pytest.fixture(scope="module")
+def paper_plant() -> MujocoPlant:
+    return MujocoPlant(load_scenario("paper", {"plant.kind": "mujoco"}))
+
+
+def test_make_plant_and_protocol(paper_plant: MujocoPlant) -> None:
+    s = load_scenario("paper", {"plant.kind": "mujoco"})
+    plant = make_plant(s)
+    assert isinstance(plant, MujocoPlant) and plant.kind == "mujoco"
+    tr = s.transport
+    assert plant.model_masses == (tr.drone_mass[0] + tr.rod_mass / 2, tr.drone_mass[1] + tr.rod_mass / 2)
+    assert plant.collision_radius == pytest.approx(0.15)
+    x0 = plant.reset()
+    np.testing.assert_allclose(x0, np.concatenate((tr.start[0], [0, 0, 0], tr.start[1], [0, 0, 0])))
+    init = plant.initial_signals()
+    assert init["qpos"].shape == (plant.model.nq,) and init["qvel"].shape == (plant.model.nv,)
+    x1 = plant.step(np.zeros(6))
+    np.testing.assert_allclose(x1, x0, atol=1e-9)  # hover: gravity compensated exactly
+    sig = plant.signals()
+    n_obs = len(s.obstacles)
+    shapes = {k: v.shape for k, v in sig.items()}
+    assert shapes == {"qpos": (15,), "qvel": (12,), "rod_axial_load": (2,), "contact_steps": (n_obs,),
+                      "penetration": (n_obs,), "other_contact_steps": ()}
+    assert all(np.isfinite(v).all() for v in sig.values())
+    plant.close()
+
+
+def test_agrees_with_point_mass_model_in_translation() -> None:
+    dt = 0.0005
+    s = load_scenario("paper", {"plant.gravity": 0.0, "transport.rod_mass": 1e-6, "plant.physics_dt": dt,
+                                "control_dt": dt, "plant.drag": [0.7, 1.3, 0.4, 0.7, 1.3, 0.4]})
+    mj = MujocoPlant(s)
+    pm = PointMassPlant(mj.model_masses, np.asarray(s.plant.drag), np.asarray(s.transport.start), dt)
+    x_mj, x_pm = mj.reset(), pm.reset()
+    err = 0.0
+    for k in range(round(1.0 / dt)):
+        t = k * dt
+        a = np.array([3.0 * np.sin(2 * t), 2.0 * np.cos(3 * t), 1.5])
+        u = np.concatenate((a, a))  # identical accelerations: a pure translation, rod length kept
+        x_mj, x_pm = mj.step(u), pm.step(u)
+        err = max(err, float(np.max(np.abs(x_mj[[0, 1, 2, 6, 7, 8]] - x_pm[[0, 1, 2, 6, 7, 8]]))))
+    assert np.linalg.norm(x_mj[3:6]) > 0.5  # it did move
+    assert err < AGREEMENT_TOL, err
+    np.testing.assert_allclose(x_mj[3:6], x_pm[3:6], atol=AGREEMENT_TOL)
+
+
+def test_nan_input_raises_with_time(paper_plant: MujocoPlant) -> None:
+    paper_plant.reset()
+    paper_plant.step(np.zeros(6))
+    with pytest.raises(PlantDivergedError, match=r"t = 0\.0100 s"):
+        paper_plant.step(np.array([np.nan, 0, 0, 0, 0, 0]))
+
+
+def test_huge_input_raises_with_time_and_warning(paper_plant: MujocoPlant) -> None:
+    paper_plant.reset()
+    with pytest.raises(PlantDivergedError, match=r"t = 0\.0100 s.*mjWARN_BADCTRL"):
+        paper_plant.step(np.full(6, 1e12))
+    paper_plant.reset()  # a reset clears the error state
+    paper_plant.step(np.zeros(6))
+
+
+def test_rod_axial_load_sign(paper_plant: MujocoPlant) -> None:
+    m1, m2 = paper_plant.model_masses
+    for sign in (1.0, -1.0):
+        paper_plant.reset()
+        a = 2.0 * sign
+        # Drone 1 at the rod's -x end pulled toward -x, drone 2 toward +x: tension m*a on each end.
+        u = np.array([-a / m1, 0, 0, a / m2, 0, 0])  # forces -a and +a [N]
+        for _ in range(30):
+            paper_plant.step(u)
+        load = paper_plant.signals()["rod_axial_load"]
+        np.testing.assert_allclose(load, [sign * 2.0, sign * 2.0], rtol=1e-6)
+
+
+def test_contact_with_obstacle_is_counted() -> None:
+    s = load_scenario("paper", {"plant.kind": "mujoco"})
+    plant = MujocoPlant(s)
+    plant.reset()
+    steps = np.zeros((150, len(s.obstacles)))
+    pen = np.zeros_like(steps)
+    u = np.tile([3.5, 2.5, 2.0], 2)  # straight toward obstacle 2 at (-0.5, -2.5, -3)
+    for k in range(150):
+        plant.step(u)
+        sig = plant.signals()
+        steps[k], pen[k] = sig["contact_steps"], sig["penetration"]
+    assert steps[:, 2].sum() > 0 and pen[:, 2].max() > 0
+    assert steps[:, [0, 1, 3]].sum() == 0
+    assert np.all(steps <= plant.n_sub)
+    summary = summarize_contacts(steps, pen, s.control_dt, s.plant.physics_dt)
+    assert summary["contacts"] == int(steps.sum())
+    assert summary["contact_steps_per_obstacle"][2] == int(steps[:, 2].sum())
+    assert summary["max_penetration"][2] == pytest.approx(pen[:, 2].max())
+    first = int(np.flatnonzero(steps[:, 2])[0])
+    assert summary["first_contact_time"] == [None, None, pytest.approx(first * s.control_dt), None]
+    # MuJoCo's own distance agrees: the transport geometry penetrates obstacle 2 at first contact.
+    qpos = plant.signals()["qpos"][None, :]
+    clear = geometric_clearance(plant.model, qpos, obstacle_geom_ids(plant.model), transport_geom_ids(plant.model))
+    assert clear.shape == (1, 4) and clear[0, 2] < 0.05
+
+
+def test_floor_contact_is_other_contact() -> None:
+    s = load_scenario("paper", {"plant.kind": "mujoco"})
+    plant = MujocoPlant(s)
+    plant.reset()
+    other = 0.0
+    for _ in range(120):  # 1.5 m down to the floor at 5 m/s^2
+        plant.step(np.array([0, 0, -5.0, 0, 0, -5.0]))
+        sig = plant.signals()
+        other += float(sig["other_contact_steps"])
+        assert sig["contact_steps"].sum() == 0
+    assert other > 0
+
+
+def test_geometric_clearance_at_start(paper_plant: MujocoPlant) -> None:
+    s = paper_plant.scenario
+    m = paper_plant.model
+    obs = geom_ids(m, [f"obstacle_{i}" for i in range(len(s.obstacles))])
+    np.testing.assert_array_equal(obs, obstacle_geom_ids(m))
+    tr = geom_ids(m, ["rod_collision", "drone1_collision", "drone2_collision"])
+    paper_plant.reset()
+    qpos = paper_plant.initial_signals()["qpos"]
+    clear = geometric_clearance(m, np.stack((qpos, qpos)), obs, tr)
+    assert clear.shape == (2, len(s.obstacles))
+    p1, p2 = (np.asarray(p, dtype=float) for p in s.transport.start)
+    seg = np.array([segment_clearance(p1, p2, np.asarray(o.center), o.radius) for o in s.obstacles])
+    r = paper_plant.collision_radius
+    assert np.all(clear > 0)
+    # Between the bounds: the drone spheres reach r beyond the segment, the rod less.
+    assert np.all(clear[0] >= seg - r - 1e-6) and np.all(clear[0] <= seg + 1e-6)
+    # Here the nearest point of each obstacle to the rod is a drone centre, so it is exactly seg - r.
+    np.testing.assert_allclose(clear[0], seg - r, atol=1e-3)
+
+
+def test_summarize_no_contacts() -> None:
+    out = summarize_contacts(np.zeros((5, 2)), np.zeros((5, 2)), 0.01, 0.001)
+    assert out == {"contacts": 0, "contact_steps_per_obstacle": [0, 0], "max_penetration": [0.0, 0.0],
+                   "first_contact_time": [None, None], "contact_time": [0.0, 0.0]}
