@@ -7,7 +7,12 @@ environment of a scenario for your own controllers. MuJoCo is imported only by w
 
 from __future__ import annotations
 
+import os
 from typing import Any
+
+# Headless by default: MuJoCo and dm_control read MUJOCO_GL when they are first imported, and
+# every MuJoCo import of this package comes after this line. The renderer falls back to osmesa.
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 from mj_transport.errors import MjTransportError, ScenarioError
 from mj_transport.scenario import Scenario, bundled_scenarios, load_scenario

@@ -1,0 +1,127 @@
+"""Bad input: one line naming the field, exit code 2, no traceback; nothing is run."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mj_transport.cli import main
+from mj_transport.scenario import SCENARIO_DIR
+
+PAPER = (SCENARIO_DIR / "paper.toml").read_text()
+
+
+def write(tmp_path: Path, text: str) -> str:
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    return str(path)
+
+
+def replace(old: str, new: str) -> str:
+    assert old in PAPER, old
+    return PAPER.replace(old, new, 1)
+
+
+CASES = {
+    "unknown key": (replace("duration = 30.0", "duration = 30.0\nspeed = 3"), "speed"),
+    "unknown nested key": (replace("c3 = 1.0", "c3 = 1.0\nc4 = 2.0"), "controller.aclf.c4"),
+    "wrong shape": (replace("drone_mass = [1.0, 1.0]", "drone_mass = [1.0, 1.0, 1.0]"), "transport.drone_mass"),
+    "wrong type": (replace("rod_length = 1.0", 'rod_length = "long"'), "transport.rod_length"),
+    "wrong type bool": (replace("safety_filter = true", "safety_filter = 1"), "controller.safety_filter"),
+    "nan": (replace("radius = 1.0", "radius = nan"), "obstacles[0].radius"),
+    "negative radius": (replace("radius = 1.0", "radius = -1.0"), "obstacles[0].radius"),
+    "negative mass": (replace("drone_mass = [1.0, 1.0]", "drone_mass = [1.0, -1.0]"), "transport.drone_mass"),
+    "negative rod mass": (replace("rod_mass = 1.0", "rod_mass = -1.0"), "transport.rod_mass"),
+    "start inside obstacle": (
+        replace("center = [-0.5, -2.5, -3.0]", "center = [-3.5, -5.0, -5.0]"),
+        "transport.start",
+    ),
+    "goal inside inflated obstacle": (
+        replace("center = [2.5, 2.0, 3.0]", "center = [3.5, 4.0, 5.03]"),
+        "transport.goal",
+    ),
+    "start not one rod length": (
+        replace("[-3.0, -5.0, -5.0]]", "[-2.0, -5.0, -5.0]]"),
+        "transport.start",
+    ),
+    "drag outside S": (replace("drag = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]", "drag = [1.0, 1.0, 3.0, 1.0, 1.0, 1.0]"),
+                       "plant.drag"),
+    "zero dt": (replace("control_dt = 0.01 ", "control_dt = 0.0 "), "control_dt"),
+    "negative duration": (replace("duration = 30.0", "duration = -1.0"), "duration"),
+    "unknown plant": (replace('kind = "mujoco"', 'kind = "gazebo"'), "plant.kind"),
+    "unknown rod constraint": (replace('rod_constraint = "exact"', 'rod_constraint = "stiff"'),
+                               "controller.rod_constraint"),
+    "zero models": (replace("models = 101", "models = 0"), "controller.estimation"),
+    "theta_min above theta_max": (
+        replace("theta_min = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]", "theta_min = [0.0, 0.0, 3.0, 0.0, 0.0, 0.0]"),
+        "controller.estimation",
+    ),
+    "physics_dt not dividing": (replace("physics_dt = 0.001", "physics_dt = 0.003"), "plant.physics_dt"),
+    "malformed toml": (replace("duration = 30.0", "duration = = 30.0"), "malformed TOML"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_bad_scenario_is_one_line_exit_2(case: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    text, field = CASES[case]
+    out = tmp_path / "out"
+    code = main(["run", write(tmp_path, text), "--out", str(out), "--no-video", "--no-plots"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1, err
+    assert field in err
+    assert "Traceback" not in err
+    assert not out.exists()  # nothing was run or written
+
+
+def test_missing_file(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run", "/no/such/file.toml", "--no-video"]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_unknown_bundled_name_lists_the_valid_ones(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run", "papr"]) == 2
+    assert "paper" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "argv, field",
+    [
+        (["run", "paper", "--dt", "0"], "--dt"),
+        (["run", "paper", "--duration", "-3"], "--duration"),
+        (["run", "paper", "--plant", "gazebo", "--no-video"], "plant.kind"),
+        (["run", "paper", "--rod-constraint", "stiff", "--no-video"], "controller.rod_constraint"),
+        (["run", "paper", "--resolution", "640by480"], "--resolution"),
+    ],
+)
+def test_bad_command_line_values(argv: list[str], field: str, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        code = main(argv)
+        raise SystemExit(code)
+    assert exc.value.code == 2
+    assert field in capsys.readouterr().err
+
+
+def test_console_script_reports_without_traceback(tmp_path: Path) -> None:
+    bad = write(tmp_path, replace("radius = 1.0", "radius = -1.0"))
+    proc = subprocess.run([sys.executable, "-m", "mj_transport.cli", "run", bad], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "obstacles[0].radius" in proc.stderr
+
+
+def test_controllers_do_not_import_mujoco() -> None:
+    code = "import sys, controllers; import controllers.transport_controller; print('mujoco' in sys.modules)"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert proc.stdout.strip() == "False"
+
+
+def test_pointmass_run_does_not_import_mujoco() -> None:
+    code = (
+        "import sys; from mj_transport.scenario import load_scenario; from mj_transport.loop import simulate;"
+        "simulate(load_scenario('paper', {'plant.kind': 'pointmass', 'duration': 0.05})); print('mujoco' in sys.modules)"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert proc.stdout.strip() == "False"

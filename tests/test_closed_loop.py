@@ -1,0 +1,96 @@
+"""The closed loop on the paper's scenario, point-mass plant: the paper's claims as run properties."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mj_transport.cli import main
+from mj_transport.loop import simulate
+from mj_transport.metrics import arrival_time, compute_metrics
+from mj_transport.scenario import load_scenario
+
+
+def test_safe_and_arrives_with_exact_rod(paper_pointmass) -> None:
+    run, m = paper_pointmass
+    assert min(m["min_clearance"]) > 0.0  # every clearance positive (Fig. 8)
+    assert np.all(run["clearance"] > 0.0)
+    assert m["arrival_time"] is not None and m["arrival_time"] < m["duration"]  # Fig. 7
+    assert max(m["final_goal_error"]) < 0.05
+    assert abs(m["rod_length_max"] - 1.0) < 0.02 and abs(m["rod_length_min"] - 1.0) < 0.02
+    assert m["aclf_failed_steps"] == 0 and m["acbf_failed_steps"] == 0
+    assert np.all(np.abs(run["u"]) <= 20.0 + 1e-9)  # input box (25)
+    assert np.all(np.isfinite(run["x"]))
+
+
+def test_barrier_h_stays_positive_against_inflated_obstacles(paper_pointmass) -> None:
+    run, m = paper_pointmass
+    # Theorem 3 in discrete time: h (with the margin) stays non-negative.
+    assert run["h"].min() > 0.0
+    assert m["acbf_active_steps"] > 0  # the filter did act: the test is not vacuous
+
+
+def test_switching_arrives_no_later(paper_pointmass, paper_pointmass_no_switching) -> None:
+    _, on = paper_pointmass
+    _, off = paper_pointmass_no_switching
+    assert off["switch_count"] == 0 and off["selected_model"] == 1
+    assert on["arrival_time"] <= off["arrival_time"]
+    assert on["theta_error"] < 0.05
+
+
+def test_same_seed_same_run() -> None:
+    s = load_scenario("paper", {"plant.kind": "pointmass", "duration": 3.0, "controller.estimation.init": "random"})
+    a, b = simulate(s), simulate(s)
+    assert np.array_equal(a["x"], b["x"]) and np.array_equal(a["theta_hat"], b["theta_hat"])
+
+
+def test_arrival_time_definition() -> None:
+    t = np.arange(5.0)
+    goal = np.zeros((2, 3))
+    x = np.zeros((5, 12))
+    x[:, 0] = [1.0, 0.0, 0.2, 0.0, 0.0]  # leaves the ball at t = 2 and comes back
+    assert arrival_time(t, x, goal, 0.05) == 3.0
+    x[-1, 0] = 1.0
+    assert arrival_time(t, x, goal, 0.05) is None
+
+
+def test_run_command_writes_metrics_and_log(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    code = main(["run", "paper", "--plant", "pointmass", "--duration", "2", "--out", str(out), "--no-video",
+                 "--no-plots"])
+    assert code == 0
+    m = json.loads((out / "metrics.json").read_text())
+    required = {
+        "scenario", "plant", "switching", "rod_constraint", "control_dt", "duration", "arrival_time",
+        "final_goal_error", "min_clearance", "contacts", "rod_length_min", "rod_length_max", "switch_count",
+        "switch_times", "selected_model", "theta_true", "theta_hat", "theta_error", "phi_final",
+        "aclf_slack_steps", "acbf_slack_steps", "deadlock_perturbations", "controller_step_us_median", "wall_time",
+    }
+    assert required <= set(m)
+    assert m["plant"] == "pointmass" and m["duration"] == 2.0 and m["contacts"] == 0
+    log = np.load(out / "log.npz")
+    for key in ("t", "x", "u_ref", "u", "j_star", "theta_hat", "phi", "J", "h", "h1", "rod_length", "acbf_slack"):
+        assert key in log.files
+    assert log["x"].shape == (201, 12) and log["J"].shape == (200, 101)
+
+
+def test_deadlock_detector_perturbs_a_stuck_transport() -> None:
+    # An obstacle dead ahead, centred on the straight line to the goal: the classic CBF deadlock.
+    s = load_scenario("paper", {"plant.kind": "pointmass", "duration": 1.5,
+                                "controller.deadlock.window": 0.2, "controller.deadlock.speed_tol": 10.0})
+    run = simulate(s)
+    m = compute_metrics(run)
+    # speed_tol = 10 m/s makes every step "at rest": perturbations every window + duration.
+    assert m["deadlock_perturbations"] >= 3
+    assert run["perturbed"].any()
+
+
+@pytest.mark.parametrize("variant", ["literal", "velocity"])
+def test_other_rod_variants_run(variant: str) -> None:
+    m = compute_metrics(simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 5.0,
+                                                         "controller.rod_constraint": variant})))
+    assert m["rod_constraint"] == variant
+    assert m["rod_length_max"] > 1.0  # both let the rod stretch (Fig. 11, Remark 4)

@@ -1,0 +1,154 @@
+"""Filters (3)-(4), update law (10), Lemma 1's bound (11), and the switching logic."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers import (
+    ErrorBound,
+    EstimationParams,
+    IdentificationBank,
+    LogicSwitch,
+    SwitchingParams,
+    TransportController,
+    TransportModel,
+    initial_estimates,
+    max_estimation_error,
+)
+from mj_transport.plants import PointMassPlant
+from mj_transport.scenario import load_scenario
+
+
+def test_grid_estimates_match_the_paper_reading() -> None:
+    est = initial_estimates(EstimationParams())
+    assert est.shape == (101, 6)
+    assert np.all(est[0] == 0.0)  # model 1: the zero estimate of Fig. 5
+    assert np.allclose(est[50], 1.0)  # model 51 equals the paper's true drag
+    assert np.all(est[-1] == 2.0)
+
+
+def test_random_estimates_are_seeded_and_inside_s() -> None:
+    p = EstimationParams(init="random", seed=4, theta_min=(0.5,) * 6, theta_max=(1.5,) * 6)
+    a, b = initial_estimates(p), initial_estimates(p)
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, initial_estimates(EstimationParams(init="random", seed=5)))
+    assert a.min() >= 0.5 and a.max() <= 1.5
+
+
+def test_max_estimation_error_of_the_paper_box() -> None:
+    assert max_estimation_error(np.zeros(6), 2 * np.ones(6)) == pytest.approx(2 * np.sqrt(6))
+
+
+def test_filter_matrix_is_the_diagonal_of_the_general_formula() -> None:
+    model = TransportModel((1.0, 2.0))
+    bank = IdentificationBank(model, EstimationParams(mu=2.0, a0=-1.5), np.zeros(12))
+    x = np.random.default_rng(0).normal(size=12)
+    Y = model.Y(x)
+    M = bank.A0 - bank.params.mu * Y @ Y.T @ bank.P
+    assert np.allclose(bank.P @ bank.A0 + bank.A0.T @ bank.P, -np.eye(12))
+    assert np.allclose(M, np.diag(bank.M_diagonal(x)))
+
+
+@pytest.mark.parametrize("init", ["grid", "random"])
+def test_filter_error_stays_zero_and_lemma_1_holds_over_a_run(init: str) -> None:
+    """(9): the filter error stays at zero on the point-mass plant; (11): every model obeys phi."""
+    scenario = load_scenario(
+        "paper", {"plant.kind": "pointmass", "duration": 10.0, "controller.estimation.init": init}
+    )
+    tr = scenario.transport
+    plant = PointMassPlant(tr.drone_mass, scenario.plant.drag, tr.start, scenario.control_dt)
+    x = plant.reset()
+    ctl = TransportController(scenario.controller_config(tr.drone_mass, 0.0), x, scenario.control_dt)
+    theta = np.asarray(scenario.plant.drag)
+    worst_filter, worst_ratio, phis = 0.0, 0.0, []
+    for _ in range(scenario.steps):
+        x = plant.step(ctl.step(x).u)
+        worst_filter = max(worst_filter, float(np.abs(ctl.bank.filter_error(x, theta)).max()))
+        err = np.linalg.norm(ctl.bank.theta_hat - theta, axis=1).max()
+        worst_ratio = max(worst_ratio, err / ctl.bound.phi)
+        phis.append(ctl.bound.phi)
+    assert worst_filter < 1e-9
+    assert worst_ratio <= 1.0 + 1e-9
+    assert np.all(np.diff(phis) <= 0.0)  # phi never grows
+    assert phis[-1] < 0.7 * max_estimation_error(np.zeros(6), 2 * np.ones(6))  # and it does shrink
+
+
+def test_error_bound_uses_discrete_factor_when_euler_overshoots() -> None:
+    bound = ErrorBound(np.zeros(6), np.ones(6), rho=0.0)
+    omega_t = np.zeros((12, 6))
+    omega_t[np.r_[3:6, 9:12], np.arange(6)] = 20.0  # lambda = 400, dt * lambda = 4 > 1
+    phi0 = bound.phi
+    bound.advance(omega_t, 0.01)
+    assert bound.discrete_corrections == 1
+    assert bound.phi == pytest.approx(phi0 * 3.0)  # |1 - 4| = 3: the Euler update expands
+
+
+def test_update_law_contracts_the_error_as_lemma_1_says() -> None:
+    model = TransportModel((1.0, 1.0))
+    bank = IdentificationBank(model, EstimationParams(models=3), np.zeros(12))
+    theta = np.full(6, 0.7)
+    x = np.zeros(12)
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        u = rng.normal(size=6)
+        errors = bank.errors(x)
+        bank.advance(x, u, 0.01, errors)
+        x = x + 0.01 * model.xdot(x, theta, u)
+    e0 = np.linalg.norm(initial_estimates(bank.params) - theta, axis=1)
+    e1 = np.linalg.norm(bank.theta_hat - theta, axis=1)
+    assert np.all(e1 < e0)
+
+
+# --- switching -----------------------------------------------------------------------------------
+
+
+def feed(switch: LogicSwitch, sequence: list[list[float]]) -> list[int]:
+    out = []
+    for J in sequence:
+        switch.update(np.asarray(J))
+        out.append(switch.current)
+    return out
+
+
+def test_switch_needs_confirmation_over_t_min() -> None:
+    sw = LogicSwitch(SwitchingParams(t_min=0.03, xi=0.1), dt=0.01)  # three steps
+    # Model 2 is better from the second step on; the switch comes after 3 confirming steps.
+    seq = [[1.0, 1.0]] + [[1.0, 0.5]] * 5
+    assert feed(sw, seq) == [0, 0, 0, 0, 1, 1]
+
+
+def test_switch_is_cancelled_when_the_inequality_breaks() -> None:
+    sw = LogicSwitch(SwitchingParams(t_min=0.03, xi=0.1), dt=0.01)
+    seq = [[1.0, 1.0], [1.0, 0.5], [1.0, 0.5], [1.0, 0.95], [1.0, 0.5], [1.0, 0.5], [1.0, 0.5], [1.0, 0.5]]
+    assert feed(sw, seq) == [0, 0, 0, 0, 0, 0, 0, 1]
+
+
+def test_hysteresis_blocks_small_improvements() -> None:
+    sw = LogicSwitch(SwitchingParams(t_min=0.01, xi=0.2), dt=0.01)
+    assert feed(sw, [[1.0, 0.85]] * 10) == [0] * 10  # better by 0.15 < xi
+    sw = LogicSwitch(SwitchingParams(t_min=0.01, xi=0.2), dt=0.01)
+    assert feed(sw, [[1.0, 0.75]] * 4)[-1] == 1  # better by 0.25 > xi
+
+
+def test_dwell_after_a_switch() -> None:
+    sw = LogicSwitch(SwitchingParams(t_min=0.05, xi=0.0), dt=0.01)  # five steps
+    seq = [[1.0, 0.5, 0.9]] * 6 + [[1.0, 0.5, 0.1]] * 8
+    out = feed(sw, seq)
+    first = out.index(1)
+    second = out.index(2)
+    assert first == 5  # initial dwell and confirmation
+    assert second - first >= 5  # no switch within T_min of the last one
+
+
+def test_disabled_switching_keeps_model_1() -> None:
+    sw = LogicSwitch(SwitchingParams(enabled=False), dt=0.01)
+    assert feed(sw, [[1.0, 0.0]] * 5) == [0] * 5
+
+
+def test_switch_selects_the_true_model_on_paper(paper_pointmass) -> None:
+    run, m = paper_pointmass
+    assert m["selected_model"] == 51  # its initial estimate equals the true drag
+    assert np.allclose(run["theta_initial"][50], run["theta_true"])
+    assert m["switch_count"] >= 1
+    assert m["theta_error"] < 1e-9

@@ -1,0 +1,131 @@
+"""Lie derivatives of V and h1 against finite differences along the vector field (24)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers import AcbfParams, AclfParams, ObstacleBarriers, QuadraticClf, TransportModel
+
+MODEL = TransportModel((1.3, 0.8))
+GOAL = np.array([[3.0, 4.0, 4.0], [4.0, 4.0, 4.0]])
+CENTERS = np.array([[0.0, 0.0, 0.0], [-0.5, 1.5, 2.5], [2.0, -1.0, 0.5]])
+RADII = np.array([1.0, 0.8, 0.6])
+
+
+def random_state(rng: np.random.Generator) -> np.ndarray:
+    x = rng.normal(scale=2.0, size=12)
+    direction = rng.normal(size=3)
+    x[6:9] = x[0:3] - direction / np.linalg.norm(direction)  # rod of length 1
+    return x
+
+
+def directional(fun, x: np.ndarray, xdot: np.ndarray, tau: float = 1e-6) -> float:
+    return (fun(x + tau * xdot) - fun(x - tau * xdot)) / (2 * tau)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_clf_lie_derivatives_match_finite_differences(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    clf = QuadraticClf(MODEL, AclfParams(), GOAL)
+    x, theta, u = random_state(rng), rng.uniform(0, 2, 6), rng.normal(size=6)
+    rows = clf.rows(x)
+    xdot = MODEL.xdot(x, theta, u)
+    fd = directional(clf.value, x, xdot)
+    assert rows.V == pytest.approx(clf.value(x))
+    assert rows.LfV + rows.LYV @ theta + rows.LgV @ u == pytest.approx(fd, rel=1e-6, abs=1e-6)
+    # Each part separately: L_f V along f, L_g V columns along g, L_Y V along Y.
+    assert rows.LfV == pytest.approx(directional(clf.value, x, MODEL.f(x)), rel=1e-6, abs=1e-6)
+    for i in range(6):
+        assert rows.LgV[i] == pytest.approx(directional(clf.value, x, MODEL.g(x)[:, i]), rel=1e-6, abs=1e-6)
+        assert rows.LYV[i] == pytest.approx(directional(clf.value, x, MODEL.Y(x)[:, i]), rel=1e-6, abs=1e-6)
+
+
+def test_clf_bounds_and_condition_18() -> None:
+    params = AclfParams()
+    Pc = np.asarray(params.clf_matrix)
+    c1, c2 = np.linalg.eigvalsh(Pc)
+    clf = QuadraticClf(MODEL, params, GOAL)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        x = random_state(rng)
+        err = np.concatenate((x[0:3] - GOAL[0], x[3:6], x[6:9] - GOAL[1], x[9:12]))
+        assert c1 * err @ err - 1e-9 <= clf.value(x) <= c2 * err @ err + 1e-9  # (17)
+    # (18) where L_g V = 0: v = -(p12/p22) e gives Vdot = -2 (p12/p22) V <= -c3 V.
+    (_, p12), (_, p22) = params.clf_matrix
+    x = np.zeros(12)
+    x[0:3], x[6:9] = GOAL[0] + [1.0, -2.0, 0.5], GOAL[1] + [1.0, -2.0, 0.5]
+    x[3:6] = -(p12 / p22) * (x[0:3] - GOAL[0])
+    x[9:12] = -(p12 / p22) * (x[6:9] - GOAL[1])
+    rows = clf.rows(x)
+    assert np.allclose(rows.LgV, 0.0) and np.allclose(rows.LYV, 0.0)
+    assert rows.LfV == pytest.approx(-2 * p12 / p22 * rows.V)
+    assert rows.LfV <= -params.c3 * rows.V
+
+
+def h_of(barriers: ObstacleBarriers, x: np.ndarray) -> np.ndarray:
+    return barriers.rows(x).h
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_hdot_is_n_dot_v_eps(seed: int) -> None:
+    rng = np.random.default_rng(100 + seed)
+    barriers = ObstacleBarriers(MODEL, AcbfParams(), CENTERS, RADII)
+    x, theta, u = random_state(rng), rng.uniform(0, 2, 6), rng.normal(size=6)
+    rows = barriers.rows(x)
+    xdot = MODEL.xdot(x, theta, u)
+    for i in range(len(RADII)):
+        fd = directional(lambda z, i=i: h_of(barriers, z)[i], x, xdot)
+        assert rows.h1[i] - barriers.params.gamma * rows.h[i] == pytest.approx(fd, rel=1e-5, abs=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_h1_lie_derivatives_with_eps_rate_match_finite_differences(seed: int) -> None:
+    rng = np.random.default_rng(200 + seed)
+    barriers = ObstacleBarriers(MODEL, AcbfParams(include_eps_rate=True), CENTERS, RADII)
+    x, theta, u = random_state(rng), rng.uniform(0, 2, 6), rng.normal(size=6)
+    rows = barriers.rows(x)
+    xdot = MODEL.xdot(x, theta, u)
+    for i in range(len(RADII)):
+        fd = directional(lambda z, i=i: barriers.rows(z).h1[i], x, xdot)
+        model_rate = rows.Lf[i] + rows.LY[i] @ theta + rows.Lg[i] @ u
+        assert model_rate == pytest.approx(fd, rel=1e-5, abs=1e-5)
+
+
+def test_h1_with_frozen_eps_matches_derivative_at_fixed_eps() -> None:
+    """Without the eps-rate term, the rows are the derivative of h1 with eps* held fixed."""
+    rng = np.random.default_rng(7)
+    params = AcbfParams(include_eps_rate=False)
+    barriers = ObstacleBarriers(MODEL, params, CENTERS, RADII)
+    checked_interior = 0
+    for _ in range(20):
+        x, theta, u = random_state(rng), rng.uniform(0, 2, 6), rng.normal(size=6)
+        rows = barriers.rows(x)
+        xdot = MODEL.xdot(x, theta, u)
+        for i in range(len(RADII)):
+            eps = rows.eps[i]
+
+            def h1_fixed(z: np.ndarray, eps: float = eps, i: int = i) -> float:
+                p = eps * z[0:3] + (1 - eps) * z[6:9]
+                v = eps * z[3:6] + (1 - eps) * z[9:12]
+                d = p - CENTERS[i]
+                return float(d @ v / np.linalg.norm(d) + params.gamma * (np.linalg.norm(d) - RADII[i]))
+
+            fd = directional(h1_fixed, x, xdot)
+            assert rows.Lf[i] + rows.LY[i] @ theta + rows.Lg[i] @ u == pytest.approx(fd, rel=1e-5, abs=1e-5)
+            checked_interior += int(0 < eps < 1)
+    assert checked_interior > 5  # the interior case, where eps* moves, was exercised
+
+
+def test_closest_point_is_the_minimiser() -> None:
+    rng = np.random.default_rng(3)
+    barriers = ObstacleBarriers(MODEL, AcbfParams(), CENTERS, RADII)
+    grid = np.linspace(0, 1, 2001)
+    for _ in range(20):
+        x = random_state(rng)
+        rows = barriers.rows(x)
+        pts = grid[:, None] * x[0:3] + (1 - grid[:, None]) * x[6:9]
+        for i in range(len(RADII)):
+            brute = np.linalg.norm(pts - CENTERS[i], axis=1).min() - RADII[i]
+            assert rows.h[i] == pytest.approx(brute, abs=1e-6)
+            assert rows.h[i] <= brute + 1e-12

@@ -1,0 +1,104 @@
+"""The QP module, the ACLF-QP, the safety filter and the rod rows."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers import AclfQp, QpProblem, QpSettings, RodConstraint, RodParams, SafetyFilterQp, TransportModel
+from controllers.safety_filter import SLACK_TOL, unit_rows
+
+S = QpSettings()
+
+
+def test_qp_known_solution_projection_on_a_halfspace() -> None:
+    # min 1/2 |z - z0|^2  s.t.  a^T z <= b  ->  z0 - max(0, a^T z0 - b) a / |a|^2
+    n = 3
+    qp = QpProblem(np.eye(n, dtype=bool), np.ones((1, n), dtype=bool), S)
+    z0 = np.array([1.0, 2.0, 3.0])
+    a = np.array([[1.0, 1.0, 1.0]]) * 1e-3  # tiny row: scaling must not change the answer
+    b = np.array([3.0e-3])
+    res = qp.solve(-z0, a, np.array([-np.inf]), b, np.zeros(n), P=np.eye(n))
+    expected = z0 - (a[0] @ z0 - b[0]) * a[0] / (a[0] @ a[0])
+    assert res.found and res.status == "solved"
+    assert np.allclose(res.x, expected, atol=1e-5)
+    assert res.duals[0] > 0  # the row is active
+
+
+def test_qp_failure_returns_fallback_not_nan() -> None:
+    qp = QpProblem(np.eye(2, dtype=bool), np.eye(2, dtype=bool), QpSettings(max_iter=1, check_termination=1))
+    res = qp.solve(np.array([1.0, -1.0]), np.eye(2), np.array([3.0, 3.0]), np.array([4.0, 4.0]), np.array([7.0, 7.0]),
+                   P=np.eye(2))
+    assert not res.found
+    assert np.array_equal(res.x, [7.0, 7.0])
+
+
+def test_unit_rows_divide_by_input_norm() -> None:
+    a, b = unit_rows(np.array([[3.0, 4.0, 0, 0, 0, 0]]), np.array([10.0]))
+    assert np.allclose(a, [[0.6, 0.8, 0, 0, 0, 0]]) and np.allclose(b, [2.0])
+
+
+def test_aclf_qp_minimum_norm_solution_and_box() -> None:
+    qp = AclfQp(1.0, 1e2, 20.0, S)
+    a = np.array([1.0, -2.0, 0.5, 0.0, 1.0, 3.0])
+    out = qp.solve(a, -4.0)
+    assert np.allclose(out.u, a * (-4.0) / (a @ a), atol=1e-5)  # min |u| on a^T u <= b
+    assert out.slack[0] < SLACK_TOL
+    # Needs more than the box allows: the slack takes the rest, the box holds.
+    out = qp.solve(np.array([1.0, 0, 0, 0, 0, 0]), -50.0)
+    assert out.result.found
+    assert np.max(np.abs(out.u)) <= 20.0 + 1e-4
+    assert out.u[0] == pytest.approx(-20.0, abs=1e-4)
+    assert out.slack[0] == pytest.approx(30.0, abs=1e-3)
+
+
+def test_safety_filter_keeps_u_ref_when_feasible_and_meets_rows() -> None:
+    qp = SafetyFilterQp(2, 1.0, 1e2, 20.0, S)
+    u_ref = np.array([1.0, 2.0, -1.0, 1.0, 2.0, -1.0])
+    rod_a = np.array([1.0, 0, 0, -1.0, 0, 0])
+    G = np.array([[-1.0, 0, 0, 0, 0, 0], [0, 0, 0, 0, -1.0, 0]])
+    out = qp.solve(u_ref, rod_a, 0.0, G, np.array([10.0, 10.0]))
+    assert np.allclose(out.u, u_ref, atol=1e-5)
+    # Active: -u1x <= -3 (u1x >= 3); rod row u1x - u2x = 0 drags u2x along.
+    out = qp.solve(u_ref, rod_a, 0.0, G, np.array([-3.0, 10.0]))
+    assert out.u[0] == pytest.approx(3.0, abs=1e-4)
+    assert out.u[0] - out.u[3] == pytest.approx(0.0, abs=1e-5)  # equality residual
+    assert np.all(out.slack < SLACK_TOL)
+
+
+def test_safety_filter_infeasible_takes_the_slack_policy() -> None:
+    qp = SafetyFilterQp(2, 1.0, 1e2, 20.0, S)
+    u_ref = np.zeros(6)
+    rod_a = np.array([1.0, 0, 0, -1.0, 0, 0])
+    # u1x >= 30 is outside the box; u1x <= -5 contradicts it as well.
+    G = np.array([[-1.0, 0, 0, 0, 0, 0], [1.0, 0, 0, 0, 0, 0]])
+    out = qp.solve(u_ref, rod_a, 0.0, G, np.array([-30.0, -5.0]))
+    assert out.result.found
+    assert np.all(np.isfinite(out.u))
+    assert np.max(np.abs(out.u)) <= 20.0 + 1e-4
+    assert np.max(out.slack[1:]) > 1.0  # relaxed, and so counted
+
+
+@pytest.mark.parametrize("variant", ["literal", "velocity", "exact"])
+def test_rod_rows(variant: str) -> None:
+    model = TransportModel((1.0, 1.0))
+    dt = 0.01
+    rod = RodConstraint(model, RodParams(variant=variant), 1.0, dt)
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=12)
+    x[6:9] = x[0:3] - np.array([1.05, 0.0, 0.0])  # slightly stretched
+    theta = rng.uniform(0, 2, 6)
+    a, b = rod.row(x, theta)
+    # Any u on the row: pick the minimum-norm one.
+    u = a * b / (a @ a)
+    xd = model.xdot(x, theta, u)
+    x12, v12 = x[0:3] - x[6:9], x[3:6] - x[9:12]
+    a12 = xd[3:6] - xd[9:12]
+    if variant == "literal":
+        assert x12 @ (u[0:3] - u[3:6]) == pytest.approx(0.0, abs=1e-12)
+    elif variant == "velocity":
+        assert x12 @ (v12 + dt * a12) == pytest.approx(0.0, abs=1e-9)  # x12(k)^T v12(k+1) = 0
+    else:
+        c = 0.5 * (x12 @ x12 - 1.0)
+        cdd = v12 @ v12 + x12 @ a12
+        assert cdd == pytest.approx(-rod.params.baumgarte_kd * (x12 @ v12) - rod.params.baumgarte_kp * c, abs=1e-9)
