@@ -1,0 +1,151 @@
+"""Offscreen rendering: mp4s that decode, with the right frames, size and content."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import imageio.v2 as iio
+import numpy as np
+import pytest
+
+from mj_transport.loop import RunLog, simulate
+from mj_transport.render import (
+    RenderBackendError,
+    VideoOptions,
+    qpos_from_positions,
+    render_gif,
+    render_side_by_side,
+    render_still,
+    render_video,
+)
+from mj_transport.scenario import load_scenario
+
+SMALL = VideoOptions(width=160, height=120, fps=10)
+
+
+@pytest.fixture(scope="module")
+def short_pointmass() -> RunLog:
+    return simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 1.0}))
+
+
+@pytest.fixture(scope="module")
+def gl(short_pointmass: RunLog, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A still of the short run; skips the rendering tests when no GL backend starts here."""
+    path = tmp_path_factory.mktemp("gl") / "still.png"
+    try:
+        render_still(short_pointmass, 0.5, path, SMALL)
+    except RenderBackendError as exc:
+        pytest.skip(f"no offscreen OpenGL backend (EGL or OSMesa) starts on this machine: {exc}")
+    return path
+
+
+def _frames(path: Path) -> np.ndarray:
+    reader = iio.get_reader(str(path))
+    try:
+        return np.stack([np.asarray(f) for f in reader.iter_data()])
+    finally:
+        reader.close()
+
+
+def _check_video(path: Path, duration: float, opts: VideoOptions, width: int | None = None) -> np.ndarray:
+    frames = _frames(path)
+    assert abs(len(frames) - duration * opts.fps) <= 1
+    assert frames.shape[1:] == (opts.height, width or opts.width, 3)
+    # not blank: every frame has structure; and the picture changes over time
+    assert min(float(f.std()) for f in frames) > 10.0
+    assert float(np.abs(frames[0].astype(float) - frames[-1].astype(float)).mean()) > 1.0
+    return frames
+
+
+def test_qpos_from_positions_puts_the_drones_at_the_logged_positions(short_pointmass: RunLog) -> None:
+    import mujoco
+
+    from mj_transport.mjcf_model import build_model
+
+    run = short_pointmass
+    model = build_model(run.scenario)
+    data = mujoco.MjData(model)
+    qpos = qpos_from_positions(run["x"])
+    ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n) for n in ("drone1", "drone2")]
+    L = run.scenario.transport.rod_length
+    for k in range(0, len(qpos), 10):
+        data.qpos[:] = qpos[k]
+        mujoco.mj_kinematics(model, data)
+        x = run["x"][k]
+        # the model's rod has length L; the logged drones are |length - L| / 2 off along the rod
+        tol = 0.5 * abs(run["rod_length"][k] - L) + 1e-9
+        assert np.linalg.norm(data.xpos[ids[0]] - x[0:3]) <= tol
+        assert np.linalg.norm(data.xpos[ids[1]] - x[6:9]) <= tol
+        # drones stay level: their world orientation is the identity
+        for i in ids:
+            np.testing.assert_allclose(data.xmat[i].reshape(3, 3), np.eye(3), atol=1e-9)
+
+
+def test_still_is_a_picture(gl: Path) -> None:
+    from PIL import Image
+
+    img = np.asarray(Image.open(gl))
+    assert img.shape == (SMALL.height, SMALL.width, 3)
+    assert img.std() > 10.0
+
+
+def test_pointmass_video(gl: Path, short_pointmass: RunLog, tmp_path: Path) -> None:
+    path = tmp_path / "video.mp4"
+    timing = render_video(short_pointmass, path, SMALL)
+    _check_video(path, 1.0, SMALL)
+    json.dumps(timing)
+    for key in ("render_s", "encode_s", "total_s", "frames", "backend"):
+        assert key in timing
+    assert timing["frames"] == 10
+    assert timing["backend"] in ("egl", "osmesa", "glfw", "glx")
+
+
+def test_mujoco_video(gl: Path, tmp_path: Path) -> None:
+    pytest.importorskip("mj_transport.plants.mujoco_plant")
+    run = simulate(load_scenario("paper", {"plant.kind": "mujoco", "duration": 1.0}))
+    assert "qpos" in run.arrays
+    opts = VideoOptions(width=200, height=150, fps=12, camera="overview")
+    path = tmp_path / "video.mp4"
+    render_video(run, path, opts)
+    _check_video(path, 1.0, opts)
+
+
+def test_side_by_side_and_gif(gl: Path, short_pointmass: RunLog, tmp_path: Path) -> None:
+    off = simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 0.5,
+                                           "controller.switching.enabled": False}))
+    path = tmp_path / "sbs.mp4"
+    render_side_by_side({"on": short_pointmass, "off": off}, path, SMALL)
+    frames = _check_video(path, 1.0, SMALL, width=2 * SMALL.width)
+    # the shorter run holds its last frame: its half stops changing
+    right = frames[:, :, SMALL.width :].astype(float)
+    assert np.abs(right[-1] - right[-2]).mean() < 0.5
+    gif = tmp_path / "a.gif"
+    info = render_gif(short_pointmass, gif, SMALL, every=0.25)
+    assert info["frames"] == 5
+    assert 0 < gif.stat().st_size < 2_000_000
+    assert len(_frames(gif)) == 5
+
+
+def test_unknown_camera_is_a_value_error(gl: Path, short_pointmass: RunLog, tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="camera"):
+        render_still(short_pointmass, 0.0, tmp_path / "x.png", VideoOptions(width=64, height=48, camera="nope"))
+
+
+def test_video_does_not_change_the_metrics(gl: Path, tmp_path: Path) -> None:
+    from mj_transport.cli import main
+
+    args = ["run", "paper", "--plant", "pointmass", "--duration", "0.5", "--fps", "10", "--resolution", "96x64"]
+    assert main([*args, "--out", str(tmp_path / "a"), "--no-plots"]) == 0
+    assert main([*args, "--out", str(tmp_path / "b"), "--no-plots", "--no-video"]) == 0
+    assert (tmp_path / "a" / "video.mp4").stat().st_size > 0
+    assert not (tmp_path / "b" / "video.mp4").exists()
+
+    def strip(p: Path) -> dict:
+        m = json.loads(p.read_text())
+        return {k: v for k, v in m.items()
+                if k not in ("wall_time", "realtime_factor", "video") and "_us_" not in k}
+
+    a, b = strip(tmp_path / "a" / "metrics.json"), strip(tmp_path / "b" / "metrics.json")
+    assert a == b
+    assert "video" in json.loads((tmp_path / "a" / "metrics.json").read_text())
