@@ -41,11 +41,43 @@ __all__ = [
     "bundled_scenarios",
     "load_scenario",
     "parse_scenario",
+    "scenario_keys",
     "segment_clearance",
 ]
 
 PLANTS = ("pointmass", "mujoco")
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
+
+TOP_KEYS = ("name", "description", "duration", "control_dt", "transport", "obstacles", "plant", "controller", "metrics")
+TRANSPORT_KEYS = ("rod_length", "rod_mass", "drone_mass", "start", "goal")
+OBSTACLE_KEYS = ("center", "radius")
+PLANT_KEYS = ("kind", "drag", "physics_dt", "gravity")
+CONTROLLER_KEYS = ("u_max", "rod_constraint", "safety_filter", "h_weight")
+METRICS_KEYS = ("goal_tolerance",)
+# controller sub-table -> (params dataclass, fields the table does not set)
+CONTROLLER_TABLES: dict[str, tuple[type, tuple[str, ...]]] = {
+    "estimation": (EstimationParams, ()),
+    "switching": (SwitchingParams, ()),
+    "aclf": (AclfParams, ("h_weight",)),
+    "acbf": (AcbfParams, ()),
+    "rod": (RodParams, ("variant",)),
+    "deadlock": (DeadlockParams, ()),
+    "qp": (QpSettings, ()),
+}
+
+
+def scenario_keys() -> list[str]:
+    """Every key a scenario file accepts, dotted (``obstacles.center`` for the array of tables)."""
+    tables = ("transport", "obstacles", "plant", "controller", "metrics")
+    keys = [k for k in TOP_KEYS if k not in tables]
+    keys += [f"transport.{k}" for k in TRANSPORT_KEYS]
+    keys += ["obstacles"] + [f"obstacles.{k}" for k in OBSTACLE_KEYS]
+    keys += [f"plant.{k}" for k in PLANT_KEYS]
+    keys += [f"controller.{k}" for k in CONTROLLER_KEYS]
+    for table, (cls, skip) in CONTROLLER_TABLES.items():
+        keys += [f"controller.{table}.{f.name}" for f in dataclasses.fields(cls) if f.name not in skip]
+    keys += [f"metrics.{k}" for k in METRICS_KEYS]
+    return keys
 
 Vec3 = tuple[float, float, float]
 
@@ -324,11 +356,7 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     Raises:
         ScenarioError: the first problem found, naming the field.
     """
-    _check_keys(
-        raw,
-        {"name", "description", "duration", "control_dt", "transport", "obstacles", "plant", "controller", "metrics"},
-        "",
-    )
+    _check_keys(raw, set(TOP_KEYS), "")
     name = raw.get("name", Path(source).stem)
     if not isinstance(name, str) or not name:
         raise ScenarioError("name", name, "expected a non-empty string")
@@ -344,7 +372,7 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
         raise ScenarioError("duration", duration, f"expected a whole number of control steps of {control_dt} s")
 
     tr = _table(raw, "transport", "", required=True)
-    _check_keys(tr, {"rod_length", "rod_mass", "drone_mass", "start", "goal"}, "transport")
+    _check_keys(tr, set(TRANSPORT_KEYS), "transport")
     rod_length = _float(tr, "rod_length", "transport", positive=True, unit=" [m]")
     rod_mass = _float(tr, "rod_mass", "transport", nonneg=True, unit=" [kg]")
     masses = _vector(tr, "drone_mass", "transport", 2, unit=" [kg]")
@@ -368,13 +396,13 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     obstacles = []
     for i, o in enumerate(obs_raw):
         path = f"obstacles[{i}]"
-        _check_keys(o, {"center", "radius"}, path)
+        _check_keys(o, set(OBSTACLE_KEYS), path)
         center = _vector(o, "center", path, 3, unit=" [m]")
         radius = _float(o, "radius", path, positive=True, unit=" [m]")
         obstacles.append(Obstacle((center[0], center[1], center[2]), radius))
 
     pl = _table(raw, "plant", "", required=True)
-    _check_keys(pl, {"kind", "drag", "physics_dt", "gravity"}, "plant")
+    _check_keys(pl, set(PLANT_KEYS), "plant")
     kind = pl.get("kind", "pointmass")
     if kind not in PLANTS:
         raise ScenarioError("plant.kind", kind, f"expected one of {', '.join(PLANTS)}")
@@ -391,8 +419,7 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     plant = PlantConfig(kind, drag, physics_dt, gravity)
 
     ctl = _table(raw, "controller", "")
-    sub = ("estimation", "switching", "aclf", "acbf", "rod", "deadlock", "qp")
-    _check_keys(ctl, {"u_max", "rod_constraint", "safety_filter", "h_weight", *sub}, "controller")
+    _check_keys(ctl, {*CONTROLLER_KEYS, *CONTROLLER_TABLES}, "controller")
     u_max = _float(ctl, "u_max", "controller", 20.0, positive=True, unit=" [m/s^2]")
     h_weight = _float(ctl, "h_weight", "controller", 1.0, positive=True)
     safety = ctl.get("safety_filter", True)
@@ -401,7 +428,11 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     variant = ctl.get("rod_constraint", "exact")
     if variant not in ROD_CONSTRAINTS:
         raise ScenarioError("controller.rod_constraint", variant, f"expected one of {', '.join(ROD_CONSTRAINTS)}")
-    estimation = _params(EstimationParams, _table(ctl, "estimation", "controller"), "controller.estimation")
+    tables = {
+        name: _params(cls, _table(ctl, name, "controller"), f"controller.{name}", skip)
+        for name, (cls, skip) in CONTROLLER_TABLES.items()
+    }
+    estimation = tables["estimation"]
     theta = np.asarray(drag)
     lo, hi = np.asarray(estimation.theta_min), np.asarray(estimation.theta_max)
     if np.any(theta < lo) or np.any(theta > hi):
@@ -410,21 +441,20 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
             list(drag),
             f"the true drag must lie in S = [theta_min, theta_max] (Assumption 1): [{list(lo)}, {list(hi)}]",
         )
-    rod_params = _params(RodParams, _table(ctl, "rod", "controller"), "controller.rod", skip=("variant",))
     controller = ControllerSettings(
         u_max=u_max,
         safety_filter=safety,
         h_weight=h_weight,
         estimation=estimation,
-        switching=_params(SwitchingParams, _table(ctl, "switching", "controller"), "controller.switching"),
-        aclf=_params(AclfParams, _table(ctl, "aclf", "controller"), "controller.aclf", skip=("h_weight",)),
-        acbf=_params(AcbfParams, _table(ctl, "acbf", "controller"), "controller.acbf"),
-        rod=dataclasses.replace(rod_params, variant=variant),
-        deadlock=_params(DeadlockParams, _table(ctl, "deadlock", "controller"), "controller.deadlock"),
-        qp=_params(QpSettings, _table(ctl, "qp", "controller"), "controller.qp"),
+        switching=tables["switching"],
+        aclf=tables["aclf"],
+        acbf=tables["acbf"],
+        rod=dataclasses.replace(tables["rod"], variant=variant),
+        deadlock=tables["deadlock"],
+        qp=tables["qp"],
     )
     met = _table(raw, "metrics", "")
-    _check_keys(met, {"goal_tolerance"}, "metrics")
+    _check_keys(met, set(METRICS_KEYS), "metrics")
     goal_tol = _float(met, "goal_tolerance", "metrics", 0.05, positive=True, unit=" [m]")
     scenario = Scenario(
         name, duration, control_dt, transport, tuple(obstacles), plant, controller, goal_tol, description

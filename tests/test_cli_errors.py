@@ -121,7 +121,8 @@ def test_controllers_do_not_import_mujoco() -> None:
 def test_pointmass_run_does_not_import_mujoco() -> None:
     code = (
         "import sys; from mj_transport.scenario import load_scenario; from mj_transport.loop import simulate;"
-        "simulate(load_scenario('paper', {'plant.kind': 'pointmass', 'duration': 0.05})); print('mujoco' in sys.modules)"
+        "simulate(load_scenario('paper', {'plant.kind': 'pointmass', 'duration': 0.05}));"
+        "print('mujoco' in sys.modules)"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert proc.stdout.strip() == "False"

@@ -32,7 +32,7 @@ def test_clf_lie_derivatives_match_finite_differences(seed: int) -> None:
     rows = clf.rows(x)
     xdot = MODEL.xdot(x, theta, u)
     fd = directional(clf.value, x, xdot)
-    assert rows.V == pytest.approx(clf.value(x))
+    assert pytest.approx(clf.value(x)) == rows.V
     assert rows.LfV + rows.LYV @ theta + rows.LgV @ u == pytest.approx(fd, rel=1e-6, abs=1e-6)
     # Each part separately: L_f V along f, L_g V columns along g, L_Y V along Y.
     assert rows.LfV == pytest.approx(directional(clf.value, x, MODEL.f(x)), rel=1e-6, abs=1e-6)

@@ -1,0 +1,28 @@
+# The README's two commands: `make demo` and `make test`. Each sets up .venv when needed.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test setup clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+# The main job: the paper scenario in MuJoCo, video, plots and metrics under renders/paper/.
+demo: $(STAMP)
+	$(BIN)/mj-transport run paper --out renders/paper
+
+# Lint, types and the test suite.
+test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/mypy
+	MUJOCO_GL=egl $(BIN)/pytest
+
+clean:
+	rm -rf $(VENV) renders/*/ *.egg-info
