@@ -32,6 +32,7 @@ so :math:`L_gh_1 = [\epsilon^*n^T, (1-\epsilon^*)n^T]`,
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -109,6 +110,8 @@ class ObstacleBarriers:
         self.centers = np.asarray(centers, dtype=float).reshape(-1, 3)
         self.radii = np.asarray(radii, dtype=float).reshape(-1)
         self.count = self.centers.shape[0]
+        self._centers = [tuple(c) for c in self.centers.tolist()]
+        self._radii = self.radii.tolist()
         self._vel = np.r_[3:6, 9:12]
         self._neg_inv_m = -model.inv_mass_per_param
 
@@ -118,37 +121,49 @@ class ObstacleBarriers:
         return rows.eps, rows.h
 
     def rows(self, x: FloatArray) -> BarrierRows:
-        """Barrier values and Lie derivatives at x (see the module docstring)."""
-        x2, v2 = x[6:9], x[9:12]
-        x12 = x[0:3] - x2
-        v12 = x[3:6] - v2
-        q = float(x12 @ x12)
-        w = self.centers - x2  # (n, 3)
-        s = w @ x12
-        raw = s / q
-        eps = np.minimum(np.maximum(raw, 0.0), 1.0)
-        d = np.outer(eps, x12) - w  # x_eps - o
-        dist = np.sqrt(np.einsum("ij,ij->i", d, d))
-        n = d / dist[:, None]
-        ve = np.outer(eps, v12) + v2
-        hdot = np.einsum("ij,ij->i", n, ve)
+        """Barrier values and Lie derivatives at x (see the module docstring).
+
+        Written as scalar arithmetic on Python floats: for a handful of 3-vectors that is about
+        ten times faster than numpy, whose cost here is per call, not per element.
+        """
+        x1x, x1y, x1z, v1x, v1y, v1z, x2x, x2y, x2z, v2x, v2y, v2z = x.tolist()
+        ax, ay, az = x1x - x2x, x1y - x2y, x1z - x2z  # x12
+        bx, by, bz = v1x - v2x, v1y - v2y, v1z - v2z  # v12
+        q = ax * ax + ay * ay + az * az
         gamma = self.params.gamma
-        h = dist - self.radii
-        h1 = hdot + gamma * h
-        # ||P_n v_eps||^2 = ||v_eps||^2 - (n^T v_eps)^2
-        Lf = (np.einsum("ij,ij->i", ve, ve) - hdot * hdot) / dist + gamma * hdot
-        if self.params.include_eps_rate:
-            interior = (raw > 0.0) & (raw < 1.0)
-            sdot = -float(v2 @ x12) + w @ v12
-            qdot = 2.0 * float(x12 @ v12)
-            eps_dot = np.where(interior, (sdot * q - s * qdot) / (q * q), 0.0)
-            px12 = x12[None, :] - (n @ x12)[:, None] * n
-            Lf = Lf + eps_dot * (n @ v12 + np.einsum("ij,ij->i", px12, ve) / dist)
-        Lg = np.empty((self.count, 6))
-        Lg[:, 0:3] = eps[:, None] * n
-        Lg[:, 3:6] = n - Lg[:, 0:3]
+        with_rate = self.params.include_eps_rate
+        qdot = 2.0 * (ax * bx + ay * by + az * bz)
+        v2_x12 = v2x * ax + v2y * ay + v2z * az
+        n_obs = self.count
+        eps_l, h_l, h1_l, lf_l, n_l = [0.0] * n_obs, [0.0] * n_obs, [0.0] * n_obs, [0.0] * n_obs, []
+        for i, ((cx, cy, cz), r) in enumerate(zip(self._centers, self._radii, strict=True)):
+            wx, wy, wz = cx - x2x, cy - x2y, cz - x2z  # o - x2
+            s_ = wx * ax + wy * ay + wz * az
+            raw = s_ / q
+            eps = 0.0 if raw <= 0.0 else (1.0 if raw >= 1.0 else raw)
+            dx, dy, dz = eps * ax - wx, eps * ay - wy, eps * az - wz  # x_eps - o
+            dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+            nx, ny, nz = dx / dist, dy / dist, dz / dist
+            ex, ey, ez = v2x + eps * bx, v2y + eps * by, v2z + eps * bz  # v_eps
+            hdot = nx * ex + ny * ey + nz * ez
+            h = dist - r
+            # ||P_n v_eps||^2 = ||v_eps||^2 - (n^T v_eps)^2
+            lf = (ex * ex + ey * ey + ez * ez - hdot * hdot) / dist + gamma * hdot
+            if with_rate and 0.0 < raw < 1.0:
+                sdot = -v2_x12 + wx * bx + wy * by + wz * bz
+                eps_dot = (sdot * q - s_ * qdot) / (q * q)
+                n_x12 = nx * ax + ny * ay + nz * az
+                px, py, pz = ax - n_x12 * nx, ay - n_x12 * ny, az - n_x12 * nz  # P_n x12
+                lf += eps_dot * (nx * bx + ny * by + nz * bz + (px * ex + py * ey + pz * ez) / dist)
+            eps_l[i], h_l[i], h1_l[i], lf_l[i] = eps, h, hdot + gamma * h, lf
+            n_l.append((nx, ny, nz))
+        eps_a = np.array(eps_l)
+        n_a = np.array(n_l).reshape(n_obs, 3)
+        Lg = np.empty((n_obs, 6))
+        Lg[:, 0:3] = eps_a[:, None] * n_a
+        Lg[:, 3:6] = n_a - Lg[:, 0:3]
         LY = Lg * (x[self._vel] * self._neg_inv_m)
-        return BarrierRows(eps, h, h1, Lf, Lg, LY)
+        return BarrierRows(eps_a, np.array(h_l), np.array(h1_l), np.array(lf_l), Lg, LY)
 
     def constraints(self, rows: BarrierRows, theta_hat: FloatArray, phi: float) -> tuple[FloatArray, FloatArray]:
         r"""Rows (36) as :math:`G u \le b`: :math:`G = -L_gh_1`,

@@ -42,8 +42,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers.model import POS_INDEX as _POS
-from controllers.model import VEL_INDEX as _VEL
 from controllers.model import TransportModel
 
 __all__ = ["AclfParams", "ClfRows", "QuadraticClf", "clf_rate_margin"]
@@ -113,22 +111,31 @@ class QuadraticClf:
         self.params = params
         self.goal = np.asarray(goal, dtype=float).reshape(2, 3)
         (self.p11, self.p12), (_, self.p22) = params.clf_matrix
-        self._goal_flat = self.goal.reshape(6)
-        self._inv_m = model.inv_mass_per_param
+        self._goal_list = self.goal.reshape(6).tolist()
+        self._inv_m_list = model.inv_mass_per_param.tolist()
 
     def value(self, x: FloatArray) -> float:
         """V(x)."""
         return self.rows(x).V
 
     def rows(self, x: FloatArray) -> ClfRows:
-        """V and its Lie derivatives along (24) at x."""
-        e = x[_POS] - self._goal_flat
-        v = x[_VEL]
-        ge = self.p11 * e + self.p12 * v  # half the gradient in e
-        gv = self.p12 * e + self.p22 * v  # half the gradient in v
-        V = float(e @ ge + v @ gv)
-        LgV = 2.0 * gv
-        return ClfRows(V, 2.0 * float(ge @ v), LgV, -LgV * v * self._inv_m)
+        """V and its Lie derivatives along (24) at x (scalar arithmetic, as in the ACBF rows)."""
+        xs = x.tolist()
+        p11, p12, p22 = self.p11, self.p12, self.p22
+        V = LfV = 0.0
+        LgV = [0.0] * 6
+        LYV = [0.0] * 6
+        for k, base in enumerate((0, 6)):
+            for a in range(3):
+                e = xs[base + a] - self._goal_list[3 * k + a]
+                v = xs[base + 3 + a]
+                ge = p11 * e + p12 * v  # half the gradient in e
+                gv = p12 * e + p22 * v  # half the gradient in v
+                V += e * ge + v * gv
+                LfV += 2.0 * ge * v
+                LgV[3 * k + a] = 2.0 * gv
+                LYV[3 * k + a] = -2.0 * gv * v * self._inv_m_list[3 * k + a]
+        return ClfRows(V, LfV, np.array(LgV), np.array(LYV))
 
     def constraint(self, x: FloatArray, theta_hat: FloatArray, phi: float) -> tuple[FloatArray, float]:
         r"""Row (28) as :math:`a^T u \le b`: :math:`a = L_gV`,

@@ -69,6 +69,7 @@ class RodConstraint:
         self.params = params
         self.length = length
         self.dt = dt
+        self._inv_m = (1.0 / model.masses[0], 1.0 / model.masses[1])
 
     def row(self, x: FloatArray, theta_hat: FloatArray) -> tuple[FloatArray, float]:
         """The equality :math:`a^Tu = b` at x.
@@ -76,16 +77,24 @@ class RodConstraint:
         Returns:
             ``(a, b)``, ``a`` of shape (6,).
         """
-        x12 = x[0:3] - x[6:9]
-        v12 = x[3:6] - x[9:12]
-        a = np.concatenate((x12, -x12))
+        x1x, x1y, x1z, v1x, v1y, v1z, x2x, x2y, x2z, v2x, v2y, v2z = x.tolist()
+        ax, ay, az = x1x - x2x, x1y - x2y, x1z - x2z  # x12
+        a = np.array((ax, ay, az, -ax, -ay, -az))
         variant = self.params.variant
         if variant == "literal":
             return a * self.dt, 0.0
-        d = self.model.drag_acceleration(x, theta_hat)
-        d12 = float(x12 @ (d[0:3] - d[3:6]))
+        t1x, t1y, t1z, t2x, t2y, t2z = theta_hat.tolist()
+        im1, im2 = self._inv_m
+        # x12^T (d1 - d2) with d_k = -v_k * theta_k / m_k
+        d12 = -(
+            ax * (v1x * t1x * im1 - v2x * t2x * im2)
+            + ay * (v1y * t1y * im1 - v2y * t2y * im2)
+            + az * (v1z * t1z * im1 - v2z * t2z * im2)
+        )
+        bx, by, bz = v1x - v2x, v1y - v2y, v1z - v2z  # v12
+        xv = ax * bx + ay * by + az * bz
         if variant == "velocity":
-            return a * self.dt, -float(x12 @ v12) - self.dt * d12
-        c = 0.5 * (float(x12 @ x12) - self.length**2)
-        b = -float(v12 @ v12) - d12 - self.params.baumgarte_kd * float(x12 @ v12) - self.params.baumgarte_kp * c
+            return a * self.dt, -xv - self.dt * d12
+        c = 0.5 * (ax * ax + ay * ay + az * az - self.length**2)
+        b = -(bx * bx + by * by + bz * bz) - d12 - self.params.baumgarte_kd * xv - self.params.baumgarte_kp * c
         return a, b
