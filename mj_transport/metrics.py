@@ -87,7 +87,12 @@ def compute_metrics(run: RunLog) -> dict[str, Any]:
         "realtime_factor": s.duration / run.wall_time if run.wall_time > 0 else None,
     }
     if "rod_axial_load" in a:
-        m["rod_axial_load_max"] = float(np.abs(a["rod_axial_load"]).max())
+        load = a["rod_axial_load"]
+        m["rod_axial_load_max"] = float(np.abs(load).max())
+        m["rod_axial_load_rms"] = float(np.sqrt(np.mean(load * load)))
+        # After the start-up transient (first 2 s), where the barrier of a far obstacle acts.
+        late = load[a["t"][:-1] >= 2.0]
+        m["rod_axial_load_max_after_2s"] = float(np.abs(late).max()) if late.size else 0.0
     if "contact_steps" in a:
         m.update(_mujoco_safety(run))
     return m
