@@ -274,6 +274,9 @@ def plot_rod(run: RunLog, path: Path) -> Path:
     ax.axhline(L, color="tab:green", ls="--", lw=0.9, label=f"rod length L = {L:g} m")
     dev = float(np.abs(run["rod_length"] - L).max())
     ax.set_ylabel("rod length [m]")
+    ax.ticklabel_format(axis="y", useOffset=False)
+    if dev < 1e-3:  # exact rods (MuJoCo): show a +-1 mm band, not round-off magnified
+        ax.set_ylim(L - 1e-3, L + 1e-3)
     ax.grid(alpha=0.3)
     ax.legend(loc="upper right")
     ax.set_title(

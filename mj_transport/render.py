@@ -60,9 +60,12 @@ FloatArray = NDArray[np.float64]
 QUALITIES = ("fast", "high")
 BACKENDS = ("egl", "osmesa")
 TRAIL_SECONDS = 4.0  # [s] length of the drone trails
-TRAIL_SAMPLES = 60  # segments per trail
+TRAIL_SAMPLES = 40  # segments per trail
+TRAIL_WIDTH = 3.0  # [px]
 NEAR_CLEARANCE = 0.3  # [m] clearance at which an obstacle is fully orange
 FAR_CLEARANCE = 1.5  # [m] clearance at which an obstacle is fully green
+FAST_SLICES, FAST_STACKS = 20, 12  # sphere/capsule tessellation of the fast look (MuJoCo: 28, 16)
+FLOOR_RGBA = (0.22, 0.26, 0.3, 1.0)  # plain floor of the fast look
 WORKER_START_TIMEOUT = 120.0  # [s] time a worker may take to build its model and GL context
 FRAME_TIMEOUT = 120.0  # [s] time to wait for any one frame
 INSTALL_HINT = (
@@ -84,7 +87,8 @@ class VideoOptions:
         height: frame height [px].
         fps: frames per second of the video [1/s]; frames sample the run at this rate.
         camera: a camera of the model (``follow``, ``overview``) or ``free`` (MuJoCo's default view).
-        quality: ``"fast"`` (no shadows, reflections or multisampling; x264 ``veryfast``)
+        quality: ``"fast"`` (no shadows, reflections, multisampling or floor texture, coarser
+            sphere meshes; x264 ``ultrafast``)
             or ``"high"`` (the model's full look; x264 ``medium``, lower CRF).
         workers: render processes; 0 picks ``min(2, cpu_count)``.
     """
@@ -251,6 +255,10 @@ class _PanelRenderer:
         fast = job.quality == "fast"
         if fast:
             self.model.vis.quality.offsamples = 0
+            self._plain_floor()
+            # coarser built-in meshes: per-vertex work is a good part of a frame on llvmpipe
+            self.model.vis.quality.numslices = FAST_SLICES
+            self.model.vis.quality.numstacks = FAST_STACKS
         self.data = mujoco.MjData(self.model)
         self.renderer = mujoco.Renderer(self.model, job.height, job.width, max_geom=2000)
         self.option = mujoco.MjvOption()
@@ -271,6 +279,19 @@ class _PanelRenderer:
                 raise ValueError(f"camera: got {job.camera!r}; the model has {', '.join(names)} (or 'free')")
             self.camera = job.camera
         self.fast = fast
+        self._trail_rgba: list[list[NDArray[np.float32]]] | None = None
+        self._zero3 = np.zeros(3)
+        self._ident = np.eye(3).ravel()
+
+    def _plain_floor(self) -> None:
+        """Drops the floor's checker texture: trilinear texture sampling is ~20 % of a frame on llvmpipe."""
+        mujoco = self.mj
+        fid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+        if fid < 0 or self.model.geom_matid[fid] < 0:
+            return
+        mid = self.model.geom_matid[fid]
+        self.model.mat_texid[mid] = -1
+        self.model.mat_rgba[mid] = FLOOR_RGBA
 
     def render(self, f: int) -> NDArray[np.uint8]:
         mujoco = self.mj
@@ -296,22 +317,26 @@ class _PanelRenderer:
         return r.render()
 
     def _trails(self, scene: Any, trails: FloatArray) -> None:
+        """Adds both drones' trails to the scene as line segments fading towards the past."""
         mujoco = self.mj
         n = trails.shape[1] - 1
-        ident = np.eye(3).ravel()
+        if self._trail_rgba is None:
+            fade = 0.25 + 0.75 * (np.arange(n) + 1) / n
+            self._trail_rgba = [
+                [np.array([*self.TRAIL_RGB[d], a], dtype=np.float32) for a in fade] for d in range(2)
+            ]
+        zero, ident = self._zero3, self._ident
+        line = mujoco.mjtGeom.mjGEOM_LINE
+        moved = np.any(trails[:, 1:] != trails[:, :-1], axis=2)  # skip zero-length segments (at rest)
         for d in range(2):
-            rgb = self.TRAIL_RGB[d]
-            for i in range(n):
+            rgba = self._trail_rgba[d]
+            pts = trails[d]
+            for i in np.nonzero(moved[d])[0]:
                 if scene.ngeom >= scene.maxgeom:
                     return
-                a, b = trails[d, i], trails[d, i + 1]
-                if not np.any(a != b):
-                    continue
-                fade = 0.25 + 0.75 * (i + 1) / n
                 g = scene.geoms[scene.ngeom]
-                mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3), ident,
-                                    np.array([*rgb, fade], dtype=np.float32))
-                mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, 3.0, a, b)
+                mujoco.mjv_initGeom(g, line, zero, zero, ident, rgba[i])
+                mujoco.mjv_connector(g, line, TRAIL_WIDTH, pts[i], pts[i + 1])
                 scene.ngeom += 1
 
     def close(self) -> None:
@@ -341,10 +366,13 @@ class _Overlay:
         self.border = max(3, round(height / 80))
 
     def draw(self, frame: NDArray[np.uint8], p: _Panel, f: int, label: str | None) -> NDArray[np.uint8]:
+        """Draws the overlay onto ``frame`` (modified in place and returned).
+
+        Only the text box goes through PIL; the darkened background is done in numpy, and the
+        full frame is handed to PIL only at a contact (border and "CONTACT").
+        """
         from PIL import Image, ImageDraw
 
-        img = Image.fromarray(frame)
-        draw = ImageDraw.Draw(img, "RGBA")
         clear = p.clearance[f]
         contact = bool(p.contact[f].any())
         if clear.size:
@@ -366,27 +394,40 @@ class _Overlay:
         ]
         pad = self.size // 2
         line_h = int(self.size * 1.25)
-        box_w = max(int(draw.textlength(s, font=self.font)) for s in lines) + 2 * pad
-        box_h = line_h * len(lines) + 2 * pad
-        draw.rectangle((0, 0, box_w, box_h), fill=(0, 0, 0, 150))
-        for n, s in enumerate(lines):
-            colour = (255, 90, 80) if (n == 3 and contact) else (235, 235, 235)
-            draw.text((pad, pad + n * line_h), s, font=self.font, fill=colour)
+        box_w = min(frame.shape[1], max(int(self.font.getlength(s)) for s in lines) + 2 * pad)
+        box_h = min(frame.shape[0], line_h * len(lines) + 2 * pad)
+        self._text_box(frame, 0, 0, box_w, box_h, lines, pad, line_h, self.font,
+                       [(255, 90, 80) if (n == 3 and contact) else (235, 235, 235) for n in range(len(lines))])
         if label:
-            w = int(draw.textlength(label, font=self.label_font))
-            x0 = (img.width - w) // 2
-            y0 = img.height - int(self.label_font.size * 1.8)
-            draw.rectangle((x0 - pad, y0 - pad // 2, x0 + w + pad, y0 + int(self.label_font.size * 1.3)),
-                           fill=(0, 0, 0, 150))
-            draw.text((x0, y0), label, font=self.label_font, fill=(255, 255, 255))
+            w = int(self.label_font.getlength(label)) + 2 * pad
+            h = int(self.label_font.size * 1.5)
+            x0 = max(0, (frame.shape[1] - w) // 2)
+            y0 = max(0, frame.shape[0] - h - pad)
+            self._text_box(frame, x0, y0, min(w, frame.shape[1]), h, [label], pad, h, self.label_font,
+                           [(255, 255, 255)], top=h // 8)
         if contact:
-            b = self.border
-            draw.rectangle((0, 0, img.width - 1, img.height - 1), outline=(255, 0, 0), width=b)
+            img = Image.fromarray(frame)
+            draw = ImageDraw.Draw(img)
+            draw.rectangle((0, 0, img.width - 1, img.height - 1), outline=(255, 0, 0), width=self.border)
             text = "CONTACT"
             w = int(draw.textlength(text, font=self.big))
             draw.text(((img.width - w) // 2, img.height // 2 - self.big.size), text, font=self.big,
                       fill=(255, 30, 30), stroke_width=2, stroke_fill=(0, 0, 0))
-        return np.asarray(img)
+            frame[:] = np.asarray(img)
+        return frame
+
+    @staticmethod
+    def _text_box(frame: NDArray[np.uint8], x0: int, y0: int, w: int, h: int, lines: list[str], pad: int,
+                  line_h: int, font: Any, colours: list[tuple[int, int, int]], top: int | None = None) -> None:
+        from PIL import Image, ImageDraw
+
+        region = frame[y0 : y0 + h, x0 : x0 + w]
+        region[:] = (region.astype(np.uint16) * 105 >> 8).astype(np.uint8)  # darken to ~40 %
+        img = Image.fromarray(region)
+        draw = ImageDraw.Draw(img)
+        for n, (s, c) in enumerate(zip(lines, colours, strict=True)):
+            draw.text((pad, (pad if top is None else top) + n * line_h), s, font=font, fill=c)
+        region[:] = np.asarray(img)
 
 
 def _worker(job: _Job, index: int, count: int, out: Any) -> None:
@@ -543,7 +584,7 @@ def _encode(job: _Job, path: Path, fps: int, quality: str, n_workers: int, desc:
     pool = _start_pool(job, n_workers)
     t_ready = time.perf_counter()
     size = (job.width * len(job.panels), job.height)
-    preset, crf = ("veryfast", "23") if quality == "fast" else ("medium", "18")
+    preset, crf = ("ultrafast", "23") if quality == "fast" else ("medium", "18")
     writer = imageio_ffmpeg.write_frames(
         str(path), size, fps=fps, codec="libx264", pix_fmt_in="rgb24", pix_fmt_out="yuv420p",
         quality=None, macro_block_size=2, ffmpeg_log_level="error",
