@@ -140,9 +140,9 @@ def plot_trajectory(run: RunLog, path: Path) -> Path:
     dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
     every = max(1, round(1.0 / dt))
     for k in range(0, len(t), every):
-        ax.plot(x[k, [0, 6]], x[k, [1, 7]], x[k, [2, 8]], color="0.25", lw=1.0, alpha=0.8)
+        ax.plot(x[k, [0, 6]], x[k, [1, 7]], x[k, [2, 8]], color="k", lw=2.2, alpha=0.9, solid_capstyle="round")
     # proxies for the legend
-    ax.plot([], [], color="0.25", lw=1.0, label="rod, every 1 s")
+    ax.plot([], [], color="k", lw=2.2, label="rod, every 1 s")
     ax.scatter([], [], color="0.5", marker="o", s=30, label="start")
     ax.scatter([], [], color="0.5", marker="*", s=120, edgecolor="k", linewidth=0.5, label="goal")
     _equal_3d(ax, np.vstack([x[:, 0:3], x[:, 6:9], goal, *extent]))

@@ -22,13 +22,10 @@ the workers cannot start EGL they are restarted with ``osmesa``; if no backend s
 
 from __future__ import annotations
 
-import os
-
-if not os.environ.get("MUJOCO_GL"):
-    os.environ["MUJOCO_GL"] = "egl"
-
+import ctypes.util
 import logging
 import multiprocessing as mp
+import os
 import queue
 import sys
 import time
@@ -39,9 +36,23 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+# None of these imports MuJoCo (checked by tests/test_render.py), so MUJOCO_GL below is set in time.
 from mj_transport.errors import MjTransportError
 from mj_transport.loop import RunLog
 from mj_transport.scenario import Scenario
+
+_GL_LIBS = {"egl": "EGL", "osmesa": "OSMesa"}
+
+
+def _installed_backends() -> list[str]:
+    """The offscreen backends whose library the loader finds (EGL first)."""
+    return [b for b, lib in _GL_LIBS.items() if ctypes.util.find_library(lib)]
+
+
+# MuJoCo picks its GL backend when ``mujoco`` is first imported. Only a backend whose library is
+# present is set: importing mujoco with MUJOCO_GL naming a missing library fails outright.
+if not os.environ.get("MUJOCO_GL") and "mujoco" not in sys.modules and _installed_backends():
+    os.environ["MUJOCO_GL"] = _installed_backends()[0]
 
 __all__ = [
     "QUALITIES",
@@ -150,7 +161,8 @@ class _Panel:
 
     scenario: Scenario
     label: str
-    qpos: FloatArray  # (F, nq)
+    qpos: FloatArray | None  # (F, nq), None for runs without a logged qpos
+    positions: FloatArray  # (F, 12) states [m, m/s]
     time: FloatArray  # (F,) [s] run time of each frame
     trails: FloatArray  # (F, 2, TRAIL_SAMPLES + 1, 3) [m]
     clearance: FloatArray  # (F, n_obs) [m]
@@ -172,10 +184,9 @@ def _panel(run: RunLog, times: FloatArray, label: str) -> _Panel:
     k = np.clip(np.rint((np.asarray(times, dtype=float) - t[0]) / dt).astype(int), 0, K)
     s = np.clip(k, 0, max(K - 1, 0))
     if "qpos" in a and a["qpos"].shape[0] == K + 1:
-        qpos_all = np.asarray(a["qpos"], dtype=float)
-        qpos = qpos_all[k]
+        qpos: FloatArray | None = np.asarray(a["qpos"], dtype=float)[k]
     else:
-        qpos = qpos_from_positions(np.asarray(a["x"], dtype=float)[k])
+        qpos = None  # made from the drone positions in the worker (MuJoCo is imported only there)
     x = np.asarray(a["x"], dtype=float)
     trails = np.empty((len(times), 2, TRAIL_SAMPLES + 1, 3))
     for f, tf in enumerate(t[k]):
@@ -194,6 +205,7 @@ def _panel(run: RunLog, times: FloatArray, label: str) -> _Panel:
         scenario=sc,
         label=label,
         qpos=qpos,
+        positions=np.asarray(a["x"], dtype=float)[k],
         time=t[k],
         trails=trails,
         clearance=clearance,
@@ -260,6 +272,7 @@ class _PanelRenderer:
             self.model.vis.quality.numslices = FAST_SLICES
             self.model.vis.quality.numstacks = FAST_STACKS
         self.data = mujoco.MjData(self.model)
+        self.qpos = panel.qpos if panel.qpos is not None else qpos_from_positions(panel.positions)
         self.renderer = mujoco.Renderer(self.model, job.height, job.width, max_geom=2000)
         self.option = mujoco.MjvOption()
         self.flags: dict[Any, int] = {}
@@ -296,7 +309,7 @@ class _PanelRenderer:
     def render(self, f: int) -> NDArray[np.uint8]:
         mujoco = self.mj
         p = self.panel
-        self.data.qpos[:] = p.qpos[f]
+        self.data.qpos[:] = self.qpos[f]
         mujoco.mj_forward(self.model, self.data)
         r = self.renderer
         r.update_scene(self.data, self.camera, self.option)
@@ -540,10 +553,17 @@ class _Pool:
 
 
 def _backends() -> list[str]:
+    """Backends to try in order: the one the user chose, else EGL then OSMesa (installed ones first)."""
     chosen = os.environ.get("MUJOCO_GL", "").strip().lower()
-    if chosen and chosen != "egl":
+    if chosen and chosen not in BACKENDS:
         return [chosen]
-    return list(BACKENDS)
+    installed = _installed_backends()
+    rest = [b for b in BACKENDS if b not in installed]
+    order = installed + rest  # find_library can miss a library that loads; try those last
+    if chosen in order:
+        order.remove(chosen)
+        order.insert(0, chosen)
+    return order
 
 
 def _start_pool(job: _Job, n_workers: int) -> _Pool:

@@ -118,8 +118,10 @@ def test_side_by_side_and_gif(gl: Path, short_pointmass: RunLog, tmp_path: Path)
     render_side_by_side({"on": short_pointmass, "off": off}, path, SMALL)
     frames = _check_video(path, 1.0, SMALL, width=2 * SMALL.width)
     # the shorter run holds its last frame: its half stops changing
-    right = frames[:, :, SMALL.width :].astype(float)
-    assert np.abs(right[-1] - right[-2]).mean() < 0.5
+    left, right = frames[:, :, : SMALL.width].astype(float), frames[:, :, SMALL.width :].astype(float)
+    held = np.abs(right[-1] - right[-2]).mean()  # only coding noise
+    assert held < 2.0
+    assert np.abs(left[-1] - left[-2]).mean() > 2 * held
     gif = tmp_path / "a.gif"
     info = render_gif(short_pointmass, gif, SMALL, every=0.25)
     assert info["frames"] == 5
@@ -149,3 +151,26 @@ def test_video_does_not_change_the_metrics(gl: Path, tmp_path: Path) -> None:
     a, b = strip(tmp_path / "a" / "metrics.json"), strip(tmp_path / "b" / "metrics.json")
     assert a == b
     assert "video" in json.loads((tmp_path / "a" / "metrics.json").read_text())
+
+
+def test_no_backend_raises_with_what_to_install(
+    short_pointmass: RunLog, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # glx needs an X display; with none, no backend starts and the error says what to install
+    monkeypatch.setenv("MUJOCO_GL", "glx")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    with pytest.raises(RenderBackendError, match=r"libegl1 libgl1-mesa-dri.*libosmesa6"):
+        render_still(short_pointmass, 0.0, tmp_path / "x.png", VideoOptions(width=64, height=48))
+
+
+def test_importing_render_sets_mujoco_gl_before_mujoco_is_imported() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import os, sys; os.environ.pop('MUJOCO_GL', None); import mj_transport.render; "
+        "assert 'mujoco' not in sys.modules, 'render imported mujoco at import time'; "
+        "print(os.environ.get('MUJOCO_GL', ''))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() in ("egl", "osmesa", "")
