@@ -424,7 +424,7 @@ class _Overlay:
             draw.rectangle((0, 0, img.width - 1, img.height - 1), outline=(255, 0, 0), width=self.border)
             text = "CONTACT"
             w = int(draw.textlength(text, font=self.big))
-            draw.text(((img.width - w) // 2, img.height // 2 - self.big.size), text, font=self.big,
+            draw.text(((img.width - w) // 2, int(0.78 * img.height) - self.big.size), text, font=self.big,
                       fill=(255, 30, 30), stroke_width=2, stroke_fill=(0, 0, 0))
             frame[:] = np.asarray(img)
         return frame

@@ -174,3 +174,22 @@ def test_importing_render_sets_mujoco_gl_before_mujoco_is_imported() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() in ("egl", "osmesa", "")
+
+
+def test_contact_frames_get_a_red_border(gl: Path, short_pointmass: RunLog, tmp_path: Path) -> None:
+    from PIL import Image
+
+    run = short_pointmass
+    arrays = dict(run.arrays)
+    contact = np.zeros((len(arrays["t"]) - 1, arrays["clearance"].shape[1]))
+    contact[40:60, 0] = 2  # physics steps in contact with obstacle 0
+    arrays["contact_steps"] = contact
+    touched = RunLog(run.scenario, arrays, run.collision_radius, run.wall_time)
+    opts = VideoOptions(width=160, height=120)
+    render_still(touched, 0.5, tmp_path / "contact.png", opts)
+    render_still(touched, 0.9, tmp_path / "free.png", opts)
+    hit = np.asarray(Image.open(tmp_path / "contact.png")).astype(int)
+    free = np.asarray(Image.open(tmp_path / "free.png")).astype(int)
+    edge = (slice(1, -1), 1)  # left border column, inside the frame
+    assert np.all(hit[edge][:, 0] > 200) and np.all(hit[edge][:, 1:] < 60)
+    assert not np.all(free[edge][:, 0] > 200)
