@@ -89,10 +89,11 @@ def compute_metrics(run: RunLog) -> dict[str, Any]:
     if "rod_axial_load" in a:
         load = a["rod_axial_load"]
         m["rod_axial_load_max"] = float(np.abs(load).max())
-        m["rod_axial_load_rms"] = float(np.sqrt(np.mean(load * load)))
-        # After the start-up transient (first 2 s), where the barrier of a far obstacle acts.
-        late = load[a["t"][:-1] >= 2.0]
-        m["rod_axial_load_max_after_2s"] = float(np.abs(late).max()) if late.size else 0.0
+        # The ends' common part is the rod's internal tension, the part a rigid-rod constraint
+        # shapes; half their difference accelerates the rod's own mass along its axis.
+        tension = load.mean(axis=1)
+        m["rod_tension_max"] = float(np.abs(tension).max())
+        m["rod_tension_rms"] = float(np.sqrt(np.mean(tension * tension)))
     if "contact_steps" in a:
         m.update(_mujoco_safety(run))
     return m

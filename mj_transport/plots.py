@@ -286,6 +286,8 @@ def plot_rod(run: RunLog, path: Path) -> Path:
         ts = _step_times(run)
         for d in range(loads.shape[1]):
             axes[1].plot(ts, loads[:, d], color=DRONE_COLORS[d], lw=1.0, label=f"end at drone {d + 1}")
+        # The common part is the rod's internal tension; the rest accelerates the rod's own mass.
+        axes[1].plot(ts, loads.mean(axis=1), color="k", lw=1.3, label="internal tension (T1 + T2)/2")
         axes[1].axhline(0.0, color="k", lw=0.6)
         axes[1].set_ylabel("rod axial load [N]\n(+ tension)")
         axes[1].grid(alpha=0.3)
