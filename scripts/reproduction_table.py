@@ -37,7 +37,10 @@ COLUMNS = [
     ("contacts", lambda m: str(m["contacts"])),
     ("rod length [m]", lambda m: f"{m['rod_length_min']:.4f}-{m['rod_length_max']:.4f}"),
     ("end load max [N]", lambda m: f"{m['rod_axial_load_max']:.2f}" if "rod_axial_load_max" in m else "-"),
-    ("tension max / rms [N]", lambda m: f"{m['rod_tension_max']:.2f} / {m['rod_tension_rms']:.3f}" if "rod_tension_max" in m else "-"),
+    (
+        "tension max / rms [N]",
+        lambda m: f"{m['rod_tension_max']:.2f} / {m['rod_tension_rms']:.3f}" if "rod_tension_max" in m else "-",
+    ),
     ("switches", lambda m: str(m["switch_count"])),
     ("j*", lambda m: str(m["selected_model"])),
     ("theta error", lambda m: f"{m['theta_error']:.3f}"),
