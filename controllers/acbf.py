@@ -112,8 +112,7 @@ class ObstacleBarriers:
         self.count = self.centers.shape[0]
         self._centers = [tuple(c) for c in self.centers.tolist()]
         self._radii = self.radii.tolist()
-        self._vel = np.r_[3:6, 9:12]
-        self._neg_inv_m = -model.inv_mass_per_param
+        self._inv_m = (1.0 / model.masses[0], 1.0 / model.masses[1])
 
     def closest(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         """eps* of (30) and h per obstacle at x, each shape (n,)."""
@@ -134,9 +133,11 @@ class ObstacleBarriers:
         with_rate = self.params.include_eps_rate
         qdot = 2.0 * (ax * bx + ay * by + az * bz)
         v2_x12 = v2x * ax + v2y * ay + v2z * az
-        n_obs = self.count
-        eps_l, h_l, h1_l, lf_l, n_l = [0.0] * n_obs, [0.0] * n_obs, [0.0] * n_obs, [0.0] * n_obs, []
-        for i, ((cx, cy, cz), r) in enumerate(zip(self._centers, self._radii, strict=True)):
+        # Drag-regressor weights of L_Y h1: -v_k / m_k per component.
+        y1x, y1y, y1z = -v1x * self._inv_m[0], -v1y * self._inv_m[0], -v1z * self._inv_m[0]
+        y2x, y2y, y2z = -v2x * self._inv_m[1], -v2y * self._inv_m[1], -v2z * self._inv_m[1]
+        table = []  # per obstacle: eps, h, h1, Lf, Lg (6), LY (6)
+        for (cx, cy, cz), r in zip(self._centers, self._radii, strict=True):
             wx, wy, wz = cx - x2x, cy - x2y, cz - x2z  # o - x2
             s_ = wx * ax + wy * ay + wz * az
             raw = s_ / q
@@ -155,15 +156,30 @@ class ObstacleBarriers:
                 n_x12 = nx * ax + ny * ay + nz * az
                 px, py, pz = ax - n_x12 * nx, ay - n_x12 * ny, az - n_x12 * nz  # P_n x12
                 lf += eps_dot * (nx * bx + ny * by + nz * bz + (px * ex + py * ey + pz * ez) / dist)
-            eps_l[i], h_l[i], h1_l[i], lf_l[i] = eps, h, hdot + gamma * h, lf
-            n_l.append((nx, ny, nz))
-        eps_a = np.array(eps_l)
-        n_a = np.array(n_l).reshape(n_obs, 3)
-        Lg = np.empty((n_obs, 6))
-        Lg[:, 0:3] = eps_a[:, None] * n_a
-        Lg[:, 3:6] = n_a - Lg[:, 0:3]
-        LY = Lg * (x[self._vel] * self._neg_inv_m)
-        return BarrierRows(eps_a, np.array(h_l), np.array(h1_l), np.array(lf_l), Lg, LY)
+            g1x, g1y, g1z = eps * nx, eps * ny, eps * nz  # L_g h1, drone 1 part
+            g2x, g2y, g2z = nx - g1x, ny - g1y, nz - g1z  # drone 2 part, (1 - eps) n
+            table.append(
+                (
+                    eps,
+                    h,
+                    hdot + gamma * h,
+                    lf,
+                    g1x,
+                    g1y,
+                    g1z,
+                    g2x,
+                    g2y,
+                    g2z,
+                    g1x * y1x,
+                    g1y * y1y,
+                    g1z * y1z,
+                    g2x * y2x,
+                    g2y * y2y,
+                    g2z * y2z,
+                )
+            )
+        t = np.array(table).reshape(self.count, 16)
+        return BarrierRows(t[:, 0], t[:, 1], t[:, 2], t[:, 3], t[:, 4:10], t[:, 10:16])
 
     def constraints(self, rows: BarrierRows, theta_hat: FloatArray, phi: float) -> tuple[FloatArray, FloatArray]:
         r"""Rows (36) as :math:`G u \le b`: :math:`G = -L_gh_1`,

@@ -82,7 +82,9 @@ class QpResult:
 class QpProblem:
     """A QP of fixed structure solved repeatedly by one OSQP instance."""
 
-    def __init__(self, P_mask: BoolArray, A_mask: BoolArray, settings: QpSettings) -> None:
+    def __init__(
+        self, P_mask: BoolArray, A_mask: BoolArray, settings: QpSettings, normalize_rows: bool = True
+    ) -> None:
         """Sets OSQP up on the structure of the masks.
 
         Args:
@@ -90,10 +92,15 @@ class QpProblem:
                 triangle is used.
             A_mask: entries of the constraint matrix that may be non-zero, shape (m, n).
             settings: solver settings.
+            normalize_rows: scale every row to unit norm before each solve. OSQP equilibrates
+                the data it is set up with, not the updates, so badly scaled rows (a CLF row of
+                norm 1e-4 near the goal) stall it. Pass False only when the caller hands rows of
+                norm about one already (:func:`controllers.safety_filter.unit_rows`).
         """
         self.n = P_mask.shape[0]
         self.m = A_mask.shape[0]
         self.settings = settings
+        self.normalize_rows = normalize_rows
         P_upper = np.triu(P_mask)
         self._P_pattern = sp.csc_matrix(P_upper.astype(float))
         self._A_pattern = sp.csc_matrix(A_mask.astype(float))
@@ -157,10 +164,15 @@ class QpProblem:
             The :class:`QpResult`.
         """
         start = time.perf_counter()
-        scale = 1.0 / np.sqrt(np.maximum(np.einsum("ij,ij->i", A, A), self.settings.row_floor**2))
-        lo = np.maximum(lower * scale, -_INF)
-        hi = np.minimum(upper * scale, _INF)
-        Ax = (A * scale[:, None]).take(self._A_flat)
+        scale: FloatArray | None = None
+        if self.normalize_rows:
+            scale = 1.0 / np.sqrt(np.maximum(np.einsum("ij,ij->i", A, A), self.settings.row_floor**2))
+            lower, upper = lower * scale, upper * scale
+            Ax = (A * scale[:, None]).take(self._A_flat)
+        else:
+            Ax = A.take(self._A_flat)
+        lo = np.maximum(lower, -_INF)
+        hi = np.minimum(upper, _INF)
         Px = None if P is None else np.ascontiguousarray(P[self._P_idx])
         if self._ext is not None:
             self._ext.update_data_vec(q=q, l=lo, u=hi)
@@ -181,4 +193,4 @@ class QpProblem:
         elapsed = (time.perf_counter() - start) * 1e6
         if not found:
             return QpResult(False, np.array(fallback, dtype=float), status, iters, elapsed, np.zeros(self.m))
-        return QpResult(True, np.array(x), status, iters, elapsed, y * scale)
+        return QpResult(True, np.array(x), status, iters, elapsed, y * scale if scale is not None else np.array(y))

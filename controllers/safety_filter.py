@@ -30,6 +30,7 @@ and reported, never a NaN.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,7 +38,7 @@ from numpy.typing import NDArray
 
 from controllers.qp import QpProblem, QpResult, QpSettings
 
-__all__ = ["SLACK_TOL", "AclfQp", "SafetyFilterQp", "unit_rows"]
+__all__ = ["SLACK_TOL", "AclfQp", "SafetyFilterQp", "unit_row", "unit_rows"]
 
 FloatArray = NDArray[np.float64]
 
@@ -46,22 +47,28 @@ SLACK_TOL = 1e-5  # [m/s^2] a slack above this counts as a relaxed step
 _ROW_FLOOR = 1e-9  # [-] input-part norms below this are not divided by
 
 
-def unit_rows(a: FloatArray, b: FloatArray | float) -> tuple[FloatArray, FloatArray]:
+def unit_rows(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Divides rows ``a u <= b`` by the norm of their input part.
 
     A slack added to a unit row is then in input units [m/s^2] whatever the row's own scale
-    (``||L_g V||`` falls to 1e-4 near the goal), so one penalty and one tolerance fit every row.
+    (``||L_g V||`` falls to 1e-4 near the goal), so one penalty and one tolerance fit every row,
+    and every row OSQP sees has a norm between 1 and sqrt(2).
 
     Args:
-        a: input part of the rows, shape (k, 6) or (6,).
-        b: right-hand sides, shape (k,) or scalar.
+        a: input part of the rows, shape (k, 6).
+        b: right-hand sides, shape (k,).
 
     Returns:
-        The scaled ``(a, b)``, shapes as given (``b`` as an array).
+        The scaled ``(a, b)``.
     """
-    a2 = np.atleast_2d(a)
-    s = 1.0 / np.maximum(np.sqrt(np.einsum("ij,ij->i", a2, a2)), _ROW_FLOOR)
-    return (a2 * s[:, None]).reshape(np.shape(a)), np.asarray(b) * (s if np.ndim(b) else s[0])
+    s = 1.0 / np.maximum(np.sqrt(np.einsum("ij,ij->i", a, a)), _ROW_FLOOR)
+    return a * s[:, None], b * s
+
+
+def unit_row(a: FloatArray, b: float) -> tuple[FloatArray, float]:
+    """:func:`unit_rows` for one row ``a^T u <= b`` (``a`` of shape (6,))."""
+    s = 1.0 / max(math.sqrt(float(a @ a)), _ROW_FLOOR)
+    return a * s, b * s
 
 
 @dataclass
@@ -102,7 +109,7 @@ class AclfQp(_FixedCost):
         A_mask[0, :] = True
         A_mask[1:7, 0:6] = np.eye(6, dtype=bool)
         A_mask[7, 6] = True
-        self.qp = QpProblem(P_mask, A_mask, settings)
+        self.qp = QpProblem(P_mask, A_mask, settings, normalize_rows=False)  # rows come unit-scaled
         self.P = np.diag([h_weight] * 6 + [1.0])
         self.q = np.zeros(n)
         self.q[6] = slack_penalty
@@ -116,9 +123,9 @@ class AclfQp(_FixedCost):
 
     def solve(self, a: FloatArray, b: float) -> QpOutcome:
         """Minimum-norm input with :math:`a^Tu \\le b` relaxed by the slack, in the box."""
-        a_unit, b_unit = unit_rows(a, b)
+        a_unit, b_unit = unit_row(a, b)
         self.A[0, 0:6] = a_unit
-        self.upper[0] = float(b_unit)
+        self.upper[0] = b_unit
         res = self.qp.solve(self.q, self.A, self.lower, self.upper, self._fallback, self._P_once())
         return QpOutcome(res.x[0:6], res.x[6:7], res)
 
@@ -145,7 +152,7 @@ class SafetyFilterQp(_FixedCost):
         A_mask[r0 : r0 + n_obstacles, 0:6] = True
         A_mask[r0 : r0 + n_obstacles, 7:] = np.eye(n_obstacles, dtype=bool)
         A_mask[r0 + n_obstacles :, 6:] = np.eye(1 + n_obstacles, dtype=bool)
-        self.qp = QpProblem(P_mask, A_mask, settings)
+        self.qp = QpProblem(P_mask, A_mask, settings, normalize_rows=False)  # rows come unit-scaled
         self.h_weight = h_weight
         self.P = np.diag([h_weight] * 6 + [1.0] * (1 + n_obstacles))
         self.q = np.concatenate((np.zeros(6), slack_penalty * np.ones(1 + n_obstacles)))
@@ -177,11 +184,11 @@ class SafetyFilterQp(_FixedCost):
             b: ACBF right-hand sides, shape (n,).
         """
         self.q[0:6] = -self.h_weight * u_ref
-        rod_unit, rod_b_unit = unit_rows(rod_a, rod_b)
+        rod_unit, rod_b_unit = unit_row(rod_a, rod_b)
         G, b = unit_rows(G, b)
         self.A[0:2, 0:6] = rod_unit
-        self.upper[0] = float(rod_b_unit)
-        self.lower[1] = float(rod_b_unit)
+        self.upper[0] = rod_b_unit
+        self.lower[1] = rod_b_unit
         r0, n_obs = self._r0, self.n_obs
         self.A[r0 : r0 + n_obs, 0:6] = G
         self.upper[r0 : r0 + n_obs] = b

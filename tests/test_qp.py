@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from controllers import AclfQp, QpProblem, QpSettings, RodConstraint, RodParams, SafetyFilterQp, TransportModel
-from controllers.safety_filter import SLACK_TOL, unit_rows
+from controllers.safety_filter import SLACK_TOL, unit_row, unit_rows
 
 S = QpSettings()
 
@@ -34,8 +34,10 @@ def test_qp_failure_returns_fallback_not_nan() -> None:
 
 
 def test_unit_rows_divide_by_input_norm() -> None:
-    a, b = unit_rows(np.array([[3.0, 4.0, 0, 0, 0, 0]]), np.array([10.0]))
-    assert np.allclose(a, [[0.6, 0.8, 0, 0, 0, 0]]) and np.allclose(b, [2.0])
+    a, b = unit_rows(np.array([[3.0, 4.0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 2.0]]), np.array([10.0, 1.0]))
+    assert np.allclose(a, [[0.6, 0.8, 0, 0, 0, 0], [0, 0, 0, 0, 0, 1.0]]) and np.allclose(b, [2.0, 0.5])
+    a1, b1 = unit_row(np.array([3.0, 4.0, 0, 0, 0, 0]), 10.0)
+    assert np.allclose(a1, a[0]) and b1 == 2.0
 
 
 def test_aclf_qp_minimum_norm_solution_and_box() -> None:
