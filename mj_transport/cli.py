@@ -9,13 +9,14 @@ import argparse
 import json
 import logging
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
 
 from mj_transport.errors import MjTransportError, ScenarioError
+from mj_transport.loop import RunLog
 from mj_transport.scenario import PLANTS, Scenario, bundled_scenarios, load_scenario
 
 __all__ = ["main"]
@@ -30,7 +31,8 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"mj-transport: error: {message}\n")
 
 
-def _resolution(text: str) -> tuple[int, int]:
+def resolution(text: str) -> tuple[int, int]:
+    """Parses ``--resolution WxH``."""
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
@@ -40,7 +42,9 @@ def _resolution(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _positive_float(name: str):  # type: ignore[no-untyped-def]
+def positive_float(name: str) -> Callable[[str], float]:
+    """A parser of option ``name`` that accepts finite positive numbers."""
+
     def parse(text: str) -> float:
         try:
             v = float(text)
@@ -53,28 +57,31 @@ def _positive_float(name: str):  # type: ignore[no-untyped-def]
     return parse
 
 
-def _add_run_options(p: argparse.ArgumentParser, video: bool = True) -> None:
+def add_run_options(p: argparse.ArgumentParser, video: bool = True, switching: bool = True) -> None:
+    """The options shared by ``run``, ``check`` and ``compare``."""
     p.add_argument("scenario", help="bundled scenario name or path to a .toml file")
     p.add_argument("--plant", help=f"override plant.kind ({' | '.join(PLANTS)})")
-    p.add_argument("--no-switching", action="store_true", help="keep model 1 (controller.switching.enabled = false)")
+    if switching:
+        p.add_argument("--no-switching", action="store_true", help="keep model 1 (switching.enabled = false)")
     p.add_argument("--rod-constraint", help="override controller.rod_constraint (literal | velocity | exact)")
-    p.add_argument("--dt", type=_positive_float("--dt"), help="override control_dt [s]")
-    p.add_argument("--duration", type=_positive_float("--duration"), help="override duration [s]")
+    p.add_argument("--dt", type=positive_float("--dt"), help="override control_dt [s]")
+    p.add_argument("--duration", type=positive_float("--duration"), help="override duration [s]")
     p.add_argument("--out", type=Path, help="output folder (default renders/<scenario>)")
     if video:
-        p.add_argument("--no-video", action="store_true", help="skip video.mp4")
+        p.add_argument("--no-video", action="store_true", help="skip the video")
         p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-        p.add_argument("--resolution", type=_resolution, default=(640, 480), help="video size WxH (640x480)")
+        p.add_argument("--resolution", type=resolution, default=(640, 480), help="video size WxH (640x480)")
         p.add_argument("--fps", type=int, default=30, help="video frame rate (30)")
         p.add_argument("--camera", default="follow", help="camera: follow, overview or any camera of the model")
         p.add_argument("--quality", choices=("fast", "high"), default="fast", help="render look (fast)")
 
 
-def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+def overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """Scenario overrides (dotted keys) from the shared run options."""
     o: dict[str, Any] = {}
     if args.plant is not None:
         o["plant.kind"] = args.plant
-    if args.no_switching:
+    if getattr(args, "no_switching", False):
         o["controller.switching.enabled"] = False
     if args.rod_constraint is not None:
         o["controller.rod_constraint"] = args.rod_constraint
@@ -86,7 +93,7 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _scenario(args: argparse.Namespace, extra: dict[str, Any] | None = None) -> Scenario:
-    o = _overrides(args)
+    o = overrides(args)
     o.update(extra or {})
     return load_scenario(args.scenario, o)
 
@@ -105,8 +112,17 @@ def _progress(label: str):  # type: ignore[no-untyped-def]
     return update
 
 
-def _execute(scenario: Scenario, out: Path, args: argparse.Namespace | None) -> dict[str, Any]:
-    """Runs, writes log.npz and metrics.json (and video and plots when asked)."""
+def video_options(args: argparse.Namespace) -> Any:
+    """The :class:`~mj_transport.render.VideoOptions` of the video options."""
+    from mj_transport.render import VideoOptions
+
+    return VideoOptions(
+        width=args.resolution[0], height=args.resolution[1], fps=args.fps, camera=args.camera, quality=args.quality
+    )
+
+
+def execute(scenario: Scenario, out: Path, args: argparse.Namespace | None) -> tuple[RunLog, dict[str, Any]]:
+    """Runs, writes log.npz and metrics.json (and video and plots when ``args`` asks for them)."""
     from mj_transport.loop import simulate
     from mj_transport.metrics import compute_metrics
 
@@ -121,16 +137,12 @@ def _execute(scenario: Scenario, out: Path, args: argparse.Namespace | None) -> 
 
         write_plots(run, metrics, out)
     if args is not None and not getattr(args, "no_video", True):
-        from mj_transport.render import VideoOptions, render_video
+        from mj_transport.render import render_video
 
-        opts = VideoOptions(
-            width=args.resolution[0], height=args.resolution[1], fps=args.fps, camera=args.camera, quality=args.quality
-        )
-        timing = render_video(run, out / "video.mp4", opts)
-        metrics["video"] = timing
+        metrics["video"] = render_video(run, out / "video.mp4", video_options(args))
         with (out / "metrics.json").open("w") as fh:
             json.dump(metrics, fh, indent=2)
-    return metrics
+    return run, metrics
 
 
 def _summary(m: dict[str, Any]) -> str:
@@ -149,7 +161,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     """``mj-transport run``."""
     scenario = _scenario(args)
     out = args.out or Path("renders") / scenario.name
-    m = _execute(scenario, out, args)
+    _, m = execute(scenario, out, args)
     print(_summary(m))
     print(f"wrote {out}/")
     return EXIT_OK
@@ -180,7 +192,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     """``mj-transport check``: exit 0 when nothing touched an obstacle, 1 otherwise."""
     scenario = _scenario(args)
     out = args.out or Path("renders") / f"{scenario.name}-check"
-    m = _execute(scenario, out, None)
+    _, m = execute(scenario, out, None)
     bad = violations(m, scenario)
     print(_summary(m))
     if bad:
@@ -245,10 +257,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-v", "--verbose", action="store_true", help="log progress")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     r = sub.add_parser("run", help="run a scenario; write metrics.json, log.npz, plots and video")
-    _add_run_options(r)
+    add_run_options(r)
     r.set_defaults(func=cmd_run)
     c = sub.add_parser("check", help="run a scenario; exit 1 on any contact or non-positive clearance")
-    _add_run_options(c, video=False)
+    add_run_options(c, video=False)
     c.set_defaults(func=cmd_check)
     ls = sub.add_parser("list", help="the bundled scenarios")
     ls.set_defaults(func=cmd_list)

@@ -13,7 +13,9 @@ import logging
 from pathlib import Path
 from typing import Any
 
-from mj_transport.scenario import PLANTS, Scenario, load_scenario
+from mj_transport.cli import add_run_options, execute, overrides, video_options
+from mj_transport.loop import RunLog
+from mj_transport.scenario import Scenario, load_scenario
 
 __all__ = ["KEY_METRICS", "add_compare_parser", "cmd_compare", "run_compare"]
 
@@ -21,29 +23,6 @@ log = logging.getLogger(__name__)
 
 KEY_METRICS = ("arrival_time", "min_clearance", "switch_count", "theta_error", "selected_model", "contacts")
 LABELS = {"on": "switching on", "off": "switching off"}
-
-
-def _positive(name: str) -> Any:
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name}: got {text!r}; expected a number") from None
-        if not v > 0 or v == float("inf"):
-            raise argparse.ArgumentTypeError(f"{name}: got {text!r}; expected a positive number")
-        return v
-
-    return parse
-
-
-def _resolution(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--resolution: got {text!r}; expected WxH, e.g. 640x480") from None
-    if not (16 <= w <= 4096 and 16 <= h <= 4096):
-        raise argparse.ArgumentTypeError(f"--resolution: got {text!r}; width and height must be in 16..4096")
-    return w, h
 
 
 def add_compare_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -58,33 +37,9 @@ def add_compare_parser(subparsers: Any) -> argparse.ArgumentParser:
     p: argparse.ArgumentParser = subparsers.add_parser(
         "compare", help="run a scenario with switching on and off; overlay plots and a side-by-side video"
     )
-    p.add_argument("scenario", help="bundled scenario name or path to a .toml file")
-    p.add_argument("--out", type=Path, help="output folder (default renders/<scenario>-compare)")
-    p.add_argument("--plant", help=f"override plant.kind ({' | '.join(PLANTS)})")
-    p.add_argument("--rod-constraint", help="override controller.rod_constraint (literal | velocity | exact)")
-    p.add_argument("--dt", type=_positive("--dt"), help="override control_dt [s]")
-    p.add_argument("--duration", type=_positive("--duration"), help="override duration [s]")
-    p.add_argument("--no-video", action="store_true", help="skip side_by_side.mp4")
-    p.add_argument("--no-plots", action="store_true", help="skip the overlay plots")
-    p.add_argument("--resolution", type=_resolution, default=(640, 480), help="size of each panel WxH (640x480)")
-    p.add_argument("--fps", type=int, default=30, help="video frame rate (30)")
-    p.add_argument("--camera", default="follow", help="camera: follow, overview or any camera of the model")
-    p.add_argument("--quality", choices=("fast", "high"), default="fast", help="render look (fast)")
+    add_run_options(p, switching=False)
     p.set_defaults(func=cmd_compare)
     return p
-
-
-def _overrides(args: argparse.Namespace) -> dict[str, Any]:
-    o: dict[str, Any] = {}
-    if args.plant is not None:
-        o["plant.kind"] = args.plant
-    if args.rod_constraint is not None:
-        o["controller.rod_constraint"] = args.rod_constraint
-    if args.dt is not None:
-        o["control_dt"] = args.dt
-    if args.duration is not None:
-        o["duration"] = args.duration
-    return o
 
 
 def _key(m: dict[str, Any]) -> dict[str, Any]:
@@ -114,9 +69,6 @@ def run_compare(
     Raises:
         ScenarioError: bad scenario or override.
     """
-    from mj_transport.loop import RunLog, simulate
-    from mj_transport.metrics import compute_metrics
-
     out = Path(out)
     base = dict(overrides or {})
     scenarios: dict[str, Scenario] = {
@@ -125,12 +77,7 @@ def run_compare(
     runs: dict[str, RunLog] = {}
     result: dict[str, Any] = {"scenario": scenarios["on"].name, "plant": scenarios["on"].plant.kind, "runs": {}}
     for key, scenario in scenarios.items():
-        run = simulate(scenario)
-        m = compute_metrics(run)
-        d = out / key
-        d.mkdir(parents=True, exist_ok=True)
-        run.save(d / "log.npz")
-        (d / "metrics.json").write_text(json.dumps(m, indent=2))
+        run, m = execute(scenario, out / key, None)
         runs[LABELS[key]] = run
         result["runs"][key] = _key(m)
         log.info("compare %s: switching %s done", scenario.name, key)
@@ -158,15 +105,10 @@ def _fmt(v: Any) -> str:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """``mj-transport compare``: exit 0 once everything is written."""
-    video = None
-    if not args.no_video:
-        from mj_transport.render import VideoOptions
-
-        video = VideoOptions(width=args.resolution[0], height=args.resolution[1], fps=args.fps,
-                             camera=args.camera, quality=args.quality)
+    video = None if args.no_video else video_options(args)
     name = Path(args.scenario).stem if args.scenario.endswith(".toml") else args.scenario
     out = args.out or Path("renders") / f"{name}-compare"
-    result = run_compare(args.scenario, out, _overrides(args), plots=not args.no_plots, video=video)
+    result = run_compare(args.scenario, out, overrides(args), plots=not args.no_plots, video=video)
     for key in ("on", "off"):
         r = result["runs"][key]
         print(f"switching {key:3s}: " + ", ".join(f"{k} {_fmt(r[k])}" for k in KEY_METRICS))
