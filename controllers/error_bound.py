@@ -40,25 +40,22 @@ class ErrorBound:
         self.rho = rho
         self.discrete_corrections = 0  # steps where dt*lambda_max/c > 1
 
-    def advance(self, omega_t: FloatArray, dt: float) -> float:
-        r"""Advances :math:`\varphi` over one step with :math:`\Omega^T` of that step, shape (12, 6).
+    def advance(self, lam_min: float, lam_max: float, frobenius_sq: float, dt: float) -> float:
+        r"""Advances :math:`\varphi` over one step.
+
+        Args:
+            lam_min: least eigenvalue of :math:`\Omega\Omega^T` over the step.
+            lam_max: largest eigenvalue of :math:`\Omega\Omega^T`.
+            frobenius_sq: :math:`\|\Omega\|_F^2`.
+            dt: control step [s].
 
         Returns:
             The new :math:`\varphi`.
         """
-        gram = omega_t.T @ omega_t  # Omega Omega^T, (6, 6)
-        diag = gram.diagonal()
-        c = 1.0 + self.rho * float(diag.sum())
-        if np.count_nonzero(gram) <= diag.size:
-            # Diagonal, as it stays for model (24) with A0 = a0 I (each column of Omega^T lives
-            # in one velocity row); eigvalsh of a 6x6 costs ~10x more through numpy.
-            lam: FloatArray = np.sort(diag).astype(np.float64)
-        else:
-            lam = np.linalg.eigvalsh(gram).astype(np.float64)
-        lam_min = max(float(lam[0]), 0.0)
-        factor = math.exp(-dt * lam_min / c)
-        if dt * float(lam[-1]) / c > 1.0:
-            discrete = max(abs(1.0 - dt * float(lam[0]) / c), abs(1.0 - dt * float(lam[-1]) / c))
+        c = 1.0 + self.rho * frobenius_sq
+        factor = math.exp(-dt * max(lam_min, 0.0) / c)
+        if dt * lam_max / c > 1.0:
+            discrete = max(abs(1.0 - dt * lam_min / c), abs(1.0 - dt * lam_max / c))
             if discrete > factor:
                 factor = discrete
                 self.discrete_corrections += 1

@@ -121,6 +121,18 @@ class IdentificationBank:
         r""":math:`\Omega`, shape (6, 12)."""
         return self.omega_t.T
 
+    def gram_spectrum(self) -> tuple[float, float, float]:
+        r"""Least and largest eigenvalue of :math:`\Omega\Omega^T` and :math:`\|\Omega\|_F^2`.
+
+        With :math:`A_0 = a_0 I`, :math:`M(x)` is diagonal and column i of :math:`Y(x)` has its
+        one non-zero in velocity row i, so (4) keeps column i of :math:`\Omega^T` in that row:
+        :math:`\Omega\Omega^T = \mathrm{diag}(w_i^2)` with :math:`w_i` those entries (a test
+        checks this against ``eigvalsh`` over a run).
+        """
+        w = self.omega_t[self._vel_rows, self._cols].tolist()
+        sq = [v * v for v in w]
+        return min(sq), max(sq), sum(sq)
+
     def errors(self, x: FloatArray) -> FloatArray:
         r"""Identification errors (5) :math:`\omega_j = x - \Omega_0 - \Omega^T\hat\theta_j`, (N, 12)."""
         return (x - self.omega0)[None, :] - self.theta_hat @ self.omega_t.T

@@ -192,9 +192,8 @@ class SafetyFilterQp(_FixedCost):
         r0, n_obs = self._r0, self.n_obs
         self.A[r0 : r0 + n_obs, 0:6] = G
         self.upper[r0 : r0 + n_obs] = b
-        fallback = self._last.copy()
-        fallback[0:6] = np.clip(fallback[0:6], -self.u_max, self.u_max)
-        res = self.qp.solve(self.q, self.A, self.lower, self.upper, fallback, self._P_once())
+        # Fallback: the last solution (its input already met the box within OSQP's tolerance).
+        res = self.qp.solve(self.q, self.A, self.lower, self.upper, self._last, self._P_once())
         if res.found:
             self._last = res.x
         return QpOutcome(res.x[0:6], res.x[6:], res)

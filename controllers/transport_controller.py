@@ -178,7 +178,7 @@ class TransportController:
             acbf_found, acbf_us = True, 0.0
 
         self.bank.advance(x, u, self.dt, errors)
-        self.bound.advance(self.bank.omega_t, self.dt)
+        self.bound.advance(*self.bank.gram_spectrum(), self.dt)
         self.index.advance(self.dt)
         return ControlStep(
             u=u,

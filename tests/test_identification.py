@@ -62,8 +62,13 @@ def test_filter_error_stays_zero_and_lemma_1_holds_over_a_run(init: str) -> None
     ctl = TransportController(scenario.controller_config(tr.drone_mass, 0.0), x, scenario.control_dt)
     theta = np.asarray(scenario.plant.drag)
     worst_filter, worst_ratio, phis = 0.0, 0.0, []
-    for _ in range(scenario.steps):
+    for k in range(scenario.steps):
         x = plant.step(ctl.step(x).u)
+        if k % 50 == 0:  # the structural spectrum equals the general one
+            gram = ctl.bank.omega_t.T @ ctl.bank.omega_t
+            lam = np.linalg.eigvalsh(gram)
+            lo, hi, fro = ctl.bank.gram_spectrum()
+            assert np.allclose([lo, hi, fro], [lam[0], lam[-1], np.trace(gram)], rtol=1e-9, atol=1e-12)
         worst_filter = max(worst_filter, float(np.abs(ctl.bank.filter_error(x, theta)).max()))
         err = np.linalg.norm(ctl.bank.theta_hat - theta, axis=1).max()
         worst_ratio = max(worst_ratio, err / ctl.bound.phi)
@@ -76,10 +81,8 @@ def test_filter_error_stays_zero_and_lemma_1_holds_over_a_run(init: str) -> None
 
 def test_error_bound_uses_discrete_factor_when_euler_overshoots() -> None:
     bound = ErrorBound(np.zeros(6), np.ones(6), rho=0.0)
-    omega_t = np.zeros((12, 6))
-    omega_t[np.r_[3:6, 9:12], np.arange(6)] = 20.0  # lambda = 400, dt * lambda = 4 > 1
     phi0 = bound.phi
-    bound.advance(omega_t, 0.01)
+    bound.advance(400.0, 400.0, 2400.0, 0.01)  # lambda = 400, dt * lambda = 4 > 1
     assert bound.discrete_corrections == 1
     assert bound.phi == pytest.approx(phi0 * 3.0)  # |1 - 4| = 3: the Euler update expands
 
