@@ -18,7 +18,7 @@ from controllers.qp import QpProblem, QpResult, QpSettings
 from controllers.rod import ROD_CONSTRAINTS, RodConstraint, RodParams
 from controllers.safety_filter import AclfQp, SafetyFilterQp
 from controllers.switching import LogicSwitch, PerformanceIndex, SwitchingParams
-from controllers.transport_controller import ControllerConfig, ControlStep, TransportController
+from controllers.transport_controller import ControllerConfig, ControllerSettings, ControlStep, TransportController
 
 __all__ = [
     "ROD_CONSTRAINTS",
@@ -28,6 +28,7 @@ __all__ = [
     "BarrierRows",
     "ControlStep",
     "ControllerConfig",
+    "ControllerSettings",
     "DeadlockMonitor",
     "DeadlockParams",
     "ErrorBound",

@@ -56,7 +56,6 @@ class AclfParams:
     Attributes:
         c3: decay rate c3 of (18) and (28) [1/s].
         clf_matrix: P_c as ((p11, p12), (p12, p22)) [-].
-        h_weight: H = h_weight * I_6 in (27) [-].
         slack_penalty: linear (exact) penalty on the CLF slack, per unit of the unit-scaled
             row; exact while it exceeds the row's multiplier, which is at most
             ``||u|| <= u_max*sqrt(6)`` ~ 49 here [-].
@@ -64,15 +63,14 @@ class AclfParams:
 
     c3: float = 1.0
     clf_matrix: tuple[tuple[float, float], tuple[float, float]] = ((1.5, 0.5), (0.5, 0.5))
-    h_weight: float = 1.0
     slack_penalty: float = 1e2
 
     def __post_init__(self) -> None:
         Pc = np.asarray(self.clf_matrix, dtype=float)
         if Pc.shape != (2, 2) or not np.allclose(Pc, Pc.T) or np.linalg.eigvalsh(Pc)[0] <= 0:
             raise ValueError("clf_matrix must be a symmetric positive-definite 2x2 matrix")
-        if self.c3 <= 0 or self.h_weight <= 0 or self.slack_penalty <= 0:
-            raise ValueError("c3, h_weight and slack_penalty must be positive")
+        if self.c3 <= 0 or self.slack_penalty <= 0:
+            raise ValueError("c3 and slack_penalty must be positive")
 
 
 def clf_rate_margin(params: AclfParams) -> float:

@@ -30,11 +30,38 @@ from controllers.rod import RodConstraint, RodParams
 from controllers.safety_filter import SLACK_TOL, AclfQp, SafetyFilterQp
 from controllers.switching import LogicSwitch, PerformanceIndex, SwitchingParams
 
-__all__ = ["ControlStep", "ControllerConfig", "TransportController"]
+__all__ = ["ControlStep", "ControllerConfig", "ControllerSettings", "TransportController"]
 
 _ACTIVE_DUAL = 1e-7  # a positive multiplier above this marks an ACBF row as active
 
 FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """The controller's gains and options (everything but the geometry it is pointed at).
+
+    Attributes:
+        u_max: box bound (25) on each input component [m/s^2].
+        safety_filter: False applies u_ref unfiltered (no ACBF, no rod row).
+        h_weight: H = h_weight * I_6 in both (27) and (37) [-].
+        estimation, switching, aclf, acbf, rod, deadlock, qp: component settings.
+    """
+
+    u_max: float = 20.0
+    safety_filter: bool = True
+    h_weight: float = 1.0
+    estimation: EstimationParams = field(default_factory=EstimationParams)
+    switching: SwitchingParams = field(default_factory=SwitchingParams)
+    aclf: AclfParams = field(default_factory=AclfParams)
+    acbf: AcbfParams = field(default_factory=AcbfParams)
+    rod: RodParams = field(default_factory=RodParams)
+    deadlock: DeadlockParams = field(default_factory=DeadlockParams)
+    qp: QpSettings = field(default_factory=QpSettings)
+
+    def __post_init__(self) -> None:
+        if self.u_max <= 0 or self.h_weight <= 0:
+            raise ValueError("u_max and h_weight must be positive")
 
 
 @dataclass(frozen=True)
@@ -47,9 +74,7 @@ class ControllerConfig:
         rod_length: L [m].
         obstacle_centers: shape (n, 3) [m].
         obstacle_radii: radii to keep clear of (already inflated), shape (n,) [m].
-        u_max: box bound on each input component [m/s^2].
-        safety_filter: False applies u_ref unfiltered (no ACBF, no rod row).
-        estimation, switching, aclf, acbf, rod, deadlock, qp: component settings.
+        settings: gains and options.
     """
 
     masses: tuple[float, float]
@@ -57,15 +82,7 @@ class ControllerConfig:
     rod_length: float
     obstacle_centers: tuple[tuple[float, float, float], ...]
     obstacle_radii: tuple[float, ...]
-    u_max: float = 20.0
-    safety_filter: bool = True
-    estimation: EstimationParams = field(default_factory=EstimationParams)
-    switching: SwitchingParams = field(default_factory=SwitchingParams)
-    aclf: AclfParams = field(default_factory=AclfParams)
-    acbf: AcbfParams = field(default_factory=AcbfParams)
-    rod: RodParams = field(default_factory=RodParams)
-    deadlock: DeadlockParams = field(default_factory=DeadlockParams)
-    qp: QpSettings = field(default_factory=QpSettings)
+    settings: ControllerSettings = field(default_factory=ControllerSettings)
 
 
 @dataclass
@@ -123,24 +140,25 @@ class TransportController:
         self.config = config
         self.dt = dt
         self.model = TransportModel(tuple(config.masses))  # type: ignore[arg-type]
-        est = config.estimation
+        st = config.settings
+        est = st.estimation
         self.bank = IdentificationBank(self.model, est, np.asarray(x0, dtype=float))
         self.bound = ErrorBound(np.asarray(est.theta_min), np.asarray(est.theta_max), est.rho)
-        self.index = PerformanceIndex(est.models, config.switching)
-        self.switch = LogicSwitch(config.switching, dt)
+        self.index = PerformanceIndex(est.models, st.switching)
+        self.switch = LogicSwitch(st.switching, dt)
         goal = np.asarray(config.goal, dtype=float)
-        self.clf = QuadraticClf(self.model, config.aclf, goal)
-        self.rod = RodConstraint(self.model, config.rod, config.rod_length, dt)
+        self.clf = QuadraticClf(self.model, st.aclf, goal)
+        self.rod = RodConstraint(self.model, st.rod, config.rod_length, dt)
         self.barriers = ObstacleBarriers(
             self.model,
-            config.acbf,
+            st.acbf,
             np.asarray(config.obstacle_centers).reshape(-1, 3),
             np.asarray(config.obstacle_radii),
         )
-        self.deadlock = DeadlockMonitor(config.deadlock, goal, dt)
-        self.aclf_qp = AclfQp(config.aclf.h_weight, config.aclf.slack_penalty, config.u_max, config.qp)
+        self.deadlock = DeadlockMonitor(st.deadlock, goal, dt)
+        self.aclf_qp = AclfQp(st.h_weight, st.aclf.slack_penalty, st.u_max, st.qp)
         self.safety_qp = SafetyFilterQp(
-            self.barriers.count, config.aclf.h_weight, config.acbf.slack_penalty, config.u_max, config.qp
+            self.barriers.count, st.h_weight, st.acbf.slack_penalty, st.u_max, st.qp
         )
 
     def step(self, x: FloatArray) -> ControlStep:
@@ -157,12 +175,12 @@ class TransportController:
         nominal = self.aclf_qp.solve(a, b)
         push = self.deadlock.perturbation(x)
         perturbed = self.deadlock.active
-        u_max = self.config.u_max
+        u_max = self.config.settings.u_max
         u_ref = np.minimum(np.maximum(nominal.u + push, -u_max), u_max) if perturbed else nominal.u
 
         rows = self.barriers.rows(x)
         n_obs = self.barriers.count
-        if self.config.safety_filter:
+        if self.config.settings.safety_filter:
             G, bh = self.barriers.constraints(rows, theta_hat, phi)
             rod_a, rod_b = self.rod.row(x, theta_hat)
             safe = self.safety_qp.solve(u_ref, rod_a, rod_b, G, bh)

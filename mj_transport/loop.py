@@ -95,7 +95,7 @@ def _run(scenario: Scenario, plant, progress: Callable[[int, int], None] | None)
     centers = np.array([o.center for o in scenario.obstacles], dtype=float).reshape(-1, 3)
     radii = np.array([o.radius for o in scenario.obstacles], dtype=float)
     n_obs = len(radii)
-    N = config.estimation.models
+    N = config.settings.estimation.models
 
     xs = np.empty((K + 1, 12))
     xs[0] = x
@@ -165,7 +165,7 @@ def _run(scenario: Scenario, plant, progress: Callable[[int, int], None] | None)
     for name, values in plant_series.items():
         arrays[name] = np.stack(values)
     arrays["theta_true"] = np.asarray(scenario.plant.drag, dtype=float)
-    arrays["theta_initial"] = initial_estimates(config.estimation)
+    arrays["theta_initial"] = initial_estimates(config.settings.estimation)
     arrays["obstacle_centers"] = centers
     arrays["obstacle_radii"] = radii
     arrays["obstacle_radii_controller"] = np.asarray(config.obstacle_radii, dtype=float)

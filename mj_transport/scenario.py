@@ -13,7 +13,7 @@ import dataclasses
 import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +24,7 @@ from controllers import (
     AcbfParams,
     AclfParams,
     ControllerConfig,
+    ControllerSettings,
     DeadlockParams,
     EstimationParams,
     QpSettings,
@@ -58,7 +59,7 @@ METRICS_KEYS = ("goal_tolerance",)
 CONTROLLER_TABLES: dict[str, tuple[type, tuple[str, ...]]] = {
     "estimation": (EstimationParams, ()),
     "switching": (SwitchingParams, ()),
-    "aclf": (AclfParams, ("h_weight",)),
+    "aclf": (AclfParams, ()),
     "acbf": (AcbfParams, ()),
     "rod": (RodParams, ("variant",)),
     "deadlock": (DeadlockParams, ()),
@@ -132,22 +133,6 @@ class PlantConfig:
 
 
 @dataclass(frozen=True)
-class ControllerSettings:
-    """The controller's settings as given by the scenario (everything but the geometry)."""
-
-    u_max: float = 20.0
-    safety_filter: bool = True
-    h_weight: float = 1.0
-    estimation: EstimationParams = field(default_factory=EstimationParams)
-    switching: SwitchingParams = field(default_factory=SwitchingParams)
-    aclf: AclfParams = field(default_factory=AclfParams)
-    acbf: AcbfParams = field(default_factory=AcbfParams)
-    rod: RodParams = field(default_factory=RodParams)
-    deadlock: DeadlockParams = field(default_factory=DeadlockParams)
-    qp: QpSettings = field(default_factory=QpSettings)
-
-
-@dataclass(frozen=True)
 class Scenario:
     """A whole scenario.
 
@@ -195,15 +180,7 @@ class Scenario:
             rod_length=self.transport.rod_length,
             obstacle_centers=tuple(o.center for o in self.obstacles),
             obstacle_radii=tuple(o.radius + inflate for o in self.obstacles),
-            u_max=c.u_max,
-            safety_filter=c.safety_filter,
-            estimation=c.estimation,
-            switching=c.switching,
-            aclf=dataclasses.replace(c.aclf, h_weight=c.h_weight),
-            acbf=c.acbf,
-            rod=c.rod,
-            deadlock=c.deadlock,
-            qp=c.qp,
+            settings=self.controller,
         )
 
 
