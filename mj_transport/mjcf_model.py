@@ -234,7 +234,8 @@ def build_spec(scenario: Scenario) -> mujoco.MjSpec:
     # Follow camera: keep its world-frame offset and orientation for any start orientation.
     rot = _quat_to_mat(qpos[3:7])
     follow = spec.camera("follow")
-    offset_world = np.array([0.0, -2.2, 1.0]) * max(1.0, tr.rod_length)
+    # transport.xml places it for a level rod along x; keep that offset in the world frame.
+    offset_world = np.array(follow.pos, dtype=float) * max(1.0, tr.rod_length)
     follow.pos = rot.T @ offset_world
     axes = _look_at_xyaxes(offset_world, np.zeros(3))
     follow.alt.xyaxes = np.concatenate((rot.T @ axes[:3], rot.T @ axes[3:]))

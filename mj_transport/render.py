@@ -22,6 +22,7 @@ the workers cannot start EGL they are restarted with ``osmesa``; if no backend s
 
 from __future__ import annotations
 
+import contextlib
 import ctypes.util
 import logging
 import multiprocessing as mp
@@ -29,6 +30,7 @@ import os
 import queue
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -481,6 +483,29 @@ class _WorkerError(Exception):
     """A worker reported an error (GL start-up or rendering)."""
 
 
+@contextlib.contextmanager
+def _main_module_hidden() -> Iterator[None]:
+    """Starts spawned workers without re-running the caller's ``__main__``.
+
+    ``spawn`` re-imports the parent's main script in every child (through ``__main__.__spec__``
+    or ``__main__.__file__``), so a user script that renders at top level, without an
+    ``if __name__ == "__main__":`` guard, would render again in each worker and fail. The
+    workers need only this package, so the main module is hidden from ``spawn`` while they start.
+    """
+    main = sys.modules.get("__main__")
+    if main is None:
+        yield
+        return
+    saved = {k: main.__dict__[k] for k in ("__file__", "__spec__") if k in main.__dict__}
+    main.__dict__.pop("__file__", None)
+    main.__dict__["__spec__"] = None
+    try:
+        yield
+    finally:
+        main.__dict__.pop("__spec__", None)
+        main.__dict__.update(saved)
+
+
 class _Pool:
     """Worker processes rendering one job, frames collected in order."""
 
@@ -500,8 +525,9 @@ class _Pool:
             # llvmpipe starts one raster thread per core in every worker: share the cores instead
             os.environ["LP_NUM_THREADS"] = str(max(1, (os.cpu_count() or 1) // self.n))
         try:
-            for p in self.procs:
-                p.start()
+            with _main_module_hidden():
+                for p in self.procs:
+                    p.start()
         finally:
             if user_threads is None:
                 del os.environ["LP_NUM_THREADS"]

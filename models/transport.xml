@@ -53,7 +53,7 @@
         material="rod"/>
       <geom name="rod_collision" class="collision" type="capsule" size="0.025" fromto="-0.5 0 0 0.5 0 0"/>
       <site name="rod_center" pos="0 0 0" size="0.01" group="5"/>
-      <camera name="follow" mode="trackcom" pos="0 -2.2 1" xyaxes="1 0 0 0 0.414 0.910" fovy="50"/>
+      <camera name="follow" mode="trackcom" pos="0 -4 2.2" xyaxes="1 0 0 0 0.482 0.876" fovy="50"/>
 
       <body name="drone1" pos="-0.5 0 0">
         <joint name="drone1_ball" type="ball"/>
