@@ -193,3 +193,23 @@ def test_contact_frames_get_a_red_border(gl: Path, short_pointmass: RunLog, tmp_
     edge = (slice(1, -1), 1)  # left border column, inside the frame
     assert np.all(hit[edge][:, 0] > 200) and np.all(hit[edge][:, 1:] < 60)
     assert not np.all(free[edge][:, 0] > 200)
+
+
+def test_render_from_a_script_without_main_guard(gl: Path, tmp_path: Path) -> None:
+    """Spawned workers must not re-run the caller's script (which would render again and fail)."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "still.png"
+    script = tmp_path / "user_script.py"
+    script.write_text(
+        "from pathlib import Path\n"
+        "from mj_transport.loop import simulate\n"
+        "from mj_transport.render import render_still\n"
+        "from mj_transport.scenario import load_scenario\n"
+        "run = simulate(load_scenario('paper', {'plant.kind': 'pointmass', 'duration': 0.2}))\n"
+        f"render_still(run, 0.1, Path({str(out)!r}))\n"
+    )
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert out.stat().st_size > 1000
