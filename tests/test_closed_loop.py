@@ -77,15 +77,17 @@ def test_run_command_writes_metrics_and_log(tmp_path: Path) -> None:
     assert log["x"].shape == (201, 12) and log["J"].shape == (200, 101)
 
 
-def test_deadlock_detector_perturbs_a_stuck_transport() -> None:
-    # An obstacle dead ahead, centred on the straight line to the goal: the classic CBF deadlock.
-    s = load_scenario("paper", {"plant.kind": "pointmass", "duration": 1.5,
-                                "controller.deadlock.window": 0.2, "controller.deadlock.speed_tol": 10.0})
-    run = simulate(s)
-    m = compute_metrics(run)
-    # speed_tol = 10 m/s makes every step "at rest": perturbations every window + duration.
-    assert m["deadlock_perturbations"] >= 3
-    assert run["perturbed"].any()
+def test_deadlock_is_detected_and_broken() -> None:
+    """Sec. IV-C: a symmetric head-on approach stalls; the perturbation gets the transport through."""
+    stuck = compute_metrics(simulate(load_scenario("deadlock", {"controller.deadlock.enabled": False})))
+    freed_run = simulate(load_scenario("deadlock"))
+    freed = compute_metrics(freed_run)
+    assert stuck["arrival_time"] is None and stuck["deadlock_perturbations"] == 0
+    assert max(stuck["final_goal_error"]) > 4.0  # stopped in front of the sphere
+    assert freed["deadlock_perturbations"] >= 1
+    assert freed["arrival_time"] is not None
+    assert min(freed["min_clearance"]) > 0.0  # the perturbation went through the filter: still safe
+    assert freed_run["perturbed"].any()
 
 
 @pytest.mark.parametrize("variant", ["literal", "velocity"])
