@@ -62,13 +62,13 @@ def test_agrees_with_point_mass_model_in_translation() -> None:
 def test_nan_input_raises_with_time(paper_plant: MujocoPlant) -> None:
     paper_plant.reset()
     paper_plant.step(np.zeros(6))
-    with pytest.raises(PlantDivergedError, match=r"t = 0\.0100 s"):
+    with pytest.raises(PlantDivergedError, match=r"t = 0\.010 s"):
         paper_plant.step(np.array([np.nan, 0, 0, 0, 0, 0]))
 
 
 def test_huge_input_raises_with_time_and_warning(paper_plant: MujocoPlant) -> None:
     paper_plant.reset()
-    with pytest.raises(PlantDivergedError, match=r"t = 0\.0100 s.*mjWARN_BADCTRL"):
+    with pytest.raises(PlantDivergedError, match=r"from t = 0\.000 s to 0\.010 s.*mjWARN_BADCTRL"):
         paper_plant.step(np.full(6, 1e12))
     paper_plant.reset()  # a reset clears the error state
     paper_plant.step(np.zeros(6))

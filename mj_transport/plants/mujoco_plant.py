@@ -172,6 +172,7 @@ class MujocoPlant:
         self._warning_counts[:] = self._warning_view
         self._warning_norm = int(self._warning_view.dot(self._warning_view))
         self._reset_step_signals()
+        self._step_index = 0  # control steps taken; MuJoCo's own clock restarts when it resets
         return self._state()
 
     def step(self, u: FloatArray) -> FloatArray:
@@ -183,7 +184,8 @@ class MujocoPlant:
         m, d = self.model, self.data
         u = np.asarray(u, dtype=float)
         if u.shape != (6,) or not math.isfinite(u.dot(u)):
-            raise PlantDivergedError(f"t = {d.time:.4f} s: input u must be 6 finite accelerations, got {u!r}")
+            t0 = self._step_index * self.scenario.control_dt
+            raise PlantDivergedError(f"t = {t0:.3f} s: input u must be 6 finite accelerations, got {u!r}")
         self.force_map(u, self._ctrl_view)
         if self._dirty:
             self._reset_step_signals()
@@ -197,6 +199,7 @@ class MujocoPlant:
             self._state_view.dot(self._state_view)
         ):
             self._raise_diverged(u)
+        self._step_index += 1
         return self._state_view.copy()
 
     def signals(self) -> dict[str, FloatArray]:
@@ -271,14 +274,17 @@ class MujocoPlant:
     def _raise_diverged(self, u: FloatArray) -> None:
         """Raises for new MuJoCo warnings (they also flag non-finite qpos, qvel, qacc) or a bad state."""
         d = self.data
+        dt = self.scenario.control_dt
+        t0 = self._step_index * dt
+        when = f"the control step from t = {t0:.3f} s to {t0 + dt:.3f} s"
         new = self._warning_view - self._warning_counts
         self._warning_counts[:] = self._warning_view
         self._warning_norm = int(self._warning_view.dot(self._warning_view))
         if new.any():
             raise PlantDivergedError(
-                f"MuJoCo warned during the control step ending at t = {d.time:.4f} s "
+                f"MuJoCo warned during {when} "
                 f"({_warning_text(new)}); input u = {np.array2string(u, precision=3)}; MuJoCo "
                 "resets a diverged state, so the run stops here (lower plant.physics_dt or the input)"
             )
         bad = [n for n, a in (("qpos", d.qpos), ("qvel", d.qvel)) if not np.isfinite(a).all()]
-        raise PlantDivergedError(f"non-finite state at t = {d.time:.4f} s ({', '.join(bad) or 'sensors'})")
+        raise PlantDivergedError(f"non-finite state after {when} ({', '.join(bad) or 'sensors'})")
