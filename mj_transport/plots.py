@@ -312,7 +312,7 @@ def plot_qp_activity(run: RunLog, path: Path) -> Path:
             ts, np.maximum(sl[:, i + 1], SLACK_FLOOR), color=_obstacle_color(i), lw=0.9, label=f"ACBF O{i + 1}"
         )
     ax[0].axhline(SLACK_TOL, color="k", ls=":", lw=0.8, label=f"tolerance {SLACK_TOL:g}")
-    ax[0].set_ylabel("QP slack [-]")
+    ax[0].set_ylabel("QP slack [m/s$^2$]")
     ax[0].legend(ncol=4, fontsize=7, loc="center right")
     ax[0].set_title(f"QP activity: slacks, active barrier rows, filter correction, input\n{_label(run)}",
                     fontsize=10)
