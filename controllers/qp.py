@@ -82,9 +82,7 @@ class QpResult:
 class QpProblem:
     """A QP of fixed structure solved repeatedly by one OSQP instance."""
 
-    def __init__(
-        self, P_mask: BoolArray, A_mask: BoolArray, settings: QpSettings, normalize_rows: bool = True
-    ) -> None:
+    def __init__(self, P_mask: BoolArray, A_mask: BoolArray, settings: QpSettings, normalize_rows: bool = True) -> None:
         """Sets OSQP up on the structure of the masks.
 
         Args:

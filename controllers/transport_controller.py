@@ -157,9 +157,7 @@ class TransportController:
         )
         self.deadlock = DeadlockMonitor(st.deadlock, goal, dt)
         self.aclf_qp = AclfQp(st.h_weight, st.aclf.slack_penalty, st.u_max, st.qp)
-        self.safety_qp = SafetyFilterQp(
-            self.barriers.count, st.h_weight, st.acbf.slack_penalty, st.u_max, st.qp
-        )
+        self.safety_qp = SafetyFilterQp(self.barriers.count, st.h_weight, st.acbf.slack_penalty, st.u_max, st.qp)
 
     def step(self, x: FloatArray) -> ControlStep:
         """One control step at state x (shape (12,)); advances the adaptation with the result."""

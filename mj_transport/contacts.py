@@ -78,9 +78,7 @@ def geometric_clearance(
         data.qpos[:] = q
         mujoco.mj_kinematics(model, data)
         for i, og in enumerate(obs):
-            out[k, i] = min(
-                mujoco.mj_geomDistance(model, data, int(tg), int(og), distmax, fromto) for tg in tr
-            )
+            out[k, i] = min(mujoco.mj_geomDistance(model, data, int(tg), int(og), distmax, fromto) for tg in tr)
     return out
 
 

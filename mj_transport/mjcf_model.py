@@ -101,8 +101,8 @@ class ForceMap:
 
     def __init__(self, masses: tuple[float, float], gravity: float) -> None:
         """Args:
-            masses: carried masses :math:`(M_1, M_2)` [kg].
-            gravity: magnitude of gravity along -z [m/s^2].
+        masses: carried masses :math:`(M_1, M_2)` [kg].
+        gravity: magnitude of gravity along -z [m/s^2].
         """
         self.scale = np.repeat(np.asarray(masses, dtype=float), 3)
         self.offset = np.zeros(6)

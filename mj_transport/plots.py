@@ -221,11 +221,16 @@ def plot_switching(run: RunLog, path: Path) -> Path:
     for k in idx:
         ax2.axvline(ts[k], color="tab:red", lw=0.6, alpha=0.5)
     if 0 < idx.size <= 4:
-        text = "\n".join(
-            f"t = {ts[k]:.2f} s: model {int(js[k - 1]) if k > 0 else 1} -> {int(js[k])}" for k in idx
+        text = "\n".join(f"t = {ts[k]:.2f} s: model {int(js[k - 1]) if k > 0 else 1} -> {int(js[k])}" for k in idx)
+        ax2.text(
+            0.02,
+            0.95,
+            text,
+            transform=ax2.transAxes,
+            va="top",
+            fontsize=8,
+            bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "0.7"},
         )
-        ax2.text(0.02, 0.95, text, transform=ax2.transAxes, va="top", fontsize=8,
-                 bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "0.7"})
     ax2.set_ylabel("model index $j^*$ [-]")
     ax2.set_xlabel("time [s]")
     ax2.set_ylim(0, run["theta_initial"].shape[0] + 1)
@@ -279,9 +284,7 @@ def plot_rod(run: RunLog, path: Path) -> Path:
         ax.set_ylim(L - 1e-3, L + 1e-3)
     ax.grid(alpha=0.3)
     ax.legend(loc="upper right")
-    ax.set_title(
-        f"Fig. 11: rod length (max deviation {dev:.2e} m)\n{_label(run)}", fontsize=10
-    )
+    ax.set_title(f"Fig. 11: rod length (max deviation {dev:.2e} m)\n{_label(run)}", fontsize=10)
     if loads is not None:
         ts = _step_times(run)
         for d in range(loads.shape[1]):
@@ -314,13 +317,11 @@ def plot_qp_activity(run: RunLog, path: Path) -> Path:
     ax[0].axhline(SLACK_TOL, color="k", ls=":", lw=0.8, label=f"tolerance {SLACK_TOL:g}")
     ax[0].set_ylabel("QP slack [m/s$^2$]")
     ax[0].legend(ncol=4, fontsize=7, loc="center right")
-    ax[0].set_title(f"QP activity: slacks, active barrier rows, filter correction, input\n{_label(run)}",
-                    fontsize=10)
+    ax[0].set_title(f"QP activity: slacks, active barrier rows, filter correction, input\n{_label(run)}", fontsize=10)
     act = run["acbf_active"]
     n = act.shape[1]
     for i in range(n):
-        ax[1].fill_between(ts, i + 0.1, i + 0.9, where=act[:, i], step="post", color=_obstacle_color(i),
-                           linewidth=0)
+        ax[1].fill_between(ts, i + 0.1, i + 0.9, where=act[:, i], step="post", color=_obstacle_color(i), linewidth=0)
     ax[1].set_yticks(np.arange(n) + 0.5, [f"O{i + 1}" for i in range(n)])
     ax[1].set_ylim(0, max(n, 1))
     ax[1].set_ylabel("ACBF active")
@@ -329,8 +330,7 @@ def plot_qp_activity(run: RunLog, path: Path) -> Path:
     ax[2].set_ylabel(r"$\|u - u_{ref}\|$ [m/s$^2$]")
     umax = run.scenario.controller.u_max
     ax[3].plot(ts, np.abs(run["u"]).max(axis=1), color="k", lw=1.0, label=r"$\max_i |u_i|$ (filtered)")
-    ax[3].plot(ts, np.abs(run["u_ref"]).max(axis=1), color="tab:blue", lw=0.8, alpha=0.6,
-               label=r"$\max_i |u_{ref,i}|$")
+    ax[3].plot(ts, np.abs(run["u_ref"]).max(axis=1), color="tab:blue", lw=0.8, alpha=0.6, label=r"$\max_i |u_{ref,i}|$")
     ax[3].axhline(umax, color="tab:red", ls="--", lw=0.9, label=f"$u_{{max}}$ = {umax:g} m/s$^2$")
     ax[3].set_ylabel(r"input [m/s$^2$]")
     ax[3].set_ylim(0, umax * 1.1)
@@ -389,8 +389,7 @@ def _overlay_trajectory(runs: Mapping[str, RunLog], path: Path) -> Path:
         x = run["x"]
         for d, (off, ls) in enumerate(((0, "-"), (6, "--"))):
             p = x[:, off : off + 3]
-            ax.plot(p[:, 0], p[:, 1], p[:, 2], color=color, ls=ls, lw=1.4,
-                    label=f"{label}: drone {d + 1}")
+            ax.plot(p[:, 0], p[:, 1], p[:, 2], color=color, ls=ls, lw=1.4, label=f"{label}: drone {d + 1}")
         pts += [x[:, 0:3], x[:, 6:9]]
     goal = first["goal"]
     ax.scatter(goal[:, 0], goal[:, 1], goal[:, 2], color="k", marker="*", s=100, label="goals")
@@ -449,8 +448,10 @@ def _overlay_clearance(runs: Mapping[str, RunLog], path: Path) -> Path:
         ax.set_visible(False)
     for ax in axes[max(0, n - cols) : n]:
         ax.set_xlabel("time [s]")
-    fig.suptitle(f"Fig. 8: rod clearance per obstacle (dashed: safety bound {_margin(first):.3f} m), "
-                 f"{' vs '.join(runs)}", fontsize=10)
+    fig.suptitle(
+        f"Fig. 8: rod clearance per obstacle (dashed: safety bound {_margin(first):.3f} m), {' vs '.join(runs)}",
+        fontsize=10,
+    )
     return _save(fig, path)
 
 

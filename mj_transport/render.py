@@ -337,9 +337,7 @@ class _PanelRenderer:
         n = trails.shape[1] - 1
         if self._trail_rgba is None:
             fade = 0.25 + 0.75 * (np.arange(n) + 1) / n
-            self._trail_rgba = [
-                [np.array([*self.TRAIL_RGB[d], a], dtype=np.float32) for a in fade] for d in range(2)
-            ]
+            self._trail_rgba = [[np.array([*self.TRAIL_RGB[d], a], dtype=np.float32) for a in fade] for d in range(2)]
         zero, ident = self._zero3, self._ident
         line = mujoco.mjtGeom.mjGEOM_LINE
         moved = np.any(trails[:, 1:] != trails[:, :-1], axis=2)  # skip zero-length segments (at rest)
@@ -411,29 +409,67 @@ class _Overlay:
         line_h = int(self.size * 1.25)
         box_w = min(frame.shape[1], max(int(self.font.getlength(s)) for s in lines) + 2 * pad)
         box_h = min(frame.shape[0], line_h * len(lines) + 2 * pad)
-        self._text_box(frame, 0, 0, box_w, box_h, lines, pad, line_h, self.font,
-                       [(255, 90, 80) if (n == 3 and contact) else (235, 235, 235) for n in range(len(lines))])
+        self._text_box(
+            frame,
+            0,
+            0,
+            box_w,
+            box_h,
+            lines,
+            pad,
+            line_h,
+            self.font,
+            [(255, 90, 80) if (n == 3 and contact) else (235, 235, 235) for n in range(len(lines))],
+        )
         if label:
             w = int(self.label_font.getlength(label)) + 2 * pad
             h = int(self.label_font.size * 1.5)
             x0 = max(0, (frame.shape[1] - w) // 2)
             y0 = max(0, frame.shape[0] - h - pad)
-            self._text_box(frame, x0, y0, min(w, frame.shape[1]), h, [label], pad, h, self.label_font,
-                           [(255, 255, 255)], top=h // 8)
+            self._text_box(
+                frame,
+                x0,
+                y0,
+                min(w, frame.shape[1]),
+                h,
+                [label],
+                pad,
+                h,
+                self.label_font,
+                [(255, 255, 255)],
+                top=h // 8,
+            )
         if contact:
             img = Image.fromarray(frame)
             draw = ImageDraw.Draw(img)
             draw.rectangle((0, 0, img.width - 1, img.height - 1), outline=(255, 0, 0), width=self.border)
             text = "CONTACT"
             w = int(draw.textlength(text, font=self.big))
-            draw.text(((img.width - w) // 2, int(0.78 * img.height) - self.big.size), text, font=self.big,
-                      fill=(255, 30, 30), stroke_width=2, stroke_fill=(0, 0, 0))
+            draw.text(
+                ((img.width - w) // 2, int(0.78 * img.height) - self.big.size),
+                text,
+                font=self.big,
+                fill=(255, 30, 30),
+                stroke_width=2,
+                stroke_fill=(0, 0, 0),
+            )
             frame[:] = np.asarray(img)
         return frame
 
     @staticmethod
-    def _text_box(frame: NDArray[np.uint8], x0: int, y0: int, w: int, h: int, lines: list[str], pad: int,
-                  line_h: int, font: Any, colours: list[tuple[int, int, int]], top: int | None = None) -> None:
+    def _text_box(
+        frame: NDArray[np.uint8],
+        x0: int,
+        y0: int,
+        w: int,
+        h: int,
+        lines: list[str],
+        pad: int,
+        line_h: int,
+        font: Any,
+        colours: list[tuple[int, int, int]],
+        top: int | None = None,
+    ) -> None:
         from PIL import Image, ImageDraw
 
         region = frame[y0 : y0 + h, x0 : x0 + w]
@@ -517,8 +553,7 @@ class _Pool:
         os.environ["MUJOCO_GL"] = backend  # the spawned interpreters read it when importing mujoco
         self.queues = [ctx.Queue(maxsize=6) for _ in range(self.n)]
         self.procs = [
-            ctx.Process(target=_worker, args=(job, i, self.n, self.queues[i]), daemon=True)
-            for i in range(self.n)
+            ctx.Process(target=_worker, args=(job, i, self.n, self.queues[i]), daemon=True) for i in range(self.n)
         ]
         user_threads = os.environ.get("LP_NUM_THREADS")
         if user_threads is None:
@@ -617,8 +652,7 @@ def _start_pool(job: _Job, n_workers: int) -> _Pool:
 def _progress(total: int, desc: str) -> Any:
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, unit="frame", file=sys.stderr, leave=False,
-                disable=not sys.stderr.isatty())
+    return tqdm(total=total, desc=desc, unit="frame", file=sys.stderr, leave=False, disable=not sys.stderr.isatty())
 
 
 def _encode(job: _Job, path: Path, fps: int, quality: str, n_workers: int, desc: str) -> dict[str, Any]:
@@ -632,8 +666,15 @@ def _encode(job: _Job, path: Path, fps: int, quality: str, n_workers: int, desc:
     size = (job.width * len(job.panels), job.height)
     preset, crf = ("ultrafast", "23") if quality == "fast" else ("medium", "18")
     writer = imageio_ffmpeg.write_frames(
-        str(path), size, fps=fps, codec="libx264", pix_fmt_in="rgb24", pix_fmt_out="yuv420p",
-        quality=None, macro_block_size=2, ffmpeg_log_level="error",
+        str(path),
+        size,
+        fps=fps,
+        codec="libx264",
+        pix_fmt_in="rgb24",
+        pix_fmt_out="yuv420p",
+        quality=None,
+        macro_block_size=2,
+        ffmpeg_log_level="error",
         output_params=["-preset", preset, "-crf", crf, "-movflags", "+faststart"],
     )
     writer.send(None)
@@ -714,8 +755,7 @@ def render_video(run: RunLog, path: Path, opts: VideoOptions | None = None) -> d
     """
     opts = opts or VideoOptions()
     times = _frame_times(run.scenario.duration, opts.fps)
-    job = _Job([_panel(run, times, run.scenario.name)], opts.width, opts.height, opts.camera, opts.quality,
-               len(times))
+    job = _Job([_panel(run, times, run.scenario.name)], opts.width, opts.height, opts.camera, opts.quality, len(times))
     timing = _encode(job, Path(path), opts.fps, opts.quality, opts.n_workers, f"video {Path(path).name}")
     log.info("rendered %d frames to %s in %.1f s", timing["frames"], path, timing["total_s"])
     return timing
@@ -754,8 +794,9 @@ def render_still(run: RunLog, t: float, path: Path, opts: VideoOptions | None = 
     from PIL import Image
 
     opts = opts or VideoOptions()
-    job = _Job([_panel(run, np.array([float(t)]), run.scenario.name)], opts.width, opts.height, opts.camera,
-               opts.quality, 1)
+    job = _Job(
+        [_panel(run, np.array([float(t)]), run.scenario.name)], opts.width, opts.height, opts.camera, opts.quality, 1
+    )
     frames, _ = _collect(job, 1)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -788,13 +829,12 @@ def render_gif(
     t0 = time.perf_counter()
     end = run.scenario.duration if t_end is None else min(t_end, run.scenario.duration)
     times = np.arange(0.0, end + 1e-9, every)
-    job = _Job([_panel(run, times, run.scenario.name)], opts.width, opts.height, opts.camera, opts.quality,
-               len(times))
+    job = _Job([_panel(run, times, run.scenario.name)], opts.width, opts.height, opts.camera, opts.quality, len(times))
     frames, _ = _collect(job, opts.n_workers)
     images = [Image.fromarray(f).quantize(colors=128, method=Image.Quantize.MEDIANCUT) for f in frames]
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / opts.fps), loop=0,
-                   optimize=True)
-    return {"frames": len(images), "path": str(path), "bytes": path.stat().st_size,
-            "total_s": time.perf_counter() - t0}
+    images[0].save(
+        path, save_all=True, append_images=images[1:], duration=round(1000 / opts.fps), loop=0, optimize=True
+    )
+    return {"frames": len(images), "path": str(path), "bytes": path.stat().st_size, "total_s": time.perf_counter() - t0}

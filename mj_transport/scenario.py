@@ -80,6 +80,7 @@ def scenario_keys() -> list[str]:
     keys += [f"metrics.{k}" for k in METRICS_KEYS]
     return keys
 
+
 Vec3 = tuple[float, float, float]
 
 

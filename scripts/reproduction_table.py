@@ -27,8 +27,13 @@ RUNS: list[tuple[str, str, dict[str, Any]]] = [
 ]
 for variant in ("literal", "velocity", "exact"):
     for dt in (0.01, 0.001):
-        RUNS.append((f"pm-{variant}-dt{dt}", "paper", {"plant.kind": "pointmass", "controller.rod_constraint": variant,
-                                                         "control_dt": dt}))
+        RUNS.append(
+            (
+                f"pm-{variant}-dt{dt}",
+                "paper",
+                {"plant.kind": "pointmass", "controller.rod_constraint": variant, "control_dt": dt},
+            )
+        )
     RUNS.append((f"mj-{variant}", "paper", {"controller.rod_constraint": variant}))
 
 COLUMNS = [

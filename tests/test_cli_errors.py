@@ -47,13 +47,17 @@ CASES = {
         replace("[-3.0, -5.0, -5.0]]", "[-2.0, -5.0, -5.0]]"),
         "transport.start",
     ),
-    "drag outside S": (replace("drag = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]", "drag = [1.0, 1.0, 3.0, 1.0, 1.0, 1.0]"),
-                       "plant.drag"),
+    "drag outside S": (
+        replace("drag = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]", "drag = [1.0, 1.0, 3.0, 1.0, 1.0, 1.0]"),
+        "plant.drag",
+    ),
     "zero dt": (replace("control_dt = 0.01 ", "control_dt = 0.0 "), "control_dt"),
     "negative duration": (replace("duration = 30.0", "duration = -1.0"), "duration"),
     "unknown plant": (replace('kind = "mujoco"', 'kind = "gazebo"'), "plant.kind"),
-    "unknown rod constraint": (replace('rod_constraint = "exact"', 'rod_constraint = "stiff"'),
-                               "controller.rod_constraint"),
+    "unknown rod constraint": (
+        replace('rod_constraint = "exact"', 'rod_constraint = "stiff"'),
+        "controller.rod_constraint",
+    ),
     "zero models": (replace("models = 101", "models = 0"), "controller.estimation"),
     "theta_min above theta_max": (
         replace("theta_min = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]", "theta_min = [0.0, 0.0, 3.0, 0.0, 0.0, 0.0]"),

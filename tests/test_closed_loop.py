@@ -59,15 +59,36 @@ def test_arrival_time_definition() -> None:
 
 def test_run_command_writes_metrics_and_log(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    code = main(["run", "paper", "--plant", "pointmass", "--duration", "2", "--out", str(out), "--no-video",
-                 "--no-plots"])
+    code = main(
+        ["run", "paper", "--plant", "pointmass", "--duration", "2", "--out", str(out), "--no-video", "--no-plots"]
+    )
     assert code == 0
     m = json.loads((out / "metrics.json").read_text())
     required = {
-        "scenario", "plant", "switching", "rod_constraint", "control_dt", "duration", "arrival_time",
-        "final_goal_error", "min_clearance", "contacts", "rod_length_min", "rod_length_max", "switch_count",
-        "switch_times", "selected_model", "theta_true", "theta_hat", "theta_error", "phi_final",
-        "aclf_slack_steps", "acbf_slack_steps", "deadlock_perturbations", "controller_step_us_median", "wall_time",
+        "scenario",
+        "plant",
+        "switching",
+        "rod_constraint",
+        "control_dt",
+        "duration",
+        "arrival_time",
+        "final_goal_error",
+        "min_clearance",
+        "contacts",
+        "rod_length_min",
+        "rod_length_max",
+        "switch_count",
+        "switch_times",
+        "selected_model",
+        "theta_true",
+        "theta_hat",
+        "theta_error",
+        "phi_final",
+        "aclf_slack_steps",
+        "acbf_slack_steps",
+        "deadlock_perturbations",
+        "controller_step_us_median",
+        "wall_time",
     }
     assert required <= set(m)
     assert m["plant"] == "pointmass" and m["duration"] == 2.0 and m["contacts"] == 0
@@ -92,7 +113,10 @@ def test_deadlock_is_detected_and_broken() -> None:
 
 @pytest.mark.parametrize("variant", ["literal", "velocity"])
 def test_other_rod_variants_run(variant: str) -> None:
-    m = compute_metrics(simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 5.0,
-                                                         "controller.rod_constraint": variant})))
+    m = compute_metrics(
+        simulate(
+            load_scenario("paper", {"plant.kind": "pointmass", "duration": 5.0, "controller.rod_constraint": variant})
+        )
+    )
     assert m["rod_constraint"] == variant
     assert m["rod_length_max"] > 1.0  # both let the rod stretch (Fig. 11, Remark 4)

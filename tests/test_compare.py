@@ -28,8 +28,20 @@ def _gl_works(tmp: Path) -> bool:
 def test_compare_writes_everything(tmp_path: Path) -> None:
     video = _gl_works(tmp_path)
     out = tmp_path / "cmp"
-    args = ["compare", "paper", "--plant", "pointmass", "--duration", "1.0", "--fps", "10",
-            "--resolution", "128x96", "--out", str(out)]
+    args = [
+        "compare",
+        "paper",
+        "--plant",
+        "pointmass",
+        "--duration",
+        "1.0",
+        "--fps",
+        "10",
+        "--resolution",
+        "128x96",
+        "--out",
+        str(out),
+    ]
     assert main(args if video else [*args, "--no-video"]) == 0
     for key in ("on", "off"):
         m = json.loads((out / key / "metrics.json").read_text())

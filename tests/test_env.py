@@ -34,8 +34,14 @@ def test_specs_reset_and_step() -> None:
     assert env.control_timestep() == pytest.approx(s.control_dt)
     n_obs = len(s.obstacles)
     obs_spec = env.observation_spec()
-    expected = {"state": (12,), "positions": (2, 3), "velocities": (2, 3), "goal_error": (2,),
-                "clearance": (n_obs,), "rod_axial_load": (2,)}
+    expected = {
+        "state": (12,),
+        "positions": (2, 3),
+        "velocities": (2, 3),
+        "goal_error": (2,),
+        "clearance": (n_obs,),
+        "rod_axial_load": (2,),
+    }
     assert {k: v.shape for k, v in obs_spec.items()} == expected
     ts = env.reset()
     assert ts.first()

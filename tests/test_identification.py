@@ -53,9 +53,7 @@ def test_filter_matrix_is_the_diagonal_of_the_general_formula() -> None:
 @pytest.mark.parametrize("init", ["grid", "random"])
 def test_filter_error_stays_zero_and_lemma_1_holds_over_a_run(init: str) -> None:
     """(9): the filter error stays at zero on the point-mass plant; (11): every model obeys phi."""
-    scenario = load_scenario(
-        "paper", {"plant.kind": "pointmass", "duration": 10.0, "controller.estimation.init": init}
-    )
+    scenario = load_scenario("paper", {"plant.kind": "pointmass", "duration": 10.0, "controller.estimation.init": init})
     tr = scenario.transport
     plant = PointMassPlant(tr.drone_mass, scenario.plant.drag, tr.start, scenario.control_dt)
     x = plant.reset()

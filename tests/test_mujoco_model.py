@@ -176,5 +176,10 @@ def test_scene_xml_round_trips(scenario) -> None:  # type: ignore[no-untyped-def
     model = mujoco.MjModel.from_xml_string(scene_xml(scenario))
     ref = build_model(scenario)
     assert (model.nq, model.nv, model.nu, model.ngeom, model.nsensor) == (
-        ref.nq, ref.nv, ref.nu, ref.ngeom, ref.nsensor)
+        ref.nq,
+        ref.nv,
+        ref.nu,
+        ref.ngeom,
+        ref.nsensor,
+    )
     np.testing.assert_allclose(model.qpos0, ref.qpos0)

@@ -34,16 +34,30 @@ def test_make_plant_and_protocol(paper_plant: MujocoPlant) -> None:
     sig = plant.signals()
     n_obs = len(s.obstacles)
     shapes = {k: v.shape for k, v in sig.items()}
-    assert shapes == {"qpos": (15,), "qvel": (12,), "rod_axial_load": (2,), "contact_steps": (n_obs,),
-                      "penetration": (n_obs,), "other_contact_steps": ()}
+    assert shapes == {
+        "qpos": (15,),
+        "qvel": (12,),
+        "rod_axial_load": (2,),
+        "contact_steps": (n_obs,),
+        "penetration": (n_obs,),
+        "other_contact_steps": (),
+    }
     assert all(np.isfinite(v).all() for v in sig.values())
     plant.close()
 
 
 def test_agrees_with_point_mass_model_in_translation() -> None:
     dt = 0.0005
-    s = load_scenario("paper", {"plant.gravity": 0.0, "transport.rod_mass": 1e-6, "plant.physics_dt": dt,
-                                "control_dt": dt, "plant.drag": [0.7, 1.3, 0.4, 0.7, 1.3, 0.4]})
+    s = load_scenario(
+        "paper",
+        {
+            "plant.gravity": 0.0,
+            "transport.rod_mass": 1e-6,
+            "plant.physics_dt": dt,
+            "control_dt": dt,
+            "plant.drag": [0.7, 1.3, 0.4, 0.7, 1.3, 0.4],
+        },
+    )
     mj = MujocoPlant(s)
     pm = PointMassPlant(mj.model_masses, np.asarray(s.plant.drag), np.asarray(s.transport.start), dt)
     x_mj, x_pm = mj.reset(), pm.reset()
@@ -148,5 +162,10 @@ def test_geometric_clearance_at_start(paper_plant: MujocoPlant) -> None:
 
 def test_summarize_no_contacts() -> None:
     out = summarize_contacts(np.zeros((5, 2)), np.zeros((5, 2)), 0.01, 0.001)
-    assert out == {"contacts": 0, "contact_steps_per_obstacle": [0, 0], "max_penetration": [0.0, 0.0],
-                   "first_contact_time": [None, None], "contact_time": [0.0, 0.0]}
+    assert out == {
+        "contacts": 0,
+        "contact_steps_per_obstacle": [0, 0],
+        "max_penetration": [0.0, 0.0],
+        "first_contact_time": [None, None],
+        "contact_time": [0.0, 0.0],
+    }

@@ -27,8 +27,9 @@ def test_qp_known_solution_projection_on_a_halfspace() -> None:
 
 def test_qp_failure_returns_fallback_not_nan() -> None:
     qp = QpProblem(np.eye(2, dtype=bool), np.eye(2, dtype=bool), QpSettings(max_iter=1, check_termination=1))
-    res = qp.solve(np.array([1.0, -1.0]), np.eye(2), np.array([3.0, 3.0]), np.array([4.0, 4.0]), np.array([7.0, 7.0]),
-                   P=np.eye(2))
+    res = qp.solve(
+        np.array([1.0, -1.0]), np.eye(2), np.array([3.0, 3.0]), np.array([4.0, 4.0]), np.array([7.0, 7.0]), P=np.eye(2)
+    )
     assert not res.found
     assert np.array_equal(res.x, [7.0, 7.0])
 

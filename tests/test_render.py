@@ -112,8 +112,9 @@ def test_mujoco_video(gl: Path, tmp_path: Path) -> None:
 
 
 def test_side_by_side_and_gif(gl: Path, short_pointmass: RunLog, tmp_path: Path) -> None:
-    off = simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 0.5,
-                                           "controller.switching.enabled": False}))
+    off = simulate(
+        load_scenario("paper", {"plant.kind": "pointmass", "duration": 0.5, "controller.switching.enabled": False})
+    )
     path = tmp_path / "sbs.mp4"
     render_side_by_side({"on": short_pointmass, "off": off}, path, SMALL)
     frames = _check_video(path, 1.0, SMALL, width=2 * SMALL.width)
@@ -145,8 +146,7 @@ def test_video_does_not_change_the_metrics(gl: Path, tmp_path: Path) -> None:
 
     def strip(p: Path) -> dict:
         m = json.loads(p.read_text())
-        return {k: v for k, v in m.items()
-                if k not in ("wall_time", "realtime_factor", "video") and "_us_" not in k}
+        return {k: v for k, v in m.items() if k not in ("wall_time", "realtime_factor", "video") and "_us_" not in k}
 
     a, b = strip(tmp_path / "a" / "metrics.json"), strip(tmp_path / "b" / "metrics.json")
     assert a == b

@@ -68,8 +68,7 @@ def obstacle_geom_ids(model: mujoco.MjModel) -> IntArray:
 
 def transport_geom_ids(model: mujoco.MjModel) -> IntArray:
     """Ids of the transport's collision geoms (rod, drone 1, drone 2), shape (3,)."""
-    return np.asarray([_id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in TRANSPORT_COLLISION_GEOMS],
-                      dtype=np.int64)
+    return np.asarray([_id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in TRANSPORT_COLLISION_GEOMS], dtype=np.int64)
 
 
 def _warning_text(counts: NDArray[np.int64]) -> str:
@@ -115,7 +114,7 @@ class MujocoPlant:
 
     def __init__(self, scenario: Scenario) -> None:
         """Args:
-            scenario: the scenario; ``plant.physics_dt`` must divide ``control_dt``.
+        scenario: the scenario; ``plant.physics_dt`` must divide ``control_dt``.
         """
         self.scenario = scenario
         self.model = build_model(scenario)
