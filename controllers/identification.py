@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve_continuous_lyapunov
 
-from controllers.model import N_PARAM, N_STATE, TransportModel
+from controllers.model import N_PARAM, N_STATE, VEL_INDEX, TransportModel
 
 __all__ = ["EstimationParams", "IdentificationBank", "initial_estimates"]
 
@@ -111,7 +111,7 @@ class IdentificationBank:
         # A0 = a0 I gives P = I / (-2 a0); Y has one entry per velocity row, so Y Y^T and hence
         # M(x) are diagonal. The filters use that structure instead of 12x12 products.
         self._p = -1.0 / (2.0 * params.a0)
-        self._vel_rows = np.r_[3:6, 9:12]
+        self._vel_rows = VEL_INDEX
         self._cols = np.arange(N_PARAM)
         self._inv_m = model.inv_mass_per_param
         self._mu_p = params.mu * self._p

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["N_INPUT", "N_PARAM", "N_STATE", "POS_INDEX", "VEL_INDEX", "TransportModel", "split_state"]
+__all__ = ["N_INPUT", "N_PARAM", "N_STATE", "VEL_INDEX", "TransportModel"]
 
 N_STATE = 12
 N_INPUT = 6
@@ -35,21 +35,7 @@ N_PARAM = 6
 
 FloatArray = NDArray[np.float64]
 
-# Index arrays into the 12-vector state.
-POS_INDEX = np.r_[0:3, 6:9]
-VEL_INDEX = np.r_[3:6, 9:12]
-
-
-def split_state(x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Splits the state into drone positions and velocities.
-
-    Args:
-        x: state ``[x1, v1, x2, v2]``, shape (12,).
-
-    Returns:
-        ``(x1, v1, x2, v2)``, each shape (3,), views into ``x``.
-    """
-    return x[0:3], x[3:6], x[6:9], x[9:12]
+VEL_INDEX = np.r_[3:6, 9:12]  # drone velocities in the 12-vector state
 
 
 @dataclass(frozen=True)
@@ -73,10 +59,6 @@ class TransportModel:
         """:math:`1/m_k` repeated per parameter component, shape (6,) (a fresh array)."""
         m1, m2 = self.masses
         return np.array([1 / m1] * 3 + [1 / m2] * 3)
-
-    def velocities(self, x: FloatArray) -> FloatArray:
-        """:math:`[v_1, v_2]`, shape (6,)."""
-        return x[VEL_INDEX]
 
     def f(self, x: FloatArray) -> FloatArray:
         """Drift :math:`f(x) = [v_1, 0, v_2, 0]`, shape (12,)."""

@@ -23,13 +23,14 @@ import osqp
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-__all__ = ["QpError", "QpProblem", "QpResult", "QpSettings"]
+__all__ = ["ROW_FLOOR", "QpError", "QpProblem", "QpResult", "QpSettings"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 _SOLVED = {int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)}
 _INF = float(osqp.constant("OSQP_INFTY"))
+ROW_FLOOR = 1e-9  # [-] a row is divided by max(its norm, ROW_FLOOR)
 
 
 class QpError(RuntimeError):
@@ -46,8 +47,7 @@ class QpSettings:
         max_iter: iteration limit.
         polishing: polish the solution (accurate active sets).
         check_termination: iterations between termination checks (OSQP's default is 25).
-        row_floor: rows are divided by max(norm, row_floor); every row of this stack carries a
-            slack or box coefficient of 1, so none is ever that small [-].
+        row_floor: with ``normalize_rows``, rows are divided by max(norm, row_floor) [-].
     """
 
     eps_abs: float = 1e-6
@@ -55,7 +55,7 @@ class QpSettings:
     max_iter: int = 4000
     polishing: bool = True
     check_termination: int = 5
-    row_floor: float = 1e-9
+    row_floor: float = ROW_FLOOR
 
 
 @dataclass

@@ -36,15 +36,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers.qp import QpProblem, QpResult, QpSettings
+from controllers.qp import ROW_FLOOR, QpProblem, QpResult, QpSettings
 
 __all__ = ["SLACK_TOL", "AclfQp", "SafetyFilterQp", "unit_row", "unit_rows"]
 
 FloatArray = NDArray[np.float64]
 
 SLACK_TOL = 1e-5  # [m/s^2] a slack above this counts as a relaxed step
-
-_ROW_FLOOR = 1e-9  # [-] input-part norms below this are not divided by
 
 
 def unit_rows(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -61,13 +59,13 @@ def unit_rows(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
     Returns:
         The scaled ``(a, b)``.
     """
-    s = 1.0 / np.maximum(np.sqrt(np.einsum("ij,ij->i", a, a)), _ROW_FLOOR)
+    s = 1.0 / np.maximum(np.sqrt(np.einsum("ij,ij->i", a, a)), ROW_FLOOR)
     return a * s[:, None], b * s
 
 
 def unit_row(a: FloatArray, b: float) -> tuple[FloatArray, float]:
     """:func:`unit_rows` for one row ``a^T u <= b`` (``a`` of shape (6,))."""
-    s = 1.0 / max(math.sqrt(float(a @ a)), _ROW_FLOOR)
+    s = 1.0 / max(math.sqrt(float(a @ a)), ROW_FLOOR)
     return a * s, b * s
 
 

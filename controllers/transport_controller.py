@@ -27,7 +27,7 @@ from controllers.identification import EstimationParams, IdentificationBank
 from controllers.model import TransportModel
 from controllers.qp import QpSettings
 from controllers.rod import RodConstraint, RodParams
-from controllers.safety_filter import SLACK_TOL, AclfQp, SafetyFilterQp
+from controllers.safety_filter import AclfQp, SafetyFilterQp
 from controllers.switching import LogicSwitch, PerformanceIndex, SwitchingParams
 
 __all__ = ["ControlStep", "ControllerConfig", "ControllerSettings", "TransportController"]
@@ -216,8 +216,3 @@ class TransportController:
             aclf_us=nominal.result.solve_time_us,
             acbf_us=acbf_us,
         )
-
-    @staticmethod
-    def slack_used(value: float | FloatArray) -> bool:
-        """Whether a slack value counts as a relaxed constraint."""
-        return bool(np.any(np.asarray(value) > SLACK_TOL))
