@@ -60,11 +60,13 @@ class TransportTask(base.Task):
     """Carry the rod from the scenario's start to its goal."""
 
     def __init__(self, scenario: Scenario, init_noise: float = 0.0, random: Any = None) -> None:
-        """Args:
-        scenario: the scenario.
-        init_noise: standard deviation of the rod's initial linear and angular velocity
-            perturbation [m/s, rad/s]; 0 starts at rest.
-        random: seed or ``numpy.random.RandomState`` for the perturbation.
+        """Sets it up.
+
+        Args:
+            scenario: the scenario.
+            init_noise: standard deviation of the rod's initial linear and angular velocity
+                perturbation [m/s, rad/s]; 0 starts at rest.
+            random: seed or ``numpy.random.RandomState`` for the perturbation.
         """
         super().__init__(random=random)
         self.scenario = scenario

@@ -7,8 +7,9 @@ includes it and adds floor, sky and lights. :func:`build_spec` reads the scene i
 
 * rod length :math:`L` (drone bodies at :math:`\mp L/2` on the rod's x axis, rod geoms from
   :math:`-L/2` to :math:`L/2`), rod mass and inertia (uniform slender rod), drone masses;
-* the true drag :math:`\theta` as actuator bias, so the force on drone k along world axis i is
-  :math:`f = \mathrm{ctrl} - \theta_{k,i} v_{k,i}` at every physics step;
+* the true drag :math:`\theta` and the constant wind force :math:`w` as actuator bias, so the
+  force on drone k along world axis i is :math:`f = \mathrm{ctrl} + w_i - \theta_{k,i} v_{k,i}`
+  at every physics step;
 * physics step, gravity :math:`(0, 0, -g)`;
 * obstacles ``obstacle_0..`` (static collision spheres), goal markers ``goal1``/``goal2``
   (sites: visual only), the floor 1.5 m below the lowest point of interest;
@@ -100,9 +101,11 @@ class ForceMap:
     """
 
     def __init__(self, masses: tuple[float, float], gravity: float) -> None:
-        """Args:
-        masses: carried masses :math:`(M_1, M_2)` [kg].
-        gravity: magnitude of gravity along -z [m/s^2].
+        """Sets it up.
+
+        Args:
+            masses: carried masses :math:`(M_1, M_2)` [kg].
+            gravity: magnitude of gravity along -z [m/s^2].
         """
         self.scale = np.repeat(np.asarray(masses, dtype=float), 3)
         self.offset = np.zeros(6)
@@ -213,10 +216,12 @@ def build_spec(scenario: Scenario) -> mujoco.MjSpec:
         body.mass = m
         body.inertia = [m * c for c in _DRONE_INERTIA_PER_KG]
 
-    # True drag as actuator bias: force = ctrl - theta * v.
-    for name, theta in zip(ACTUATOR_NAMES, pl.drag, strict=True):
+    # True drag and wind as actuator bias: force = ctrl + wind - theta * v.
+    wind = tuple(pl.wind) * 2  # the same force on both drones, per world axis
+    for name, theta, w in zip(ACTUATOR_NAMES, pl.drag, wind, strict=True):
         act = spec.actuator(name)
         bias = np.zeros(10)
+        bias[0] = w
         bias[2] = -theta
         act.biasprm = bias
 

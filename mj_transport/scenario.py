@@ -52,7 +52,7 @@ SCENARIO_DIR = Path(__file__).parent / "scenarios"
 TOP_KEYS = ("name", "description", "duration", "control_dt", "transport", "obstacles", "plant", "controller", "metrics")
 TRANSPORT_KEYS = ("rod_length", "rod_mass", "drone_mass", "start", "goal")
 OBSTACLE_KEYS = ("center", "radius")
-PLANT_KEYS = ("kind", "drag", "physics_dt", "gravity")
+PLANT_KEYS = ("kind", "drag", "physics_dt", "gravity", "wind")
 CONTROLLER_KEYS = ("u_max", "rod_constraint", "safety_filter", "h_weight")
 METRICS_KEYS = ("goal_tolerance",)
 # controller sub-table -> (params dataclass, fields the table does not set)
@@ -125,12 +125,14 @@ class PlantConfig:
         drag: true theta, never read by the controller [N s/m].
         physics_dt: MuJoCo time step; divides the control step [s].
         gravity: magnitude of gravity along -z in MuJoCo; the controller compensates it [m/s^2].
+        wind: constant force on each drone, world frame, unknown to the controller [N].
     """
 
     kind: str
     drag: tuple[float, ...]
     physics_dt: float = 0.001
     gravity: float = 9.81
+    wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -394,7 +396,8 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
             f"expected a value that divides control_dt ({control_dt} s) a whole number of times",
         )
     gravity = _float(pl, "gravity", "plant", 9.81, nonneg=True, unit=" [m/s^2]")
-    plant = PlantConfig(kind, drag, physics_dt, gravity)
+    w = _vector(pl, "wind", "plant", 3, (0.0, 0.0, 0.0), unit=" [N]")
+    plant = PlantConfig(kind, drag, physics_dt, gravity, (w[0], w[1], w[2]))
 
     ctl = _table(raw, "controller", "")
     _check_keys(ctl, {*CONTROLLER_KEYS, *CONTROLLER_TABLES}, "controller")

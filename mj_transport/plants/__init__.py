@@ -17,7 +17,7 @@ def make_plant(scenario: Scenario) -> Plant:
     """The plant named by ``scenario.plant.kind``, at the scenario's start."""
     tr = scenario.transport
     if scenario.plant.kind == "pointmass":
-        return PointMassPlant(tr.drone_mass, scenario.plant.drag, tr.start, scenario.control_dt)
+        return PointMassPlant(tr.drone_mass, scenario.plant.drag, tr.start, scenario.control_dt, scenario.plant.wind)
     from mj_transport.plants.mujoco_plant import MujocoPlant  # MuJoCo only when asked for
 
     return MujocoPlant(scenario)

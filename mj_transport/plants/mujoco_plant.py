@@ -113,8 +113,10 @@ class MujocoPlant:
     kind = "mujoco"
 
     def __init__(self, scenario: Scenario) -> None:
-        """Args:
-        scenario: the scenario; ``plant.physics_dt`` must divide ``control_dt``.
+        """Sets it up.
+
+        Args:
+            scenario: the scenario; ``plant.physics_dt`` must divide ``control_dt``.
         """
         self.scenario = scenario
         self.model = build_model(scenario)
