@@ -99,11 +99,13 @@ class ObstacleBarriers:
     """Closest points, h, h1 and the rows (36) for a set of spherical obstacles."""
 
     def __init__(self, model: TransportModel, params: AcbfParams, centers: FloatArray, radii: FloatArray) -> None:
-        """Args:
-        model: model (24).
-        params: ACBF settings.
-        centers: obstacle centres, shape (n, 3) [m].
-        radii: obstacle radii as the controller must keep clear of them (inflated), (n,) [m].
+        """Sets it up.
+
+        Args:
+            model: model (24).
+            params: ACBF settings.
+            centers: obstacle centres, shape (n, 3) [m].
+            radii: obstacle radii as the controller must keep clear of them (inflated), (n,) [m].
         """
         self.model = model
         self.params = params

@@ -100,10 +100,12 @@ class QuadraticClf:
     """The quadratic CLF V above for fixed goals."""
 
     def __init__(self, model: TransportModel, params: AclfParams, goal: FloatArray) -> None:
-        """Args:
-        model: model (24).
-        params: CLF settings.
-        goal: goal positions of drone 1 and 2, shape (2, 3) [m].
+        """Sets it up.
+
+        Args:
+            model: model (24).
+            params: CLF settings.
+            goal: goal positions of drone 1 and 2, shape (2, 3) [m].
         """
         self.model = model
         self.params = params

@@ -59,11 +59,13 @@ class RodConstraint:
     """Builds the rod's equality row for the safety-filter QP."""
 
     def __init__(self, model: TransportModel, params: RodParams, length: float, dt: float) -> None:
-        """Args:
-        model: model (24), for the estimated drag terms.
-        params: variant and gains.
-        length: rod length L [m].
-        dt: control step [s], used by ``literal`` and ``velocity``.
+        """Sets it up.
+
+        Args:
+            model: model (24), for the estimated drag terms.
+            params: variant and gains.
+            length: rod length L [m].
+            dt: control step [s], used by ``literal`` and ``velocity``.
         """
         self.model = model
         self.params = params

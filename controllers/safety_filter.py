@@ -19,6 +19,15 @@ Safety filter, variables :math:`z = [u, \delta_r, \delta_1..\delta_n]`:
 subject to the rod row :math:`b_r - \delta_r \le a_r^Tu \le b_r + \delta_r`, the box (39), the
 ACBF rows (40) :math:`G_lu - \delta_l \le b_l`, and :math:`\delta \ge 0`.
 
+Reduced problems first. With :math:`H = hI`, each QP without its box (and, for the filter,
+without its ACBF rows) has a closed-form minimiser: :math:`u = 0` or the projection
+:math:`u = \hat b\,\hat a` onto the CLF row; :math:`u = u_{ref} - (\hat a^Tu_{ref} - \hat b)\hat a`
+onto the rod row, all slacks zero, valid while the row's multiplier stays below the slack
+penalty. A minimiser of a problem with fewer constraints that meets the dropped ones is the
+minimiser of the full problem, so when it lies in the box (and meets every ACBF row) it is
+returned as is (status ``solved (closed form)``, checked against OSQP in the tests); otherwise
+OSQP solves the full QP. On ``paper`` that skips OSQP in most steps.
+
 Every row is first divided by the norm of its input part (:func:`unit_rows`), so each slack is
 in input units [m/s^2]. Infeasibility policy: the slacks make both QPs always feasible. The linear penalty :math:`p_h`
 is exact: whenever the hard QP is feasible and its multipliers are below :math:`p_h` the slacks
@@ -31,6 +40,7 @@ and reported, never a NaN.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -69,6 +79,12 @@ def unit_row(a: FloatArray, b: float) -> tuple[FloatArray, float]:
     return a * s, b * s
 
 
+def _closed_form(u: FloatArray, n_slack: int, m: int, start: float) -> QpResult:
+    """The result record of a closed-form solution (slacks zero, no active inequality)."""
+    x = np.concatenate((u, np.zeros(n_slack)))
+    return QpResult(True, x, "solved (closed form)", 0, (time.perf_counter() - start) * 1e6, np.zeros(m))
+
+
 @dataclass
 class QpOutcome:
     """Input chosen by a QP and what it took.
@@ -100,7 +116,18 @@ class _FixedCost:
 class AclfQp(_FixedCost):
     """ACLF-QP (27)-(29) with one slack."""
 
-    def __init__(self, h_weight: float, slack_penalty: float, u_max: float, settings: QpSettings) -> None:
+    def __init__(
+        self, h_weight: float, slack_penalty: float, u_max: float, settings: QpSettings, closed_form: bool = True
+    ) -> None:
+        """Sets OSQP up for the ACLF-QP.
+
+        Args:
+            h_weight: H = h_weight * I_6 [-].
+            slack_penalty: linear penalty of the slack [-].
+            u_max: box bound [m/s^2].
+            settings: OSQP settings.
+            closed_form: try the closed-form minimiser of the reduced problem first.
+        """
         n = 7
         P_mask = np.eye(n, dtype=bool)
         A_mask = np.zeros((8, n), dtype=bool)
@@ -118,10 +145,19 @@ class AclfQp(_FixedCost):
         self.lower = np.concatenate(([-np.inf], -u_max * np.ones(6), [0.0]))
         self.upper = np.concatenate(([0.0], u_max * np.ones(6), [np.inf]))
         self._fallback = np.zeros(n)
+        self.h_weight, self.slack_penalty, self.u_max, self.m = h_weight, slack_penalty, u_max, 8
+        self.closed_form = closed_form
+        self._zero_slack = np.zeros(1)
 
     def solve(self, a: FloatArray, b: float) -> QpOutcome:
         """Minimum-norm input with :math:`a^Tu \\le b` relaxed by the slack, in the box."""
+        start = time.perf_counter()
         a_unit, b_unit = unit_row(a, b)
+        # Closed form without the box: u = 0 if b >= 0, else the projection b a (multiplier -h b).
+        if self.closed_form and (b_unit >= 0.0 or -self.h_weight * b_unit <= self.slack_penalty):
+            u = a_unit * min(b_unit, 0.0)
+            if float(np.abs(u).max()) <= self.u_max:
+                return QpOutcome(u, self._zero_slack, _closed_form(u, 1, self.m, start))
         self.A[0, 0:6] = a_unit
         self.upper[0] = b_unit
         res = self.qp.solve(self.q, self.A, self.lower, self.upper, self._fallback, self._P_once())
@@ -138,7 +174,18 @@ class SafetyFilterQp(_FixedCost):
         slack_penalty: float,
         u_max: float,
         settings: QpSettings,
+        closed_form: bool = True,
     ) -> None:
+        """Sets OSQP up for the safety filter.
+
+        Args:
+            n_obstacles: number of ACBF rows.
+            h_weight: H = h_weight * I_6 [-].
+            slack_penalty: linear penalty of the rod and obstacle slacks [-].
+            u_max: box bound [m/s^2].
+            settings: OSQP settings.
+            closed_form: try the closed-form minimiser of the reduced problem first.
+        """
         self.n_obs = n_obstacles
         n = 6 + 1 + n_obstacles
         m = 2 + 6 + n_obstacles + 1 + n_obstacles
@@ -167,6 +214,9 @@ class SafetyFilterQp(_FixedCost):
             ([0.0, np.inf], u_max * np.ones(6), np.zeros(n_obstacles), np.inf * np.ones(1 + n_obstacles))
         )
         self.u_max = u_max
+        self.slack_penalty = slack_penalty
+        self.closed_form = closed_form
+        self._zero_slack = np.zeros(1 + n_obstacles)
         self._r0 = r0
         self.obstacle_rows = np.arange(r0, r0 + n_obstacles)  # ACBF rows (40) in the QP
         self._last = np.zeros(n)
@@ -190,6 +240,13 @@ class SafetyFilterQp(_FixedCost):
         r0, n_obs = self._r0, self.n_obs
         self.A[r0 : r0 + n_obs, 0:6] = G
         self.upper[r0 : r0 + n_obs] = b
+        start = time.perf_counter()
+        # Closed form without the box and the ACBF rows: project u_ref on the rod row.
+        d0 = float(rod_unit @ u_ref) - rod_b_unit
+        if self.closed_form and self.h_weight * abs(d0) <= self.slack_penalty:
+            u = u_ref - d0 * rod_unit
+            if float(np.abs(u).max()) <= self.u_max and bool(np.all(G @ u <= b)):
+                return QpOutcome(u, self._zero_slack, _closed_form(u, 1 + n_obs, self.A.shape[0], start))
         # Fallback: the last solution (its input already met the box within OSQP's tolerance).
         res = self.qp.solve(self.q, self.A, self.lower, self.upper, self._last, self._P_once())
         if res.found:

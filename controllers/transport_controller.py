@@ -132,10 +132,12 @@ class TransportController:
     """ACLF-QP nominal controller, rigid-rod row and ACBF-QP safety filter, with adaptation."""
 
     def __init__(self, config: ControllerConfig, x0: FloatArray, dt: float) -> None:
-        """Args:
-        config: what the controller knows.
-        x0: initial state, shape (12,); sets Omega_0(0) = x0.
-        dt: control step [s].
+        """Sets it up.
+
+        Args:
+            config: what the controller knows.
+            x0: initial state, shape (12,); sets Omega_0(0) = x0.
+            dt: control step [s].
         """
         self.config = config
         self.dt = dt

@@ -105,3 +105,28 @@ def test_rod_rows(variant: str) -> None:
         c = 0.5 * (x12 @ x12 - 1.0)
         cdd = v12 @ v12 + x12 @ a12
         assert cdd == pytest.approx(-rod.params.baumgarte_kd * (x12 @ v12) - rod.params.baumgarte_kp * c, abs=1e-9)
+
+
+def test_closed_form_matches_osqp_on_random_instances() -> None:
+    """The reduced-problem shortcut returns what OSQP returns, and declines when it must."""
+    rng = np.random.default_rng(11)
+    used = {"aclf": 0, "filter": 0}
+    declined = 0
+    for _ in range(300):
+        fast_aclf, slow_aclf = AclfQp(1.0, 1e2, 20.0, S), AclfQp(1.0, 1e2, 20.0, S, closed_form=False)
+        a, b = rng.normal(size=6) * rng.uniform(0.01, 3.0), rng.normal(scale=20.0)
+        fa, sa = fast_aclf.solve(a, b), slow_aclf.solve(a, b)
+        used["aclf"] += fa.result.status == "solved (closed form)"
+        assert np.allclose(fa.u, sa.u, atol=1e-4), (a, b)
+        fast, slow = SafetyFilterQp(3, 1.0, 1e2, 20.0, S), SafetyFilterQp(3, 1.0, 1e2, 20.0, S, closed_form=False)
+        u_ref = rng.uniform(-15, 15, 6)
+        rod_a = np.concatenate((d := rng.normal(size=3), -d))
+        G, bh = rng.normal(size=(3, 6)), rng.normal(scale=10.0, size=3)
+        rod_b = rng.normal()
+        f, s_ = fast.solve(u_ref, rod_a, rod_b, G, bh), slow.solve(u_ref, rod_a, rod_b, G, bh)
+        closed = f.result.status == "solved (closed form)"
+        used["filter"] += closed
+        declined += not closed
+        assert np.allclose(f.u, s_.u, atol=1e-4)
+        assert np.allclose(f.slack, np.maximum(s_.slack, 0.0), atol=1e-4)
+    assert used["aclf"] > 50 and used["filter"] > 20 and declined > 20  # both paths exercised
