@@ -115,6 +115,8 @@ class IdentificationBank:
         self._cols = np.arange(N_PARAM)
         self._inv_m = model.inv_mass_per_param
         self._mu_p = params.mu * self._p
+        self._m_base = np.full(N_STATE, params.a0)
+        self._f_index = np.r_[3:6, 3:6, 9:12, 9:12]  # x[f_index] puts v_k in the position rows
 
     @property
     def omega(self) -> FloatArray:
@@ -143,7 +145,7 @@ class IdentificationBank:
 
     def M_diagonal(self, x: FloatArray) -> FloatArray:
         r"""Diagonal of :math:`M(x) = A_0 - \mu Y Y^T P` (M is diagonal here), shape (12,)."""
-        m = np.full(N_STATE, self.params.a0)
+        m = self._m_base.copy()
         v = x[self._vel_rows] * self._inv_m
         m[self._vel_rows] -= self._mu_p * v * v
         return m
@@ -164,11 +166,10 @@ class IdentificationBank:
         # theta_hat_j += dt * Omega omega_j / (1 + rho ||Omega||_F^2)
         self.theta_hat = self.theta_hat + gain * (errors @ omega_t)
         m = self.M_diagonal(x)
-        y_vel = -x[self._vel_rows] * self._inv_m  # the non-zero entries of Y(x)
-        drift = np.empty(N_STATE)
-        drift[0:3], drift[6:9] = x[3:6], x[9:12]  # f(x) + g(x) u
+        drift = x[self._f_index]  # f(x) + g(x) u = [v1, u1, v2, u2]
         drift[self._vel_rows] = u
         self.omega0 = self.omega0 + dt * (m * (self.omega0 - x) + drift)
-        new = omega_t + dt * (m[:, None] * omega_t)
-        new[self._vel_rows, self._cols] += dt * y_vel
+        new = omega_t * (1.0 + dt * m)[:, None]
+        # Y(x) holds -v_i / m_i in (velocity row i, column i) and zeros elsewhere.
+        new[self._vel_rows, self._cols] -= dt * (x[self._vel_rows] * self._inv_m)
         self.omega_t = new
