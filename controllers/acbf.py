@@ -116,11 +116,6 @@ class ObstacleBarriers:
         self._radii = self.radii.tolist()
         self._inv_m = (1.0 / model.masses[0], 1.0 / model.masses[1])
 
-    def closest(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """eps* of (30) and h per obstacle at x, each shape (n,)."""
-        rows = self.rows(x)
-        return rows.eps, rows.h
-
     def rows(self, x: FloatArray) -> BarrierRows:
         """Barrier values and Lie derivatives at x (see the module docstring).
 

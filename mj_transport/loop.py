@@ -29,7 +29,6 @@ log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
 
-STATE_SIGNALS = ("qpos", "qvel")  # plant signals that are per state (K + 1 rows)
 
 
 @dataclass

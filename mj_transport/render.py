@@ -174,7 +174,6 @@ class _Panel:
     theta: FloatArray  # (F, 6)
     phi: FloatArray  # (F,)
     margin: float  # [m]
-    u_sat: FloatArray  # (F,) max |u_i| / u_max
 
 
 def _panel(run: RunLog, times: FloatArray, label: str) -> _Panel:
@@ -217,7 +216,6 @@ def _panel(run: RunLog, times: FloatArray, label: str) -> _Panel:
         theta=np.asarray(a["theta_hat"], dtype=float)[s],
         phi=np.asarray(a["phi"], dtype=float)[s],
         margin=float(run.collision_radius + sc.controller.acbf.margin),
-        u_sat=np.abs(np.asarray(a["u"], dtype=float)[s]).max(axis=1) / sc.controller.u_max,
     )
 
 
