@@ -285,6 +285,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
     try:
         return int(args.func(args))
+    except BrokenPipeError:  # the reader went away (`mj-transport list | head`): not an error
+        sys.stderr.close()
+        return EXIT_OK
     except ScenarioError as exc:
         print(f"mj-transport: {exc}", file=sys.stderr)
         return EXIT_USAGE
