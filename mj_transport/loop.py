@@ -30,7 +30,6 @@ log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 
 
-
 @dataclass
 class RunLog:
     """Recorded run.
