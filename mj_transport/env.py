@@ -73,8 +73,8 @@ class TransportTask(base.Task):
         self.init_noise = float(init_noise)
         self.force_map = ForceMap.from_scenario(scenario)
         self._goal = np.asarray(scenario.transport.goal, dtype=float)
-        self._centers = [np.asarray(o.center, dtype=float) for o in scenario.obstacles]
-        self._radii = [o.radius for o in scenario.obstacles]
+        self._centers = np.array([o.center for o in scenario.obstacles], dtype=float).reshape(-1, 3)
+        self._radii = np.array([o.radius for o in scenario.obstacles], dtype=float)
         self._u_max = scenario.controller.u_max
 
     def initialize_episode(self, physics: TransportPhysics) -> None:
@@ -107,9 +107,7 @@ class TransportTask(base.Task):
         obs["positions"] = pos
         obs["velocities"] = vel
         obs["goal_error"] = np.linalg.norm(pos - self._goal, axis=1)
-        obs["clearance"] = np.array(
-            [segment_clearance(pos[0], pos[1], c, r) for c, r in zip(self._centers, self._radii, strict=True)]
-        )
+        obs["clearance"] = np.atleast_1d(segment_clearance(pos[0], pos[1], self._centers, self._radii))
         obs["rod_axial_load"] = physics.rod_axial_load()
         return obs
 

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from controllers import TransportController, initial_estimates
 from mj_transport.plants import make_plant
-from mj_transport.scenario import Scenario
+from mj_transport.scenario import Scenario, segment_clearance
 
 __all__ = ["RunLog", "simulate"]
 
@@ -52,15 +52,6 @@ class RunLog:
     def save(self, path: Path) -> None:
         """Writes the arrays to an ``.npz`` file."""
         np.savez_compressed(path, **self.arrays)  # type: ignore[arg-type]
-
-
-def _segment_clearance(x: FloatArray, centers: FloatArray, radii: FloatArray) -> FloatArray:
-    """Distance from the rod segment to each obstacle surface, shape (n,) [m]."""
-    x1, x2 = x[0:3], x[6:9]
-    d = x1 - x2
-    eps = np.clip((centers - x2) @ d / float(d @ d), 0.0, 1.0)
-    p = x2 + eps[:, None] * d
-    return np.linalg.norm(p - centers, axis=1) - radii
 
 
 def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = None) -> RunLog:
@@ -158,7 +149,9 @@ def _run(scenario: Scenario, plant, progress: Callable[[int, int], None] | None)
 
     arrays: dict[str, np.ndarray] = {"t": np.arange(K + 1) * dt, "x": xs}
     arrays["rod_length"] = np.linalg.norm(xs[:, 0:3] - xs[:, 6:9], axis=1)
-    arrays["clearance"] = np.array([_segment_clearance(xi, centers, radii) for xi in xs]).reshape(K + 1, n_obs)
+    arrays["clearance"] = np.array([segment_clearance(xi[0:3], xi[6:9], centers, radii) for xi in xs]).reshape(
+        K + 1, n_obs
+    )
     arrays.update(per_step)
     for name, values in plant_series.items():
         arrays[name] = np.stack(values)

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from controllers import (
     ROD_CONSTRAINTS,
@@ -187,12 +188,25 @@ class Scenario:
         )
 
 
-def segment_clearance(p1: np.ndarray, p2: np.ndarray, center: np.ndarray, radius: float) -> float:
-    """Distance from the segment p1-p2 to the surface of a sphere (negative inside) [m]."""
-    d = p1 - p2
+def segment_clearance(p1: ArrayLike, p2: ArrayLike, center: ArrayLike, radius: ArrayLike) -> Any:
+    """Distance from the segment p1-p2 to the surface of a sphere (negative inside) [m].
+
+    Args:
+        p1: one end, shape (3,) [m].
+        p2: the other end, shape (3,) [m].
+        center: sphere centre, shape (3,), or centres, shape (n, 3) [m].
+        radius: radius, or radii of shape (n,) [m].
+
+    Returns:
+        A float for one sphere, an array of shape (n,) for n spheres.
+    """
+    a, b = np.asarray(p1, dtype=float), np.asarray(p2, dtype=float)
+    c = np.asarray(center, dtype=float)
+    d = a - b
     q = float(d @ d)
-    eps = 0.0 if q == 0.0 else float(np.clip((center - p2) @ d / q, 0.0, 1.0))
-    return float(np.linalg.norm(p2 + eps * d - center) - radius)
+    eps = np.clip((c - b) @ d / q, 0.0, 1.0) if q > 0.0 else np.zeros(c.shape[:-1])
+    dist = np.linalg.norm(b + np.asarray(eps)[..., None] * d - c, axis=-1) - np.asarray(radius, dtype=float)
+    return float(dist) if dist.ndim == 0 else dist
 
 
 def _check_free(s: Scenario, inflate: float) -> None:
