@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from mj_transport.plants.mujoco_plant import obstacle_geom_ids, transport_geom_ids
+from mj_transport.mjcf_model import TRANSPORT_COLLISION_GEOMS
 
 __all__ = [
     "geom_ids",
@@ -41,6 +41,19 @@ def geom_ids(model: mujoco.MjModel, names: Sequence[str]) -> IntArray:
     if missing:
         raise KeyError(f"geoms not in the model: {missing}")
     return np.asarray(ids, dtype=np.int64)
+
+
+def obstacle_geom_ids(model: mujoco.MjModel) -> IntArray:
+    """Ids of the geoms ``obstacle_0, obstacle_1, ...`` in order, shape (n_obs,)."""
+    ids: list[int] = []
+    while (i := mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle_{len(ids)}")) >= 0:
+        ids.append(i)
+    return np.asarray(ids, dtype=np.int64)
+
+
+def transport_geom_ids(model: mujoco.MjModel) -> IntArray:
+    """Ids of the transport's collision geoms (rod, drone 1, drone 2), shape (3,)."""
+    return np.asarray([int(i) for i in geom_ids(model, TRANSPORT_COLLISION_GEOMS)], dtype=np.int64)
 
 
 def geometric_clearance(

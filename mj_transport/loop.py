@@ -155,6 +155,7 @@ def _run(scenario: Scenario, plant, progress: Callable[[int, int], None] | None)
     arrays.update(per_step)
     for name, values in plant_series.items():
         arrays[name] = np.stack(values)
+    arrays.update(plant.run_signals(arrays))
     arrays["theta_true"] = np.asarray(scenario.plant.drag, dtype=float)
     arrays["theta_initial"] = initial_estimates(config.settings.estimation)
     arrays["obstacle_centers"] = centers

@@ -106,16 +106,12 @@ def _mujoco_safety(run: RunLog) -> dict[str, Any]:
     (drone spheres, rod capsule) and each obstacle at every recorded state, independently of the
     controller's segment model.
     """
-    from mj_transport.contacts import geometric_clearance, summarize_contacts
-    from mj_transport.mjcf_model import build_model
-    from mj_transport.plants.mujoco_plant import obstacle_geom_ids, transport_geom_ids
+    from mj_transport.contacts import summarize_contacts
 
     s, a = run.scenario, run.arrays
     out = summarize_contacts(a["contact_steps"], a["penetration"], s.control_dt, s.plant.physics_dt)
     out["other_contact_steps"] = int(np.sum(a["other_contact_steps"])) if "other_contact_steps" in a else 0
-    model = build_model(s)
-    geo = geometric_clearance(model, a["qpos"], obstacle_geom_ids(model), transport_geom_ids(model))
+    geo = a["geometric_clearance"]  # measured by the MuJoCo plant after the run
     out["geometric_clearance"] = _f(geo.min(axis=0)) if geo.size else []
     out["geometric_clearance_time"] = _f(a["t"][geo.argmin(axis=0)]) if geo.size else []
-    run.arrays["geometric_clearance"] = geo
     return out

@@ -53,6 +53,14 @@ class Plant(Protocol):
         """Signals at the initial state (only those logged per state, like ``qpos``)."""
         ...
 
+    def run_signals(self, series: dict[str, FloatArray]) -> dict[str, FloatArray]:
+        """Signals measured over the whole recorded run from its series (name to array).
+
+        For example MuJoCo's geometric clearance of every recorded ``qpos``; computed once, after
+        the run, so that it costs nothing inside the loop.
+        """
+        ...
+
     def close(self) -> None:
         """Releases resources."""
         ...

@@ -29,10 +29,10 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from mj_transport.contacts import geometric_clearance, obstacle_geom_ids, transport_geom_ids
 from mj_transport.mjcf_model import (
     ACTUATOR_NAMES,
     DRONE_BODIES,
-    TRANSPORT_COLLISION_GEOMS,
     ForceMap,
     build_model,
     carried_masses,
@@ -41,7 +41,7 @@ from mj_transport.mjcf_model import (
 from mj_transport.plants.base import PlantDivergedError
 from mj_transport.scenario import Scenario
 
-__all__ = ["MujocoPlant", "obstacle_geom_ids", "rod_axial_load", "transport_geom_ids"]
+__all__ = ["MujocoPlant", "obstacle_geom_ids", "rod_axial_load", "transport_geom_ids"]  # the ids from contacts
 
 _log = logging.getLogger(__name__)
 
@@ -56,19 +56,6 @@ def _id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
     if i < 0:
         raise KeyError(f"{obj.name[6:].lower()} {name!r} not in the model")
     return i
-
-
-def obstacle_geom_ids(model: mujoco.MjModel) -> IntArray:
-    """Ids of the geoms ``obstacle_0, obstacle_1, ...`` in order, shape (n_obs,)."""
-    ids: list[int] = []
-    while (i := mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle_{len(ids)}")) >= 0:
-        ids.append(i)
-    return np.asarray(ids, dtype=np.int64)
-
-
-def transport_geom_ids(model: mujoco.MjModel) -> IntArray:
-    """Ids of the transport's collision geoms (rod, drone 1, drone 2), shape (3,)."""
-    return np.asarray([_id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in TRANSPORT_COLLISION_GEOMS], dtype=np.int64)
 
 
 def _warning_text(counts: NDArray[np.int64]) -> str:
@@ -227,6 +214,16 @@ class MujocoPlant:
     def initial_signals(self) -> dict[str, FloatArray]:
         """``qpos`` (nq,) and ``qvel`` (nv,) at the start."""
         return {"qpos": self.data.qpos.copy(), "qvel": self.data.qvel.copy()}
+
+    def run_signals(self, series: dict[str, FloatArray]) -> dict[str, FloatArray]:
+        """``geometric_clearance`` (K + 1, n_obs) [m]: for every recorded ``qpos``, the least distance
+        ``mj_geomDistance`` measures between the transport's collision geoms and each obstacle.
+        """
+        return {
+            "geometric_clearance": geometric_clearance(
+                self.model, series["qpos"], self.obstacle_geoms, self.transport_geoms
+            )
+        }
 
     def close(self) -> None:
         """Nothing to release (MuJoCo's memory goes with the objects)."""

@@ -74,5 +74,9 @@ class PointMassPlant:
         """Nothing beyond the state."""
         return {}
 
+    def run_signals(self, series: dict[str, FloatArray]) -> dict[str, FloatArray]:
+        """Nothing beyond the state."""
+        return {}
+
     def close(self) -> None:
         """Nothing to release."""
