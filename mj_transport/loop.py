@@ -2,7 +2,8 @@
 
 :func:`simulate` runs one scenario and returns a :class:`RunLog`. The log holds per-state
 arrays (K + 1 rows: ``t``, ``x``, ``rod_length``, ``clearance`` and the plant's per-state
-signals such as ``qpos``) and per-step arrays (K rows, row k for the step from ``t[k]`` to
+signals such as ``qpos``, and what the plant measures over the whole run, such as MuJoCo's
+``geometric_clearance``) and per-step arrays (K rows, row k for the step from ``t[k]`` to
 ``t[k+1]``: inputs, selection, estimates, barriers, QP outcomes, timings and the plant's
 per-step signals). Nothing reaches into the controller mid-run; what is logged is what each
 step returned.
