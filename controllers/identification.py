@@ -118,11 +118,6 @@ class IdentificationBank:
         self._m_base = np.full(N_STATE, params.a0)
         self._f_index = np.r_[3:6, 3:6, 9:12, 9:12]  # x[f_index] puts v_k in the position rows
 
-    @property
-    def omega(self) -> FloatArray:
-        r""":math:`\Omega`, shape (6, 12)."""
-        return self.omega_t.T
-
     def gram_spectrum(self) -> tuple[float, float, float]:
         r"""Least and largest eigenvalue of :math:`\Omega\Omega^T` and :math:`\|\Omega\|_F^2`.
 
