@@ -106,6 +106,8 @@ class ControlStep:
         acbf_active: obstacle rows active at the solution, shape (n,).
         perturbed: a deadlock perturbation is applied.
         aclf_us, acbf_us: QP update + solve time [us].
+        theta_models: estimates of every model used at this step, shape (N, 6) [N s/m] (for
+            checking Lemma 1 against the truth; the array is not modified afterwards).
     """
 
     u: FloatArray
@@ -126,6 +128,7 @@ class ControlStep:
     perturbed: bool
     aclf_us: float
     acbf_us: float
+    theta_models: FloatArray | None = None
 
 
 class TransportController:
@@ -168,7 +171,8 @@ class TransportController:
         J = self.index.evaluate(errors)
         switched = self.switch.update(J)
         j = self.switch.current
-        theta_hat = self.bank.theta_hat[j].copy()
+        theta_models = self.bank.theta_hat  # replaced, never written in place, by bank.advance
+        theta_hat = theta_models[j].copy()
         phi = self.bound.phi
 
         a, b = self.clf.constraint(x, theta_hat, phi)
@@ -217,4 +221,5 @@ class TransportController:
             perturbed=perturbed,
             aclf_us=nominal.result.solve_time_us,
             acbf_us=acbf_us,
+            theta_models=theta_models,
         )

@@ -1,8 +1,9 @@
 """mj_transport: adaptive safe control of two-drone rigid-payload transport, in MuJoCo.
 
 Public face: :func:`load_scenario` and :func:`bundled_scenarios` (the scenario registry),
-:func:`simulate` (the closed loop), :func:`compute_metrics`, and :func:`load`, a dm_control
-environment of a scenario for your own controllers. MuJoCo is imported only by what needs it.
+:func:`simulate` (one experiment: a scenario in, a :class:`Run` out, with ``Run.save``/``Run.load``),
+:func:`compute_metrics`, and :func:`load`, a dm_control environment of a scenario for your own
+controllers. MuJoCo is imported only by what needs it.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from mj_transport.scenario import Scenario, bundled_scenarios, load_scenario
 
 __all__ = [
     "MjTransportError",
+    "Run",
     "Scenario",
     "ScenarioError",
     "bundled_scenarios",
@@ -36,10 +38,10 @@ def __getattr__(name: str) -> Any:
         from mj_transport.env import load
 
         return load
-    if name == "simulate":
-        from mj_transport.loop import simulate
+    if name in ("simulate", "Run"):
+        from mj_transport import experiment
 
-        return simulate
+        return getattr(experiment, name)
     if name == "compute_metrics":
         from mj_transport.metrics import compute_metrics
 

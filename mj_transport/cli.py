@@ -1,6 +1,7 @@
-"""The command line: ``mj-transport run | check | compare | bench | list``.
+"""The command line: ``mj-transport run | check | compare | render | bench | list``.
 
-Bad input prints one line naming the field, the value and what is allowed, and exits 2.
+A thin shell over :mod:`mj_transport.experiment`: it parses, calls and prints. Nothing imports
+it. Bad input prints one line naming the field, the value and what is allowed, and exits 2.
 """
 
 from __future__ import annotations
@@ -11,13 +12,16 @@ import logging
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 
 from mj_transport.errors import MjTransportError, ScenarioError
-from mj_transport.loop import RunLog
-from mj_transport.scenario import PLANTS, Scenario, bundled_scenarios, load_scenario
+from mj_transport.plants import registry
+from mj_transport.scenario import Scenario, bundled_scenarios, load_scenario
+
+if TYPE_CHECKING:
+    from mj_transport.experiment import Run
 
 __all__ = ["main"]
 
@@ -60,7 +64,7 @@ def positive_float(name: str) -> Callable[[str], float]:
 def add_run_options(p: argparse.ArgumentParser, video: bool = True, switching: bool = True) -> None:
     """The options shared by ``run``, ``check`` and ``compare``."""
     p.add_argument("scenario", help="bundled scenario name or path to a .toml file")
-    p.add_argument("--plant", help=f"override plant.kind ({' | '.join(PLANTS)})")
+    p.add_argument("--plant", help=f"override plant.kind ({' | '.join(registry.names())})")
     if switching:
         p.add_argument("--no-switching", action="store_true", help="keep model 1 (switching.enabled = false)")
     p.add_argument("--rod-constraint", help="override controller.rod_constraint (literal | velocity | exact)")
@@ -68,12 +72,17 @@ def add_run_options(p: argparse.ArgumentParser, video: bool = True, switching: b
     p.add_argument("--duration", type=positive_float("--duration"), help="override duration [s]")
     p.add_argument("--out", type=Path, help="output folder (default renders/<scenario>)")
     if video:
-        p.add_argument("--no-video", action="store_true", help="skip the video")
-        p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-        p.add_argument("--resolution", type=resolution, default=(640, 480), help="video size WxH (640x480)")
-        p.add_argument("--fps", type=int, default=30, help="video frame rate (30)")
-        p.add_argument("--camera", default="follow", help="camera: follow, overview or any camera of the model")
-        p.add_argument("--quality", choices=("fast", "high"), default="fast", help="render look (fast)")
+        add_video_options(p)
+
+
+def add_video_options(p: argparse.ArgumentParser) -> None:
+    """The video and plot options of ``run``, ``compare`` and ``render``."""
+    p.add_argument("--no-video", action="store_true", help="skip the video")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--resolution", type=resolution, default=(640, 480), help="video size WxH (640x480)")
+    p.add_argument("--fps", type=int, default=30, help="video frame rate (30)")
+    p.add_argument("--camera", default="follow", help="camera: follow, overview or any camera of the model")
+    p.add_argument("--quality", choices=("fast", "high"), default="fast", help="render look (fast)")
 
 
 def overrides(args: argparse.Namespace) -> dict[str, Any]:
@@ -121,80 +130,54 @@ def video_options(args: argparse.Namespace) -> Any:
     )
 
 
-def execute(scenario: Scenario, out: Path, args: argparse.Namespace | None) -> tuple[RunLog, dict[str, Any]]:
-    """Runs, writes log.npz and metrics.json (and video and plots when ``args`` asks for them)."""
-    from mj_transport.loop import simulate
-    from mj_transport.metrics import compute_metrics
+def execute(scenario: Scenario, out: Path, args: argparse.Namespace | None) -> Run:
+    """Runs and saves the run (metrics.json, log.npz, scenario.toml), then plots and video if asked."""
+    from mj_transport.experiment import simulate, write_products
 
-    out.mkdir(parents=True, exist_ok=True)
-    run = simulate(scenario, _progress(f"{scenario.name} [{scenario.plant.kind}]"))
-    metrics = compute_metrics(run)
-    run.save(out / "log.npz")
-    with (out / "metrics.json").open("w") as fh:
-        json.dump(metrics, fh, indent=2)
-    if args is not None and not getattr(args, "no_plots", True):
-        from mj_transport.plots import write_plots
-
-        write_plots(run, metrics, out)
-    if args is not None and not getattr(args, "no_video", True):
-        from mj_transport.render import render_video
-
-        metrics["video"] = render_video(run, out / "video.mp4", video_options(args))
-        with (out / "metrics.json").open("w") as fh:
-            json.dump(metrics, fh, indent=2)
-    return run, metrics
+    run = simulate(scenario, progress=_progress(f"{scenario.name} [{scenario.plant.kind}]"))
+    run.save(out)
+    if args is not None:
+        video = None if getattr(args, "no_video", True) else video_options(args)
+        done = write_products(run, out, plots=not getattr(args, "no_plots", True), video=video)
+        if "video" in done:
+            run.metrics["video"] = done["video"]
+            run.write_metrics(out)
+    return run
 
 
 def _summary(m: dict[str, Any]) -> str:
     arr = m["arrival_time"]
     least = min(m["min_clearance"], default=float("nan"))
-    return (
-        f"{m['scenario']} [{m['plant']}, switching {'on' if m['switching'] else 'off'}, rod {m['rod_constraint']}]: "
+    sw = {True: "on", False: "off", None: "-"}[m.get("switching")]
+    line = (
+        f"{m['scenario']} [{m['plant']}, switching {sw}, rod {m['rod_constraint']}]: "
         f"arrival {'none' if arr is None else f'{arr:.2f} s'}, min clearance {least:.3f} m, "
         f"contacts {m['contacts']}, rod length [{m['rod_length_min']:.4f}, {m['rod_length_max']:.4f}] m, "
-        f"switches {m['switch_count']}, model {m['selected_model']}, theta error {m['theta_error']:.3f}, "
-        f"controller {m['controller_step_us_median']:.0f} us/step"
     )
+    if "switch_count" in m:
+        line += f"switches {m['switch_count']}, model {m.get('selected_model')}, "
+    return line + f"theta error {m['theta_error']:.3f}, controller {m['controller_step_us_median']:.0f} us/step"
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     """``mj-transport run``."""
     scenario = _scenario(args)
     out = args.out or Path("renders") / scenario.name
-    _, m = execute(scenario, out, args)
-    print(_summary(m))
+    run = execute(scenario, out, args)
+    print(_summary(run.metrics))
     print(f"wrote {out}/")
     return EXIT_OK
 
 
-def violations(m: dict[str, Any], scenario: Scenario) -> list[str]:
-    """What a run violated: contacts and non-positive clearances, with where and when."""
-    found = []
-    for i, c in enumerate(m["min_clearance"]):
-        if c <= 0.0:
-            found.append(f"obstacle {i}: segment clearance {c:.4f} m at t = {m['min_clearance_time'][i]:.2f} s")
-    for i, c in enumerate(m.get("geometric_clearance", [])):
-        if c <= 0.0:
-            found.append(f"obstacle {i}: geometric clearance (MuJoCo) {c:.4f} m")
-    for i, n in enumerate(m.get("contact_steps_per_obstacle", [])):
-        if n > 0:
-            first = m.get("first_contact_time", [None] * (i + 1))[i]
-            pen = m.get("max_penetration", [0.0] * (i + 1))[i]
-            where = scenario.obstacles[i].center
-            found.append(
-                f"obstacle {i} at {list(where)}: {n} physics steps in contact, first at t = {first} s, "
-                f"max penetration {pen:.4f} m"
-            )
-    return found
-
-
 def cmd_check(args: argparse.Namespace) -> int:
     """``mj-transport check``: exit 0 when nothing touched an obstacle, 1 otherwise."""
+    from mj_transport.experiment import violations
+
     scenario = _scenario(args)
     out = args.out or Path("renders") / f"{scenario.name}-check"
-    _, m = execute(scenario, out, None)
-    bad = violations(m, scenario)
-    print(_summary(m))
+    run = execute(scenario, out, None)
+    bad = violations(run.metrics, scenario)
+    print(_summary(run.metrics))
     if bad:
         print("VIOLATED:")
         for line in bad:
@@ -202,6 +185,49 @@ def cmd_check(args: argparse.Namespace) -> int:
         return EXIT_VIOLATION
     print("OK: no contact, every clearance positive")
     return EXIT_OK
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    """``mj-transport render RUN_DIR``: the video and plots of a saved run, without simulating."""
+    from mj_transport.experiment import Run, write_products
+
+    try:
+        run = Run.load(args.run_dir)
+    except FileNotFoundError as exc:
+        raise ScenarioError("RUN_DIR", str(args.run_dir), f"{exc}; give a folder written by run") from None
+    out = args.out or args.run_dir
+    video = None if args.no_video else video_options(args)
+    done = write_products(run, out, plots=not args.no_plots, video=video)
+    for name in done.get("plots", []):
+        print(f"wrote {Path(out) / name}")
+    if "video" in done:
+        print(f"wrote {Path(out) / 'video.mp4'}")
+    return EXIT_OK
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    """``mj-transport compare``: exit 0 once everything is written."""
+    from mj_transport.compare import KEY_METRICS, run_compare
+
+    video = None if args.no_video else video_options(args)
+    name = Path(args.scenario).stem if args.scenario.endswith(".toml") else args.scenario
+    out = args.out or Path("renders") / f"{name}-compare"
+    result = run_compare(args.scenario, out, overrides(args), plots=not args.no_plots, video=video)
+    for key in ("on", "off"):
+        r = result["runs"][key]
+        print(f"switching {key:3s}: " + ", ".join(f"{k} {_fmt(r[k])}" for k in KEY_METRICS))
+    print(f"wrote {out}/")
+    return EXIT_OK
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return "none"
+    if isinstance(v, float):
+        return f"{v:.3f}"
+    if isinstance(v, list):
+        return f"{min(v):.3f}" if v else "-"
+    return str(v)
 
 
 def cmd_list(args: argparse.Namespace) -> int:
@@ -220,7 +246,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, overrides)
     from mj_transport.loop import simulate
 
-    runs = [simulate(scenario) for _ in range(args.repeat)]
+    runs = [simulate(scenario) for _ in range(args.repeat)]  # the recordings: bench reads timings only
     ctl = np.concatenate([r["controller_us"] for r in runs])
     loop = np.concatenate([r["controller_us"] + r["plant_us"] for r in runs])
     aclf = np.concatenate([r["aclf_us"] for r in runs])
@@ -266,16 +292,22 @@ def build_parser() -> argparse.ArgumentParser:
     ls.set_defaults(func=cmd_list)
     b = sub.add_parser("bench", help="time the controller step and the loop step (medians)")
     b.add_argument("scenario", nargs="?", default="paper")
-    b.add_argument("--plant", help=f"plant ({' | '.join(PLANTS)})")
+    b.add_argument("--plant", help=f"plant ({' | '.join(registry.names())})")
     b.add_argument("--repeat", type=int, default=1, help="number of runs (1)")
     b.add_argument("--json", type=Path, help="write the figures to this JSON file")
     b.set_defaults(func=cmd_bench)
-    try:
-        from mj_transport.compare import add_compare_parser
-    except ImportError:
-        pass
-    else:
-        add_compare_parser(sub)
+    cmp = sub.add_parser(
+        "compare", help="run a scenario with switching on and off; overlay plots and a side-by-side video"
+    )
+    add_run_options(cmp, switching=False)
+    cmp.set_defaults(func=cmd_compare)
+    rd = sub.add_parser("render", help="re-render the video and plots of a saved run (no simulation)")
+    rd.add_argument(
+        "run_dir", type=Path, metavar="RUN_DIR", help="a folder written by run (metrics.json, log.npz, scenario.toml)"
+    )
+    rd.add_argument("--out", type=Path, help="output folder (default RUN_DIR)")
+    add_video_options(rd)
+    rd.set_defaults(func=cmd_render)
     return p
 
 

@@ -7,39 +7,21 @@ Writes ``DIR/on/`` and ``DIR/off/`` (``metrics.json``, ``log.npz``), the overlay
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 from pathlib import Path
 from typing import Any
 
-from mj_transport.cli import add_run_options, execute, overrides, video_options
+from mj_transport.experiment import simulate
 from mj_transport.loop import RunLog
 from mj_transport.scenario import Scenario, load_scenario
 
-__all__ = ["KEY_METRICS", "add_compare_parser", "cmd_compare", "run_compare"]
+__all__ = ["KEY_METRICS", "LABELS", "run_compare"]
 
 log = logging.getLogger(__name__)
 
 KEY_METRICS = ("arrival_time", "min_clearance", "switch_count", "theta_error", "selected_model", "contacts")
 LABELS = {"on": "switching on", "off": "switching off"}
-
-
-def add_compare_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Registers ``compare`` on the command line's subparsers.
-
-    Args:
-        subparsers: the object returned by ``ArgumentParser.add_subparsers``.
-
-    Returns:
-        The new subparser.
-    """
-    p: argparse.ArgumentParser = subparsers.add_parser(
-        "compare", help="run a scenario with switching on and off; overlay plots and a side-by-side video"
-    )
-    add_run_options(p, switching=False)
-    p.set_defaults(func=cmd_compare)
-    return p
 
 
 def _key(m: dict[str, Any]) -> dict[str, Any]:
@@ -77,9 +59,10 @@ def run_compare(
     runs: dict[str, RunLog] = {}
     result: dict[str, Any] = {"scenario": scenarios["on"].name, "plant": scenarios["on"].plant.kind, "runs": {}}
     for key, scenario in scenarios.items():
-        run, m = execute(scenario, out / key, None)
-        runs[LABELS[key]] = run
-        result["runs"][key] = _key(m)
+        run = simulate(scenario)
+        run.save(out / key)
+        runs[LABELS[key]] = run.log
+        result["runs"][key] = _key(run.metrics)
         log.info("compare %s: switching %s done", scenario.name, key)
     if plots:
         from mj_transport.plots import write_overlay_plots
@@ -91,26 +74,3 @@ def run_compare(
         result["video"] = render_side_by_side(runs, out / "side_by_side.mp4", video)
     (out / "comparison.json").write_text(json.dumps(result, indent=2))
     return result
-
-
-def _fmt(v: Any) -> str:
-    if v is None:
-        return "none"
-    if isinstance(v, float):
-        return f"{v:.3f}"
-    if isinstance(v, list):
-        return f"{min(v):.3f}" if v else "-"
-    return str(v)
-
-
-def cmd_compare(args: argparse.Namespace) -> int:
-    """``mj-transport compare``: exit 0 once everything is written."""
-    video = None if args.no_video else video_options(args)
-    name = Path(args.scenario).stem if args.scenario.endswith(".toml") else args.scenario
-    out = args.out or Path("renders") / f"{name}-compare"
-    result = run_compare(args.scenario, out, overrides(args), plots=not args.no_plots, video=video)
-    for key in ("on", "off"):
-        r = result["runs"][key]
-        print(f"switching {key:3s}: " + ", ".join(f"{k} {_fmt(r[k])}" for k in KEY_METRICS))
-    print(f"wrote {out}/")
-    return 0

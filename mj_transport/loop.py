@@ -12,19 +12,21 @@ step returned.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers import TransportController, initial_estimates
-from mj_transport.plants import make_plant
+from controllers import ControllerConfig, TransportController, initial_estimates
+from mj_transport.plants import Plant, make_plant
 from mj_transport.scenario import Scenario, segment_clearance
 
-__all__ = ["RunLog", "simulate"]
+__all__ = ["STEP_FIELDS", "Controller", "ControllerFactory", "RunLog", "simulate"]
 
 log = logging.getLogger(__name__)
 
@@ -50,17 +52,75 @@ class RunLog:
     def __getitem__(self, key: str) -> np.ndarray:
         return self.arrays[key]
 
+    def __contains__(self, key: str) -> bool:
+        return key in self.arrays
+
     def save(self, path: Path) -> None:
         """Writes the arrays to an ``.npz`` file."""
         np.savez_compressed(path, **self.arrays)  # type: ignore[arg-type]
 
+    @classmethod
+    def load(cls, path: Path, scenario: Scenario) -> RunLog:
+        """Reads the arrays of an ``.npz`` file written by :meth:`save`, for its scenario."""
+        with np.load(path) as data:
+            arrays = {k: data[k] for k in data.files}
+        radius = float(arrays["collision_radius"]) if "collision_radius" in arrays else 0.0
+        wall = float(arrays["wall_time"]) if "wall_time" in arrays else 0.0
+        return cls(scenario, arrays, radius, wall)
 
-def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = None) -> RunLog:
-    """Runs the scenario to its duration.
+
+class Controller(Protocol):
+    """What the loop needs of a controller: one step at the measured state.
+
+    ``step(x)`` returns the input, either as an array of shape (6,) [m/s^2] or as an object with
+    an attribute ``u`` and any of the other fields of :class:`controllers.ControlStep` (``u_ref``,
+    ``j_star``, ``theta_hat``, ``phi``, ``h``, slacks, QP outcomes, ...), each of which is logged
+    when present. The paper's :class:`controllers.TransportController` is the default.
+    """
+
+    def step(self, x: FloatArray) -> Any:
+        """One control step at the measured state x, shape (12,)."""
+        ...
+
+
+ControllerFactory = Callable[[ControllerConfig, FloatArray, float], Controller]
+"""``factory(config, x0, dt) -> Controller``: builds a controller for what it may know."""
+
+# ControlStep fields logged per step: name -> dtype of the log array.
+STEP_FIELDS: dict[str, Any] = {
+    "u_ref": float,
+    "u": float,
+    "j_star": np.int32,
+    "switched": bool,
+    "theta_hat": float,
+    "phi": float,
+    "J": np.float32,
+    "h": float,
+    "h1": float,
+    "eps": float,
+    "aclf_found": bool,
+    "acbf_found": bool,
+    "aclf_slack": float,
+    "acbf_slack": float,
+    "acbf_active": bool,
+    "fallback": bool,
+    "perturbed": bool,
+    "aclf_us": float,
+    "acbf_us": float,
+}
+
+
+def simulate(
+    scenario: Scenario,
+    progress: Callable[[int, int], None] | None = None,
+    controller: ControllerFactory | None = None,
+) -> RunLog:
+    """Runs the scenario to its duration and returns the recording.
 
     Args:
         scenario: what to run.
         progress: called as ``progress(step, total)`` now and then.
+        controller: builds the controller (default: the paper's :class:`TransportController`).
 
     Returns:
         The recorded run.
@@ -71,99 +131,126 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
     """
     plant = make_plant(scenario)
     try:
-        return _run(scenario, plant, progress)
+        return _run(scenario, plant, progress, controller or TransportController)
     finally:
         plant.close()
 
 
-def _run(scenario: Scenario, plant, progress: Callable[[int, int], None] | None) -> RunLog:  # type: ignore[no-untyped-def]
+def _run(
+    scenario: Scenario, plant: Plant, progress: Callable[[int, int], None] | None, factory: ControllerFactory
+) -> RunLog:
     dt = scenario.control_dt
     K = scenario.steps
+    dist = plant.disturbances
     x = plant.reset()
-    config = scenario.controller_config(tuple(plant.model_masses), plant.collision_radius)
-    controller = TransportController(config, x, dt)
+    config = scenario.controller_config(scenario.believed_masses(), plant.collision_radius)
+    y = dist.measure(x, 0)
+    ctl = factory(config, y, dt)
     centers = np.array([o.center for o in scenario.obstacles], dtype=float).reshape(-1, 3)
     radii = np.array([o.radius for o in scenario.obstacles], dtype=float)
     n_obs = len(radii)
-    N = config.settings.estimation.models
 
     xs = np.empty((K + 1, 12))
     xs[0] = x
-    per_step: dict[str, np.ndarray] = {
-        "u_ref": np.empty((K, 6)),
-        "u": np.empty((K, 6)),
-        "j_star": np.empty(K, dtype=np.int32),
-        "switched": np.empty(K, dtype=bool),
-        "theta_hat": np.empty((K, 6)),
-        "phi": np.empty(K),
-        "J": np.empty((K, N), dtype=np.float32),
-        "h": np.empty((K, n_obs)),
-        "h1": np.empty((K, n_obs)),
-        "eps": np.empty((K, n_obs)),
-        "aclf_found": np.empty(K, dtype=bool),
-        "acbf_found": np.empty(K, dtype=bool),
-        "aclf_slack": np.empty(K),
-        "acbf_slack": np.empty((K, n_obs + 1)),
-        "acbf_active": np.empty((K, n_obs), dtype=bool),
-        "perturbed": np.empty(K, dtype=bool),
-        "aclf_us": np.empty(K),
-        "acbf_us": np.empty(K),
-        "controller_us": np.empty(K),
-        "plant_us": np.empty(K),
-    }
+    ys = np.empty((K + 1, 12)) if dist.noisy else None
+    if ys is not None:
+        ys[0] = y
+    applied = np.empty((K, 6)) if dist.shapes_input else None
+    bound_ratio = np.empty(K)
+    per_step: dict[str, np.ndarray] = {}
+    fields: list[str] = []
+    timing = {"controller_us": np.empty(K), "plant_us": np.empty(K)}
     plant_series: dict[str, list[np.ndarray]] = {k: [np.asarray(v)] for k, v in plant.initial_signals().items()}
     report_every = max(1, K // 100)
+    has_bank = False
     wall0 = time.perf_counter()
     for k in range(K):
         t0 = time.perf_counter()
-        s = controller.step(x)
+        s = ctl.step(y)
         t1 = time.perf_counter()
-        x = plant.step(s.u)
+        u = s if isinstance(s, np.ndarray) else s.u
+        x = plant.step(u)
         t2 = time.perf_counter()
         xs[k + 1] = x
+        y = dist.measure(x, k + 1)
+        if ys is not None:
+            ys[k + 1] = y
+        if applied is not None:
+            applied[k] = dist.last_applied
         for name, value in plant.signals().items():
             plant_series.setdefault(name, []).append(np.asarray(value))
-        row = per_step
-        row["u_ref"][k] = s.u_ref
-        row["u"][k] = s.u
-        row["j_star"][k] = s.j_star
-        row["switched"][k] = s.switched
-        row["theta_hat"][k] = s.theta_hat
-        row["phi"][k] = s.phi
-        row["J"][k] = s.J
-        row["h"][k] = s.h
-        row["h1"][k] = s.h1
-        row["eps"][k] = s.eps
-        row["aclf_found"][k] = s.aclf_found
-        row["acbf_found"][k] = s.acbf_found
-        row["aclf_slack"][k] = s.aclf_slack
-        row["acbf_slack"][k] = s.acbf_slack
-        row["acbf_active"][k] = s.acbf_active
-        row["perturbed"][k] = s.perturbed
-        row["aclf_us"][k] = s.aclf_us
-        row["acbf_us"][k] = s.acbf_us
-        row["controller_us"][k] = (t1 - t0) * 1e6
-        row["plant_us"][k] = (t2 - t1) * 1e6
+        if k == 0:
+            fields, has_bank = _allocate(s, K, per_step)
+        if isinstance(s, np.ndarray):
+            per_step["u"][k] = s
+        else:
+            for name in fields:
+                per_step[name][k] = getattr(s, name)
+            if has_bank:
+                err = s.theta_models - dist.theta(k)
+                bound_ratio[k] = math.sqrt(float(np.max(np.einsum("ij,ij->i", err, err)))) / s.phi
+        timing["controller_us"][k] = (t1 - t0) * 1e6
+        timing["plant_us"][k] = (t2 - t1) * 1e6
         if progress is not None and (k % report_every == 0 or k == K - 1):
             progress(k + 1, K)
     wall = time.perf_counter() - wall0
 
     arrays: dict[str, np.ndarray] = {"t": np.arange(K + 1) * dt, "x": xs}
+    if ys is not None:
+        arrays["x_measured"] = ys
     arrays["rod_length"] = np.linalg.norm(xs[:, 0:3] - xs[:, 6:9], axis=1)
     arrays["clearance"] = np.array([segment_clearance(xi[0:3], xi[6:9], centers, radii) for xi in xs]).reshape(
         K + 1, n_obs
     )
     arrays.update(per_step)
+    arrays.update(timing)
+    if has_bank:
+        arrays["bound_ratio"] = bound_ratio
     for name, values in plant_series.items():
         arrays[name] = np.stack(values)
     arrays.update(plant.run_signals(arrays))
-    arrays["theta_true"] = np.asarray(scenario.plant.drag, dtype=float)
-    arrays["theta_initial"] = initial_estimates(config.settings.estimation)
+    arrays["theta_true"] = dist.theta_steps.copy()
+    if dist.gusty or np.any(dist.wind):
+        arrays["disturbance_force"] = dist.force_steps.copy()
+    if applied is not None:
+        arrays["u_applied"] = applied
+    est = config.settings.estimation
+    arrays["theta_initial"] = initial_estimates(est)
     arrays["obstacle_centers"] = centers
     arrays["obstacle_radii"] = radii
     arrays["obstacle_radii_controller"] = np.asarray(config.obstacle_radii, dtype=float)
     arrays["goal"] = np.asarray(scenario.transport.goal, dtype=float)
-    arrays["phi_discrete_corrections"] = np.asarray(controller.bound.discrete_corrections)
-    arrays["deadlock_count"] = np.asarray(controller.deadlock.count)
+    arrays["collision_radius"] = np.asarray(plant.collision_radius)
+    arrays["wall_time"] = np.asarray(wall)
+    for name, value in _controller_totals(ctl).items():
+        arrays[name] = value
     log.info("ran %s on %s: %d steps in %.2f s", scenario.name, scenario.plant.kind, K, wall)
     return RunLog(scenario, arrays, plant.collision_radius, wall)
+
+
+def _allocate(s: Any, K: int, per_step: dict[str, np.ndarray]) -> tuple[list[str], bool]:
+    """Log arrays for the fields the controller's first step returned."""
+    if isinstance(s, np.ndarray):
+        per_step["u"] = np.empty((K, 6))
+        return ["u"], False
+    fields = []
+    for name, dtype in STEP_FIELDS.items():
+        value = getattr(s, name, None)
+        if value is None:
+            continue
+        per_step[name] = np.empty((K, *np.shape(value)), dtype=dtype)
+        fields.append(name)
+    has_bank = getattr(s, "theta_models", None) is not None and getattr(s, "phi", None) is not None
+    return fields, has_bank
+
+
+def _controller_totals(ctl: Any) -> dict[str, np.ndarray]:
+    """Run totals the paper's controller keeps (discrete phi corrections, deadlock perturbations)."""
+    out: dict[str, np.ndarray] = {}
+    bound = getattr(ctl, "bound", None)
+    if bound is not None and hasattr(bound, "discrete_corrections"):
+        out["phi_discrete_corrections"] = np.asarray(bound.discrete_corrections)
+    deadlock = getattr(ctl, "deadlock", None)
+    if deadlock is not None and hasattr(deadlock, "count"):
+        out["deadlock_count"] = np.asarray(deadlock.count)
+    return out

@@ -35,12 +35,13 @@ def compute_metrics(run: RunLog) -> dict[str, Any]:
     a = run.arrays
     t, x, goal = a["t"], a["x"], a["goal"]
     K = len(t) - 1
-    switch_idx = np.nonzero(a["switched"])[0]
     final_err = np.array([np.linalg.norm(x[-1, 0:3] - goal[0]), np.linalg.norm(x[-1, 6:9] - goal[1])])
-    theta_true = a["theta_true"]
+    # The true drag of every step; theta error is against the truth of the last step.
+    theta_true = a["theta_true"][-1] if a["theta_true"].ndim == 2 else a["theta_true"]
     ctl = s.controller
     # theta_hat logged at step k is the estimate used there; the final one is the last row.
-    theta_final = a["theta_hat"][-1]
+    has = set(a)
+    theta_final = a["theta_hat"][-1] if "theta_hat" in has else np.full(6, np.nan)
     m: dict[str, Any] = {
         "scenario": s.name,
         "plant": s.plant.kind,
@@ -55,37 +56,64 @@ def compute_metrics(run: RunLog) -> dict[str, Any]:
         "final_goal_error": _f(final_err),
         "min_clearance": _f(a["clearance"].min(axis=0)) if a["clearance"].size else [],
         "min_clearance_time": _f(t[a["clearance"].argmin(axis=0)]) if a["clearance"].size else [],
-        "min_barrier_h": _f(a["h"].min(axis=0)) if a["h"].size else [],
-        "min_barrier_h1": _f(a["h1"].min(axis=0)) if a["h1"].size else [],
         "collision_radius": run.collision_radius,
         "safety_margin": ctl.acbf.margin,
         "contacts": 0,
         "rod_length_min": float(a["rod_length"].min()),
         "rod_length_max": float(a["rod_length"].max()),
         "rod_length_max_rel_error": float(np.abs(a["rod_length"] / s.transport.rod_length - 1).max()),
-        "switch_count": int(switch_idx.size),
-        "switch_times": _f(t[switch_idx]),
-        "selected_model": int(a["j_star"][-1]),
         "theta_true": _f(theta_true),
         "theta_hat": _f(theta_final),
         "theta_error": float(np.abs(theta_final - theta_true).max()),
-        "phi_final": float(a["phi"][-1]),
-        "phi_discrete_corrections": int(a["phi_discrete_corrections"]),
-        "aclf_slack_steps": int(np.sum(a["aclf_slack"] > SLACK_TOL)),
-        "acbf_slack_steps": int(np.sum(np.any(a["acbf_slack"][:, 1:] > SLACK_TOL, axis=1))),
-        "rod_slack_steps": int(np.sum(a["acbf_slack"][:, 0] > SLACK_TOL)),
-        "aclf_failed_steps": int(np.sum(~a["aclf_found"])),
-        "acbf_failed_steps": int(np.sum(~a["acbf_found"])),
-        "acbf_active_steps": int(np.sum(np.any(a["acbf_active"], axis=1))),
-        "deadlock_perturbations": int(a["deadlock_count"]),
-        "u_max_abs": float(np.abs(a["u"]).max()),
-        "controller_step_us_median": float(np.median(a["controller_us"])),
-        "controller_step_us_p99": float(np.percentile(a["controller_us"], 99)),
-        "plant_step_us_median": float(np.median(a["plant_us"])),
-        "loop_step_us_median": float(np.median(a["controller_us"] + a["plant_us"])),
-        "wall_time": run.wall_time,
-        "realtime_factor": s.duration / run.wall_time if run.wall_time > 0 else None,
     }
+    if "h" in has:
+        m["min_barrier_h"] = _f(a["h"].min(axis=0)) if a["h"].size else []
+        m["min_h"] = float(a["h"].min()) if a["h"].size else None
+    if "h1" in has:
+        m["min_barrier_h1"] = _f(a["h1"].min(axis=0)) if a["h1"].size else []
+    if "switched" in has:
+        switch_idx = np.nonzero(a["switched"])[0]
+        m["switch_count"] = int(switch_idx.size)
+        m["switch_times"] = _f(t[switch_idx])
+    if "j_star" in has:
+        m["selected_model"] = int(a["j_star"][-1])
+    if "phi" in has:
+        m["phi_final"] = float(a["phi"][-1])
+    if "phi_discrete_corrections" in has:
+        m["phi_discrete_corrections"] = int(a["phi_discrete_corrections"])
+    if "bound_ratio" in has:
+        # Lemma 1 as measured: max over the run and all models of ||theta_j - theta(t)|| / phi.
+        m["bound_ratio_max"] = float(a["bound_ratio"].max())
+    if "aclf_slack" in has:
+        m["aclf_slack_steps"] = int(np.sum(a["aclf_slack"] > SLACK_TOL))
+    if "acbf_slack" in has:
+        m["acbf_slack_steps"] = int(np.sum(np.any(a["acbf_slack"][:, 1:] > SLACK_TOL, axis=1)))
+        m["rod_slack_steps"] = int(np.sum(a["acbf_slack"][:, 0] > SLACK_TOL))
+    if "aclf_found" in has:
+        m["aclf_failed_steps"] = int(np.sum(~a["aclf_found"]))
+    if "acbf_found" in has:
+        m["acbf_failed_steps"] = int(np.sum(~a["acbf_found"]))
+    if "fallback" in has:
+        m["fallback_steps"] = int(np.sum(a["fallback"]))
+    if "acbf_active" in has:
+        m["acbf_active_steps"] = int(np.sum(np.any(a["acbf_active"], axis=1)))
+    m["deadlock_perturbations"] = int(a["deadlock_count"]) if "deadlock_count" in has else 0
+    m.update(
+        {
+            "u_max_abs": float(np.abs(a["u"]).max()),
+            "controller_step_us_median": float(np.median(a["controller_us"])),
+            "controller_step_us_p99": float(np.percentile(a["controller_us"], 99)),
+            "plant_step_us_median": float(np.median(a["plant_us"])),
+            "loop_step_us_median": float(np.median(a["controller_us"] + a["plant_us"])),
+            "wall_time": run.wall_time,
+            "realtime_factor": s.duration / run.wall_time if run.wall_time > 0 else None,
+        }
+    )
+    if "x_measured" in has:
+        err = a["x_measured"] - a["x"]
+        m["sensor_noise_rms"] = {"position": float(np.sqrt(np.mean(err[:, [0, 1, 2, 6, 7, 8]] ** 2)))}
+    if "disturbance_force" in has:
+        m["disturbance_force_rms"] = float(np.sqrt(np.mean(a["disturbance_force"] ** 2)))
     if "rod_axial_load" in a:
         load = a["rod_axial_load"]
         m["rod_axial_load_max"] = float(np.abs(load).max())

@@ -114,8 +114,13 @@ class ForceMap:
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> ForceMap:
-        """The map of a scenario's transport and gravity."""
-        return cls(carried_masses(scenario), scenario.plant.gravity)
+        """The map of a scenario's transport and gravity, with the masses the controller believes.
+
+        The force map is the flight stack's: it turns an acceleration into a force with the
+        believed carried masses (``controller.model``, the truth by default), so a mass mismatch
+        acts on the true rigid bodies as it would on real vehicles.
+        """
+        return cls(scenario.believed_masses(), scenario.plant.gravity)
 
     def __call__(self, u: FloatArray, out: FloatArray | None = None) -> FloatArray:
         """Forces for accelerations ``u`` (shape (6,), [m/s^2]); written into ``out`` if given [N]."""

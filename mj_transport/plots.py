@@ -252,7 +252,7 @@ def plot_estimates(run: RunLog, path: Path) -> Path:
     for i in range(th.shape[1]):
         color = f"C{i}"
         ax1.plot(ts, th[:, i], color=color, lw=1.2, label=THETA_NAMES[i])
-        ax1.axhline(true[i], color=color, lw=0.9, ls="--", alpha=0.8)
+        ax1.step(ts, true[:, i], where="post", color=color, lw=0.9, ls="--", alpha=0.8)  # truth of each step
     ax1.plot([], [], color="0.4", ls="--", label="true value")
     ax1.set_ylabel(r"estimate $\hat\theta_{j^*}$ [N s/m]")
     ax1.grid(alpha=0.3)
@@ -463,7 +463,15 @@ def _overlay_estimates(runs: Mapping[str, RunLog], path: Path) -> Path:
         ax: Axes = axes[i]
         for label, run, color in styles:
             ax.plot(_step_times(run), run["theta_hat"][:, i], color=color, lw=1.1, label=label)
-        ax.axhline(styles[0][1]["theta_true"][i], color="k", ls="--", lw=0.8, label="true")
+        ax.step(
+            _step_times(styles[0][1]),
+            styles[0][1]["theta_true"][:, i],
+            where="post",
+            color="k",
+            ls="--",
+            lw=0.8,
+            label="true",
+        )
         ax.set_ylabel(f"{THETA_NAMES[i]} [N s/m]")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)

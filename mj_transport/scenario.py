@@ -13,7 +13,7 @@ import dataclasses
 import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -32,10 +32,12 @@ from controllers import (
     RodParams,
     SwitchingParams,
 )
+from mj_transport.disturbances import Gust, SensorNoise
 from mj_transport.errors import ScenarioError
+from mj_transport.plants import registry
 
 __all__ = [
-    "PLANTS",
+    "ControllerModel",
     "Obstacle",
     "PlantConfig",
     "Scenario",
@@ -44,17 +46,32 @@ __all__ = [
     "load_scenario",
     "parse_scenario",
     "scenario_keys",
+    "scenario_to_dict",
     "segment_clearance",
 ]
 
-PLANTS = ("pointmass", "mujoco")
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 
 TOP_KEYS = ("name", "description", "duration", "control_dt", "transport", "obstacles", "plant", "controller", "metrics")
 TRANSPORT_KEYS = ("rod_length", "rod_mass", "drone_mass", "start", "goal")
 OBSTACLE_KEYS = ("center", "radius")
-PLANT_KEYS = ("kind", "drag", "physics_dt", "gravity", "wind")
+PLANT_KEYS = (
+    "kind",
+    "drag",
+    "physics_dt",
+    "gravity",
+    "wind",
+    "gust",
+    "drag_schedule",
+    "sensor_noise",
+    "actuator_tau",
+    "input_delay",
+    "seed",
+)
+GUST_KEYS = ("intensity", "time_constant")
+NOISE_KEYS = ("position", "velocity")
 CONTROLLER_KEYS = ("u_max", "rod_constraint", "safety_filter", "h_weight")
+CONTROLLER_MODEL_KEYS = ("drone_mass", "rod_mass")
 METRICS_KEYS = ("goal_tolerance",)
 # controller sub-table -> (params dataclass, fields the table does not set)
 CONTROLLER_TABLES: dict[str, tuple[type, tuple[str, ...]]] = {
@@ -74,8 +91,14 @@ def scenario_keys() -> list[str]:
     keys = [k for k in TOP_KEYS if k not in tables]
     keys += [f"transport.{k}" for k in TRANSPORT_KEYS]
     keys += ["obstacles"] + [f"obstacles.{k}" for k in OBSTACLE_KEYS]
-    keys += [f"plant.{k}" for k in PLANT_KEYS]
+    keys += [f"plant.{k}" for k in PLANT_KEYS if k not in ("gust", "sensor_noise")]
+    keys += [f"plant.gust.{k}" for k in GUST_KEYS] + [f"plant.sensor_noise.{k}" for k in NOISE_KEYS]
+    for name in registry.names():
+        kind = registry.get(name)
+        if kind.options_table:
+            keys += [f"plant.{kind.options_table}.{k}" for k in kind.keys]
     keys += [f"controller.{k}" for k in CONTROLLER_KEYS]
+    keys += [f"controller.model.{k}" for k in CONTROLLER_MODEL_KEYS]
     for table, (cls, skip) in CONTROLLER_TABLES.items():
         keys += [f"controller.{table}.{f.name}" for f in dataclasses.fields(cls) if f.name not in skip]
     keys += [f"metrics.{k}" for k in METRICS_KEYS]
@@ -119,14 +142,21 @@ class Transport:
 
 @dataclass(frozen=True)
 class PlantConfig:
-    """The simulated world.
+    """The simulated world (see :mod:`mj_transport.disturbances` for the time-varying parts).
 
     Attributes:
-        kind: ``"pointmass"`` or ``"mujoco"``.
-        drag: true theta, never read by the controller [N s/m].
-        physics_dt: MuJoCo time step; divides the control step [s].
-        gravity: magnitude of gravity along -z in MuJoCo; the controller compensates it [m/s^2].
+        kind: a registered plant kind (:mod:`mj_transport.plants.registry`).
+        drag: true theta at t = 0, never read by the controller [N s/m].
+        physics_dt: physics time step of kinds that have one; divides the control step [s].
+        gravity: magnitude of gravity along -z; the force map compensates it [m/s^2].
         wind: constant force on each drone, world frame, unknown to the controller [N].
+        gust: Ornstein-Uhlenbeck gust force on each drone.
+        drag_schedule: ``(t, theta)`` pairs: the true drag becomes theta at time t [s], [N s/m].
+        sensor_noise: Gaussian noise on the state the controller sees.
+        actuator_tau: first-order lag between commanded and applied input [s] (0: none).
+        input_delay: delay of the applied input, a whole number of control steps [s].
+        seed: seed of every random disturbance.
+        options: the kind's own options (its ``[plant.<table>]``), or None.
     """
 
     kind: str
@@ -134,6 +164,26 @@ class PlantConfig:
     physics_dt: float = 0.001
     gravity: float = 9.81
     wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust: Gust = field(default_factory=Gust)
+    drag_schedule: tuple[tuple[float, tuple[float, ...]], ...] = ()
+    sensor_noise: SensorNoise = field(default_factory=SensorNoise)
+    actuator_tau: float = 0.0
+    input_delay: float = 0.0
+    seed: int = 0
+    options: Any = None
+
+
+@dataclass(frozen=True)
+class ControllerModel:
+    """What the controller believes of the masses (defaults: the truth), for mass mismatch.
+
+    Attributes:
+        drone_mass: believed (m1, m2) [kg].
+        rod_mass: believed rod mass [kg].
+    """
+
+    drone_mass: tuple[float, float]
+    rod_mass: float
 
 
 @dataclass(frozen=True)
@@ -150,6 +200,7 @@ class Scenario:
         controller: controller settings.
         goal_tolerance: arrival radius around each goal [m].
         description: free text.
+        controller_model: the masses the controller believes (None: the truth).
     """
 
     name: str
@@ -161,11 +212,29 @@ class Scenario:
     controller: ControllerSettings
     goal_tolerance: float = 0.05
     description: str = ""
+    controller_model: ControllerModel | None = None
 
     @property
     def steps(self) -> int:
         """Number of control steps."""
         return round(self.duration / self.control_dt)
+
+    @property
+    def believed(self) -> ControllerModel:
+        """The masses the controller believes (the truth unless ``controller.model`` says otherwise)."""
+        if self.controller_model is not None:
+            return self.controller_model
+        return ControllerModel(self.transport.drone_mass, self.transport.rod_mass)
+
+    def believed_masses(self) -> tuple[float, float]:
+        """Model (24)'s masses as the controller believes them, for this scenario's plant kind [kg]."""
+        b = self.believed
+        return registry.get(self.plant.kind).model_masses(b.drone_mass, b.rod_mass)
+
+    def true_masses(self) -> tuple[float, float]:
+        """Model (24)'s masses of the true transport, for this scenario's plant kind [kg]."""
+        tr = self.transport
+        return registry.get(self.plant.kind).model_masses(tr.drone_mass, tr.rod_mass)
 
     def controller_config(self, masses: tuple[float, float], collision_radius: float) -> ControllerConfig:
         """What the controller knows, for a plant with these model masses and collision radius.
@@ -395,26 +464,10 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
         radius = _float(o, "radius", path, positive=True, unit=" [m]")
         obstacles.append(Obstacle((center[0], center[1], center[2]), radius))
 
-    pl = _table(raw, "plant", "", required=True)
-    _check_keys(pl, set(PLANT_KEYS), "plant")
-    kind = pl.get("kind", "pointmass")
-    if kind not in PLANTS:
-        raise ScenarioError("plant.kind", kind, f"expected one of {', '.join(PLANTS)}")
-    drag = _vector(pl, "drag", "plant", 6, unit=" [N s/m]")
-    physics_dt = _float(pl, "physics_dt", "plant", 0.001, positive=True, unit=" [s]")
-    ratio = control_dt / physics_dt
-    if kind == "mujoco" and (ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio):
-        raise ScenarioError(
-            "plant.physics_dt",
-            physics_dt,
-            f"expected a value that divides control_dt ({control_dt} s) a whole number of times",
-        )
-    gravity = _float(pl, "gravity", "plant", 9.81, nonneg=True, unit=" [m/s^2]")
-    w = _vector(pl, "wind", "plant", 3, (0.0, 0.0, 0.0), unit=" [N]")
-    plant = PlantConfig(kind, drag, physics_dt, gravity, (w[0], w[1], w[2]))
+    plant = _parse_plant(_table(raw, "plant", "", required=True), control_dt, duration)
 
     ctl = _table(raw, "controller", "")
-    _check_keys(ctl, {*CONTROLLER_KEYS, *CONTROLLER_TABLES}, "controller")
+    _check_keys(ctl, {*CONTROLLER_KEYS, *CONTROLLER_TABLES, "model"}, "controller")
     u_max = _float(ctl, "u_max", "controller", 20.0, positive=True, unit=" [m/s^2]")
     h_weight = _float(ctl, "h_weight", "controller", 1.0, positive=True)
     safety = ctl.get("safety_filter", True)
@@ -428,14 +481,17 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
         for name, (cls, skip) in CONTROLLER_TABLES.items()
     }
     estimation = tables["estimation"]
-    theta = np.asarray(drag)
     lo, hi = np.asarray(estimation.theta_min), np.asarray(estimation.theta_max)
-    if np.any(theta < lo) or np.any(theta > hi):
-        raise ScenarioError(
-            "plant.drag",
-            list(drag),
-            f"the true drag must lie in S = [theta_min, theta_max] (Assumption 1): [{list(lo)}, {list(hi)}]",
-        )
+    truths = [("plant.drag", plant.drag)]
+    truths += [(f"plant.drag_schedule[{i}]", th) for i, (_, th) in enumerate(plant.drag_schedule)]
+    for field_name, drag in truths:
+        theta = np.asarray(drag)
+        if np.any(theta < lo) or np.any(theta > hi):
+            raise ScenarioError(
+                field_name,
+                list(drag),
+                f"the true drag must lie in S = [theta_min, theta_max] (Assumption 1): [{list(lo)}, {list(hi)}]",
+            )
     controller = ControllerSettings(
         u_max=u_max,
         safety_filter=safety,
@@ -448,14 +504,115 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
         deadlock=tables["deadlock"],
         qp=tables["qp"],
     )
+    controller_model = _parse_controller_model(_table(ctl, "model", "controller"), transport)
     met = _table(raw, "metrics", "")
     _check_keys(met, set(METRICS_KEYS), "metrics")
     goal_tol = _float(met, "goal_tolerance", "metrics", 0.05, positive=True, unit=" [m]")
     scenario = Scenario(
-        name, duration, control_dt, transport, tuple(obstacles), plant, controller, goal_tol, description
+        name,
+        duration,
+        control_dt,
+        transport,
+        tuple(obstacles),
+        plant,
+        controller,
+        goal_tol,
+        description,
+        controller_model,
     )
     _check_free(scenario, controller.acbf.margin)
+    kind = registry.get(plant.kind)
+    if kind.check is not None:
+        registry.resolve(kind.check)(scenario)
     return scenario
+
+
+def _parse_plant(pl: Mapping[str, Any], control_dt: float, duration: float) -> PlantConfig:
+    tables: dict[str, str] = {}
+    for n in registry.names():
+        table = registry.get(n).options_table
+        if table:
+            tables[table] = n
+    _check_keys(pl, {*PLANT_KEYS, *tables}, "plant")
+    kind = pl.get("kind", "pointmass")
+    if kind not in registry.names():
+        raise ScenarioError("plant.kind", kind, f"expected one of {', '.join(registry.names())}")
+    spec = registry.get(kind)
+    drag = _vector(pl, "drag", "plant", 6, unit=" [N s/m]")
+    physics_dt = _float(pl, "physics_dt", "plant", 0.001, positive=True, unit=" [s]")
+    ratio = control_dt / physics_dt
+    if spec.physics_step and (ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio):
+        raise ScenarioError(
+            "plant.physics_dt",
+            physics_dt,
+            f"expected a value that divides control_dt ({control_dt} s) a whole number of times",
+        )
+    gravity = _float(pl, "gravity", "plant", 9.81, nonneg=True, unit=" [m/s^2]")
+    w = _vector(pl, "wind", "plant", 3, (0.0, 0.0, 0.0), unit=" [N]")
+    gust_raw = _table(pl, "gust", "plant")
+    _check_keys(gust_raw, set(GUST_KEYS), "plant.gust")
+    gust = Gust(
+        _float(gust_raw, "intensity", "plant.gust", 0.0, nonneg=True, unit=" [N]"),
+        _float(gust_raw, "time_constant", "plant.gust", 1.0, positive=True, unit=" [s]"),
+    )
+    noise_raw = _table(pl, "sensor_noise", "plant")
+    _check_keys(noise_raw, set(NOISE_KEYS), "plant.sensor_noise")
+    noise = SensorNoise(
+        _float(noise_raw, "position", "plant.sensor_noise", 0.0, nonneg=True, unit=" [m]"),
+        _float(noise_raw, "velocity", "plant.sensor_noise", 0.0, nonneg=True, unit=" [m/s]"),
+    )
+    schedule = _drag_schedule(pl.get("drag_schedule", []), duration)
+    tau = _float(pl, "actuator_tau", "plant", 0.0, nonneg=True, unit=" [s]")
+    delay = _float(pl, "input_delay", "plant", 0.0, nonneg=True, unit=" [s]")
+    steps = delay / control_dt
+    if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+        raise ScenarioError("plant.input_delay", delay, f"expected a whole number of control steps of {control_dt} s")
+    seed = pl.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ScenarioError("plant.seed", seed, "expected a non-negative integer")
+    options = None
+    for table, owner in tables.items():
+        if table in pl:
+            sub = _table(pl, table, "plant")
+            parsed = registry.resolve(registry.get(owner).parse_options)(sub, f"plant.{table}")
+            if owner == kind:
+                options = parsed
+    if options is None and spec.parse_options is not None:
+        options = registry.resolve(spec.parse_options)({}, f"plant.{spec.options_table}")
+    return PlantConfig(
+        kind, drag, physics_dt, gravity, (w[0], w[1], w[2]), gust, schedule, noise, tau, delay, seed, options
+    )
+
+
+def _drag_schedule(value: Any, duration: float) -> tuple[tuple[float, tuple[float, ...]], ...]:
+    name = "plant.drag_schedule"
+    allowed = "expected a list of [t, [6 drag values]] pairs with increasing t in [0, duration] [s], [N s/m]"
+    if not isinstance(value, list):
+        raise ScenarioError(name, value, allowed)
+    out: list[tuple[float, tuple[float, ...]]] = []
+    last = -math.inf
+    for i, entry in enumerate(value):
+        if not isinstance(entry, list) or len(entry) != 2 or not isinstance(entry[1], list) or len(entry[1]) != 6:
+            raise ScenarioError(f"{name}[{i}]", entry, allowed)
+        t = _number(entry[0], f"{name}[{i}][0]", " [s]")
+        if t <= last or t < 0 or t > duration:
+            raise ScenarioError(f"{name}[{i}][0]", entry[0], allowed)
+        last = t
+        out.append((t, tuple(_number(v, f"{name}[{i}][1][{j}]", " [N s/m]") for j, v in enumerate(entry[1]))))
+    return tuple(out)
+
+
+def _parse_controller_model(raw: Mapping[str, Any], transport: Transport) -> ControllerModel | None:
+    _check_keys(raw, set(CONTROLLER_MODEL_KEYS), "controller.model")
+    if not raw:
+        return None
+    masses = _vector(raw, "drone_mass", "controller.model", 2, transport.drone_mass, unit=" [kg]")
+    if min(masses) <= 0:
+        raise ScenarioError("controller.model.drone_mass", list(masses), "expected two positive masses [kg]")
+    rod = _float(raw, "rod_mass", "controller.model", transport.rod_mass, nonneg=True, unit=" [kg]")
+    if (masses[0], masses[1]) == transport.drone_mass and rod == transport.rod_mass:
+        return None  # the truth: the same scenario as without the table
+    return ControllerModel((masses[0], masses[1]), rod)
 
 
 def bundled_scenarios() -> list[str]:
@@ -504,3 +661,63 @@ def load_scenario(name_or_path: str, overrides: Mapping[str, Any] | None = None)
     for key, value in (overrides or {}).items():
         _set_path(raw, key, value)
     return parse_scenario(raw, source)
+
+
+def _plain(value: Any) -> Any:
+    """Tuples to lists, dataclasses to tables, recursively (TOML-ready)."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    return value
+
+
+def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
+    """The fully resolved scenario as a TOML-ready dictionary, every default written out.
+
+    ``parse_scenario(scenario_to_dict(s)) == s`` for every valid scenario ``s`` (tested), so a
+    saved ``scenario.toml`` reruns the same experiment.
+    """
+    s = scenario
+    tr, pl, c = s.transport, s.plant, s.controller
+    plant: dict[str, Any] = {
+        "kind": pl.kind,
+        "drag": _plain(pl.drag),
+        "physics_dt": pl.physics_dt,
+        "gravity": pl.gravity,
+        "wind": _plain(pl.wind),
+        "gust": _plain(pl.gust),
+        "drag_schedule": [[t, list(th)] for t, th in pl.drag_schedule],
+        "sensor_noise": _plain(pl.sensor_noise),
+        "actuator_tau": pl.actuator_tau,
+        "input_delay": pl.input_delay,
+        "seed": pl.seed,
+    }
+    kind = registry.get(pl.kind)
+    if kind.options_table and pl.options is not None:
+        plant[kind.options_table] = _plain(pl.options)
+    controller: dict[str, Any] = {}
+    for key in CONTROLLER_KEYS:
+        controller[key] = c.rod.variant if key == "rod_constraint" else _plain(getattr(c, key))
+    for table, (_, skip) in CONTROLLER_TABLES.items():
+        params = _plain(getattr(c, table))
+        controller[table] = {k: v for k, v in params.items() if k not in skip}
+    believed = s.believed
+    controller["model"] = {"drone_mass": list(believed.drone_mass), "rod_mass": believed.rod_mass}
+    return {
+        "name": s.name,
+        "description": s.description,
+        "duration": s.duration,
+        "control_dt": s.control_dt,
+        "transport": {
+            "rod_length": tr.rod_length,
+            "rod_mass": tr.rod_mass,
+            "drone_mass": list(tr.drone_mass),
+            "start": _plain(tr.start),
+            "goal": _plain(tr.goal),
+        },
+        "obstacles": [{"center": list(o.center), "radius": o.radius} for o in s.obstacles],
+        "plant": plant,
+        "controller": controller,
+        "metrics": {"goal_tolerance": s.goal_tolerance},
+    }

@@ -16,7 +16,7 @@ from controllers import (
     initial_estimates,
     max_estimation_error,
 )
-from mj_transport.plants import PointMassPlant
+from mj_transport.plants.pointmass import PointMassPlant
 from mj_transport.scenario import load_scenario
 
 
@@ -55,7 +55,7 @@ def test_filter_error_stays_zero_and_lemma_1_holds_over_a_run(init: str) -> None
     """(9): the filter error stays at zero on the point-mass plant; (11): every model obeys phi."""
     scenario = load_scenario("paper", {"plant.kind": "pointmass", "duration": 10.0, "controller.estimation.init": init})
     tr = scenario.transport
-    plant = PointMassPlant(tr.drone_mass, scenario.plant.drag, tr.start, scenario.control_dt)
+    plant = PointMassPlant(scenario)
     x = plant.reset()
     ctl = TransportController(scenario.controller_config(tr.drone_mass, 0.0), x, scenario.control_dt)
     theta = np.asarray(scenario.plant.drag)

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from mj_transport.contacts import geom_ids, geometric_clearance, summarize_contacts
-from mj_transport.plants import PlantDivergedError, PointMassPlant, make_plant
+from mj_transport.plants import PlantDivergedError, make_plant
 from mj_transport.plants.mujoco_plant import MujocoPlant, obstacle_geom_ids, transport_geom_ids
+from mj_transport.plants.pointmass import PointMassPlant
 from mj_transport.scenario import load_scenario, segment_clearance
 
 AGREEMENT_TOL = 1e-3  # [m] drone positions, MuJoCo vs model (24), over 1 s at dt = 0.0005 s
@@ -48,18 +49,18 @@ def test_make_plant_and_protocol(paper_plant: MujocoPlant) -> None:
 
 def test_agrees_with_point_mass_model_in_translation() -> None:
     dt = 0.0005
-    s = load_scenario(
-        "paper",
-        {
-            "plant.gravity": 0.0,
-            "transport.rod_mass": 1e-6,
-            "plant.physics_dt": dt,
-            "control_dt": dt,
-            "plant.drag": [0.7, 1.3, 0.4, 0.7, 1.3, 0.4],
-        },
-    )
+    overrides = {
+        "plant.gravity": 0.0,
+        "transport.rod_mass": 1e-6,
+        "plant.physics_dt": dt,
+        "control_dt": dt,
+        "plant.drag": [0.7, 1.3, 0.4, 0.7, 1.3, 0.4],
+    }
+    s = load_scenario("paper", overrides)
     mj = MujocoPlant(s)
-    pm = PointMassPlant(mj.model_masses, np.asarray(s.plant.drag), np.asarray(s.transport.start), dt)
+    # The point-mass model of the same transport: drones carrying their share of the rod.
+    same = {"plant.kind": "pointmass", "transport.drone_mass": list(mj.model_masses), "transport.rod_mass": 0.0}
+    pm = PointMassPlant(load_scenario("paper", {**overrides, **same}))
     x_mj, x_pm = mj.reset(), pm.reset()
     err = 0.0
     for k in range(round(1.0 / dt)):

@@ -2,17 +2,25 @@
 
 Data flow is one way: the loop hands the plant an input, the plant returns the next
 12-vector state ``[x1, v1, x2, v2]`` and, through :meth:`Plant.signals`, the per-step signals
-it alone can measure (for example MuJoCo's contacts and rod load) for the log.
+it alone can measure (for example MuJoCo's contacts and rod load) for the log. The plant owns
+its :class:`~mj_transport.disturbances.Disturbances` (the true drag of every step, wind and
+gusts, input delay and lag, sensor noise); the loop asks it what the controller measures.
+
+A new kind of plant is one module with a class meeting :class:`Plant` and one
+:class:`~mj_transport.plants.registry.PlantKind` registered for it.
 """
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mj_transport.errors import MjTransportError
+
+if TYPE_CHECKING:
+    from mj_transport.disturbances import Disturbances
 
 __all__ = ["Plant", "PlantDivergedError"]
 
@@ -27,22 +35,25 @@ class Plant(Protocol):
     """A plant of the transport.
 
     Attributes:
-        kind: ``"pointmass"`` or ``"mujoco"``.
-        model_masses: masses the controller's model (24) must use for this plant [kg], (2,).
+        kind: the registered kind's name.
         collision_radius: how far the transport's collision geometry reaches beyond the rod
             segment between the drone centres [m] (0 for point masses).
+        disturbances: the true parameters and disturbances of every step.
     """
 
     kind: str
-    model_masses: tuple[float, float]
     collision_radius: float
+    disturbances: Disturbances
 
     def reset(self) -> FloatArray:
         """Puts the plant at the scenario's start and returns the state, shape (12,)."""
         ...
 
     def step(self, u: FloatArray) -> FloatArray:
-        """Holds input u (shape (6,), [m/s^2]) for one control step; returns the new state."""
+        """Holds the command u (shape (6,), [m/s^2]) for one control step; returns the new true state.
+
+        The plant applies ``disturbances.apply(u)`` (delay, lag) and the disturbances of the step.
+        """
         ...
 
     def signals(self) -> dict[str, FloatArray]:

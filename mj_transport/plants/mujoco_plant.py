@@ -14,6 +14,11 @@ the physics loop runs no Python per step for forces. The state handed back is re
 sensors ``droneK_pos``/``droneK_vel`` (world frame) and is already in the controller's order
 ``[x1, v1, x2, v2]``.
 
+The plant's :class:`~mj_transport.disturbances.Disturbances` act per control step: the applied
+input is the command after delay and lag; a scheduled drag change rewrites the actuators' bias
+(``biasprm[2] = -theta``) before the step; the gust force is added to ``ctrl`` (the constant wind
+is already in the bias). With no disturbance configured none of this runs.
+
 Stepping is MuJoCo's split step ``mj_step2`` then ``mj_step1`` (as dm_control does), so after each
 physics step positions, velocities, sensors and contacts describe the new state. After each control
 step, any new MuJoCo warning or a non-finite state raises :class:`PlantDivergedError` naming the
@@ -30,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mj_transport.contacts import geometric_clearance, obstacle_geom_ids, transport_geom_ids
+from mj_transport.disturbances import Disturbances
 from mj_transport.mjcf_model import (
     ACTUATOR_NAMES,
     DRONE_BODIES,
@@ -112,6 +118,7 @@ class MujocoPlant:
         self.collision_radius = collision_radius(self.model)
         self.force_map = ForceMap.from_scenario(scenario)
         self.n_sub = round(scenario.control_dt / scenario.plant.physics_dt)
+        self.disturbances = Disturbances.from_plant_config(scenario.plant, scenario.control_dt, scenario.steps)
         m = self.model
 
         self._key = _id(m, mujoco.mjtObj.mjOBJ_KEY, "rest")
@@ -123,6 +130,9 @@ class MujocoPlant:
         if act != list(range(act[0], act[0] + 6)):
             raise ValueError(f"actuators {ACTUATOR_NAMES} must be consecutive in the model")
         self._act_slice = slice(act[0], act[0] + 6)
+        self._theta_now = np.asarray(scenario.plant.drag, dtype=float)
+        dist = self.disturbances
+        self._gust = dist.force_steps - np.tile(dist.wind, 2) if dist.gusty else None
         self._drone_bodies = np.asarray([_id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in DRONE_BODIES])
 
         self.obstacle_geoms = obstacle_geom_ids(m)
@@ -161,7 +171,14 @@ class MujocoPlant:
         self._warning_norm = int(self._warning_view.dot(self._warning_view))
         self._reset_step_signals()
         self._step_index = 0  # control steps taken; MuJoCo's own clock restarts when it resets
+        self.disturbances.reset()
+        self._set_drag(np.asarray(self.scenario.plant.drag, dtype=float))
         return self._state()
+
+    def _set_drag(self, theta: FloatArray) -> None:
+        """The true drag of the actuators' affine bias: force = ctrl + wind - theta * v."""
+        self.model.actuator_biasprm[self._act_slice, 2] = -theta
+        self._theta_now = theta
 
     def step(self, u: FloatArray) -> FloatArray:
         """Holds ``u`` (shape (6,), [m/s^2]) for one control step; returns the new state, shape (12,).
@@ -174,7 +191,15 @@ class MujocoPlant:
         if u.shape != (6,) or not math.isfinite(u.dot(u)):
             t0 = self._step_index * self.scenario.control_dt
             raise PlantDivergedError(f"t = {t0:.3f} s: input u must be 6 finite accelerations, got {u!r}")
+        dist, k = self.disturbances, self._step_index
+        u = dist.apply(u)
+        if dist.varying_drag:
+            theta = dist.theta(k)
+            if not np.array_equal(theta, self._theta_now):
+                self._set_drag(theta)
         self.force_map(u, self._ctrl_view)
+        if self._gust is not None:
+            self._ctrl_view += self._gust[min(k, len(self._gust) - 1)]
         if self._dirty:
             self._reset_step_signals()
         step1, step2 = mujoco.mj_step1, mujoco.mj_step2

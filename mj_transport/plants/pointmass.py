@@ -2,20 +2,26 @@ r"""The paper's own plant: model (24) with the true drag, forward Euler at the c
 
 .. math::
 
-    x_{k+1} = x_k + \Delta t\,\big(f(x_k) + Y(x_k)\theta + g(x_k)(u_k + d)\big)
+    x_{k+1} = x_k + \Delta t\,\big(f(x_k) + Y(x_k)\theta(t_k) + g(x_k)(G\,u^a_k + d_k)\big)
 
-exactly as the paper's MATLAB simulation, with the disturbance :math:`d = [w/m_1, w/m_2]` of a
-constant wind force :math:`w` on each drone (zero unless the scenario sets ``plant.wind``). The
-rod exists only through the controller's rod constraint, so its length is free to drift (the
+exactly as the paper's MATLAB simulation, where :math:`\theta(t_k)` is the true drag of the step
+and :math:`d_k = [F_{1,k}/m_1, F_{2,k}/m_2]` the disturbance force of the step (wind and gusts)
+per unit mass, :math:`u^a_k` the applied input (the command after delay and lag), all from
+:class:`~mj_transport.disturbances.Disturbances`. :math:`G = \mathrm{diag}(\hat m_k/m_k)` is the
+mass mismatch: the controller's force command :math:`\hat m_k u_k` (with the mass it believes)
+accelerates the true mass :math:`m_k`; :math:`G = I` unless ``controller.model`` says otherwise.
+The rod exists only through the controller's rod constraint, so its length is free to drift (the
 point of Fig. 11).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from controllers.model import TransportModel
+from mj_transport.disturbances import Disturbances
+from mj_transport.scenario import Scenario
 
 __all__ = ["PointMassPlant"]
 
@@ -23,35 +29,26 @@ FloatArray = NDArray[np.float64]
 
 
 class PointMassPlant:
-    """Model (24) integrated with forward Euler."""
+    """Model (24) integrated with forward Euler (implements :class:`~mj_transport.plants.base.Plant`)."""
 
     kind = "pointmass"
     collision_radius = 0.0
 
-    def __init__(
-        self,
-        masses: tuple[float, float],
-        drag: ArrayLike,
-        start: ArrayLike,
-        dt: float,
-        wind: ArrayLike = (0.0, 0.0, 0.0),
-    ) -> None:
-        """Sets it up.
+    def __init__(self, scenario: Scenario) -> None:
+        """Sets it up at the scenario's start.
 
         Args:
-            masses: drone masses [kg].
-            drag: true theta, shape (6,) [N s/m].
-            start: start positions, shape (2, 3) [m].
-            dt: control step [s].
-            wind: constant force on each drone, shape (3,) [N].
+            scenario: the scenario (transport, true drag, disturbances, control step).
         """
+        tr = scenario.transport
+        masses = scenario.true_masses()
         self.model = TransportModel(masses)
-        self.model_masses = masses
-        self.theta = np.asarray(drag, dtype=float)
-        self.start = np.asarray(start, dtype=float).reshape(2, 3)
-        self.dt = dt
-        w = np.asarray(wind, dtype=float)
-        self.disturbance = np.concatenate((w / masses[0], w / masses[1]))  # [m/s^2]
+        self.masses = np.repeat(np.asarray(masses, dtype=float), 3)
+        self.start = np.asarray(tr.start, dtype=float).reshape(2, 3)
+        self.dt = scenario.control_dt
+        self.disturbances = Disturbances.from_plant_config(scenario.plant, self.dt, scenario.steps)
+        believed = np.repeat(np.asarray(scenario.believed_masses(), dtype=float), 3)
+        self.gain: FloatArray | None = None if np.array_equal(believed, self.masses) else believed / self.masses
         self.x = self.reset()
 
     def reset(self) -> FloatArray:
@@ -59,11 +56,18 @@ class PointMassPlant:
         self.x = np.zeros(12)
         self.x[0:3] = self.start[0]
         self.x[6:9] = self.start[1]
+        self.k = 0
+        self.disturbances.reset()
         return self.x.copy()
 
     def step(self, u: FloatArray) -> FloatArray:
-        """One forward-Euler step of model (24)."""
-        self.x = self.x + self.dt * self.model.xdot(self.x, self.theta, u + self.disturbance)
+        """One forward-Euler step of model (24) with the step's truth and disturbances."""
+        d = self.disturbances
+        u = d.apply(u)
+        if self.gain is not None:
+            u = self.gain * u
+        self.x = self.x + self.dt * self.model.xdot(self.x, d.theta(self.k), u + d.force(self.k) / self.masses)
+        self.k += 1
         return self.x.copy()
 
     def signals(self) -> dict[str, FloatArray]:

@@ -1,0 +1,165 @@
+"""One experiment: :func:`simulate` a scenario into a :class:`Run`, save it, load it back.
+
+Every caller goes through here: the command line (``run``, ``check``, ``compare``, ``bench``,
+``render``), the campaigns and the scripts. A :class:`Run` is the contract between simulating and
+everything after it: renders, plots, metrics and reports read a saved run (``metrics.json``,
+``log.npz`` and the fully resolved ``scenario.toml``), never the controller's internals.
+
+Bring your own controller: ``simulate(scenario, controller=factory)`` with
+``factory(config, x0, dt)`` returning an object whose ``step(x)`` returns the input (see
+:class:`mj_transport.loop.Controller`); it then meets the same plants, disturbances, metrics,
+contact checks and campaigns as the paper's stack (``examples/`` has one).
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mj_transport.loop import ControllerFactory, RunLog
+from mj_transport.scenario import Scenario, parse_scenario, scenario_to_dict
+
+__all__ = ["Run", "simulate", "violations", "write_scenario"]
+
+METRICS_FILE, LOG_FILE, SCENARIO_FILE = "metrics.json", "log.npz", "scenario.toml"
+
+
+@dataclass
+class Run:
+    """A finished experiment.
+
+    Attributes:
+        scenario: the scenario that was run (fully resolved).
+        log: the recording (time series and run totals).
+        metrics: the metrics of :func:`mj_transport.metrics.compute_metrics` (``metrics.json``).
+    """
+
+    scenario: Scenario
+    log: RunLog
+    metrics: dict[str, Any]
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        """A recorded series, ``run["u"]`` for ``run.log.arrays["u"]``."""
+        return self.log.arrays[key]
+
+    def save(self, out: Path | str, log: bool = True) -> Path:
+        """Writes ``metrics.json``, ``scenario.toml`` and (unless ``log`` is False) ``log.npz``.
+
+        Returns:
+            The folder.
+        """
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_scenario(self.scenario, out / SCENARIO_FILE)
+        if log:
+            self.log.save(out / LOG_FILE)
+        self.write_metrics(out)
+        return out
+
+    def write_metrics(self, out: Path | str) -> None:
+        """(Re)writes ``metrics.json``."""
+        (Path(out) / METRICS_FILE).write_text(json.dumps(self.metrics, indent=2))
+
+    @classmethod
+    def load(cls, out: Path | str) -> Run:
+        """Reads a folder written by :meth:`save`.
+
+        Raises:
+            FileNotFoundError: a file is missing (the message names it).
+        """
+        out = Path(out)
+        for name in (METRICS_FILE, LOG_FILE, SCENARIO_FILE):
+            if not (out / name).is_file():
+                raise FileNotFoundError(f"{out / name}: not a saved run (expected {name})")
+        with (out / SCENARIO_FILE).open("rb") as fh:
+            scenario = parse_scenario(tomllib.load(fh), str(out / SCENARIO_FILE))
+        log = RunLog.load(out / LOG_FILE, scenario)
+        metrics = json.loads((out / METRICS_FILE).read_text())
+        return cls(scenario, log, metrics)
+
+
+def write_scenario(scenario: Scenario, path: Path) -> None:
+    """Writes the fully resolved scenario as TOML (runnable with ``mj-transport run``)."""
+    import tomli_w
+
+    header = "# Resolved scenario written by mj_transport: every default is written out.\n"
+    path.write_text(header + tomli_w.dumps(scenario_to_dict(scenario)))
+
+
+def simulate(
+    scenario: Scenario,
+    controller: ControllerFactory | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Run:
+    """Runs one scenario and measures it.
+
+    Args:
+        scenario: what to run.
+        controller: builds the controller, ``controller(config, x0, dt)`` (default: the paper's).
+        progress: called as ``progress(step, total)`` now and then.
+
+    Returns:
+        The run: scenario, recording and metrics.
+
+    Raises:
+        PlantDivergedError: the plant diverged (the message says when).
+        ScenarioError: the start or goal lies in an obstacle inflated by the plant's size.
+    """
+    from mj_transport.loop import simulate as record
+    from mj_transport.metrics import compute_metrics
+
+    log = record(scenario, progress, controller)
+    return Run(scenario, log, compute_metrics(log))
+
+
+def violations(metrics: dict[str, Any], scenario: Scenario) -> list[str]:
+    """What a run violated (contacts, non-positive clearances), with where and when: the verdict of ``check``."""
+    found = []
+    for i, c in enumerate(metrics["min_clearance"]):
+        if c <= 0.0:
+            found.append(f"obstacle {i}: segment clearance {c:.4f} m at t = {metrics['min_clearance_time'][i]:.2f} s")
+    for i, c in enumerate(metrics.get("geometric_clearance", [])):
+        if c <= 0.0:
+            found.append(f"obstacle {i}: geometric clearance (MuJoCo) {c:.4f} m")
+    for i, n in enumerate(metrics.get("contact_steps_per_obstacle", [])):
+        if n > 0:
+            first = metrics.get("first_contact_time", [None] * (i + 1))[i]
+            pen = metrics.get("max_penetration", [0.0] * (i + 1))[i]
+            where = scenario.obstacles[i].center
+            found.append(
+                f"obstacle {i} at {list(where)}: {n} physics steps in contact, first at t = {first} s, "
+                f"max penetration {pen:.4f} m"
+            )
+    return found
+
+
+def write_products(run: Run, out: Path | str, plots: bool = True, video: Any = None) -> dict[str, Any]:
+    """Writes the plots and the video of a run from its recording (nothing is simulated).
+
+    Args:
+        run: a finished or loaded run.
+        out: output folder.
+        plots: write the PNG plots.
+        video: a :class:`mj_transport.render.VideoOptions` for ``video.mp4``, or None for none.
+
+    Returns:
+        What was written: ``plots`` (file names) and ``video`` (render and encode times).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    done: dict[str, Any] = {}
+    if plots:
+        from mj_transport.plots import write_plots
+
+        done["plots"] = [p.name for p in write_plots(run.log, run.metrics, out)]
+    if video is not None:
+        from mj_transport.render import render_video
+
+        done["video"] = render_video(run.log, out / "video.mp4", video)
+    return done

@@ -1,0 +1,105 @@
+"""The registry of plant kinds: each kind names its factory, its scenario keys and its checks.
+
+A kind is declared once, here or by a third party with :func:`register`; the scenario parser,
+the command line and the documentation read the registry, so adding a kind is one new module and
+one :class:`PlantKind`. Factories and option parsers may be given as ``"module:attribute"``
+strings so that declaring a kind imports nothing heavy (MuJoCo is imported only when a MuJoCo
+plant is built).
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from mj_transport.plants.base import Plant
+    from mj_transport.scenario import Scenario
+
+__all__ = ["PlantKind", "get", "names", "register", "resolve"]
+
+
+@dataclass(frozen=True)
+class PlantKind:
+    """A kind of plant.
+
+    Attributes:
+        name: the value of ``plant.kind``.
+        factory: ``factory(scenario) -> Plant``, or its ``"module:attribute"`` path.
+        description: one line for ``mj-transport list`` and the README.
+        options_table: the ``[plant.<table>]`` sub-table this kind owns, or None.
+        parse_options: ``parse_options(table, path) -> options`` reads that table (``path`` is the
+            dotted prefix for error messages) into a frozen dataclass whose fields are the table's
+            keys; or its ``"module:attribute"`` path. Its result is ``scenario.plant.options``.
+        check: ``check(scenario)`` raises :class:`~mj_transport.errors.ScenarioError` on a bad
+            combination of keys; or its path.
+        keys: the keys of ``options_table`` (without the prefix), for the README's key table.
+        physics_step: the plant integrates at ``plant.physics_dt``, which must divide ``control_dt``.
+        carries_rod: the controller's model (24) uses the carried masses
+            :math:`M_k = m_k + m_\\mathrm{rod}/2` (the rod is simulated); otherwise :math:`m_k`.
+    """
+
+    name: str
+    factory: str | Callable[[Scenario], Plant]
+    description: str = ""
+    options_table: str | None = None
+    parse_options: str | Callable[[Mapping[str, Any], str], Any] | None = None
+    check: str | Callable[[Scenario], None] | None = None
+    keys: tuple[str, ...] = ()
+    physics_step: bool = False
+    carries_rod: bool = False
+
+    def model_masses(self, drone_mass: tuple[float, float], rod_mass: float) -> tuple[float, float]:
+        """The masses model (24) uses on this kind of plant [kg]."""
+        half = 0.5 * rod_mass if self.carries_rod else 0.0
+        return (drone_mass[0] + half, drone_mass[1] + half)
+
+
+_KINDS: dict[str, PlantKind] = {}
+
+
+def resolve(obj: Any) -> Any:
+    """``obj`` itself, or the attribute a ``"module:attribute"`` string names."""
+    if not isinstance(obj, str):
+        return obj
+    module, _, attr = obj.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def register(kind: PlantKind) -> None:
+    """Adds (or replaces) a plant kind."""
+    _KINDS[kind.name] = kind
+
+
+def get(name: str) -> PlantKind:
+    """The kind called ``name``.
+
+    Raises:
+        KeyError: no such kind.
+    """
+    return _KINDS[name]
+
+
+def names() -> tuple[str, ...]:
+    """The registered kinds, in registration order."""
+    return tuple(_KINDS)
+
+
+register(
+    PlantKind(
+        name="pointmass",
+        factory="mj_transport.plants.pointmass:PointMassPlant",
+        description="the paper's model (24), forward Euler at the control step",
+    )
+)
+register(
+    PlantKind(
+        name="mujoco",
+        factory="mj_transport.plants.mujoco_plant:MujocoPlant",
+        description="MuJoCo: rigid rod on a free joint, drones on ball joints, world-frame forces",
+        physics_step=True,
+        carries_rod=True,
+    )
+)

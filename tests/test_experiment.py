@@ -1,0 +1,133 @@
+"""The experiment API: simulate -> Run, save/load, resolved scenarios, custom controllers, render RUN_DIR."""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controllers import ControllerConfig
+from mj_transport.experiment import Run, simulate, write_scenario
+from mj_transport.scenario import bundled_scenarios, load_scenario, parse_scenario, scenario_to_dict
+
+ROOT = Path(__file__).resolve().parents[1]
+
+DISTURBED = {
+    "plant.gust.intensity": 0.3,
+    "plant.gust.time_constant": 0.4,
+    "plant.drag_schedule": [[0.5, [0.5] * 6]],
+    "plant.sensor_noise.position": 0.01,
+    "plant.actuator_tau": 0.02,
+    "plant.input_delay": 0.02,
+    "plant.seed": 11,
+    "controller.model.drone_mass": [1.1, 0.9],
+    "controller.model.rod_mass": 0.8,
+}
+
+
+@pytest.mark.parametrize("name", bundled_scenarios())
+def test_resolved_scenario_round_trips(name: str, tmp_path: Path) -> None:
+    s = load_scenario(name)
+    assert parse_scenario(scenario_to_dict(s)) == s
+    write_scenario(s, tmp_path / "s.toml")
+    assert load_scenario(str(tmp_path / "s.toml")) == s
+
+
+def test_resolved_scenario_with_every_disturbance_round_trips(tmp_path: Path) -> None:
+    s = load_scenario("paper", DISTURBED)
+    write_scenario(s, tmp_path / "s.toml")
+    again = load_scenario(str(tmp_path / "s.toml"))
+    assert again == s
+    assert again.believed.drone_mass == (1.1, 0.9)
+    raw = tomllib.loads((tmp_path / "s.toml").read_text())
+    assert raw["controller"]["estimation"]["models"] == 101  # defaults written out
+
+
+def test_run_save_load_round_trips(tmp_path: Path) -> None:
+    run = simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 1.0, **DISTURBED}))
+    run.save(tmp_path / "r")
+    back = Run.load(tmp_path / "r")
+    assert back.scenario == run.scenario
+    assert back.metrics == json.loads(json.dumps(run.metrics))
+    assert set(back.log.arrays) == set(run.log.arrays)
+    for k, v in run.log.arrays.items():
+        assert np.array_equal(back.log.arrays[k], v), k
+    assert back.log.collision_radius == run.log.collision_radius
+
+
+def test_saved_scenario_reruns_the_same_run_bit_for_bit(tmp_path: Path) -> None:
+    run = simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 1.0, **DISTURBED}))
+    run.save(tmp_path / "r", log=False)
+    again = simulate(load_scenario(str(tmp_path / "r" / "scenario.toml")))
+    assert np.array_equal(again["x"], run["x"])
+    assert np.array_equal(again["u"], run["u"])
+
+
+def test_load_names_the_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError, match=r"metrics\.json"):
+        Run.load(tmp_path)
+
+
+class _Hold:
+    """A controller that only holds position against gravity-compensated model: u = -k v."""
+
+    def __init__(self, config: ControllerConfig, x0: np.ndarray, dt: float) -> None:
+        self.config = config
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        return -2.0 * np.concatenate((x[3:6], x[9:12]))
+
+
+def test_a_custom_controller_meets_the_same_plant_and_metrics() -> None:
+    run = simulate(load_scenario("paper", {"plant.kind": "mujoco", "duration": 0.5}), controller=_Hold)
+    assert np.allclose(run["u"], 0.0)  # at rest it holds still
+    assert run.metrics["contacts"] == 0
+    assert "switch_count" not in run.metrics  # nothing the controller did not report
+    assert run.metrics["geometric_clearance"]  # the referee still measures
+
+
+def test_nothing_imports_the_cli() -> None:
+    for path in (ROOT / "mj_transport").rglob("*.py"):
+        if path.name == "cli.py":
+            continue
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                assert node.module != "mj_transport.cli", path
+                assert not (node.module == "mj_transport" and any(a.name == "cli" for a in node.names)), path
+
+
+def test_same_seed_same_run_on_mujoco() -> None:
+    s = load_scenario("paper", {"plant.kind": "mujoco", "duration": 0.5, **DISTURBED})
+    a, b = simulate(s), simulate(s)
+    assert np.array_equal(a["x"], b["x"])
+    assert dataclasses.asdict(a.scenario) == dataclasses.asdict(b.scenario)
+
+
+def test_render_run_dir_matches_the_video_of_the_original_run(tmp_path: Path) -> None:
+    import imageio.v3 as iio
+
+    from mj_transport.cli import main
+
+    args = ["--duration", "0.3", "--no-plots", "--resolution", "96x64", "--fps", "10"]
+    assert main(["run", "paper", "--plant", "pointmass", "--out", str(tmp_path / "a"), *args]) == 0
+    assert main(["render", str(tmp_path / "a"), "--out", str(tmp_path / "b"), *args[2:]]) == 0
+    first = iio.imread(tmp_path / "a" / "video.mp4")
+    again = iio.imread(tmp_path / "b" / "video.mp4")
+    assert first.shape == again.shape and first.shape[0] == 3
+    assert np.array_equal(first, again)
+
+
+def test_render_of_a_folder_that_is_no_run_is_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from mj_transport.cli import main
+
+    assert main(["render", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "RUN_DIR" in err[0]
