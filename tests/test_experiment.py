@@ -131,3 +131,17 @@ def test_render_of_a_folder_that_is_no_run_is_one_line_and_exit_2(
     assert main(["render", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "RUN_DIR" in err[0]
+
+
+def test_the_example_controller_runs_through_simulate() -> None:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("plain_cbf", ROOT / "examples" / "plain_cbf.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    run = simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 3.0}), controller=mod.PlainCbf)
+    assert min(run.metrics["min_clearance"]) > 0.0
+    goal = np.asarray(run.scenario.transport.goal)
+    start_err = np.linalg.norm(run["x"][0, 0:3] - goal[0])
+    assert np.linalg.norm(run["x"][-1, 0:3] - goal[0]) < start_err - 1.0  # it made progress toward the goal
