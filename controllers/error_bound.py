@@ -44,9 +44,11 @@ class ErrorBound:
         r"""Advances :math:`\varphi` over one step.
 
         Args:
-            lam_min: least eigenvalue of :math:`\Omega\Omega^T` over the step.
-            lam_max: largest eigenvalue of :math:`\Omega\Omega^T`.
-            frobenius_sq: :math:`\|\Omega\|_F^2`.
+            lam_min: least eigenvalue of :math:`\Omega_k\Omega_k^T`, the Gram matrix at the start
+                of the step, the one the Euler step of (10) contracts :math:`\tilde\theta_k` with
+                (read it before the filters advance; :math:`\Omega_{k+1}` breaks the bound).
+            lam_max: largest eigenvalue of :math:`\Omega_k\Omega_k^T`.
+            frobenius_sq: :math:`\|\Omega_k\|_F^2`.
             dt: control step [s].
 
         Returns:

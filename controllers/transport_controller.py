@@ -199,8 +199,11 @@ class TransportController:
             active = np.zeros(n_obs, dtype=bool)
             acbf_found, acbf_us = True, 0.0
 
+        # (11) over [t_k, t_k+1] with the Omega_k the Euler step of (10) uses:
+        # theta_tilde_k+1 = (I - dt Omega_k Omega_k^T / c_k) theta_tilde_k. Read it before advance.
+        spectrum = self.bank.gram_spectrum()
         self.bank.advance(x, u, self.dt, errors)
-        self.bound.advance(*self.bank.gram_spectrum(), self.dt)
+        self.bound.advance(*spectrum, self.dt)
         self.index.advance(self.dt)
         return ControlStep(
             u=u,

@@ -77,6 +77,53 @@ def test_filter_error_stays_zero_and_lemma_1_holds_over_a_run(init: str) -> None
     assert phis[-1] < 0.7 * max_estimation_error(np.zeros(6), 2 * np.ones(6))  # and it does shrink
 
 
+_RNG_THETA = np.random.default_rng(7).random((2, 6)) * 2.0  # random points of S = [0, 2]^6
+LEMMA_1_THETAS = {
+    "zero": np.zeros(6),  # a corner of S (Assumption 1 allows it): theta_tilde(0) = phi(0) for the grid's last model
+    "max": np.full(6, 2.0),  # the opposite corner: the same for the grid's first model
+    "mixed": np.array([0.0, 2.0, 0.0, 2.0, 2.0, 0.0]),  # a corner off the grid's diagonal
+    "random_a": _RNG_THETA[0],
+    "random_b": _RNG_THETA[1],
+}
+
+
+def lemma_1_worst_ratio(theta: np.ndarray, init: str, duration: float = 10.0) -> float:
+    """max over steps and models of ||theta_hat_j - theta|| / phi on the point-mass plant, step 0 included."""
+    scenario = load_scenario(
+        "paper",
+        {
+            "plant.kind": "pointmass",
+            "duration": duration,
+            "plant.drag": [float(v) for v in theta],
+            "controller.estimation.init": init,
+        },
+    )
+    tr = scenario.transport
+    plant = PointMassPlant(tr.drone_mass, scenario.plant.drag, tr.start, scenario.control_dt)
+    x = plant.reset()
+    ctl = TransportController(scenario.controller_config(tr.drone_mass, 0.0), x, scenario.control_dt)
+    worst = 0.0
+    for _ in range(scenario.steps + 1):
+        err = float(np.linalg.norm(ctl.bank.theta_hat - theta, axis=1).max())
+        worst = max(worst, err / ctl.bound.phi)
+        x = plant.step(ctl.step(x).u)
+    return worst
+
+
+@pytest.mark.parametrize("init", ["grid", "random"])
+@pytest.mark.parametrize("name", list(LEMMA_1_THETAS))
+def test_lemma_1_bound_holds_with_theta_at_corners_and_random_points(name: str, init: str) -> None:
+    """(11) with no margin: ||theta_tilde_j(t)|| <= phi(t) for every model, to 1e-9 (round-off).
+
+    At a corner the grid puts one model at the opposite corner, where ||theta_tilde_j(0)|| = phi(0):
+    a phi advanced with the next step's Omega (1.0000013 here) or decaying faster fails.
+    """
+    ratio = lemma_1_worst_ratio(LEMMA_1_THETAS[name], init)
+    assert ratio <= 1.0 + 1e-9
+    if init == "grid" and name in ("zero", "max"):
+        assert ratio == pytest.approx(1.0, abs=1e-9)  # the bound is tight there: the test has no slack
+
+
 def test_error_bound_uses_discrete_factor_when_euler_overshoots() -> None:
     bound = ErrorBound(np.zeros(6), np.ones(6), rho=0.0)
     phi0 = bound.phi
