@@ -33,8 +33,13 @@ in input units [m/s^2]. Infeasibility policy: the slacks make both QPs always fe
 is exact: whenever the hard QP is feasible and its multipliers are below :math:`p_h` the slacks
 are zero. A step with a slack above ``slack_tol`` is counted (``aclf_slack_steps``,
 ``acbf_slack_steps``). If OSQP still fails (iteration limit), the ACLF falls back to
-:math:`u = 0` and the safety filter to the last safe input clipped to the box; both are counted
-and reported, never a NaN.
+:math:`u = 0` (the safety filter then still acts on it) and the safety filter holds the last
+input it returned, whatever path produced it (closed form, OSQP or an earlier hold), clipped to
+the box, zero before the first step (the transport starts at rest). At a control step of 0.01 s
+that input met the rod row and the ACBF rows at the previous state, and the rows are continuous
+in the state, so it is the best input at hand; zero instead would let a moving transport coast
+into an obstacle. A held step is flagged (``QpOutcome.fallback``, ``fallback_steps`` in the
+metrics); neither QP ever returns a NaN.
 """
 
 from __future__ import annotations
@@ -93,11 +98,13 @@ class QpOutcome:
         u: input, shape (6,) [m/s^2].
         slack: slack values, shape (k,).
         result: the solver's result.
+        fallback: OSQP failed and ``u`` is the held input (see the module docstring).
     """
 
     u: FloatArray
     slack: FloatArray
     result: QpResult
+    fallback: bool = False
 
 
 class _FixedCost:
@@ -220,6 +227,7 @@ class SafetyFilterQp(_FixedCost):
         self._r0 = r0
         self.obstacle_rows = np.arange(r0, r0 + n_obstacles)  # ACBF rows (40) in the QP
         self._last = np.zeros(n)
+        self._held = np.zeros(6)  # the last input returned, in the box: the fallback
 
     def solve(self, u_ref: FloatArray, rod_a: FloatArray, rod_b: float, G: FloatArray, b: FloatArray) -> QpOutcome:
         """The input closest to ``u_ref`` (in H) meeting the rod row and ACBF rows, relaxed.
@@ -246,9 +254,11 @@ class SafetyFilterQp(_FixedCost):
         if self.closed_form and self.h_weight * abs(d0) <= self.slack_penalty:
             u = u_ref - d0 * rod_unit
             if float(np.abs(u).max()) <= self.u_max and bool(np.all(G @ u <= b)):
+                self._held = u
                 return QpOutcome(u, self._zero_slack, _closed_form(u, 1 + n_obs, self.A.shape[0], start))
-        # Fallback: the last solution (its input already met the box within OSQP's tolerance).
         res = self.qp.solve(self.q, self.A, self.lower, self.upper, self._last, self._P_once())
-        if res.found:
-            self._last = res.x
+        if not res.found:  # hold the last input returned (module docstring), slacks unknown: zero
+            return QpOutcome(self._held.copy(), self._zero_slack, res, fallback=True)
+        self._last = res.x
+        self._held = np.minimum(np.maximum(res.x[0:6], -self.u_max), self.u_max)
         return QpOutcome(res.x[0:6], res.x[6:], res)

@@ -105,6 +105,8 @@ class ControlStep:
         acbf_slack: rod slack then obstacle slacks, shape (n + 1,).
         acbf_active: obstacle rows active at the solution, shape (n,).
         perturbed: a deadlock perturbation is applied.
+        fallback: the safety filter's QP failed and ``u`` is the held last input (see
+            :mod:`controllers.safety_filter`).
         aclf_us, acbf_us: QP update + solve time [us].
         theta_models: estimates of every model used at this step, shape (N, 6) [N s/m] (for
             checking Lemma 1 against the truth; the array is not modified afterwards).
@@ -129,6 +131,7 @@ class ControlStep:
     aclf_us: float
     acbf_us: float
     theta_models: FloatArray | None = None
+    fallback: bool = False
 
 
 class TransportController:
@@ -193,11 +196,13 @@ class TransportController:
             acbf_slack = np.maximum(safe.slack, 0.0)
             active = safe.result.duals[self.safety_qp.obstacle_rows] > _ACTIVE_DUAL
             acbf_found, acbf_us = safe.result.found, safe.result.solve_time_us
+            fallback = safe.fallback
         else:
             u = u_ref
             acbf_slack = np.zeros(n_obs + 1)
             active = np.zeros(n_obs, dtype=bool)
             acbf_found, acbf_us = True, 0.0
+            fallback = False
 
         # (11) over [t_k, t_k+1] with the Omega_k the Euler step of (10) uses:
         # theta_tilde_k+1 = (I - dt Omega_k Omega_k^T / c_k) theta_tilde_k. Read it before advance.
@@ -225,4 +230,5 @@ class TransportController:
             aclf_us=nominal.result.solve_time_us,
             acbf_us=acbf_us,
             theta_models=theta_models,
+            fallback=fallback,
         )

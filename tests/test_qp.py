@@ -5,7 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers import AclfQp, QpProblem, QpSettings, RodConstraint, RodParams, SafetyFilterQp, TransportModel
+from controllers import (
+    AclfQp,
+    QpProblem,
+    QpResult,
+    QpSettings,
+    RodConstraint,
+    RodParams,
+    SafetyFilterQp,
+    TransportModel,
+)
 from controllers.safety_filter import SLACK_TOL, unit_row, unit_rows
 
 S = QpSettings()
@@ -130,3 +139,61 @@ def test_closed_form_matches_osqp_on_random_instances() -> None:
         assert np.allclose(f.u, s_.u, atol=1e-4)
         assert np.allclose(f.slack, np.maximum(s_.slack, 0.0), atol=1e-4)
     assert used["aclf"] > 50 and used["filter"] > 20 and declined > 20  # both paths exercised
+
+
+# --- the safety filter's fallback -----------------------------------------------------------------
+
+
+def test_safety_filter_fallback_holds_the_last_input_of_any_path() -> None:
+    """A forced OSQP failure (one iteration) returns the last input returned, here a closed-form one."""
+    qp = SafetyFilterQp(1, 1.0, 1e2, 20.0, QpSettings(max_iter=1))
+    rod_a = np.array([1.0, 0, 0, -1.0, 0, 0])
+    G = np.array([[-1.0, 0, 0, 0, 0, 0]])
+    u_ref = np.array([1.0, 2.0, -1.0, 3.0, 2.0, -1.0])
+    first = qp.solve(u_ref, rod_a, 0.0, G, np.array([10.0]))  # row inactive: closed form
+    assert first.result.status == "solved (closed form)" and not first.fallback
+    # u1x >= 3 is active: OSQP is needed and, at one iteration, fails.
+    second = qp.solve(np.zeros(6), rod_a, 0.0, G, np.array([-3.0]))
+    assert not second.result.found and second.fallback
+    assert np.array_equal(second.u, first.u)
+    assert np.all(second.slack == 0.0) and np.all(np.isfinite(second.u))
+    # It keeps holding that input, not a stale OSQP solution or zero.
+    third = qp.solve(-u_ref, rod_a, 0.0, G, np.array([-3.0]))
+    assert third.fallback and np.array_equal(third.u, first.u)
+
+
+def test_safety_filter_fallback_is_clipped_to_the_box(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The held input of an OSQP solve is clipped to the box (OSQP meets it only to its tolerance)."""
+    qp = SafetyFilterQp(1, 1.0, 1e2, 20.0, S)
+    rod_a = np.array([1.0, 0, 0, -1.0, 0, 0])
+    G = np.array([[-1.0, 0, 0, 0, 0, 0]])
+    solved = qp.solve(np.full(6, 50.0), rod_a, 0.0, G, np.array([-3.0]))  # box active
+    assert solved.result.found and solved.result.status != "solved (closed form)"
+
+    def infeasible(q, A, lower, upper, fallback, P=None):  # type: ignore[no-untyped-def]
+        return QpResult(False, np.array(fallback), "primal infeasible (forced)", 0, 0.0, np.zeros(A.shape[0]))
+
+    monkeypatch.setattr(qp.qp, "solve", infeasible)
+    held = qp.solve(np.zeros(6), rod_a, 0.0, G, np.array([-3.0]))
+    assert held.fallback and not held.result.found
+    assert np.array_equal(held.u, np.clip(solved.u, -20.0, 20.0))
+    assert np.abs(held.u).max() <= 20.0
+
+
+def test_controller_counts_and_logs_fallback_steps() -> None:
+    """Closed loop with OSQP limited to one iteration: every failed filter step holds u of the step before."""
+    from mj_transport.loop import simulate
+    from mj_transport.metrics import compute_metrics
+    from mj_transport.scenario import load_scenario
+
+    run = simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 8.0, "controller.qp.max_iter": 1}))
+    m = compute_metrics(run)
+    fb = run["fallback"]
+    assert m["fallback_steps"] == int(fb.sum()) == m["acbf_failed_steps"] > 0
+    k = np.nonzero(fb)[0]
+    k = k[k > 0]
+    assert k.size > 0 and np.any(~fb[k - 1])  # some held inputs came from a solved step
+    assert np.array_equal(run["u"][k], run["u"][k - 1])  # held, whatever produced u at k - 1
+    if fb[0]:
+        assert np.all(run["u"][0] == 0.0)  # nothing to hold yet: zero, the transport is at rest
+    assert np.abs(run["u"]).max() <= 20.0
