@@ -1,0 +1,245 @@
+"""Each QP row against its own definition along the model, and the robust terms shown to be needed.
+
+The Lie-derivative tests check the parts; these check the assembly. For a row and any input u,
+the row's residual must equal the quantity the paper constrains, measured by finite differences
+of the model trajectory (24) under the worst parameter the row allows:
+
+* ACLF (28): :math:`a^Tu - b = \\dot V(\\theta_w) + c_3V`, :math:`\\theta_w = \\hat\\theta +
+  \\varphi L_YV^T/\\|L_YV\\|` (the θ in the ball that raises V fastest);
+* ACBF (36): :math:`b - Gu = \\dot h_1(\\theta_w) + \\alpha h_1`, :math:`\\theta_w = \\hat\\theta -
+  \\varphi L_Yh_1^T/\\|L_Yh_1\\|` (the θ that lowers h1 fastest);
+* rod (exact): :math:`a^Tu - b = \\ddot c + k_d\\dot c + k_pc` with :math:`\\hat\\theta = \\theta`.
+
+A wrong sign anywhere in a row (of :math:`L_Y\\hat\\theta`, of the robust term, of
+:math:`\\alpha h_1`) breaks these identities.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+from controllers import (
+    AcbfParams,
+    AclfParams,
+    AclfQp,
+    ObstacleBarriers,
+    QpSettings,
+    QuadraticClf,
+    RodConstraint,
+    RodParams,
+    SafetyFilterQp,
+    TransportModel,
+)
+from controllers.safety_filter import SLACK_TOL
+
+MODEL = TransportModel((1.3, 0.8))
+GOAL = np.array([[3.0, 4.0, 4.0], [4.0, 4.0, 4.0]])
+CENTERS = np.array([[0.0, 0.0, 0.0], [-0.5, 1.5, 2.5], [2.0, -1.0, 0.5]])
+RADII = np.array([1.0, 0.8, 0.6])
+U_MAX = 20.0
+
+
+def random_state(rng: np.random.Generator) -> np.ndarray:
+    x = rng.normal(scale=2.0, size=12)
+    direction = rng.normal(size=3)
+    x[6:9] = x[0:3] - direction / np.linalg.norm(direction)  # rod of length 1
+    return x
+
+
+def rk4(x: np.ndarray, theta: np.ndarray, u: np.ndarray, tau: float) -> np.ndarray:
+    """The model trajectory (24) from x over tau (negative: backwards) with u held."""
+
+    def f(z: np.ndarray) -> np.ndarray:
+        return MODEL.xdot(z, theta, u)
+
+    k1 = f(x)
+    k2 = f(x + 0.5 * tau * k1)
+    k3 = f(x + 0.5 * tau * k2)
+    k4 = f(x + tau * k3)
+    return x + tau / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def rate(fun: Callable[[np.ndarray], float], x: np.ndarray, theta: np.ndarray, u: np.ndarray) -> float:
+    """d/dt fun(x(t)) at t = 0 along the model trajectory, by central differences."""
+    tau = 1e-5
+    return (fun(rk4(x, theta, u, tau)) - fun(rk4(x, theta, u, -tau))) / (2 * tau)
+
+
+# --- ACLF row (28) ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("phi", [0.0, 0.7])
+def test_aclf_row_is_vdot_plus_c3_v_under_the_worst_theta(seed: int, phi: float) -> None:
+    rng = np.random.default_rng(seed)
+    params = AclfParams(c3=1.3)
+    clf = QuadraticClf(MODEL, params, GOAL)
+    x, theta_hat = random_state(rng), rng.uniform(0, 2, 6)
+    a, b = clf.constraint(x, theta_hat, phi)
+    LYV = clf.rows(x).LYV
+    theta_w = theta_hat + phi * LYV / np.linalg.norm(LYV)
+    for _ in range(3):
+        u = rng.normal(scale=5.0, size=6)
+        vdot = rate(clf.value, x, theta_w, u)
+        assert a @ u - b == pytest.approx(vdot + params.c3 * clf.value(x), rel=1e-6, abs=1e-6)
+
+
+def test_aclf_robust_term_is_needed() -> None:
+    """The ACLF-QP's input decreases V at rate c3 for every theta in the ball only with ||L_YV|| phi."""
+    rng = np.random.default_rng(3)
+    params = AclfParams()
+    clf = QuadraticClf(MODEL, params, GOAL)
+    x = np.zeros(12)
+    x[0:3], x[6:9] = GOAL[0] - [2.0, 1.0, 0.5], GOAL[1] - [2.0, 1.0, 0.5]
+    x[3:6] = x[9:12] = [-1.0, -0.5, 0.8]  # moving away from the goal: the row binds
+    theta_hat, phi = np.full(6, 1.0), 0.8
+    LYV = clf.rows(x).LYV
+    theta_w = theta_hat + phi * LYV / np.linalg.norm(LYV)
+    V = clf.value(x)
+    worst = {}
+    for label, p in (("robust", phi), ("nominal", 0.0)):
+        qp = AclfQp(1.0, params.slack_penalty, U_MAX, QpSettings())
+        out = qp.solve(*clf.constraint(x, theta_hat, p))
+        assert out.result.found and out.slack[0] < SLACK_TOL and np.abs(out.u).max() < U_MAX
+        worst[label] = rate(clf.value, x, theta_w, out.u) + params.c3 * V
+        # every theta in the ball does no worse than theta_w
+        for _ in range(20):
+            d = rng.normal(size=6)
+            theta = theta_hat + phi * rng.uniform() * d / np.linalg.norm(d)
+            assert rate(clf.value, x, theta, out.u) + params.c3 * V <= worst[label] + 1e-6
+    assert worst["robust"] <= 1e-6  # (18) holds for every theta the bound allows
+    assert worst["nominal"] == pytest.approx(np.linalg.norm(LYV) * phi, rel=1e-4)  # violated
+    assert worst["nominal"] > 0.1
+
+
+# --- ACBF rows (36) -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("phi", [0.0, 0.7])
+def test_acbf_rows_are_h1dot_plus_alpha_h1_under_the_worst_theta(seed: int, phi: float) -> None:
+    rng = np.random.default_rng(50 + seed)
+    params = AcbfParams(alpha=4.0, gamma=1.5, include_eps_rate=True)  # h1 then differentiable as is
+    barriers = ObstacleBarriers(MODEL, params, CENTERS, RADII)
+    x, theta_hat = random_state(rng), rng.uniform(0, 2, 6)
+    rows = barriers.rows(x)
+    G, b = barriers.constraints(rows, theta_hat, phi)
+    for i in range(len(RADII)):
+        LY = rows.LY[i]
+        theta_w = theta_hat - phi * LY / np.linalg.norm(LY)
+        for _ in range(3):
+            u = rng.normal(scale=5.0, size=6)
+            h1dot = rate(lambda z, i=i: float(barriers.rows(z).h1[i]), x, theta_w, u)
+            assert b[i] - G[i] @ u == pytest.approx(h1dot + params.alpha * rows.h1[i], rel=1e-6, abs=1e-6)
+
+
+def test_acbf_rows_with_frozen_eps_hold_along_the_model_where_eps_is_clamped() -> None:
+    """The paper's frozen eps* (the default): exact wherever eps* sits at an end of the rod."""
+    rng = np.random.default_rng(9)
+    params = AcbfParams()
+    barriers = ObstacleBarriers(MODEL, params, CENTERS, RADII)
+    checked = 0
+    for _ in range(30):
+        x, theta = random_state(rng), rng.uniform(0, 2, 6)
+        rows = barriers.rows(x)
+        G, b = barriers.constraints(rows, theta, 0.0)
+        u = rng.normal(scale=5.0, size=6)
+        for i in np.nonzero((rows.eps == 0.0) | (rows.eps == 1.0))[0]:
+            h1dot = rate(lambda z, i=i: float(barriers.rows(z).h1[i]), x, theta, u)
+            assert b[i] - G[i] @ u == pytest.approx(h1dot + params.alpha * rows.h1[i], rel=1e-6, abs=1e-6)
+            checked += 1
+    assert checked > 20
+
+
+def approach_state() -> np.ndarray:
+    """The rod 0.4 m from the (inflated) unit sphere at the origin, flying at it at 2 m/s."""
+    x = np.zeros(12)
+    x[0:3], x[6:9] = [-1.4, -0.5, 0.0], [-1.4, 0.5, 0.0]
+    x[3:6] = x[9:12] = [2.0, 0.3, 0.0]
+    return x
+
+
+def test_acbf_robust_term_is_needed() -> None:
+    """Without ||L_Y h1|| phi the filter's input breaks (33) under the worst theta the bound allows.
+
+    theta_hat overestimates the drag (the plant's is lower): the filter counts on drag that is not
+    there to brake. With the robust term it brakes enough for every theta within phi of theta_hat.
+    """
+    rng = np.random.default_rng(4)
+    params = AcbfParams(include_eps_rate=True)  # eps* = 0.5 moves here: the exact h1 rate
+    centers, radii = np.zeros((1, 3)), np.array([1.0])
+    barriers = ObstacleBarriers(MODEL, params, centers, radii)
+    rod = RodConstraint(MODEL, RodParams(), 1.0, 0.01)
+    x = approach_state()
+    theta_hat, phi = np.full(6, 1.5), 1.2
+    rows = barriers.rows(x)
+    LY = rows.LY[0]
+    theta_w = theta_hat - phi * LY / np.linalg.norm(LY)
+    u_ref = np.array([5.0, 0.0, 0.0, 5.0, 0.0, 0.0])  # straight at the sphere
+
+    def h1(z: np.ndarray) -> float:
+        return float(barriers.rows(z).h1[0])
+
+    worst = {}
+    for label, p in (("robust", phi), ("nominal", 0.0)):
+        qp = SafetyFilterQp(1, 1.0, params.slack_penalty, U_MAX, QpSettings())
+        out = qp.solve(u_ref, *rod.row(x, theta_hat), *barriers.constraints(rows, theta_hat, p))
+        assert out.result.found and np.all(out.slack < SLACK_TOL) and np.abs(out.u).max() < U_MAX
+        assert out.result.duals[qp.obstacle_rows[0]] > 1e-7  # the ACBF row is active
+        worst[label] = rate(h1, x, theta_w, out.u) + params.alpha * rows.h1[0]
+        for _ in range(20):
+            d = rng.normal(size=6)
+            theta = theta_hat + phi * rng.uniform() * d / np.linalg.norm(d)
+            assert rate(h1, x, theta, out.u) + params.alpha * rows.h1[0] >= worst[label] - 1e-6
+    assert worst["robust"] >= -1e-5  # (33) holds for every theta the bound allows
+    assert worst["nominal"] == pytest.approx(-np.linalg.norm(LY) * phi, rel=1e-3)  # violated
+    assert worst["nominal"] < -0.5
+
+
+# --- rod row ------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_exact_rod_row_is_the_baumgarte_condition_along_the_model(seed: int) -> None:
+    rng = np.random.default_rng(80 + seed)
+    params = RodParams(variant="exact", baumgarte_kp=30.0, baumgarte_kd=7.0)
+    rod = RodConstraint(MODEL, params, 1.0, 0.01)
+    x, theta = random_state(rng), rng.uniform(0, 2, 6)
+    x[6:9] += rng.normal(scale=0.05, size=3)  # not exactly one rod length
+
+    def c(z: np.ndarray) -> float:
+        d = z[0:3] - z[6:9]
+        return 0.5 * (float(d @ d) - 1.0)
+
+    def cdot(z: np.ndarray) -> float:
+        return float((z[0:3] - z[6:9]) @ (z[3:6] - z[9:12]))
+
+    a, b = rod.row(x, theta)
+    for _ in range(3):
+        u = rng.normal(scale=5.0, size=6)
+        assert rate(c, x, theta, u) == pytest.approx(cdot(x), rel=1e-7, abs=1e-7)
+        cdd = rate(cdot, x, theta, u)
+        expected = cdd + params.baumgarte_kd * cdot(x) + params.baumgarte_kp * c(x)
+        assert a @ u - b == pytest.approx(expected, rel=1e-6, abs=1e-6)
+
+
+@pytest.mark.parametrize("variant", ["literal", "velocity"])
+def test_discrete_rod_rows_along_one_euler_step(variant: str) -> None:
+    """``velocity``: a^T u - b = x12(k)^T v12(k+1) after one Euler step of the model; ``literal``:
+    a^T u - b = dt x12^T (u1 - u2)."""
+    rng = np.random.default_rng(5)
+    dt = 0.01
+    rod = RodConstraint(MODEL, RodParams(variant=variant), 1.0, dt)
+    for _ in range(5):
+        x, theta, u = random_state(rng), rng.uniform(0, 2, 6), rng.normal(scale=5.0, size=6)
+        a, b = rod.row(x, theta)
+        x12 = x[0:3] - x[6:9]
+        nxt = x + dt * MODEL.xdot(x, theta, u)
+        if variant == "velocity":
+            expected = float(x12 @ (nxt[3:6] - nxt[9:12]))
+        else:
+            expected = dt * float(x12 @ (u[0:3] - u[3:6]))
+        assert a @ u - b == pytest.approx(expected, rel=1e-9, abs=1e-12)
