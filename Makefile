@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test setup clean
+.PHONY: demo test mutation setup clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,5 +24,12 @@ test: $(STAMP)
 	$(BIN)/mypy
 	MUJOCO_GL=egl $(BIN)/pytest
 
+# Mutation testing of controllers/ (slow, not run by CI; see [tool.mutmut] in pyproject.toml).
+# MUTANTS selects mutants by name, e.g. make mutation MUTANTS='controllers.acbf*'.
+MUTANTS ?=
+mutation: $(STAMP)
+	MUJOCO_GL=egl $(BIN)/mutmut run $(MUTANTS)
+	$(BIN)/mutmut results
+
 clean:
-	rm -rf $(VENV) renders/*/ *.egg-info
+	rm -rf $(VENV) renders/*/ *.egg-info mutants/

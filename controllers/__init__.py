@@ -4,12 +4,14 @@ One module per paper object: :mod:`~controllers.model` (1)/(24),
 :mod:`~controllers.identification` (3)-(5), (10), :mod:`~controllers.error_bound` (11),
 :mod:`~controllers.switching` (16) and Sec. III-B, :mod:`~controllers.aclf` (17)-(18), (27)-(29),
 :mod:`~controllers.rod` (26)/(38), :mod:`~controllers.acbf` (30)-(36),
-:mod:`~controllers.safety_filter` (37)-(40), :mod:`~controllers.qp` (OSQP),
+:mod:`~controllers.safety_filter` (37)-(40), :mod:`~controllers.combined_qp` (the combined
+CLF-CBF-QP baseline), :mod:`~controllers.qp` (OSQP),
 :mod:`~controllers.deadlock`, and :mod:`~controllers.transport_controller` (Fig. 2).
 """
 
 from controllers.acbf import AcbfParams, BarrierRows, ObstacleBarriers
 from controllers.aclf import AclfParams, QuadraticClf, clf_rate_margin
+from controllers.combined_qp import CombinedQp
 from controllers.deadlock import DeadlockMonitor, DeadlockParams
 from controllers.error_bound import ErrorBound, max_estimation_error
 from controllers.identification import EstimationParams, IdentificationBank, initial_estimates
@@ -18,14 +20,22 @@ from controllers.qp import QpProblem, QpResult, QpSettings
 from controllers.rod import ROD_CONSTRAINTS, RodConstraint, RodParams
 from controllers.safety_filter import AclfQp, SafetyFilterQp
 from controllers.switching import LogicSwitch, PerformanceIndex, SwitchingParams
-from controllers.transport_controller import ControllerConfig, ControllerSettings, ControlStep, TransportController
+from controllers.transport_controller import (
+    STRUCTURES,
+    ControllerConfig,
+    ControllerSettings,
+    ControlStep,
+    TransportController,
+)
 
 __all__ = [
     "ROD_CONSTRAINTS",
+    "STRUCTURES",
     "AcbfParams",
     "AclfParams",
     "AclfQp",
     "BarrierRows",
+    "CombinedQp",
     "ControlStep",
     "ControllerConfig",
     "ControllerSettings",

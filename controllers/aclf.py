@@ -59,18 +59,22 @@ class AclfParams:
         slack_penalty: linear (exact) penalty on the CLF slack, per unit of the unit-scaled
             row; exact while it exceeds the row's multiplier, which is at most
             ``||u|| <= u_max*sqrt(6)`` ~ 49 here [-].
+        combined_slack_penalty: linear penalty p_c on the CLF slack in the combined CLF-CBF-QP
+            (``structure = "combined"``); below the barrier slack penalty, so a barrier row wins
+            a conflict (see :mod:`controllers.combined_qp`) [-].
     """
 
     c3: float = 1.0
     clf_matrix: tuple[tuple[float, float], tuple[float, float]] = ((1.5, 0.5), (0.5, 0.5))
     slack_penalty: float = 1e2
+    combined_slack_penalty: float = 10.0
 
     def __post_init__(self) -> None:
         Pc = np.asarray(self.clf_matrix, dtype=float)
         if Pc.shape != (2, 2) or not np.allclose(Pc, Pc.T) or np.linalg.eigvalsh(Pc)[0] <= 0:
             raise ValueError("clf_matrix must be a symmetric positive-definite 2x2 matrix")
-        if self.c3 <= 0 or self.slack_penalty <= 0:
-            raise ValueError("c3 and slack_penalty must be positive")
+        if self.c3 <= 0 or self.slack_penalty <= 0 or self.combined_slack_penalty <= 0:
+            raise ValueError("c3, slack_penalty and combined_slack_penalty must be positive")
 
 
 def clf_rate_margin(params: AclfParams) -> float:

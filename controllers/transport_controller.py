@@ -6,6 +6,8 @@ Per control step at state :math:`x`:
    pick :math:`j^*`; :math:`\hat\theta_{j^*}` and :math:`\varphi` (11) are read;
 2. ACLF-QP (27)-(29) gives :math:`u_{ref}` (plus a deadlock perturbation when one is due);
 3. the safety filter (37)-(40) gives :math:`u` (or :math:`u = u_{ref}` when it is off);
+   with ``structure = "combined"`` steps 2 and 3 are one CLF-CBF-QP instead
+   (:mod:`controllers.combined_qp`, the baseline of contribution 3), with no nominal input;
 4. filters (3)-(4), update law (10), :math:`\varphi` and the integral of (16) advance with
    :math:`(x, u)`.
 
@@ -21,6 +23,7 @@ from numpy.typing import NDArray
 
 from controllers.acbf import AcbfParams, ObstacleBarriers
 from controllers.aclf import AclfParams, QuadraticClf
+from controllers.combined_qp import CombinedQp
 from controllers.deadlock import DeadlockMonitor, DeadlockParams
 from controllers.error_bound import ErrorBound
 from controllers.identification import EstimationParams, IdentificationBank
@@ -30,7 +33,9 @@ from controllers.rod import RodConstraint, RodParams
 from controllers.safety_filter import AclfQp, SafetyFilterQp
 from controllers.switching import LogicSwitch, PerformanceIndex, SwitchingParams
 
-__all__ = ["ControlStep", "ControllerConfig", "ControllerSettings", "TransportController"]
+__all__ = ["STRUCTURES", "ControlStep", "ControllerConfig", "ControllerSettings", "TransportController"]
+
+STRUCTURES = ("split", "combined")
 
 _ACTIVE_DUAL = 1e-7  # a positive multiplier above this marks an ACBF row as active
 
@@ -44,12 +49,15 @@ class ControllerSettings:
     Attributes:
         u_max: box bound (25) on each input component [m/s^2].
         safety_filter: False applies u_ref unfiltered (no ACBF, no rod row).
+        structure: ``"split"`` (the paper: ACLF-QP, then the safety filter) or ``"combined"``
+            (one CLF-CBF-QP with a CLF slack; needs the safety filter on).
         h_weight: H = h_weight * I_6 in both (27) and (37) [-].
         estimation, switching, aclf, acbf, rod, deadlock, qp: component settings.
     """
 
     u_max: float = 20.0
     safety_filter: bool = True
+    structure: str = "split"
     h_weight: float = 1.0
     estimation: EstimationParams = field(default_factory=EstimationParams)
     switching: SwitchingParams = field(default_factory=SwitchingParams)
@@ -62,6 +70,10 @@ class ControllerSettings:
     def __post_init__(self) -> None:
         if self.u_max <= 0 or self.h_weight <= 0:
             raise ValueError("u_max and h_weight must be positive")
+        if self.structure not in STRUCTURES:
+            raise ValueError(f"structure must be one of {STRUCTURES}, got {self.structure!r}")
+        if self.structure == "combined" and not self.safety_filter:
+            raise ValueError("structure 'combined' holds the safety rows: it needs safety_filter = true")
 
 
 @dataclass(frozen=True)
@@ -91,7 +103,8 @@ class ControlStep:
 
     Attributes:
         u: applied input, shape (6,) [m/s^2].
-        u_ref: nominal (ACLF) input, perturbation included, shape (6,) [m/s^2].
+        u_ref: nominal (ACLF) input, perturbation included, shape (6,) [m/s^2]; with the
+            combined structure, which has no nominal input, the combined QP's input itself.
         j_star: selected model, 1-based as in the paper.
         switched: the selection changed at this step.
         theta_hat: estimate of the selected model, shape (6,) [N s/m].
@@ -166,6 +179,12 @@ class TransportController:
         self.deadlock = DeadlockMonitor(st.deadlock, goal, dt)
         self.aclf_qp = AclfQp(st.h_weight, st.aclf.slack_penalty, st.u_max, st.qp)
         self.safety_qp = SafetyFilterQp(self.barriers.count, st.h_weight, st.acbf.slack_penalty, st.u_max, st.qp)
+        self._active = np.zeros(self.barriers.count, dtype=bool)  # ACBF rows active at the last step
+        self.combined_qp: CombinedQp | None = None
+        if st.structure == "combined":
+            self.combined_qp = CombinedQp(
+                self.barriers.count, st.h_weight, st.aclf.combined_slack_penalty, st.acbf.slack_penalty, st.u_max, st.qp
+            )
 
     def step(self, x: FloatArray) -> ControlStep:
         """One control step at state x (shape (12,)); advances the adaptation with the result."""
@@ -178,31 +197,48 @@ class TransportController:
         theta_hat = theta_models[j].copy()
         phi = self.bound.phi
 
-        a, b = self.clf.constraint(x, theta_hat, phi)
-        nominal = self.aclf_qp.solve(a, b)
-        push = self.deadlock.perturbation(x)
-        perturbed = self.deadlock.active
-        u_max = self.config.settings.u_max
-        u_ref = np.minimum(np.maximum(nominal.u + push, -u_max), u_max) if perturbed else nominal.u
-
+        st = self.config.settings
+        u_max = st.u_max
         rows = self.barriers.rows(x)
         n_obs = self.barriers.count
-        if self.config.settings.safety_filter:
+        # Deadlock: only at rest next to a barrier (h close, or a row active at the last step).
+        push = self.deadlock.perturbation(x, self.deadlock.barrier_near(rows.h, self._active))
+        perturbed = self.deadlock.active
+        a, b = self.clf.constraint(x, theta_hat, phi)
+        if self.combined_qp is not None:
             G, bh = self.barriers.constraints(rows, theta_hat, phi)
             rod_a, rod_b = self.rod.row(x, theta_hat)
-            safe = self.safety_qp.solve(u_ref, rod_a, rod_b, G, bh)
-            # OSQP meets the box to its tolerance; clip so the plant never sees more than u_max.
-            u = np.minimum(np.maximum(safe.u, -u_max), u_max)
-            acbf_slack = np.maximum(safe.slack, 0.0)
-            active = safe.result.duals[self.safety_qp.obstacle_rows] > _ACTIVE_DUAL
-            acbf_found, acbf_us = safe.result.found, safe.result.solve_time_us
-            fallback = safe.fallback
+            both = self.combined_qp.solve(a, b, rod_a, rod_b, G, bh, push)
+            u = np.minimum(np.maximum(both.u, -u_max), u_max)
+            u_ref = u
+            aclf_found = acbf_found = both.result.found
+            aclf_slack = float(max(both.slack[0], 0.0))
+            acbf_slack = np.maximum(both.slack[1:], 0.0)
+            active = both.result.duals[self.combined_qp.obstacle_rows] > _ACTIVE_DUAL
+            aclf_us, acbf_us = 0.0, both.result.solve_time_us
+            fallback = both.fallback
         else:
-            u = u_ref
-            acbf_slack = np.zeros(n_obs + 1)
-            active = np.zeros(n_obs, dtype=bool)
-            acbf_found, acbf_us = True, 0.0
-            fallback = False
+            nominal = self.aclf_qp.solve(a, b)
+            u_ref = np.minimum(np.maximum(nominal.u + push, -u_max), u_max) if perturbed else nominal.u
+            aclf_found, aclf_us = nominal.result.found, nominal.result.solve_time_us
+            aclf_slack = float(max(nominal.slack[0], 0.0))
+            if st.safety_filter:
+                G, bh = self.barriers.constraints(rows, theta_hat, phi)
+                rod_a, rod_b = self.rod.row(x, theta_hat)
+                safe = self.safety_qp.solve(u_ref, rod_a, rod_b, G, bh)
+                # OSQP meets the box to its tolerance; clip so the plant never sees more than u_max.
+                u = np.minimum(np.maximum(safe.u, -u_max), u_max)
+                acbf_slack = np.maximum(safe.slack, 0.0)
+                active = safe.result.duals[self.safety_qp.obstacle_rows] > _ACTIVE_DUAL
+                acbf_found, acbf_us = safe.result.found, safe.result.solve_time_us
+                fallback = safe.fallback
+            else:
+                u = u_ref
+                acbf_slack = np.zeros(n_obs + 1)
+                active = np.zeros(n_obs, dtype=bool)
+                acbf_found, acbf_us = True, 0.0
+                fallback = False
+        self._active = active
 
         # (11) over [t_k, t_k+1] with the Omega_k the Euler step of (10) uses:
         # theta_tilde_k+1 = (I - dt Omega_k Omega_k^T / c_k) theta_tilde_k. Read it before advance.
@@ -221,13 +257,13 @@ class TransportController:
             h=rows.h,
             h1=rows.h1,
             eps=rows.eps,
-            aclf_found=nominal.result.found,
+            aclf_found=aclf_found,
             acbf_found=acbf_found,
-            aclf_slack=float(max(nominal.slack[0], 0.0)),
+            aclf_slack=aclf_slack,
             acbf_slack=acbf_slack,
             acbf_active=active,
             perturbed=perturbed,
-            aclf_us=nominal.result.solve_time_us,
+            aclf_us=aclf_us,
             acbf_us=acbf_us,
             theta_models=theta_models,
             fallback=fallback,

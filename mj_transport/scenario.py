@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike
 
 from controllers import (
     ROD_CONSTRAINTS,
+    STRUCTURES,
     AcbfParams,
     AclfParams,
     ControllerConfig,
@@ -70,7 +71,7 @@ PLANT_KEYS = (
 )
 GUST_KEYS = ("intensity", "time_constant")
 NOISE_KEYS = ("position", "velocity")
-CONTROLLER_KEYS = ("u_max", "rod_constraint", "safety_filter", "h_weight")
+CONTROLLER_KEYS = ("u_max", "rod_constraint", "safety_filter", "h_weight", "structure")
 CONTROLLER_MODEL_KEYS = ("drone_mass", "rod_mass")
 METRICS_KEYS = ("goal_tolerance",)
 # controller sub-table -> (params dataclass, fields the table does not set)
@@ -473,6 +474,15 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     safety = ctl.get("safety_filter", True)
     if not isinstance(safety, bool):
         raise ScenarioError("controller.safety_filter", safety, "expected true or false")
+    structure = ctl.get("structure", "split")
+    if structure not in STRUCTURES:
+        raise ScenarioError("controller.structure", structure, f"expected one of {', '.join(STRUCTURES)}")
+    if structure == "combined" and not safety:
+        raise ScenarioError(
+            "controller.structure",
+            structure,
+            "the combined QP holds the safety rows: it needs controller.safety_filter = true",
+        )
     variant = ctl.get("rod_constraint", "exact")
     if variant not in ROD_CONSTRAINTS:
         raise ScenarioError("controller.rod_constraint", variant, f"expected one of {', '.join(ROD_CONSTRAINTS)}")
@@ -495,6 +505,7 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     controller = ControllerSettings(
         u_max=u_max,
         safety_filter=safety,
+        structure=structure,
         h_weight=h_weight,
         estimation=estimation,
         switching=tables["switching"],
