@@ -41,10 +41,26 @@ def test_mujoco_wind_is_the_actuator_bias_and_moves_the_transport() -> None:
     assert np.all(np.sign(drift) == np.sign(WIND))
 
 
-def test_wind_leaves_a_steady_state_error_but_no_contact() -> None:
-    """A finding: the method has no integral action, so a constant force is never rejected."""
+def test_wind_leaves_a_steady_state_error_but_no_contact_and_no_false_deadlock() -> None:
+    """A finding: the method has no integral action, so a constant force is never rejected.
+
+    The transport then rests away from the goal with no barrier near: that is no CBF deadlock, and
+    the detector must not perturb it (it did six times before it asked for a barrier).
+    """
     calm = compute_metrics(simulate(load_scenario("paper", {"plant.kind": "pointmass"})))
-    windy = compute_metrics(simulate(load_scenario("paper", {"plant.kind": "pointmass", "plant.wind": [0.5, 0, 0]})))
+    run = simulate(load_scenario("paper", {"plant.kind": "pointmass", "plant.wind": [0.5, 0, 0]}))
+    windy = compute_metrics(run)
     assert max(calm["final_goal_error"]) < 0.01
     assert max(windy["final_goal_error"]) > 0.1
     assert min(windy["min_clearance"]) > 0.0
+    # The premise: at rest and away from the goal for much longer than the detector's window ...
+    params = run.scenario.controller.deadlock
+    x, goal = run["x"], run["goal"]
+    speed = np.maximum(np.linalg.norm(x[:, 3:6], axis=1), np.linalg.norm(x[:, 9:12], axis=1))
+    err = np.maximum(np.linalg.norm(x[:, 0:3] - goal[0], axis=1), np.linalg.norm(x[:, 6:9] - goal[1], axis=1))
+    resting = ((speed < params.speed_tol) & (err > params.goal_tol))[:-1]  # per step: the state it starts at
+    tail = slice(-int(5.0 / run.scenario.control_dt), None)
+    assert resting[tail].all()
+    # ... with every barrier far and inactive: no perturbation.
+    assert run["h"][tail].min() > params.barrier_tol and not run["acbf_active"][tail].any()
+    assert windy["deadlock_perturbations"] == 0 and not run["perturbed"].any()

@@ -1,0 +1,86 @@
+"""The combined CLF-CBF-QP baseline (controller.structure = "combined") and the deadlock barrier condition."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers import CombinedQp, DeadlockMonitor, DeadlockParams, QpSettings
+from controllers.safety_filter import SLACK_TOL
+from mj_transport.errors import ScenarioError
+from mj_transport.loop import simulate
+from mj_transport.metrics import compute_metrics
+from mj_transport.scenario import load_scenario
+
+S = QpSettings()
+ROD_A = np.array([1.0, 0, 0, -1.0, 0, 0])
+
+
+def test_combined_qp_meets_the_clf_row_when_nothing_conflicts() -> None:
+    """Without active barriers: the least-norm u on the CLF row (|b| below p_c: no slack), rod row met."""
+    qp = CombinedQp(1, 1.0, 10.0, 1e2, 20.0, S)
+    a = np.array([0.0, 1.0, 0.0, 0.0, 1.0, 0.0]) / np.sqrt(2.0)
+    out = qp.solve(a, -3.0, ROD_A, 0.0, np.array([[-1.0, 0, 0, 0, 0, 0]]), np.array([10.0]), np.zeros(6))
+    assert out.result.found and not out.fallback
+    assert np.allclose(out.u, -3.0 * a, atol=1e-5)  # the projection of 0 on a^T u <= -3
+    assert np.all(out.slack < SLACK_TOL)
+
+
+def test_combined_qp_gives_up_the_clf_not_the_barrier_in_a_conflict() -> None:
+    """CLF row asks u1x <= -5, the barrier u1x >= 2: the CLF slack opens, the barrier holds."""
+    qp = CombinedQp(1, 1.0, 10.0, 1e2, 20.0, S)
+    a = np.array([1.0, 0, 0, 0, 0, 0])
+    G = np.array([[-1.0, 0, 0, 0, 0, 0]])
+    out = qp.solve(a, -5.0, ROD_A, 0.0, G, np.array([-2.0]), np.zeros(6))
+    assert out.result.found
+    assert out.u[0] == pytest.approx(2.0, abs=1e-4)  # on the barrier row
+    assert out.slack[0] == pytest.approx(7.0, abs=1e-4)  # delta_V = a^T u - b
+    assert np.all(out.slack[1:] < SLACK_TOL)  # rod and barrier exact
+    assert out.result.duals[qp.obstacle_rows[0]] > 1e-7
+
+
+def test_combined_qp_pulls_towards_the_perturbation() -> None:
+    qp = CombinedQp(0, 1.0, 10.0, 1e2, 20.0, S)
+    push = np.array([0.0, 1.0, 0.0, 0.0, 1.0, 0.0])
+    out = qp.solve(np.array([1.0, 0, 0, 1.0, 0, 0]), 5.0, ROD_A, 0.0, np.zeros((0, 6)), np.zeros(0), push)
+    assert np.allclose(out.u, push, atol=1e-5)
+
+
+def test_combined_structure_is_safe_and_arrives_on_paper() -> None:
+    run = simulate(load_scenario("paper", {"plant.kind": "pointmass", "controller.structure": "combined"}))
+    m = compute_metrics(run)
+    assert m["arrival_time"] is not None
+    assert min(m["min_clearance"]) > 0.0 and run["h"].min() > 0.0
+    assert m["acbf_slack_steps"] == 0 and m["fallback_steps"] == 0
+    assert m["aclf_slack_steps"] > 0  # the CLF is given up where a barrier blocks it
+    assert np.array_equal(run["u"], run["u_ref"])  # no nominal input in this structure
+
+
+@pytest.mark.parametrize(
+    ("overrides", "field"),
+    [
+        ({"controller.structure": "merged"}, "controller.structure"),
+        ({"controller.structure": "combined", "controller.safety_filter": False}, "controller.structure"),
+    ],
+)
+def test_structure_key_is_checked(overrides: dict, field: str) -> None:
+    with pytest.raises(ScenarioError) as err:
+        load_scenario("paper", overrides)
+    assert err.value.field == field
+
+
+def test_deadlock_counts_rest_only_next_to_a_barrier() -> None:
+    dt = 0.01
+    goal = np.array([[5.0, 0.0, 0.0], [6.0, 0.0, 0.0]])
+    x = np.zeros(12)
+    x[6] = 1.0  # at rest, 5 m from the goal
+    far = DeadlockMonitor(DeadlockParams(), goal, dt)
+    assert not far.barrier_near(np.array([0.5, 2.0]), np.array([False, False]))
+    assert far.barrier_near(np.array([0.05, 2.0]), np.array([False, False]))  # h below barrier_tol
+    assert far.barrier_near(np.array([0.5, 2.0]), np.array([False, True]))  # a row active
+    for _ in range(500):
+        far.perturbation(x, False)
+    assert far.count == 0
+    near = DeadlockMonitor(DeadlockParams(), goal, dt)
+    steps = [k for k in range(500) if (near.perturbation(x, True), near.active)[1]]
+    assert near.count >= 1 and steps[0] == near.window_steps - 1  # after the window T_w at rest
