@@ -57,7 +57,12 @@ _log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
 
-MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+# An installed wheel carries models/ as the package data mj_transport/models (pyproject.toml's
+# package-dir); a checkout has it at the top level, next to the package.
+_PACKAGED_MODELS = Path(__file__).resolve().parent / "models"
+MODELS_DIR = (
+    _PACKAGED_MODELS if (_PACKAGED_MODELS / "scene.xml").is_file() else Path(__file__).resolve().parents[1] / "models"
+)
 SCENE_XML = MODELS_DIR / "scene.xml"
 
 DRONE_BODIES = ("drone1", "drone2")
