@@ -10,6 +10,7 @@ list of keys.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import tomllib
 from collections.abc import Mapping
@@ -52,6 +53,8 @@ __all__ = [
 ]
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
+
+_log = logging.getLogger(__name__)
 
 TOP_KEYS = ("name", "description", "duration", "control_dt", "transport", "obstacles", "plant", "controller", "metrics")
 TRANSPORT_KEYS = ("rod_length", "rod_mass", "drone_mass", "start", "goal")
@@ -360,13 +363,61 @@ def _vector(
     return tuple(_number(v, f"{name}[{i}]", unit) for i, v in enumerate(value))
 
 
-def _points(raw: Mapping[str, Any], key: str, path: str) -> tuple[Vec3, Vec3]:
+POSE_KEYS = ("center", "direction")
+ROD_LENGTH_TOL = 1e-3  # [m] start and goal points this close to one rod length apart are accepted
+
+
+def _points(raw: Mapping[str, Any], key: str, path: str, rod_length: float) -> tuple[Vec3, Vec3]:
+    """Drone 1 and 2 positions, exactly one rod length apart, from either form of the key.
+
+    ``[[x, y, z], [x, y, z]]``: two points within :data:`ROD_LENGTH_TOL` of one rod length
+    apart, placed exactly one rod length apart about their midpoint (one logged line when that
+    moves them). ``{ center = [x, y, z], direction = [dx, dy, dz] }``: the rod's centre and the
+    direction from drone 1 to drone 2 (normalised).
+    """
     name = f"{path}.{key}"
     value = raw.get(key)
+    if isinstance(value, Mapping):
+        _check_keys(value, set(POSE_KEYS), name)
+        center = np.array(_vector(value, "center", name, 3, unit=" [m]"))
+        direction = np.array(_vector(value, "direction", name, 3))
+        norm = float(np.linalg.norm(direction))
+        if norm == 0.0:
+            raise ScenarioError(f"{name}.direction", list(direction), "expected a non-zero direction (drone 1 to 2)")
+        half = 0.5 * rod_length * direction / norm
+        return _vec3(center - half), _vec3(center + half)
     if not isinstance(value, list) or len(value) != 2 or not all(isinstance(p, list) and len(p) == 3 for p in value):
-        raise ScenarioError(name, value, "expected two points [[x, y, z], [x, y, z]] (drone 1, drone 2) [m]")
-    pts = tuple(tuple(_number(c, f"{name}[{i}][{j}]", " [m]") for j, c in enumerate(p)) for i, p in enumerate(value))
-    return pts  # type: ignore[return-value]
+        raise ScenarioError(
+            name,
+            value,
+            "expected two points [[x, y, z], [x, y, z]] (drone 1, drone 2) [m] "
+            "or a pose { center = [x, y, z], direction = [dx, dy, dz] }",
+        )
+    p1, p2 = (np.array([_number(c, f"{name}[{i}][{j}]", " [m]") for j, c in enumerate(p)]) for i, p in enumerate(value))
+    gap = float(np.linalg.norm(p2 - p1))
+    if abs(gap - rod_length) > ROD_LENGTH_TOL:
+        raise ScenarioError(
+            name,
+            value,
+            f"the two drones must be one rod length ({rod_length} m) apart, to {ROD_LENGTH_TOL * 1e3:g} mm; "
+            f"they are {gap:.6f} m apart",
+        )
+    mid, half = 0.5 * (p1 + p2), 0.5 * rod_length * (p2 - p1) / gap
+    q1, q2 = mid - half, mid + half
+    moved = float(np.linalg.norm(q1 - p1))
+    if moved > 1e-12:
+        _log.warning(
+            "%s: the drones are %.6f m apart; placed %g m apart about their midpoint (each moved %.3g mm)",
+            name,
+            gap,
+            rod_length,
+            moved * 1e3,
+        )
+    return _vec3(q1), _vec3(q2)
+
+
+def _vec3(p: np.ndarray) -> Vec3:
+    return (float(p[0]), float(p[1]), float(p[2]))
 
 
 def _params(cls: type, raw: Mapping[str, Any], path: str, skip: tuple[str, ...] = ()) -> Any:
@@ -442,16 +493,8 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     masses = _vector(tr, "drone_mass", "transport", 2, unit=" [kg]")
     if min(masses) <= 0:
         raise ScenarioError("transport.drone_mass", list(masses), "expected two positive masses [kg]")
-    start = _points(tr, "start", "transport")
-    goal = _points(tr, "goal", "transport")
-    for label, pts in (("start", start), ("goal", goal)):
-        gap = float(np.linalg.norm(np.subtract(pts[0], pts[1])))
-        if abs(gap - rod_length) > 1e-6 * max(1.0, rod_length):
-            raise ScenarioError(
-                f"transport.{label}",
-                [list(p) for p in pts],
-                f"the two drones must be one rod length ({rod_length} m) apart; they are {gap:.6f} m apart",
-            )
+    start = _points(tr, "start", "transport", rod_length)
+    goal = _points(tr, "goal", "transport", rod_length)
     transport = Transport(rod_length, rod_mass, (masses[0], masses[1]), start, goal)
 
     obs_raw = raw.get("obstacles", [])
