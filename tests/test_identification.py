@@ -87,7 +87,7 @@ LEMMA_1_THETAS = {
 }
 
 
-def lemma_1_worst_ratio(theta: np.ndarray, init: str, duration: float = 10.0) -> float:
+def lemma_1_worst_ratio(theta: np.ndarray, init: str, duration: float = 10.0, rho: float = 0.0) -> float:
     """max over steps and models of ||theta_hat_j - theta|| / phi on the point-mass plant, step 0 included."""
     scenario = load_scenario(
         "paper",
@@ -96,6 +96,7 @@ def lemma_1_worst_ratio(theta: np.ndarray, init: str, duration: float = 10.0) ->
             "duration": duration,
             "plant.drag": [float(v) for v in theta],
             "controller.estimation.init": init,
+            "controller.estimation.rho": rho,
         },
     )
     tr = scenario.transport
@@ -130,6 +131,45 @@ def test_error_bound_uses_discrete_factor_when_euler_overshoots() -> None:
     bound.advance(400.0, 400.0, 2400.0, 0.01)  # lambda = 400, dt * lambda = 4 > 1
     assert bound.discrete_corrections == 1
     assert bound.phi == pytest.approx(phi0 * 3.0)  # |1 - 4| = 3: the Euler update expands
+
+
+def test_max_estimation_error_is_the_diagonal_of_any_box() -> None:
+    lo, hi = np.array([0.5, 0.0, 1.0, 0.2, 0.0, 0.0]), np.array([1.5, 2.0, 1.0, 0.2, 3.0, 0.5])
+    assert max_estimation_error(lo, hi) == pytest.approx(np.sqrt(1 + 4 + 0 + 0 + 9 + 0.25))
+
+
+@pytest.mark.parametrize("rho", [0.0, 0.3])
+def test_error_bound_factor_is_the_euler_contraction_of_the_update_law(rho: float) -> None:
+    """One step of (11) against max_i |1 - dt lambda_i / c|, c = 1 + rho ||Omega||_F^2, and exp(-dt lambda_min / c)."""
+    dt = 0.01
+    for lam_min, lam_max, fro in (
+        (3.0, 40.0, 60.0),
+        (150.0, 190.0, 900.0),
+        (150.0, 150.0, 900.0),
+        (10.0, 500.0, 600.0),
+    ):
+        bound = ErrorBound(np.zeros(6), np.full(6, 2.0), rho)
+        c = 1.0 + rho * fro
+        a, b = dt * lam_min / c, dt * lam_max / c
+        exact = max(abs(1 - a), abs(1 - b))  # the Euler step's largest contraction factor
+        paper = np.exp(-a)
+        expected = max(exact, paper) if b > 1.0 else paper
+        phi0 = bound.phi
+        bound.advance(lam_min, lam_max, fro, dt)
+        assert bound.phi == pytest.approx(phi0 * expected, rel=1e-12)
+        assert bound.phi >= phi0 * exact * (1 - 1e-12)  # never below what the update law gives
+        assert bound.discrete_corrections == int(b > 1.0 and exact > paper)
+        bound.advance(lam_min, lam_max, fro, dt)  # corrections count steps
+        assert bound.discrete_corrections == 2 * int(b > 1.0 and exact > paper)
+
+
+@pytest.mark.parametrize("init", ["grid", "random"])
+def test_lemma_1_bound_holds_with_normalisation_rho(init: str) -> None:
+    """(10)-(11) with rho > 0: the normalisation c = 1 + rho ||Omega||_F^2 enters both, the bound still holds."""
+    ratio = lemma_1_worst_ratio(np.zeros(6), init, rho=0.05)
+    assert ratio <= 1.0 + 1e-9
+    if init == "grid":
+        assert ratio == pytest.approx(1.0, abs=1e-9)
 
 
 def test_update_law_contracts_the_error_as_lemma_1_says() -> None:
