@@ -10,6 +10,7 @@ from controllers import (
     EstimationParams,
     IdentificationBank,
     LogicSwitch,
+    PerformanceIndex,
     SwitchingParams,
     TransportController,
     TransportModel,
@@ -240,3 +241,67 @@ def test_switch_selects_the_true_model_on_paper(paper_pointmass) -> None:
     assert np.allclose(run["theta_initial"][50], run["theta_true"])
     assert m["switch_count"] >= 1
     assert m["theta_error"] < 1e-9
+
+
+def feed_flags(switch: LogicSwitch, sequence: list[list[float]]) -> tuple[list[int], list[bool]]:
+    current, flags = [], []
+    for J in sequence:
+        flags.append(switch.update(np.asarray(J)))
+        current.append(switch.current)
+    return current, flags
+
+
+def test_switched_flag_is_true_exactly_at_the_switches() -> None:
+    sw = LogicSwitch(SwitchingParams(t_min=0.02, xi=0.0), dt=0.01)  # two steps
+    seq = [[1.0, 0.9, 0.9]] * 2 + [[1.0, 0.5, 0.9]] * 4 + [[1.0, 0.5, 0.2]] * 5 + [[1.0, 0.5, 0.2]] * 3
+    current, flags = feed_flags(sw, seq)
+    changed = [k > 0 and current[k] != current[k - 1] for k in range(len(seq))]
+    assert any(changed) and flags == changed
+
+
+def test_paper_t_min_confirms_over_one_step() -> None:
+    """T_min = 1 ms < dt = 10 ms: one step, the least; a candidate at step 1 takes over at step 2."""
+    sw = LogicSwitch(SwitchingParams(), dt=0.01)
+    assert sw.steps_min == 1
+    current, flags = feed_flags(sw, [[1.0, 1.0], [1.0, 0.5], [1.0, 0.5], [1.0, 0.5]])
+    assert current == [0, 0, 1, 1] and flags == [False, False, True, False]
+
+
+def test_switch_condition_includes_equality() -> None:
+    """J_j* <= J_c - xi, with equality, both for a new candidate and while confirming."""
+    sw = LogicSwitch(SwitchingParams(t_min=0.02, xi=0.25), dt=0.01)
+    assert feed(sw, [[1.0, 0.75]] * 4) == [0, 0, 1, 1]  # 0.75 == 1.0 - 0.25 exactly in binary
+
+
+def test_performance_index_is_alpha_error_plus_beta_integral() -> None:
+    """(16): J_j(t_k) = alpha ||omega_j(t_k)||^2 + beta sum_{i<k} ||omega_j(t_i)||^2 dt (rectangle rule)."""
+    params = SwitchingParams(alpha=3.0, beta=7.0)
+    index = PerformanceIndex(2, params)
+    rng = np.random.default_rng(2)
+    dt, integral = 0.02, np.zeros(2)
+    for _ in range(6):
+        errors = rng.normal(size=(2, 12))
+        sq = (errors**2).sum(axis=1)
+        assert np.allclose(index.evaluate(errors), 3.0 * sq + 7.0 * integral, rtol=1e-12)
+        index.advance(dt)
+        integral += sq * dt
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"alpha": 0.0}, "alpha and beta must be positive"),
+        ({"beta": 0.0}, "alpha and beta must be positive"),
+        ({"alpha": 0.0, "beta": 1.0}, "alpha and beta must be positive"),
+        ({"t_min": -0.001}, "t_min and xi must be non-negative"),
+        ({"xi": -0.1}, "t_min and xi must be non-negative"),
+    ],
+)
+def test_switching_params_are_checked(kwargs: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        SwitchingParams(**kwargs)
+
+
+def test_switching_params_accept_the_edges() -> None:
+    p = SwitchingParams(alpha=0.5, beta=0.5, t_min=0.0, xi=0.0)
+    assert LogicSwitch(p, dt=0.01).steps_min == 1
