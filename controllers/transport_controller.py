@@ -118,7 +118,7 @@ class ControlStep:
         acbf_slack: rod slack then obstacle slacks, shape (n + 1,).
         acbf_active: obstacle rows active at the solution, shape (n,).
         perturbed: a deadlock perturbation is applied.
-        fallback: the safety filter's QP failed and ``u`` is the held last input (see
+        fallback: the safety filter's (or the combined) QP failed and ``u`` is the held last input (see
             :mod:`controllers.safety_filter`).
         aclf_us, acbf_us: QP update + solve time [us].
         theta_models: estimates of every model used at this step, shape (N, 6) [N s/m] (for
