@@ -101,7 +101,7 @@ def lemma_1_worst_ratio(theta: np.ndarray, init: str, duration: float = 10.0, rh
         },
     )
     tr = scenario.transport
-    plant = PointMassPlant(tr.drone_mass, scenario.plant.drag, tr.start, scenario.control_dt)
+    plant = PointMassPlant(scenario)
     x = plant.reset()
     ctl = TransportController(scenario.controller_config(tr.drone_mass, 0.0), x, scenario.control_dt)
     worst = 0.0
