@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers import CombinedQp, DeadlockMonitor, DeadlockParams, QpSettings
+from controllers import CombinedQp, DeadlockMonitor, DeadlockParams, QpResult, QpSettings
 from controllers.safety_filter import SLACK_TOL
 from mj_transport.errors import ScenarioError
 from mj_transport.loop import simulate
@@ -84,3 +84,58 @@ def test_deadlock_counts_rest_only_next_to_a_barrier() -> None:
     near = DeadlockMonitor(DeadlockParams(), goal, dt)
     steps = [k for k in range(500) if (near.perturbation(x, True), near.active)[1]]
     assert near.count >= 1 and steps[0] == near.window_steps - 1  # after the window T_w at rest
+
+
+def test_combined_qp_clf_slack_balances_the_weights() -> None:
+    """No barrier, CLF row asking more than p_c: min h/2 ||u||^2 + p_c d + d^2/2, a^T u - d <= b.
+
+    KKT: u = -(lambda/h) a, d = lambda - p_c, so -lambda/h - (lambda - p_c) = b. With h = 2,
+    p_c = 10, b = -30: lambda = 80/3, d = 50/3, u = -(40/3) a.
+    """
+    qp = CombinedQp(2, 2.0, 10.0, 1e2, 20.0, S)
+    a = np.array([0.0, 1.0, 0.0, 0.0, 1.0, 0.0]) / np.sqrt(2.0)
+    G = np.array([[-1.0, 0, 0, 0, 0, 0], [0, 0, -1.0, 0, 0, 0]])
+    out = qp.solve(a, -30.0, ROD_A, 0.0, G, np.array([10.0, 10.0]), np.zeros(6))
+    assert out.result.found
+    assert np.allclose(out.u, -(40.0 / 3.0) * a, atol=1e-4)
+    assert out.slack[0] == pytest.approx(50.0 / 3.0, abs=1e-4)
+    assert np.all(out.slack[1:] < SLACK_TOL)
+
+
+def test_combined_qp_relaxes_the_rod_row_and_each_barrier_by_its_own_slack() -> None:
+    """Box |u| <= 20 against u1x - u2x = 50 (rod) and u1z >= 30 (barrier 2): slacks in unit rows."""
+    qp = CombinedQp(2, 1.0, 10.0, 1e2, 20.0, S)
+    a = np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+    G = np.array([[-1.0, 0, 0, 0, 0, 0], [0, 0, -1.0, 0, 0, 0]])
+    out = qp.solve(a, 5.0, ROD_A, 50.0, G, np.array([10.0, -30.0]), np.zeros(6))
+    assert out.result.found
+    assert out.u[0] == pytest.approx(20.0, abs=1e-3) and out.u[3] == pytest.approx(-20.0, abs=1e-3)
+    assert out.u[2] == pytest.approx(20.0, abs=1e-3)
+    delta_v, delta_r, delta_1, delta_2 = out.slack
+    assert delta_v < SLACK_TOL and delta_1 < SLACK_TOL
+    assert delta_r == pytest.approx(10.0 / np.sqrt(2.0), abs=1e-3)  # (50 - 40) / ||rod_a||
+    assert delta_2 == pytest.approx(10.0, abs=1e-3)
+    # The rod row binds from either side: u1x - u2x = -50 relaxes the other way.
+    out = qp.solve(a, 5.0, ROD_A, -50.0, G, np.array([30.0, 30.0]), np.zeros(6))
+    assert out.u[0] == pytest.approx(-20.0, abs=1e-3) and out.u[3] == pytest.approx(20.0, abs=1e-3)
+    assert out.slack[1] == pytest.approx(10.0 / np.sqrt(2.0), abs=1e-3)
+    # And holds exactly when it can.
+    out = qp.solve(a, 5.0, ROD_A, 3.0, G, np.array([10.0, 10.0]), np.zeros(6))
+    assert out.u[0] - out.u[3] == pytest.approx(3.0, abs=1e-5) and out.slack[1] < SLACK_TOL
+
+
+def test_combined_qp_fallback_holds_the_last_input(monkeypatch: pytest.MonkeyPatch) -> None:
+    qp = CombinedQp(1, 1.0, 10.0, 1e2, 20.0, S)
+    a = np.array([1.0, 0, 0, 0, 0, 0])
+    G = np.array([[-1.0, 0, 0, 0, 0, 0]])
+    first = qp.solve(a, -5.0, ROD_A, 0.0, G, np.array([10.0]), np.zeros(6))
+    assert first.result.found and not first.fallback
+
+    def infeasible(q, A, lower, upper, fallback, P=None):  # type: ignore[no-untyped-def]
+        return QpResult(False, np.array(fallback), "primal infeasible (forced)", 0, 0.0, np.zeros(A.shape[0]))
+
+    monkeypatch.setattr(qp.qp, "solve", infeasible)
+    held = qp.solve(a, -1.0, ROD_A, 0.0, G, np.array([-3.0]), np.zeros(6))
+    assert held.fallback and not held.result.found
+    assert np.array_equal(held.u, np.clip(first.u, -20.0, 20.0)) and held.u.shape == (6,)
+    assert np.all(held.slack == 0.0) and held.slack.shape == (3,)
