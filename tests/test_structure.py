@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers import CombinedQp, DeadlockMonitor, DeadlockParams, QpResult, QpSettings
+from controllers import CombinedQp, ControllerSettings, DeadlockMonitor, DeadlockParams, QpResult, QpSettings
 from controllers.safety_filter import SLACK_TOL
 from mj_transport.errors import ScenarioError
 from mj_transport.loop import simulate
@@ -139,3 +139,23 @@ def test_combined_qp_fallback_holds_the_last_input(monkeypatch: pytest.MonkeyPat
     assert held.fallback and not held.result.found
     assert np.array_equal(held.u, np.clip(first.u, -20.0, 20.0)) and held.u.shape == (6,)
     assert np.all(held.slack == 0.0) and held.slack.shape == (3,)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"u_max": 0.0}, "u_max and h_weight must be positive"),
+        ({"h_weight": 0.0}, "u_max and h_weight must be positive"),
+        ({"structure": "merged"}, "structure must be one of"),
+        ({"structure": "combined", "safety_filter": False}, "structure 'combined' holds the safety rows"),
+    ],
+)
+def test_controller_settings_are_checked(kwargs: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        ControllerSettings(**kwargs)
+
+
+def test_controller_settings_accept_the_edges() -> None:
+    ControllerSettings(u_max=0.5, h_weight=0.5)
+    ControllerSettings(structure="split", safety_filter=False)
+    ControllerSettings(structure="combined", safety_filter=True)
