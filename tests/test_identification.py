@@ -88,8 +88,11 @@ LEMMA_1_THETAS = {
 }
 
 
-def lemma_1_worst_ratio(theta: np.ndarray, init: str, duration: float = 10.0, rho: float = 0.0) -> float:
-    """max over steps and models of ||theta_hat_j - theta|| / phi on the point-mass plant, step 0 included."""
+def lemma_1_worst_ratio(theta: np.ndarray, init: str, duration: float = 2.0, rho: float = 0.0) -> float:
+    """max over steps and models of ||theta_hat_j - theta|| / phi on the point-mass plant, step 0 included.
+
+    Two seconds suffice: phi advanced with Omega_k+1 exceeds the bound by 1.3e-6 within the first.
+    """
     scenario = load_scenario(
         "paper",
         {
