@@ -5,7 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers import CombinedQp, ControllerSettings, DeadlockMonitor, DeadlockParams, QpResult, QpSettings
+from controllers import (
+    AclfQp,
+    CombinedQp,
+    ControllerConfig,
+    ControllerSettings,
+    DeadlockMonitor,
+    DeadlockParams,
+    QpResult,
+    QpSettings,
+    SafetyFilterQp,
+    TransportController,
+)
 from controllers.safety_filter import SLACK_TOL
 from mj_transport.errors import ScenarioError
 from mj_transport.loop import simulate
@@ -159,3 +170,61 @@ def test_controller_settings_accept_the_edges() -> None:
     ControllerSettings(u_max=0.5, h_weight=0.5)
     ControllerSettings(structure="split", safety_filter=False)
     ControllerSettings(structure="combined", safety_filter=True)
+
+
+# --- the controller's two structures, one step at a crafted state ------------------------------------
+
+
+def crafted(structure: str) -> tuple[TransportController, np.ndarray]:
+    """A controller with one sphere at the origin and a rod 0.4 m from it flying at it at 2 m/s."""
+    config = ControllerConfig(
+        masses=(1.0, 1.0),
+        goal=((5.0, -0.5, 0.0), (5.0, 0.5, 0.0)),
+        rod_length=1.0,
+        obstacle_centers=((0.0, 0.0, 0.0), (0.0, 6.0, 0.0)),
+        obstacle_radii=(1.0, 1.0),
+        settings=ControllerSettings(structure=structure),
+    )
+    x = np.zeros(12)
+    x[0:3], x[6:9] = [-1.4, -0.5, 0.0], [-1.4, 0.5, 0.0]
+    x[3:6] = x[9:12] = [2.0, 0.3, 0.0]
+    return TransportController(config, x, 0.01), x
+
+
+@pytest.mark.parametrize("structure", ["split", "combined"])
+def test_controller_step_applies_its_structure(structure: str) -> None:
+    ctl, x = crafted(structure)
+    theta_hat, phi = ctl.bank.theta_hat[0].copy(), ctl.bound.phi
+    a, b = ctl.clf.constraint(x, theta_hat, phi)
+    rows = ctl.barriers.rows(x)
+    G, bh = ctl.barriers.constraints(rows, theta_hat, phi)
+    rod_a, rod_b = ctl.rod.row(x, theta_hat)
+    s = ctl.step(x)
+    assert isinstance(s.switched, bool) and s.j_star == 1 and not s.perturbed and not s.fallback
+    assert np.array_equal(s.h, rows.h) and np.array_equal(s.h1, rows.h1)
+    if structure == "combined":
+        ref = CombinedQp(2, 1.0, 10.0, 1e2, 20.0, S).solve(a, b, rod_a, rod_b, G, bh, np.zeros(6))
+        assert np.allclose(s.u, ref.u, atol=1e-6) and np.array_equal(s.u_ref, s.u)
+        assert s.aclf_slack == pytest.approx(ref.slack[0], abs=1e-6)
+        assert np.allclose(s.acbf_slack, ref.slack[1:], atol=1e-6)
+        assert s.aclf_slack > 0.1  # the CLF row gives way to the barrier here
+    else:
+        nominal = AclfQp(1.0, 1e2, 20.0, S).solve(a, b)
+        safe = SafetyFilterQp(2, 1.0, 1e2, 20.0, S).solve(nominal.u, rod_a, rod_b, G, bh)
+        assert np.allclose(s.u_ref, nominal.u, atol=1e-6) and np.allclose(s.u, safe.u, atol=1e-6)
+        assert np.allclose(s.acbf_slack, safe.slack, atol=1e-6)
+    assert s.acbf_active.tolist() == [True, False]  # the sphere ahead binds, the other does not
+    assert np.abs(s.u).max() <= 20.0
+
+
+@pytest.mark.parametrize("structure", ["split", "combined"])
+def test_controller_perturbs_only_at_rest_next_to_a_barrier(structure: str) -> None:
+    ctl, x = crafted(structure)
+    x[3:6] = x[9:12] = 0.0  # at rest in front of the sphere, the goal behind it
+    steps = [k for k in range(150) if ctl.step(x).perturbed]
+    # h = 0.4 m > barrier_tol: rest counts from step 1, once step 0 found the sphere's row active
+    assert steps and steps[0] == ctl.deadlock.window_steps and ctl.deadlock.count == 1
+    far, y = crafted(structure)
+    y[0:3], y[6:9] = [-1.4, -10.5, 0.0], [-1.4, -9.5, 0.0]  # at rest, no barrier near
+    y[3:6] = y[9:12] = 0.0
+    assert not any(far.step(y).perturbed for _ in range(150)) and far.deadlock.count == 0
