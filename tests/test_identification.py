@@ -10,6 +10,7 @@ from controllers import (
     EstimationParams,
     IdentificationBank,
     LogicSwitch,
+    PerformanceIndex,
     SwitchingParams,
     TransportController,
     TransportModel,
@@ -77,12 +78,102 @@ def test_filter_error_stays_zero_and_lemma_1_holds_over_a_run(init: str) -> None
     assert phis[-1] < 0.7 * max_estimation_error(np.zeros(6), 2 * np.ones(6))  # and it does shrink
 
 
+_RNG_THETA = np.random.default_rng(7).random((2, 6)) * 2.0  # random points of S = [0, 2]^6
+LEMMA_1_THETAS = {
+    "zero": np.zeros(6),  # a corner of S (Assumption 1 allows it): theta_tilde(0) = phi(0) for the grid's last model
+    "max": np.full(6, 2.0),  # the opposite corner: the same for the grid's first model
+    "mixed": np.array([0.0, 2.0, 0.0, 2.0, 2.0, 0.0]),  # a corner off the grid's diagonal
+    "random_a": _RNG_THETA[0],
+    "random_b": _RNG_THETA[1],
+}
+
+
+def lemma_1_worst_ratio(theta: np.ndarray, init: str, duration: float = 2.0, rho: float = 0.0) -> float:
+    """max over steps and models of ||theta_hat_j - theta|| / phi on the point-mass plant, step 0 included.
+
+    Two seconds suffice: phi advanced with Omega_k+1 exceeds the bound by 1.3e-6 within the first.
+    """
+    scenario = load_scenario(
+        "paper",
+        {
+            "plant.kind": "pointmass",
+            "duration": duration,
+            "plant.drag": [float(v) for v in theta],
+            "controller.estimation.init": init,
+            "controller.estimation.rho": rho,
+        },
+    )
+    tr = scenario.transport
+    plant = PointMassPlant(scenario)
+    x = plant.reset()
+    ctl = TransportController(scenario.controller_config(tr.drone_mass, 0.0), x, scenario.control_dt)
+    worst = 0.0
+    for _ in range(scenario.steps + 1):
+        err = float(np.linalg.norm(ctl.bank.theta_hat - theta, axis=1).max())
+        worst = max(worst, err / ctl.bound.phi)
+        x = plant.step(ctl.step(x).u)
+    return worst
+
+
+@pytest.mark.parametrize("init", ["grid", "random"])
+@pytest.mark.parametrize("name", list(LEMMA_1_THETAS))
+def test_lemma_1_bound_holds_with_theta_at_corners_and_random_points(name: str, init: str) -> None:
+    """(11) with no margin: ||theta_tilde_j(t)|| <= phi(t) for every model, to 1e-9 (round-off).
+
+    At a corner the grid puts one model at the opposite corner, where ||theta_tilde_j(0)|| = phi(0):
+    a phi advanced with the next step's Omega (1.0000013 here) or decaying faster fails.
+    """
+    ratio = lemma_1_worst_ratio(LEMMA_1_THETAS[name], init)
+    assert ratio <= 1.0 + 1e-9
+    if init == "grid" and name in ("zero", "max"):
+        assert ratio == pytest.approx(1.0, abs=1e-9)  # the bound is tight there: the test has no slack
+
+
 def test_error_bound_uses_discrete_factor_when_euler_overshoots() -> None:
     bound = ErrorBound(np.zeros(6), np.ones(6), rho=0.0)
     phi0 = bound.phi
     bound.advance(400.0, 400.0, 2400.0, 0.01)  # lambda = 400, dt * lambda = 4 > 1
     assert bound.discrete_corrections == 1
     assert bound.phi == pytest.approx(phi0 * 3.0)  # |1 - 4| = 3: the Euler update expands
+
+
+def test_max_estimation_error_is_the_diagonal_of_any_box() -> None:
+    lo, hi = np.array([0.5, 0.0, 1.0, 0.2, 0.0, 0.0]), np.array([1.5, 2.0, 1.0, 0.2, 3.0, 0.5])
+    assert max_estimation_error(lo, hi) == pytest.approx(np.sqrt(1 + 4 + 0 + 0 + 9 + 0.25))
+
+
+@pytest.mark.parametrize("rho", [0.0, 0.3])
+def test_error_bound_factor_is_the_euler_contraction_of_the_update_law(rho: float) -> None:
+    """One step of (11) against max_i |1 - dt lambda_i / c|, c = 1 + rho ||Omega||_F^2, and exp(-dt lambda_min / c)."""
+    dt = 0.01
+    for lam_min, lam_max, fro in (
+        (3.0, 40.0, 60.0),
+        (150.0, 190.0, 900.0),
+        (150.0, 150.0, 900.0),
+        (10.0, 500.0, 600.0),
+    ):
+        bound = ErrorBound(np.zeros(6), np.full(6, 2.0), rho)
+        c = 1.0 + rho * fro
+        a, b = dt * lam_min / c, dt * lam_max / c
+        exact = max(abs(1 - a), abs(1 - b))  # the Euler step's largest contraction factor
+        paper = np.exp(-a)
+        expected = max(exact, paper) if b > 1.0 else paper
+        phi0 = bound.phi
+        bound.advance(lam_min, lam_max, fro, dt)
+        assert bound.phi == pytest.approx(phi0 * expected, rel=1e-12)
+        assert bound.phi >= phi0 * exact * (1 - 1e-12)  # never below what the update law gives
+        assert bound.discrete_corrections == int(b > 1.0 and exact > paper)
+        bound.advance(lam_min, lam_max, fro, dt)  # corrections count steps
+        assert bound.discrete_corrections == 2 * int(b > 1.0 and exact > paper)
+
+
+@pytest.mark.parametrize("init", ["grid", "random"])
+def test_lemma_1_bound_holds_with_normalisation_rho(init: str) -> None:
+    """(10)-(11) with rho > 0: the normalisation c = 1 + rho ||Omega||_F^2 enters both, the bound still holds."""
+    ratio = lemma_1_worst_ratio(np.zeros(6), init, rho=0.05)
+    assert ratio <= 1.0 + 1e-9
+    if init == "grid":
+        assert ratio == pytest.approx(1.0, abs=1e-9)
 
 
 def test_update_law_contracts_the_error_as_lemma_1_says() -> None:
@@ -153,3 +244,67 @@ def test_switch_selects_the_true_model_on_paper(paper_pointmass) -> None:
     assert np.allclose(run["theta_initial"][50], run["theta_true"])
     assert m["switch_count"] >= 1
     assert m["theta_error"] < 1e-9
+
+
+def feed_flags(switch: LogicSwitch, sequence: list[list[float]]) -> tuple[list[int], list[bool]]:
+    current, flags = [], []
+    for J in sequence:
+        flags.append(switch.update(np.asarray(J)))
+        current.append(switch.current)
+    return current, flags
+
+
+def test_switched_flag_is_true_exactly_at_the_switches() -> None:
+    sw = LogicSwitch(SwitchingParams(t_min=0.02, xi=0.0), dt=0.01)  # two steps
+    seq = [[1.0, 0.9, 0.9]] * 2 + [[1.0, 0.5, 0.9]] * 4 + [[1.0, 0.5, 0.2]] * 5 + [[1.0, 0.5, 0.2]] * 3
+    current, flags = feed_flags(sw, seq)
+    changed = [k > 0 and current[k] != current[k - 1] for k in range(len(seq))]
+    assert any(changed) and flags == changed
+
+
+def test_paper_t_min_confirms_over_one_step() -> None:
+    """T_min = 1 ms < dt = 10 ms: one step, the least; a candidate at step 1 takes over at step 2."""
+    sw = LogicSwitch(SwitchingParams(), dt=0.01)
+    assert sw.steps_min == 1
+    current, flags = feed_flags(sw, [[1.0, 1.0], [1.0, 0.5], [1.0, 0.5], [1.0, 0.5]])
+    assert current == [0, 0, 1, 1] and flags == [False, False, True, False]
+
+
+def test_switch_condition_includes_equality() -> None:
+    """J_j* <= J_c - xi, with equality, both for a new candidate and while confirming."""
+    sw = LogicSwitch(SwitchingParams(t_min=0.02, xi=0.25), dt=0.01)
+    assert feed(sw, [[1.0, 0.75]] * 4) == [0, 0, 1, 1]  # 0.75 == 1.0 - 0.25 exactly in binary
+
+
+def test_performance_index_is_alpha_error_plus_beta_integral() -> None:
+    """(16): J_j(t_k) = alpha ||omega_j(t_k)||^2 + beta sum_{i<k} ||omega_j(t_i)||^2 dt (rectangle rule)."""
+    params = SwitchingParams(alpha=3.0, beta=7.0)
+    index = PerformanceIndex(2, params)
+    rng = np.random.default_rng(2)
+    dt, integral = 0.02, np.zeros(2)
+    for _ in range(6):
+        errors = rng.normal(size=(2, 12))
+        sq = (errors**2).sum(axis=1)
+        assert np.allclose(index.evaluate(errors), 3.0 * sq + 7.0 * integral, rtol=1e-12)
+        index.advance(dt)
+        integral += sq * dt
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"alpha": 0.0}, "alpha and beta must be positive"),
+        ({"beta": 0.0}, "alpha and beta must be positive"),
+        ({"alpha": 0.0, "beta": 1.0}, "alpha and beta must be positive"),
+        ({"t_min": -0.001}, "t_min and xi must be non-negative"),
+        ({"xi": -0.1}, "t_min and xi must be non-negative"),
+    ],
+)
+def test_switching_params_are_checked(kwargs: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        SwitchingParams(**kwargs)
+
+
+def test_switching_params_accept_the_edges() -> None:
+    p = SwitchingParams(alpha=0.5, beta=0.5, t_min=0.0, xi=0.0)
+    assert LogicSwitch(p, dt=0.01).steps_min == 1
