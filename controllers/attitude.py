@@ -1,0 +1,298 @@
+r"""Geometric attitude control on SO(3) and rotor allocation with sequential desaturation.
+
+The inner loop that turns the paper's commanded accelerations :math:`u_k` into rotor thrusts of a
+quad-X quadrotor (Lee, Leok and McClamroch, "Geometric tracking control of a quadrotor UAV on
+SE(3)", CDC 2010; the feed-forward terms of :math:`\dot\Omega_d` are dropped for slow references).
+Every array carries the drones on its first axis, so one call serves both drones.
+
+**Desired force.** Drone k carries its own mass and half the rod, :math:`M_k`; to give that mass
+the acceleration :math:`u_k` against gravity it needs the world-frame force
+
+.. math::
+
+    F_k = M_k\,(u_k + g\,e_3).
+
+A tilt limit keeps :math:`F_{k,z} \ge F_{min} > 0` and scales the horizontal part so that the
+angle between :math:`F_k` and :math:`e_3` is at most :math:`\beta_{max}` (as a flight controller's
+tilt limit does); it is inactive unless the command asks for more.
+
+**Desired attitude.** :math:`b_{3d} = F/\|F\|`; with the heading :math:`b_{1c} = (\cos\psi_d,
+\sin\psi_d, 0)`, :math:`b_{2d} = b_{3d}\times b_{1c}/\|b_{3d}\times b_{1c}\|`,
+:math:`b_{1d} = b_{2d}\times b_{3d}`, :math:`R_d = [b_{1d}\ b_{2d}\ b_{3d}]`.
+
+**Collective thrust** along the current body axis :math:`R e_3`: :math:`f = F\cdot R e_3`.
+
+**Errors and moments** (body frame, :math:`\Omega` the body rates, :math:`\Omega_d = 0`):
+
+.. math::
+
+    e_R = \tfrac12\,(R_d^T R - R^T R_d)^\vee,\qquad e_\Omega = \Omega - R^T R_d\,\Omega_d = \Omega,
+
+    M = -k_R\,e_R - k_\Omega\,e_\Omega + \Omega\times J\Omega.
+
+With :math:`e_R \approx \delta\phi` for small errors the closed loop per axis is
+:math:`J\ddot{\delta\phi} + k_\Omega\dot{\delta\phi} + k_R\,\delta\phi = 0`, so
+:math:`k_R = J\omega_n^2`, :math:`k_\Omega = 2\zeta\omega_n J` give natural frequency
+:math:`\omega_n` and damping :math:`\zeta` (:meth:`AttitudeParams.from_bandwidth`, with the
+roll/pitch inertia). Lee et al. prove exponential stability for attitude errors with
+:math:`\Psi = \tfrac12\mathrm{tr}(I - R_d^T R) < 2`, i.e. any error short of a half turn.
+
+**Allocation.** Rotor i at :math:`(x_i, y_i)` in the body frame pushes :math:`T_i` along
+:math:`e_3` and makes the yaw moment :math:`c_i T_i` (:math:`c_i = \pm c`, the spin direction):
+
+.. math::
+
+    \begin{bmatrix} f \\ M_x \\ M_y \\ M_z \end{bmatrix} = A\,T,\qquad
+    A = \begin{bmatrix} 1 & \cdots & 1 \\ y_1 & \cdots & y_4 \\ -x_1 & \cdots & -x_4 \\
+    c_1 & \cdots & c_4 \end{bmatrix},\qquad T = A^{-1}\,[f, M]^T.
+
+**Sequential desaturation** applies when :math:`A^{-1}[f, M]` leaves the limits (in the manner of PX4's mixer; priorities roll/pitch, then collective
+thrust, then yaw), with :math:`B = A^{-1} = [b_f\ b_x\ b_y\ b_z]` and limits
+:math:`0 \le T_i \le T_{max}`:
+
+1. roll/pitch part :math:`p = b_x M_x + b_y M_y`; if its spread :math:`\max p - \min p` exceeds
+   :math:`T_{max}`, scale :math:`p` down to spread :math:`T_{max}` (roll and pitch reduced in
+   proportion, their direction kept);
+2. :math:`T = b_f f + p`, then shift every rotor by the same amount (a change of collective thrust
+   only, :math:`b_f` being uniform) just enough to bring all of them into :math:`[0, T_{max}]`;
+3. yaw part :math:`y = b_z M_z` added with the largest :math:`\lambda \in [0, 1]` that keeps every
+   rotor within its limits: yaw is what gives way.
+
+``saturated`` flags drones whose unconstrained :math:`A^{-1}[f, M]` left :math:`[0, T_{max}]`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "AttitudeCommand",
+    "AttitudeParams",
+    "GeometricAttitudeController",
+    "RotorMixer",
+    "attitude_error",
+    "desired_attitude",
+    "tilt_angle",
+    "vee",
+]
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+_E3 = np.array([0.0, 0.0, 1.0])
+_SAT_TOL = 1e-9  # [N] a rotor within this of a limit counts as inside it
+
+
+@dataclass(frozen=True)
+class AttitudeParams:
+    """Gains and limits of the geometric attitude controller.
+
+    Attributes:
+        inertia: body inertia diag(J) [kg m^2].
+        k_R: attitude gain k_R [N m/rad].
+        k_Omega: angular-rate gain k_Omega [N m s/rad].
+        yaw: desired heading psi_d [rad].
+        max_tilt: largest angle between the desired force and the vertical [rad].
+        min_vertical: least vertical part of the desired force, as a fraction of the carried
+            weight [-] (keeps b3d in the upper half space).
+    """
+
+    inertia: tuple[float, float, float] = (0.025, 0.025, 0.030)
+    k_R: float = 10.0
+    k_Omega: float = 1.0
+    yaw: float = 0.0
+    max_tilt: float = math.radians(60.0)
+    min_vertical: float = 0.1
+
+    def __post_init__(self) -> None:
+        if len(self.inertia) != 3 or min(self.inertia) <= 0:
+            raise ValueError("inertia must be three positive numbers [kg m^2]")
+        if self.k_R <= 0 or self.k_Omega <= 0:
+            raise ValueError("k_R and k_Omega must be positive")
+        if not 0 < self.max_tilt < math.pi / 2:
+            raise ValueError("max_tilt must lie in (0, pi/2) [rad]")
+        if not 0 < self.min_vertical <= 1:
+            raise ValueError("min_vertical must lie in (0, 1]")
+
+    @classmethod
+    def from_bandwidth(
+        cls, inertia: tuple[float, float, float], omega_n: float = 20.0, zeta: float = 1.0
+    ) -> AttitudeParams:
+        r"""Gains :math:`k_R = J\omega_n^2`, :math:`k_\Omega = 2\zeta\omega_n J` with the roll/pitch
+        inertia :math:`J = (J_{xx} + J_{yy})/2`.
+
+        Args:
+            inertia: diag(J) [kg m^2].
+            omega_n: natural frequency of the attitude error [rad/s].
+            zeta: damping ratio [-].
+        """
+        j = 0.5 * (inertia[0] + inertia[1])
+        return cls(inertia=tuple(inertia), k_R=j * omega_n**2, k_Omega=2.0 * zeta * omega_n * j)  # type: ignore[arg-type]
+
+
+def vee(S: FloatArray) -> FloatArray:
+    r"""The vector of skew-symmetric matrices :math:`S = \hat s`, shape (..., 3, 3) -> (..., 3)."""
+    return np.stack((S[..., 2, 1], S[..., 0, 2], S[..., 1, 0]), axis=-1)
+
+
+def desired_attitude(F: FloatArray, yaw: float = 0.0) -> FloatArray:
+    r""":math:`R_d = [b_{1d}\ b_{2d}\ b_{3d}]` of desired forces ``F`` (n, 3) -> (n, 3, 3)."""
+    b3 = F / np.linalg.norm(F, axis=-1, keepdims=True)
+    b1c = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    b2 = np.cross(b3, b1c)
+    b2 /= np.linalg.norm(b2, axis=-1, keepdims=True)
+    b1 = np.cross(b2, b3)
+    return np.stack((b1, b2, b3), axis=-1)
+
+
+def attitude_error(R: FloatArray, Rd: FloatArray) -> FloatArray:
+    r""":math:`e_R = \frac12 (R_d^T R - R^T R_d)^\vee`, shape (n, 3)."""
+    E = np.swapaxes(Rd, -1, -2) @ R
+    return 0.5 * vee(E - np.swapaxes(E, -1, -2))
+
+
+def tilt_angle(R: FloatArray) -> FloatArray:
+    r"""Angle between the body z axis and the world vertical [rad]: :math:`\arccos(R_{33})`."""
+    return np.arccos(np.clip(R[..., 2, 2], -1.0, 1.0))
+
+
+@dataclass
+class AttitudeCommand:
+    """What one attitude update decided, per drone.
+
+    Attributes:
+        force: desired force F after the tilt limit (n, 3) [N].
+        R_d: desired attitude (n, 3, 3).
+        e_R: attitude error (n, 3) [-].
+        thrust: collective thrust f (n,) [N].
+        moment: body moments M (n, 3) [N m].
+    """
+
+    force: FloatArray
+    R_d: FloatArray
+    e_R: FloatArray
+    thrust: FloatArray
+    moment: FloatArray
+
+
+class GeometricAttitudeController:
+    r"""Commanded accelerations to collective thrust and body moments (Lee et al. 2010)."""
+
+    def __init__(self, params: AttitudeParams, masses: ArrayLike, gravity: float) -> None:
+        """Sets it up.
+
+        Args:
+            params: gains and limits.
+            masses: mass each drone carries, :math:`M_k` [kg], shape (n,).
+            gravity: magnitude of gravity along -z [m/s^2].
+        """
+        self.params = params
+        self.masses = np.asarray(masses, dtype=float)
+        self.gravity = float(gravity)
+        self.J = np.asarray(params.inertia, dtype=float)
+        self._tan_tilt = math.tan(params.max_tilt)
+        self._fz_min = params.min_vertical * self.masses * self.gravity
+
+    def desired_force(self, u: FloatArray) -> FloatArray:
+        r""":math:`F = M(u + g e_3)` with the tilt limit, ``u`` (n, 3) [m/s^2] -> (n, 3) [N]."""
+        F = self.masses[:, None] * u
+        F[:, 2] += self.masses * self.gravity
+        fz = np.maximum(F[:, 2], self._fz_min)
+        h = np.hypot(F[:, 0], F[:, 1])
+        h_max = fz * self._tan_tilt
+        scale = np.where(h > h_max, h_max / np.maximum(h, 1e-300), 1.0)
+        F[:, 0] *= scale
+        F[:, 1] *= scale
+        F[:, 2] = fz
+        return F
+
+    def __call__(self, u: FloatArray, R: FloatArray, Omega: FloatArray) -> AttitudeCommand:
+        """One attitude update.
+
+        Args:
+            u: commanded accelerations (n, 3) [m/s^2].
+            R: body-to-world rotations (n, 3, 3).
+            Omega: body rates in the body frame (n, 3) [rad/s].
+        """
+        F = self.desired_force(np.array(u, dtype=float))
+        Rd = desired_attitude(F, self.params.yaw)
+        e_R = attitude_error(R, Rd)
+        f = np.einsum("ni,ni->n", F, R[:, :, 2])
+        p = self.params
+        M = -p.k_R * e_R - p.k_Omega * Omega + np.cross(Omega, self.J * Omega)
+        return AttitudeCommand(F, Rd, e_R, f, M)
+
+
+class RotorMixer:
+    r"""Allocation of collective thrust and moments to rotor thrusts, with sequential desaturation."""
+
+    def __init__(self, rotor_xy: ArrayLike, yaw_coefficients: ArrayLike, max_thrust: float) -> None:
+        """Sets it up.
+
+        Args:
+            rotor_xy: rotor positions in the body frame, shape (4, 2) [m].
+            yaw_coefficients: signed yaw moment per newton of thrust c_i, shape (4,) [m].
+            max_thrust: per-rotor thrust limit T_max [N].
+
+        Raises:
+            ValueError: the layout is singular or its thrust column is not uniform.
+        """
+        xy = np.asarray(rotor_xy, dtype=float)
+        c = np.asarray(yaw_coefficients, dtype=float)
+        if xy.shape != (4, 2) or c.shape != (4,):
+            raise ValueError("rotor_xy must have shape (4, 2) and yaw_coefficients shape (4,)")
+        if max_thrust <= 0:
+            raise ValueError("max_thrust must be positive [N]")
+        self.A = np.vstack((np.ones(4), xy[:, 1], -xy[:, 0], c))
+        if abs(np.linalg.det(self.A)) < 1e-12:
+            raise ValueError("the rotor layout cannot make every thrust and moment (A is singular)")
+        self.B = np.linalg.inv(self.A)
+        if not np.allclose(self.B[:, 0], self.B[0, 0]):
+            raise ValueError("the thrust column of A^-1 must be uniform (a symmetric layout)")
+        self.max_thrust = float(max_thrust)
+        self._b_rp = self.B[:, 1:3]
+        self._b_z = self.B[:, 3]
+
+    def wrench(self, T: FloatArray) -> FloatArray:
+        """Collective thrust and moments ``[f, Mx, My, Mz]`` of rotor thrusts ``T`` (n, 4) -> (n, 4)."""
+        return np.asarray(T) @ self.A.T
+
+    def unconstrained(self, f: FloatArray, M: FloatArray) -> FloatArray:
+        """:math:`A^{-1}[f, M]` (n, 4) [N], limits ignored."""
+        return np.column_stack((f, M)) @ self.B.T
+
+    def allocate(self, f: FloatArray, M: FloatArray) -> tuple[FloatArray, BoolArray]:
+        """Rotor thrusts within ``[0, T_max]`` (see the module docstring for the order).
+
+        Args:
+            f: collective thrust (n,) [N].
+            M: body moments (n, 3) [N m].
+
+        Returns:
+            Thrusts (n, 4) [N] and a flag per drone: the unconstrained allocation was out of limits.
+        """
+        tmax = self.max_thrust
+        f = np.asarray(f, dtype=float)
+        M = np.asarray(M, dtype=float)
+        # 1. roll/pitch, scaled down when no collective thrust can fit them.
+        p = M[:, 0:2] @ self._b_rp.T
+        spread = p.max(axis=1) - p.min(axis=1)
+        p *= np.where(spread > tmax, tmax / np.maximum(spread, 1e-300), 1.0)[:, None]
+        # 2. collective thrust, shifted just enough to bring every rotor into its limits.
+        T = p + (self.B[0, 0] * f)[:, None]
+        lo, hi = T.min(axis=1), T.max(axis=1)
+        T += (np.maximum(-lo, 0.0) - np.maximum(hi - tmax, 0.0))[:, None]
+        # 3. yaw, with the largest fraction that fits.
+        y = M[:, 2:3] * self._b_z[None, :]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(y > 0, (tmax - T) / y, np.where(y < 0, -T / y, np.inf))
+        lam = np.clip(room.min(axis=1), 0.0, 1.0)
+        T += lam[:, None] * y
+        np.clip(T, 0.0, tmax, out=T)
+        unc = self.unconstrained(f, M)
+        saturated = (unc < -_SAT_TOL).any(axis=1) | (unc > tmax + _SAT_TOL).any(axis=1)
+        return np.where(saturated[:, None], T, unc), saturated
