@@ -141,18 +141,41 @@ def vee(S: FloatArray) -> FloatArray:
 
 def desired_attitude(F: FloatArray, yaw: float = 0.0) -> FloatArray:
     r""":math:`R_d = [b_{1d}\ b_{2d}\ b_{3d}]` of desired forces ``F`` (n, 3) -> (n, 3, 3)."""
-    b3 = F / np.linalg.norm(F, axis=-1, keepdims=True)
-    b1c = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-    b2 = np.cross(b3, b1c)
-    b2 /= np.linalg.norm(b2, axis=-1, keepdims=True)
-    b1 = np.cross(b2, b3)
-    return np.stack((b1, b2, b3), axis=-1)
+    n = F.shape[0]
+    Rd = np.empty((n, 3, 3))
+    b3 = F / np.sqrt((F * F).sum(axis=1))[:, None]
+    c, s = math.cos(yaw), math.sin(yaw)
+    # b2 = b3 x b1c with b1c = (c, s, 0)
+    b2 = Rd[:, :, 1]
+    b2[:, 0] = -s * b3[:, 2]
+    b2[:, 1] = c * b3[:, 2]
+    b2[:, 2] = s * b3[:, 0] - c * b3[:, 1]
+    b2 /= np.sqrt((b2 * b2).sum(axis=1))[:, None]
+    Rd[:, :, 0] = _cross(b2, b3)
+    Rd[:, :, 2] = b3
+    return Rd
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise cross product of (n, 3) arrays (np.cross costs several times more for small n)."""
+    out = np.empty_like(a)
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    out[:, 0] = a1 * b2 - a2 * b1
+    out[:, 1] = a2 * b0 - a0 * b2
+    out[:, 2] = a0 * b1 - a1 * b0
+    return out
 
 
 def attitude_error(R: FloatArray, Rd: FloatArray) -> FloatArray:
     r""":math:`e_R = \frac12 (R_d^T R - R^T R_d)^\vee`, shape (n, 3)."""
     E = np.swapaxes(Rd, -1, -2) @ R
-    return 0.5 * vee(E - np.swapaxes(E, -1, -2))
+    e = np.empty(E.shape[:-1])
+    e[..., 0] = E[..., 2, 1] - E[..., 1, 2]
+    e[..., 1] = E[..., 0, 2] - E[..., 2, 0]
+    e[..., 2] = E[..., 1, 0] - E[..., 0, 1]
+    e *= 0.5
+    return e
 
 
 def tilt_angle(R: FloatArray) -> FloatArray:
@@ -196,18 +219,21 @@ class GeometricAttitudeController:
         self.J = np.asarray(params.inertia, dtype=float)
         self._tan_tilt = math.tan(params.max_tilt)
         self._fz_min = params.min_vertical * self.masses * self.gravity
+        self._k_R = params.k_R
+        self._m_col = self.masses[:, None]
+        self._weight = self.masses * self.gravity
+        self._k_Omega = params.k_Omega
 
     def desired_force(self, u: FloatArray) -> FloatArray:
         r""":math:`F = M(u + g e_3)` with the tilt limit, ``u`` (n, 3) [m/s^2] -> (n, 3) [N]."""
-        F = self.masses[:, None] * u
-        F[:, 2] += self.masses * self.gravity
-        fz = np.maximum(F[:, 2], self._fz_min)
-        h = np.hypot(F[:, 0], F[:, 1])
-        h_max = fz * self._tan_tilt
-        scale = np.where(h > h_max, h_max / np.maximum(h, 1e-300), 1.0)
-        F[:, 0] *= scale
-        F[:, 1] *= scale
-        F[:, 2] = fz
+        F = self._m_col * u
+        F[:, 2] += self._weight
+        np.maximum(F[:, 2], self._fz_min, out=F[:, 2])
+        h2 = F[:, 0] * F[:, 0] + F[:, 1] * F[:, 1]
+        h_max = F[:, 2] * self._tan_tilt
+        over = h2 > h_max * h_max
+        if over.any():
+            F[over, 0:2] *= (h_max[over] / np.sqrt(h2[over]))[:, None]
         return F
 
     def __call__(self, u: FloatArray, R: FloatArray, Omega: FloatArray) -> AttitudeCommand:
@@ -221,9 +247,10 @@ class GeometricAttitudeController:
         F = self.desired_force(np.array(u, dtype=float))
         Rd = desired_attitude(F, self.params.yaw)
         e_R = attitude_error(R, Rd)
-        f = np.einsum("ni,ni->n", F, R[:, :, 2])
-        p = self.params
-        M = -p.k_R * e_R - p.k_Omega * Omega + np.cross(Omega, self.J * Omega)
+        f = (F * R[:, :, 2]).sum(axis=1)
+        M = _cross(Omega, self.J * Omega)
+        M -= self._k_R * e_R
+        M -= self._k_Omega * Omega
         return AttitudeCommand(F, Rd, e_R, f, M)
 
 
@@ -263,7 +290,10 @@ class RotorMixer:
 
     def unconstrained(self, f: FloatArray, M: FloatArray) -> FloatArray:
         """:math:`A^{-1}[f, M]` (n, 4) [N], limits ignored."""
-        return np.column_stack((f, M)) @ self.B.T
+        W = np.empty((f.shape[0], 4))
+        W[:, 0] = f
+        W[:, 1:] = M
+        return W @ self.B.T
 
     def allocate(self, f: FloatArray, M: FloatArray) -> tuple[FloatArray, BoolArray]:
         """Rotor thrusts within ``[0, T_max]`` (see the module docstring for the order).
@@ -278,6 +308,9 @@ class RotorMixer:
         tmax = self.max_thrust
         f = np.asarray(f, dtype=float)
         M = np.asarray(M, dtype=float)
+        unc = self.unconstrained(f, M)
+        if unc.min() >= -_SAT_TOL and unc.max() <= tmax + _SAT_TOL:  # the usual case: nothing to do
+            return unc, np.zeros(unc.shape[0], dtype=bool)
         # 1. roll/pitch, scaled down when no collective thrust can fit them.
         p = M[:, 0:2] @ self._b_rp.T
         spread = p.max(axis=1) - p.min(axis=1)
@@ -293,6 +326,5 @@ class RotorMixer:
         lam = np.clip(room.min(axis=1), 0.0, 1.0)
         T += lam[:, None] * y
         np.clip(T, 0.0, tmax, out=T)
-        unc = self.unconstrained(f, M)
         saturated = (unc < -_SAT_TOL).any(axis=1) | (unc > tmax + _SAT_TOL).any(axis=1)
         return np.where(saturated[:, None], T, unc), saturated

@@ -33,11 +33,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 if TYPE_CHECKING:
+    from mj_transport.plants.quadrotor import QuadrotorOptions
     from mj_transport.scenario import Scenario
 
 __all__ = [
     "ACTUATOR_NAMES",
     "DRONE_BODIES",
+    "QUADROTOR_XML",
+    "ROTORS",
     "DRONE_SITES",
     "FLOOR_BELOW",
     "MODELS_DIR",
@@ -45,9 +48,11 @@ __all__ = [
     "TRANSPORT_COLLISION_GEOMS",
     "ForceMap",
     "build_model",
+    "build_quadrotor_spec",
     "build_spec",
     "carried_masses",
     "collision_radius",
+    "quadrotor_spec",
     "rod_quaternion",
     "scene_xml",
     "start_qpos",
@@ -64,6 +69,9 @@ MODELS_DIR = (
     _PACKAGED_MODELS if (_PACKAGED_MODELS / "scene.xml").is_file() else Path(__file__).resolve().parents[1] / "models"
 )
 SCENE_XML = MODELS_DIR / "scene.xml"
+QUADROTOR_XML = MODELS_DIR / "quadrotor.xml"
+ROTORS = 4
+"""Rotors of a quadrotor: actuators and sites ``rotor1..4`` of ``models/quadrotor.xml``."""
 
 DRONE_BODIES = ("drone1", "drone2")
 DRONE_SITES = ("drone1_site", "drone2_site")
@@ -192,17 +200,13 @@ def _workspace(scenario: Scenario) -> tuple[FloatArray, float, float]:
     return center, radius, float(lo[2])
 
 
-def build_spec(scenario: Scenario) -> mujoco.MjSpec:
-    """The scene of a scenario as an editable spec (see the module docstring for what is set)."""
+def _set_rod(spec: mujoco.MjSpec, scenario: Scenario) -> None:
+    """Physics step, gravity, and the rod: uniform slender rod, mass clamped away from zero."""
     tr = scenario.transport
     pl = scenario.plant
-    spec = mujoco.MjSpec.from_file(str(SCENE_XML))
     half = 0.5 * tr.rod_length
-
     spec.option.timestep = pl.physics_dt
     spec.option.gravity = [0.0, 0.0, -pl.gravity]
-
-    # Rod: uniform slender rod, mass clamped away from zero.
     rod_mass = tr.rod_mass
     if rod_mass < _MIN_MASS:
         _log.info("rod mass %g kg clamped to %g kg (MuJoCo needs a massive moving body)", rod_mass, _MIN_MASS)
@@ -218,32 +222,36 @@ def build_spec(scenario: Scenario) -> mujoco.MjSpec:
     for name in ("rod_visual", "rod_collision"):
         spec.geom(name).fromto = [-half, 0.0, 0.0, half, 0.0, 0.0]
 
-    # Drones at the rod's ends.
-    for k, (name, sign) in enumerate(zip(DRONE_BODIES, (-1.0, 1.0), strict=True)):
-        body = spec.body(name)
-        body.pos = [sign * half, 0.0, 0.0]
-        m = tr.drone_mass[k]
-        body.mass = m
-        body.inertia = [m * c for c in _DRONE_INERTIA_PER_KG]
 
-    # True drag and wind as actuator bias: force = ctrl + wind - theta * v.
-    wind = tuple(pl.wind) * 2  # the same force on both drones, per world axis
-    for name, theta, w in zip(ACTUATOR_NAMES, pl.drag, wind, strict=True):
+def _set_drag(spec: mujoco.MjSpec, scenario: Scenario) -> None:
+    """True drag and wind as the bias of actuators ``droneK_fx/fy/fz``: force = ctrl + wind - theta * v."""
+    wind = tuple(scenario.plant.wind) * 2  # the same force on both drones, per world axis
+    for name, theta, w in zip(ACTUATOR_NAMES, scenario.plant.drag, wind, strict=True):
         act = spec.actuator(name)
         bias = np.zeros(10)
         bias[0] = w
         bias[2] = -theta
         act.biasprm = bias
 
-    # Start pose as qpos0 and as the keyframe "rest".
-    qpos = start_qpos(scenario)
+
+def _set_world(
+    spec: mujoco.MjSpec,
+    scenario: Scenario,
+    qpos: FloatArray,
+    ctrl: FloatArray,
+    act: FloatArray | None = None,
+) -> None:
+    """Start pose (``qpos0`` and keyframe ``rest``), cameras, floor, obstacles and goal markers."""
+    tr = scenario.transport
+    rod = spec.body("rod")
     rod.pos = qpos[0:3]
     rod.quat = qpos[3:7]
-    force_map = ForceMap.from_scenario(scenario)
     key = spec.key("rest")
     key.qpos = qpos
     key.qvel = np.zeros(12)
-    key.ctrl = force_map(np.zeros(6))
+    key.ctrl = ctrl
+    if act is not None:
+        key.act = act
     key.time = 0.0
 
     # Follow camera: keep its world-frame offset and orientation for any start orientation.
@@ -289,6 +297,136 @@ def build_spec(scenario: Scenario) -> mujoco.MjSpec:
             material="goal",
             group=1,
         )
+
+
+def build_spec(scenario: Scenario) -> mujoco.MjSpec:
+    """The scene of a scenario as an editable spec (see the module docstring for what is set)."""
+    tr = scenario.transport
+    spec = mujoco.MjSpec.from_file(str(SCENE_XML))
+    half = 0.5 * tr.rod_length
+    _set_rod(spec, scenario)
+
+    # Drones at the rod's ends.
+    for k, (name, sign) in enumerate(zip(DRONE_BODIES, (-1.0, 1.0), strict=True)):
+        body = spec.body(name)
+        body.pos = [sign * half, 0.0, 0.0]
+        m = tr.drone_mass[k]
+        body.mass = m
+        body.inertia = [m * c for c in _DRONE_INERTIA_PER_KG]
+
+    _set_drag(spec, scenario)
+    _set_world(spec, scenario, start_qpos(scenario), ForceMap.from_scenario(scenario)(np.zeros(6)))
+    return spec
+
+
+def quadrotor_spec(options: QuadrotorOptions, mass: float) -> mujoco.MjSpec:
+    """``models/quadrotor.xml`` with a scenario's numbers: a standalone quadrotor on its free joint.
+
+    Sets mass, inertia, the rotor sites, propellers and arms at ``(±a, ±a)``, the collision box
+    (reaching the propeller tips), the hook site ``hook_offset`` below the centre of mass, and per
+    rotor the thrust limit (``ctrlrange`` and ``actrange``), the motor time constant (``dynprm``)
+    and the signed yaw moment coefficient (``gear[5]``).
+    """
+    spec = mujoco.MjSpec.from_file(str(QUADROTOR_XML))
+    a, h = options.arm_length, options.hook_offset
+    body = spec.body("quadrotor")
+    body.mass = mass
+    body.inertia = list(options.inertia)
+    body.ipos = [0.0, 0.0, 0.0]
+    r_prop = 0.0
+    for i in range(1, ROTORS + 1):
+        site = spec.site(f"rotor{i}")
+        sx, sy = np.sign(site.pos[0]), np.sign(site.pos[1])
+        site.pos = [sx * a, sy * a, 0.0]
+        prop = spec.geom(f"propeller{i}")
+        prop.pos = [sx * a, sy * a, float(prop.pos[2])]
+        r_prop = max(r_prop, float(prop.size[0]))
+        act = spec.actuator(f"rotor{i}")
+        act.ctrlrange = [0.0, options.max_thrust]
+        act.actrange = [0.0, options.max_thrust]
+        dynprm = np.zeros(10)
+        dynprm[0] = options.motor_tau
+        act.dynprm = dynprm
+        gear = np.zeros(6)
+        gear[2] = 1.0
+        gear[5] = np.sign(act.gear[5]) * options.yaw_moment_coefficient
+        act.gear = gear
+    spec.geom("arm_a").fromto = [-a, -a, 0.0, a, a, 0.0]
+    spec.geom("arm_b").fromto = [-a, a, 0.0, a, -a, 0.0]
+    col = spec.geom("collision")
+    col.size = [a + r_prop, a + r_prop, float(col.size[2])]
+    spec.site("hook").pos = [0.0, 0.0, -h]
+    hull_bottom = float(spec.geom("hull").size[2])
+    hook_line = spec.geom("hook_line")
+    if h > hull_bottom:
+        hook_line.fromto = [0.0, 0.0, -hull_bottom, 0.0, 0.0, -h]
+    else:
+        spec.delete(hook_line)
+    return spec
+
+
+def build_quadrotor_spec(scenario: Scenario, options: QuadrotorOptions) -> mujoco.MjSpec:
+    r"""The scene of a scenario with thrust-level quadrotors (plant kind ``quadrotor``).
+
+    The rod as in :func:`build_spec`; drone k is :func:`quadrotor_spec` attached (``MjSpec``
+    attach, prefix ``droneK_``) at the rod's end on a ball joint ``droneK_ball`` at its hook site
+    ``droneK_hook``: the hook point is the rod's end, the centre of mass ``hook_offset`` above it.
+    The state sensors ``droneK_pos``/``droneK_vel`` and the force sensor ``droneK_rod_force``
+    read the hook site, so the controller's :math:`x_k` is the rod's end and the rod length is
+    exact. The true drag and the wind act on each drone's centre of mass (site ``droneK_com``)
+    along the world axes, as the bias of the actuators ``droneK_fx/fy/fz`` (control zero):
+    :math:`f = w - \theta_k \odot v_{com,k}` at every physics step. Actuators: the eight rotors
+    ``droneK_rotor1..4`` first, then the six drag actuators. Keyframe ``rest``: the drones level,
+    every rotor at hover thrust :math:`M_k g / 4` (control and motor state).
+    """
+    tr = scenario.transport
+    spec = mujoco.MjSpec.from_file(str(SCENE_XML))
+    half = 0.5 * tr.rod_length
+    h = options.hook_offset
+    _set_rod(spec, scenario)
+    for name in DRONE_BODIES:  # the point drones, with their actuators and sensors
+        spec.delete(spec.body(name))
+    rod = spec.body("rod")
+    for k, (name, sign) in enumerate(zip(DRONE_BODIES, (-1.0, 1.0), strict=True)):
+        quad = quadrotor_spec(options, tr.drone_mass[k])
+        frame = rod.add_frame(pos=[sign * half, 0.0, h])
+        body = frame.attach_body(quad.body("quadrotor"), f"{name}_", "")
+        body.name = name
+        body.pos = [0.0, 0.0, 0.0]  # the frame places it
+        for joint in list(body.joints):
+            spec.delete(joint)
+        body.add_joint(name=f"{name}_ball", type=mujoco.mjtJoint.mjJNT_BALL, pos=[0.0, 0.0, -h])
+        spec.geom(f"{name}_top").material = f"{name}_mark"
+    for name in DRONE_BODIES:
+        hook = f"{name}_hook"
+        spec.add_sensor(name=f"{name}_pos", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=hook)
+        spec.add_sensor(
+            name=f"{name}_vel", type=mujoco.mjtSensor.mjSENS_FRAMELINVEL, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=hook
+        )
+    for name in DRONE_BODIES:
+        spec.add_sensor(name=f"{name}_rod_force", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"{name}_hook")
+    thrust = spec.find_default("thrust")
+    for name in ACTUATOR_NAMES:
+        axis = np.zeros(6)
+        axis["xyz".index(name[-1])] = 1.0
+        spec.add_actuator(
+            thrust,
+            name=name,
+            trntype=mujoco.mjtTrn.mjTRN_SITE,
+            target=f"{name[:-3]}_com",
+            refsite="world_ref",
+            gear=axis,
+        )
+    _set_drag(spec, scenario)
+
+    qpos = start_qpos(scenario)
+    level = qpos[3:7] * np.array([1.0, -1.0, -1.0, -1.0])  # ball = rod^-1: drones level in the world
+    qpos[7:11] = level
+    qpos[11:15] = level
+    hover = {f"{name}_rotor{i}": m * scenario.plant.gravity / ROTORS for name, m in zip(DRONE_BODIES, carried_masses(scenario), strict=True) for i in range(1, ROTORS + 1)}
+    ctrl = np.array([hover.get(a.name, 0.0) for a in spec.actuators])
+    act = np.array([hover[a.name] for a in spec.actuators if a.name in hover])
+    _set_world(spec, scenario, qpos, ctrl, act)
     return spec
 
 
@@ -314,14 +452,25 @@ def _segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> float:
 def collision_radius(model: mujoco.MjModel) -> float:
     """How far the transport's collision geoms reach beyond the segment between the drone centres [m].
 
+    The segment's ends are the sites of the state sensors ``drone1_pos``/``drone2_pos``.
+
     Measured at ``qpos0`` from the compiled model: a sphere reaches its centre's distance to the
     segment plus its radius; a capsule the larger such distance of its two end points plus its
-    radius (a capsule is the hull of its end spheres); any other geom its centre's distance plus
+    radius (a capsule is the hull of its end spheres); a box the largest distance of its corners;
+    any other geom its centre's distance plus
     its bounding radius ``geom_rbound`` (conservative).
     """
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
-    a, b = (data.site_xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, s)] for s in DRONE_SITES)
+    # The segment between the points the state sensors droneK_pos measure (the drone sites, or the
+    # hooks of quadrotors).
+    ends = []
+    for name in ("drone1_pos", "drone2_pos"):
+        sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name)
+        if sid < 0:
+            raise KeyError(f"state sensor {name!r} not in the model")
+        ends.append(data.site_xpos[int(model.sensor_objid[sid])])
+    a, b = ends
     reach = 0.0
     for name in TRANSPORT_COLLISION_GEOMS:
         gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
@@ -336,6 +485,10 @@ def collision_radius(model: mujoco.MjModel) -> float:
             axis = data.geom_xmat[gid].reshape(3, 3)[:, 2]
             ends = (p + size[1] * axis, p - size[1] * axis)
             r = max(_segment_distance(e, a, b) for e in ends) + size[0]
+        elif gtype == mujoco.mjtGeom.mjGEOM_BOX:  # the hull of its corners; distance is convex
+            rot = data.geom_xmat[gid].reshape(3, 3)
+            signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+            r = max(_segment_distance(c, a, b) for c in p + (signs * size) @ rot.T)
         else:
             r = _segment_distance(p, a, b) + model.geom_rbound[gid]
         reach = max(reach, float(r))

@@ -105,14 +105,16 @@ class MujocoPlant:
 
     kind = "mujoco"
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario, model: mujoco.MjModel | None = None) -> None:
         """Sets it up.
 
         Args:
             scenario: the scenario; ``plant.physics_dt`` must divide ``control_dt``.
+            model: the compiled model to simulate (default: :func:`build_model` of the scenario);
+                it must hold the transport's named bodies, sensors, actuators and keyframe.
         """
         self.scenario = scenario
-        self.model = build_model(scenario)
+        self.model = build_model(scenario) if model is None else model
         self.data = mujoco.MjData(self.model)
         self.model_masses = carried_masses(scenario)
         self.collision_radius = collision_radius(self.model)
@@ -187,33 +189,17 @@ class MujocoPlant:
             PlantDivergedError: ``u`` is not finite, MuJoCo warned, or the state is not finite.
         """
         m, d = self.model, self.data
-        u = np.asarray(u, dtype=float)
-        if u.shape != (6,) or not math.isfinite(u.dot(u)):
-            t0 = self._step_index * self.scenario.control_dt
-            raise PlantDivergedError(f"t = {t0:.3f} s: input u must be 6 finite accelerations, got {u!r}")
-        dist, k = self.disturbances, self._step_index
-        u = dist.apply(u)
-        if dist.varying_drag:
-            theta = dist.theta(k)
-            if not np.array_equal(theta, self._theta_now):
-                self._set_drag(theta)
+        u = self._begin_step(u)
         self.force_map(u, self._ctrl_view)
         if self._gust is not None:
-            self._ctrl_view += self._gust[min(k, len(self._gust) - 1)]
-        if self._dirty:
-            self._reset_step_signals()
+            self._ctrl_view += self._gust[min(self._step_index, len(self._gust) - 1)]
         step1, step2 = mujoco.mj_step1, mujoco.mj_step2
         for _ in range(self.n_sub):
             step2(m, d)
             step1(m, d)
             if d.ncon:
                 self._record_contacts()
-        if self._warning_view.dot(self._warning_view) != self._warning_norm or not math.isfinite(
-            self._state_view.dot(self._state_view)
-        ):
-            self._raise_diverged(u)
-        self._step_index += 1
-        return self._state_view.copy()
+        return self._end_step(u)
 
     def signals(self) -> dict[str, FloatArray]:
         """Signals of the control step just taken.
@@ -263,6 +249,32 @@ class MujocoPlant:
         return rod_axial_load(self._state_view, self._cfrc_drones[0], self._cfrc_drones[1], self._act_force)
 
     # --- internals -----------------------------------------------------------------------------
+
+    def _begin_step(self, u: FloatArray) -> FloatArray:
+        """Checks the command, applies the step's disturbances (delay, lag, drag schedule) and clears
+        the per-step signals; returns the input to apply."""
+        u = np.asarray(u, dtype=float)
+        if u.shape != (6,) or not math.isfinite(u.dot(u)):
+            t0 = self._step_index * self.scenario.control_dt
+            raise PlantDivergedError(f"t = {t0:.3f} s: input u must be 6 finite accelerations, got {u!r}")
+        dist, k = self.disturbances, self._step_index
+        u = dist.apply(u)
+        if dist.varying_drag:
+            theta = dist.theta(k)
+            if not np.array_equal(theta, self._theta_now):
+                self._set_drag(theta)
+        if self._dirty:
+            self._reset_step_signals()
+        return u
+
+    def _end_step(self, u: FloatArray) -> FloatArray:
+        """Raises on new MuJoCo warnings or a non-finite state, advances the clock, returns the state."""
+        if self._warning_view.dot(self._warning_view) != self._warning_norm or not math.isfinite(
+            self._state_view.dot(self._state_view)
+        ):
+            self._raise_diverged(u)
+        self._step_index += 1
+        return self._state_view.copy()
 
     def _state(self) -> FloatArray:
         return self._state_view.copy()

@@ -1,0 +1,306 @@
+r"""The transport with thrust-level quadrotors: the paper's accelerations through an attitude loop.
+
+The rod, its free joint, the contacts and the sensors are those of the MuJoCo plant
+(:class:`~mj_transport.plants.mujoco_plant.MujocoPlant`, whose bookkeeping this plant reuses);
+each drone is ``models/quadrotor.xml`` on a ball joint at its hook point
+(:func:`~mj_transport.mjcf_model.build_quadrotor_spec`). A drone can only push along its own
+thrust axis, so the controller's input :math:`u = [u_1, u_2]` [m/s^2], held over a control step,
+goes through the geometric attitude loop of :mod:`controllers.attitude`, run inside the plant
+every :math:`n_a = 1/(f_a\,\Delta t_p)` physics steps (``plant.quadrotor.attitude_rate``
+:math:`f_a`):
+
+.. math::
+
+    F_k = M_k (u_k + g e_3) \;\to\; (f_k, M_k^{body}) \;\to\; T_k \in [0, T_{max}]^4
+    \;\to\; \text{ctrl of rotors } 1..4,
+
+read from the drones' attitude (``xmat``) and body rates (the ``droneK_gyro`` sensors: the
+drones have no free joint). The rotors' first-order lag is MuJoCo's (filter dynamics of the
+actuators), the true drag and the wind act on each drone's centre of mass at every physics step
+as actuator bias, with no Python per physics step beyond the attitude loop and a contact check.
+
+The state handed to the controller is the same 12-vector ``[x1, v1, x2, v2]`` as on the other
+plants: the hook points (the rod's ends), world frame.
+
+Per-step signals beyond the MuJoCo plant's: ``drone_quat`` (8,) [w x y z per drone] and
+``body_rates`` (6,) [rad/s] at the end of the step, ``tilt`` (2,) [rad] (angle of each body z axis
+from the vertical at the end of the step), ``tilt_max`` (2,) [rad] (largest at the attitude
+updates of the step), ``rotor_thrust`` (8,) [N] (the actuators' state: the thrust the lagging
+motors deliver, end of step), ``rotor_command`` (8,) [N], ``rotor_saturation`` (2,) (fraction of
+the step's attitude updates whose allocation saturated), ``u_realised`` (6,) [m/s^2] (the
+acceleration the rotors give the carried mass, :math:`R_k e_3 \sum_i T_{k,i} / M_k - g e_3`,
+averaged over the step's attitude updates: what the inner loop made of the command ``u``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from controllers.attitude import AttitudeParams, GeometricAttitudeController, RotorMixer
+from mj_transport.errors import ScenarioError
+from mj_transport.mjcf_model import DRONE_BODIES, ROTORS, build_quadrotor_spec, carried_masses
+from mj_transport.plants.mujoco_plant import MujocoPlant, _id, rod_axial_load
+from mj_transport.scenario import Scenario, _check_keys, _float, _vector
+
+__all__ = [
+    "QUADROTOR_KEYS",
+    "QuadrotorOptions",
+    "QuadrotorPlant",
+    "check_quadrotor",
+    "hover_thrust",
+    "parse_quadrotor_options",
+]
+
+FloatArray = NDArray[np.float64]
+
+QUADROTOR_KEYS = (
+    "arm_length",
+    "inertia",
+    "max_thrust",
+    "motor_tau",
+    "yaw_moment_coefficient",
+    "hook_offset",
+    "attitude_gains",
+    "attitude_rate",
+)
+_OMEGA_N = 20.0  # [rad/s] natural frequency of the default attitude gains
+_ZETA = 1.0  # [-] their damping
+
+
+@dataclass(frozen=True)
+class QuadrotorOptions:
+    """The quadrotors of plant kind ``quadrotor`` (table ``[plant.quadrotor]``).
+
+    Defaults: a 1 kg drone carrying half of a 1 kg rod (PX4-SIH quad-X; see FINDINGS §6).
+
+    Attributes:
+        arm_length: rotor offset along body x and y; the rotors sit at (±a, ±a) [m].
+        inertia: diag(J) of each drone [kg m^2].
+        max_thrust: thrust limit per rotor [N].
+        motor_tau: motor time constant [s].
+        yaw_moment_coefficient: yaw moment per newton of rotor thrust [m].
+        hook_offset: hook (rod end) below the centre of mass [m]; 0 puts it at the centre.
+        attitude_gains: (k_R [N m/rad], k_Omega [N m s/rad]).
+        attitude_rate: rate of the attitude loop [Hz].
+    """
+
+    arm_length: float = 0.17
+    inertia: tuple[float, float, float] = (0.025, 0.025, 0.030)
+    max_thrust: float = 8.0
+    motor_tau: float = 0.03
+    yaw_moment_coefficient: float = 0.02
+    hook_offset: float = 0.05
+    attitude_gains: tuple[float, float] = (10.0, 1.0)
+    attitude_rate: float = 500.0
+
+    @property
+    def attitude_params(self) -> AttitudeParams:
+        """The attitude controller's parameters."""
+        return AttitudeParams(inertia=self.inertia, k_R=self.attitude_gains[0], k_Omega=self.attitude_gains[1])
+
+
+def parse_quadrotor_options(raw: Mapping[str, Any], path: str) -> QuadrotorOptions:
+    """Reads the ``[plant.quadrotor]`` table (``path`` prefixes the field names of errors).
+
+    Unset ``attitude_gains`` follow the inertia: :math:`k_R = J\\omega_n^2`, :math:`k_\\Omega =
+    2\\zeta\\omega_n J` with :math:`\\omega_n` = 20 rad/s, :math:`\\zeta` = 1 and the roll/pitch
+    inertia.
+
+    Raises:
+        ScenarioError: an unknown key, or a value of the wrong type or range.
+    """
+    if not isinstance(raw, Mapping):
+        raise ScenarioError(path, raw, "expected a table")
+    _check_keys(raw, set(QUADROTOR_KEYS), path)
+    d = QuadrotorOptions()
+    arm = _float(raw, "arm_length", path, d.arm_length, positive=True, unit=" [m]")
+    inertia = _vector(raw, "inertia", path, 3, d.inertia, unit=" [kg m^2]")
+    if min(inertia) <= 0 or 2 * max(inertia) > sum(inertia):
+        raise ScenarioError(
+            f"{path}.inertia",
+            list(inertia),
+            "expected three positive principal moments [kg m^2], none larger than the sum of the other two",
+        )
+    max_thrust = _float(raw, "max_thrust", path, d.max_thrust, positive=True, unit=" [N]")
+    tau = _float(raw, "motor_tau", path, d.motor_tau, positive=True, unit=" [s]")
+    c = _float(raw, "yaw_moment_coefficient", path, d.yaw_moment_coefficient, positive=True, unit=" [m]")
+    hook = _float(raw, "hook_offset", path, d.hook_offset, nonneg=True, unit=" [m]")
+    default_gains = AttitudeParams.from_bandwidth((inertia[0], inertia[1], inertia[2]), _OMEGA_N, _ZETA)
+    gains = _vector(raw, "attitude_gains", path, 2, (default_gains.k_R, default_gains.k_Omega), unit="")
+    if min(gains) <= 0:
+        raise ScenarioError(f"{path}.attitude_gains", list(gains), "expected two positive gains [k_R, k_Omega]")
+    rate = _float(raw, "attitude_rate", path, d.attitude_rate, positive=True, unit=" [Hz]")
+    return QuadrotorOptions(
+        arm_length=arm,
+        inertia=(inertia[0], inertia[1], inertia[2]),
+        max_thrust=max_thrust,
+        motor_tau=tau,
+        yaw_moment_coefficient=c,
+        hook_offset=hook,
+        attitude_gains=(gains[0], gains[1]),
+        attitude_rate=rate,
+    )
+
+
+def hover_thrust(scenario: Scenario) -> tuple[float, float]:
+    """Per-rotor thrust that holds each drone with half the rod, :math:`M_k g / 4` [N]."""
+    m1, m2 = carried_masses(scenario)
+    g = scenario.plant.gravity
+    return (m1 * g / ROTORS, m2 * g / ROTORS)
+
+
+def check_quadrotor(scenario: Scenario, options: QuadrotorOptions, path: str = "plant.quadrotor") -> None:
+    """Cross-field checks of a quadrotor scenario.
+
+    Raises:
+        ScenarioError: the rotors cannot hover a drone with half the rod, or the attitude loop's
+            period is not a whole number of physics steps dividing the control step.
+    """
+    need = max(hover_thrust(scenario))
+    if options.max_thrust <= need:
+        raise ScenarioError(
+            f"{path}.max_thrust",
+            options.max_thrust,
+            f"the rotors cannot hover the drone with half the rod: need more than {need:.3f} N per rotor "
+            f"(M_k g / 4 with M_k = drone + half rod); 2x that ({2 * need:.2f} N) leaves room to manoeuvre",
+        )
+    pdt, cdt = scenario.plant.physics_dt, scenario.control_dt
+    n_att = 1.0 / (options.attitude_rate * pdt)
+    n_sub = cdt / pdt
+    if n_att < 1 - 1e-9 or abs(n_att - round(n_att)) > 1e-6 * n_att or abs(n_sub / round(n_att) - round(n_sub / round(n_att))) > 1e-6 * n_sub:
+        raise ScenarioError(
+            f"{path}.attitude_rate",
+            options.attitude_rate,
+            f"expected a rate whose period is a whole number of physics steps ({pdt} s) dividing control_dt "
+            f"({cdt} s), e.g. {1.0 / pdt:g} or {0.5 / pdt:g} Hz",
+        )
+
+
+class QuadrotorPlant(MujocoPlant):
+    """The quadrotor plant of a scenario (implements :class:`mj_transport.plants.base.Plant`).
+
+    Attributes:
+        kind: ``"quadrotor"``.
+        options: the quadrotors' options.
+        attitude: the geometric attitude controller of both drones.
+        mixer: the rotor allocation (from the compiled model's rotor sites and gears).
+        n_att: physics steps per attitude update.
+    """
+
+    kind = "quadrotor"
+
+    def __init__(self, scenario: Scenario, options: QuadrotorOptions) -> None:
+        """Sets it up.
+
+        Args:
+            scenario: the scenario.
+            options: the quadrotors (``[plant.quadrotor]``).
+
+        Raises:
+            ScenarioError: see :func:`check_quadrotor`.
+        """
+        check_quadrotor(scenario, options)
+        self.options = options
+        super().__init__(scenario, build_quadrotor_spec(scenario, options).compile())
+        m, d = self.model, self.data
+        self.n_att = round(1.0 / (options.attitude_rate * scenario.plant.physics_dt))
+        self.attitude = GeometricAttitudeController(options.attitude_params, self.model_masses, scenario.plant.gravity)
+        names = [f"{b}_rotor{i}" for b in DRONE_BODIES for i in range(1, ROTORS + 1)]
+        rotors = [_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in names]
+        if rotors != list(range(rotors[0], rotors[0] + 2 * ROTORS)):
+            raise ValueError(f"rotor actuators {names} must be consecutive in the model")
+        rotor_slice = slice(rotors[0], rotors[0] + 2 * ROTORS)
+        act_adr = [int(m.actuator_actadr[i]) for i in rotors]
+        if act_adr != list(range(act_adr[0], act_adr[0] + 2 * ROTORS)):
+            raise ValueError("rotor actuator states must be consecutive in the model")
+        # The mixer from the model itself: rotor sites in the body frame and signed yaw gears.
+        sites = [int(m.actuator_trnid[i, 0]) for i in rotors[:ROTORS]]
+        xy = np.array([m.site_pos[s, 0:2] for s in sites])
+        yaw = np.array([m.actuator_gear[i, 5] for i in rotors[:ROTORS]])
+        self.mixer = RotorMixer(xy, yaw, options.max_thrust)
+        gyro = [int(m.sensor_adr[_id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{b}_gyro")]) for b in DRONE_BODIES]
+        if gyro[1] != gyro[0] + 3:
+            raise ValueError("gyro sensors must be consecutive in the model")
+        self._gyro_view = d.sensordata[gyro[0] : gyro[0] + 6].reshape(2, 3)
+        self._rotor_ctrl = d.ctrl[rotor_slice]
+        self._rotor_act = d.act[act_adr[0] : act_adr[0] + 2 * ROTORS]
+        self._rotor_force = d.actuator_force[rotor_slice]
+        self._xmat_rows = self._drone_bodies
+        self._mass_col = np.asarray(self.model_masses)[:, None]
+        self._g = scenario.plant.gravity
+        self._sat = np.zeros(2)
+        self._cos_tilt_min = np.ones(2)
+        self._thrust_sum = np.zeros((2, 3))
+        self._tilt_max = np.zeros(2)
+        self._u_realised = np.zeros((2, 3))
+
+    def step(self, u: FloatArray) -> FloatArray:
+        """Holds ``u`` (shape (6,), [m/s^2]) for one control step through the attitude loop.
+
+        Raises:
+            PlantDivergedError: ``u`` is not finite, MuJoCo warned, or the state is not finite.
+        """
+        m, d = self.model, self.data
+        u = self._begin_step(u)
+        u3 = u.reshape(2, 3)
+        self._sat[:] = 0.0
+        self._cos_tilt_min[:] = 1.0
+        self._thrust_sum[:] = 0.0
+        step1, step2 = mujoco.mj_step1, mujoco.mj_step2
+        n_att = self.n_att
+        updates = 0
+        for j in range(self.n_sub):
+            if j % n_att == 0:
+                self._attitude_update(u3)
+                updates += 1
+            step2(m, d)
+            step1(m, d)
+            if d.ncon:
+                self._record_contacts()
+        self._sat /= updates
+        self._tilt_max = np.arccos(np.clip(self._cos_tilt_min, -1.0, 1.0))
+        self._u_realised = self._thrust_sum / (updates * self._mass_col)
+        self._u_realised[:, 2] -= self._g
+        return self._end_step(u)
+
+    def _attitude_update(self, u3: FloatArray) -> None:
+        """One pass of the attitude loop for both drones: state in, rotor controls out."""
+        R = self.data.xmat[self._xmat_rows].reshape(2, 3, 3)
+        cmd = self.attitude(u3, R, self._gyro_view)
+        thrusts, saturated = self.mixer.allocate(cmd.thrust, cmd.moment)
+        self._rotor_ctrl[:] = thrusts.ravel()
+        self._sat += saturated
+        np.minimum(self._cos_tilt_min, R[:, 2, 2], out=self._cos_tilt_min)
+        self._thrust_sum += R[:, :, 2] * self._rotor_act.reshape(2, ROTORS).sum(axis=1)[:, None]
+
+    def signals(self) -> dict[str, FloatArray]:
+        """The MuJoCo plant's signals (see :meth:`MujocoPlant.signals`) and the quadrotors' (module docstring)."""
+        out = super().signals()
+        d = self.data
+        quat = d.xquat[self._drone_bodies]
+        out["drone_quat"] = quat.ravel().copy()
+        out["body_rates"] = self._gyro_view.ravel().copy()
+        out["tilt"] = np.arccos(np.clip(d.xmat[self._drone_bodies][:, 8], -1.0, 1.0))
+        out["tilt_max"] = self._tilt_max.copy()
+        out["rotor_thrust"] = self._rotor_act.copy()
+        out["rotor_command"] = self._rotor_ctrl.copy()
+        out["rotor_saturation"] = self._sat.copy()
+        out["u_realised"] = self._u_realised.ravel().copy()
+        return out
+
+    def rod_axial_load(self) -> FloatArray:
+        """Axial force of the rod at each end in the last physics step [N], tension positive, (2,).
+
+        :func:`~mj_transport.plants.mujoco_plant.rod_axial_load` with each drone's actuator force
+        the drag actuators' plus its rotors' thrust along the body z axis (world frame).
+        """
+        R = self.data.xmat[self._drone_bodies]
+        thrust = R[:, [2, 5, 8]] * self._rotor_force.reshape(2, ROTORS).sum(axis=1)[:, None]
+        return rod_axial_load(self._state_view, self._cfrc_drones[0], self._cfrc_drones[1], self._act_force + thrust.ravel())
+
