@@ -19,6 +19,10 @@ drones have no free joint). The rotors' first-order lag is MuJoCo's (filter dyna
 actuators), the true drag and the wind act on each drone's centre of mass at every physics step
 as actuator bias, with no Python per physics step beyond the attitude loop and a contact check.
 
+Disturbances (:mod:`mj_transport.disturbances`) act as on the MuJoCo plant: the command passes
+delay and lag before the attitude loop; the drag schedule rewrites the bias of the drag actuators;
+the gust force is their control (held over the step); wind is in their bias.
+
 The state handed to the controller is the same 12-vector ``[x1, v1, x2, v2]`` as on the other
 plants: the hook points (the rod's ends), world frame.
 
@@ -34,6 +38,7 @@ averaged over the step's attitude updates: what the inner loop made of the comma
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -44,7 +49,7 @@ from numpy.typing import NDArray
 
 from controllers.attitude import AttitudeParams, GeometricAttitudeController, RotorMixer
 from mj_transport.errors import ScenarioError
-from mj_transport.mjcf_model import DRONE_BODIES, ROTORS, build_quadrotor_spec, carried_masses
+from mj_transport.mjcf_model import DRONE_BODIES, ROTORS, build_quadrotor_spec, carried_masses, collision_radius
 from mj_transport.plants.mujoco_plant import MujocoPlant, _id, rod_axial_load
 from mj_transport.scenario import Scenario, _check_keys, _float, _vector
 
@@ -155,13 +160,15 @@ def hover_thrust(scenario: Scenario) -> tuple[float, float]:
     return (m1 * g / ROTORS, m2 * g / ROTORS)
 
 
-def check_quadrotor(scenario: Scenario, options: QuadrotorOptions, path: str = "plant.quadrotor") -> None:
-    """Cross-field checks of a quadrotor scenario.
+def check_quadrotor(scenario: Scenario) -> None:
+    """Cross-field checks of a quadrotor scenario (options in ``scenario.plant.options``).
 
     Raises:
         ScenarioError: the rotors cannot hover a drone with half the rod, or the attitude loop's
             period is not a whole number of physics steps dividing the control step.
     """
+    options = _options(scenario)
+    path = "plant.quadrotor"
     need = max(hover_thrust(scenario))
     if options.max_thrust <= need:
         raise ScenarioError(
@@ -182,6 +189,11 @@ def check_quadrotor(scenario: Scenario, options: QuadrotorOptions, path: str = "
         )
 
 
+def _options(scenario: Scenario) -> QuadrotorOptions:
+    options = scenario.plant.options
+    return options if isinstance(options, QuadrotorOptions) else QuadrotorOptions()
+
+
 class QuadrotorPlant(MujocoPlant):
     """The quadrotor plant of a scenario (implements :class:`mj_transport.plants.base.Plant`).
 
@@ -195,22 +207,30 @@ class QuadrotorPlant(MujocoPlant):
 
     kind = "quadrotor"
 
-    def __init__(self, scenario: Scenario, options: QuadrotorOptions) -> None:
+    def __init__(self, scenario: Scenario, options: QuadrotorOptions | None = None) -> None:
         """Sets it up.
 
         Args:
             scenario: the scenario.
-            options: the quadrotors (``[plant.quadrotor]``).
+            options: the quadrotors (default: ``scenario.plant.options``, the parsed
+                ``[plant.quadrotor]``).
 
         Raises:
             ScenarioError: see :func:`check_quadrotor`.
         """
-        check_quadrotor(scenario, options)
+        options = _options(scenario) if options is None else options
+        if scenario.plant.options != options:
+            scenario = dataclasses.replace(scenario, plant=dataclasses.replace(scenario.plant, options=options))
+        check_quadrotor(scenario)
         self.options = options
         super().__init__(scenario, build_quadrotor_spec(scenario, options).compile())
         m, d = self.model, self.data
+        self.collision_radius = collision_radius(m)
         self.n_att = round(1.0 / (options.attitude_rate * scenario.plant.physics_dt))
-        self.attitude = GeometricAttitudeController(options.attitude_params, self.model_masses, scenario.plant.gravity)
+        # The flight stack turns accelerations into forces with the masses it believes.
+        self.attitude = GeometricAttitudeController(
+            options.attitude_params, scenario.believed_masses(), scenario.plant.gravity
+        )
         names = [f"{b}_rotor{i}" for b in DRONE_BODIES for i in range(1, ROTORS + 1)]
         rotors = [_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in names]
         if rotors != list(range(rotors[0], rotors[0] + 2 * ROTORS)):
@@ -232,7 +252,8 @@ class QuadrotorPlant(MujocoPlant):
         self._rotor_act = d.act[act_adr[0] : act_adr[0] + 2 * ROTORS]
         self._rotor_force = d.actuator_force[rotor_slice]
         self._xmat_rows = self._drone_bodies
-        self._mass_col = np.asarray(self.model_masses)[:, None]
+        self._mass_col = np.asarray(carried_masses(scenario))[:, None]  # the true carried masses
+        self._force_ctrl = d.ctrl[self._act_slice]  # the drag actuators: control = gust force
         self._g = scenario.plant.gravity
         self._sat = np.zeros(2)
         self._cos_tilt_min = np.ones(2)
@@ -249,6 +270,8 @@ class QuadrotorPlant(MujocoPlant):
         m, d = self.model, self.data
         u = self._begin_step(u)
         u3 = u.reshape(2, 3)
+        if self._gust is not None:
+            self._force_ctrl[:] = self._gust[min(self._step_index, len(self._gust) - 1)]
         self._sat[:] = 0.0
         self._cos_tilt_min[:] = 1.0
         self._thrust_sum[:] = 0.0

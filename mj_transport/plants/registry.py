@@ -103,3 +103,25 @@ register(
         carries_rod=True,
     )
 )
+register(
+    PlantKind(
+        name="quadrotor",
+        factory="mj_transport.plants.quadrotor:QuadrotorPlant",
+        description="MuJoCo with thrust-level quadrotors: geometric attitude loop, rotor limits, motor lag",
+        options_table="quadrotor",
+        parse_options="mj_transport.plants.quadrotor:parse_quadrotor_options",
+        check="mj_transport.plants.quadrotor:check_quadrotor",
+        keys=(
+            "arm_length",
+            "inertia",
+            "max_thrust",
+            "motor_tau",
+            "yaw_moment_coefficient",
+            "hook_offset",
+            "attitude_gains",
+            "attitude_rate",
+        ),
+        physics_step=True,
+        carries_rod=True,
+    )
+)
