@@ -124,7 +124,34 @@ def compute_metrics(run: RunLog) -> dict[str, Any]:
         m["rod_tension_rms"] = float(np.sqrt(np.mean(tension * tension)))
     if "contact_steps" in a:
         m.update(_mujoco_safety(run))
+    if "u_realised" in a:
+        m.update(_quadrotor_metrics(run))
     return m
+
+
+def _quadrotor_metrics(run: RunLog) -> dict[str, Any]:
+    """The inner loop of thrust-level quadrotors, from the signals the quadrotor plant logs.
+
+    ``tilt_max_deg``: the largest tilt of either drone at any attitude update [deg];
+    ``saturation_fraction``: the fraction of control steps in which some attitude update of some
+    drone had to desaturate its rotors; ``saturation_update_fraction``: the fraction of attitude
+    updates that did (both drones); ``accel_tracking_rms`` / ``accel_tracking_max``: RMS over the
+    steps of the norm, and largest component, of the applied command ``u`` (after any delay or
+    lag) minus the acceleration the rotors gave the carried mass, ``u_realised`` [m/s^2];
+    ``rotor_thrust_max``: the largest rotor thrust [N].
+    """
+    a = run.arrays
+    u = a["u_applied"] if "u_applied" in a else a["u"]
+    err = u - a["u_realised"]
+    sat = a["rotor_saturation"]
+    return {
+        "tilt_max_deg": float(np.degrees(a["tilt_max"].max())) if a["tilt_max"].size else 0.0,
+        "saturation_fraction": float(np.mean(sat.max(axis=1) > 0.0)) if sat.size else 0.0,
+        "saturation_update_fraction": float(sat.mean()) if sat.size else 0.0,
+        "accel_tracking_rms": float(np.sqrt(np.mean(np.sum(err * err, axis=1)))) if err.size else 0.0,
+        "accel_tracking_max": float(np.abs(err).max()) if err.size else 0.0,
+        "rotor_thrust_max": float(a["rotor_thrust"].max()) if a["rotor_thrust"].size else 0.0,
+    }
 
 
 def _mujoco_safety(run: RunLog) -> dict[str, Any]:

@@ -22,7 +22,7 @@ from matplotlib.figure import Figure
 
 from mj_transport.loop import RunLog
 
-__all__ = ["PLOT_FILES", "write_overlay_plots", "write_plots"]
+__all__ = ["PLOT_FILES", "QUADROTOR_PLOT", "plot_quadrotor", "write_overlay_plots", "write_plots"]
 
 log = logging.getLogger(__name__)
 
@@ -35,6 +35,8 @@ PLOT_FILES = (
     "rod.png",
     "qp_activity.png",
 )
+QUADROTOR_PLOT = "quadrotor.png"
+"""Written besides :data:`PLOT_FILES` for runs whose log holds the quadrotor plant's signals."""
 OVERLAY_FILES = (
     "overlay_trajectory_3d.png",
     "overlay_goal_distance.png",
@@ -342,6 +344,58 @@ def plot_qp_activity(run: RunLog, path: Path) -> Path:
     return _save(fig, path)
 
 
+def plot_quadrotor(run: RunLog, path: Path) -> Path:
+    """The inner loop of the quadrotor plant: tilt, rotor thrusts with their limit and saturation,
+    and acceleration tracking (applied command against what the rotors realised)."""
+    a = run.arrays
+    ts = _step_times(run)
+    fig = _figure(8.0, 9.0)
+    ax = fig.subplots(4, 1, sharex=True, gridspec_kw={"height_ratios": (1, 1.2, 1, 1)})
+    for d in range(2):
+        ax[0].plot(ts, np.degrees(a["tilt_max"][:, d]), color=DRONE_COLORS[d], lw=1.0, label=f"drone {d + 1}")
+    ax[0].set_ylabel("tilt [deg]\n(max per step)")
+    ax[0].legend(fontsize=7, loc="upper right")
+    sat_frac = float(np.mean(a["rotor_saturation"].max(axis=1) > 0.0)) if len(ts) else 0.0
+    ax[0].set_title(
+        f"Quadrotor inner loop: tilt, rotor thrusts, acceleration tracking (saturated {100 * sat_frac:.1f} % of steps)"
+        f"\n{_label(run)}",
+        fontsize=10,
+    )
+    thrust = a["rotor_thrust"]
+    n_rot = thrust.shape[1] // 2
+    styles = ("-", "--", ":", "-.")
+    for d in range(2):
+        for i in range(n_rot):
+            ax[1].plot(ts, thrust[:, d * n_rot + i], color=DRONE_COLORS[d], ls=styles[i % 4], lw=0.7, alpha=0.8)
+    opts = run.scenario.plant.options
+    t_max = getattr(opts, "max_thrust", None)
+    if t_max is not None:
+        ax[1].axhline(t_max, color="tab:red", ls="--", lw=0.9, label=f"limit {t_max:g} N")
+    sat = a["rotor_saturation"].max(axis=1) > 0.0
+    top = float(t_max if t_max is not None else thrust.max())
+    ax[1].fill_between(ts, 0.0, top, where=sat, step="post", color="tab:red", alpha=0.12, linewidth=0, label="saturated")
+    ax[1].set_ylabel("rotor thrust [N]\n(drone 1, drone 2; rotors 1-4)")
+    ax[1].legend(fontsize=7, loc="upper right")
+    u = a["u_applied"] if "u_applied" in a else a["u"]
+    ur = a["u_realised"]
+    for d in range(2):
+        ax[2].plot(ts, np.linalg.norm(u[:, 3 * d : 3 * d + 3], axis=1), color=DRONE_COLORS[d], lw=1.0, label=f"|u{d + 1}| commanded")
+        ax[2].plot(ts, np.linalg.norm(ur[:, 3 * d : 3 * d + 3], axis=1), color=DRONE_COLORS[d], lw=0.8, ls="--", alpha=0.8, label=f"|u{d + 1}| realised")
+    ax[2].set_ylabel("acceleration [m/s$^2$]")
+    ax[2].legend(fontsize=7, ncol=2, loc="upper right")
+    err = u - ur
+    for d in range(2):
+        ax[3].plot(ts, np.linalg.norm(err[:, 3 * d : 3 * d + 3], axis=1), color=DRONE_COLORS[d], lw=1.0, label=f"drone {d + 1}")
+    ax[3].set_ylabel("|commanded - realised|\n[m/s$^2$]")
+    ax[3].legend(fontsize=7, loc="upper right")
+    ax[3].set_xlabel("time [s]")
+    if len(ts):
+        ax[3].set_xlim(ts[0], ts[-1])
+    for axis in ax:
+        axis.grid(alpha=0.3)
+    return _save(fig, path)
+
+
 def write_plots(run: RunLog, metrics: Mapping[str, Any], out_dir: Path) -> list[Path]:
     """Writes the figures of one run as PNGs.
 
@@ -352,7 +406,8 @@ def write_plots(run: RunLog, metrics: Mapping[str, Any], out_dir: Path) -> list[
         out_dir: folder to write into (created if missing).
 
     Returns:
-        The written files, in the order of :data:`PLOT_FILES`.
+        The written files, in the order of :data:`PLOT_FILES` (then :data:`QUADROTOR_PLOT` for
+        runs on the quadrotor plant).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -367,6 +422,8 @@ def write_plots(run: RunLog, metrics: Mapping[str, Any], out_dir: Path) -> list[
         ("rod.png", lambda p: plot_rod(run, p)),
         ("qp_activity.png", lambda p: plot_qp_activity(run, p)),
     ]
+    if "u_realised" in run.arrays:
+        jobs.append((QUADROTOR_PLOT, lambda p: plot_quadrotor(run, p)))
     written = [fn(out_dir / name) for name, fn in jobs]
     log.info("wrote %d plots to %s in %.2f s", len(written), out_dir, time.perf_counter() - t0)
     return written
