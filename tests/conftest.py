@@ -39,3 +39,10 @@ def paper_mujoco_no_switching() -> tuple[RunLog, dict]:
     """The paper scenario on MuJoCo, switching off."""
     run = simulate(load_scenario("paper", {"controller.switching.enabled": False}))
     return run, compute_metrics(run)
+
+
+@pytest.fixture(scope="session")
+def paper_quadrotor() -> tuple[RunLog, dict]:
+    """The paper scenario on thrust-level quadrotors, switching on."""
+    run = simulate(load_scenario("paper", {"plant.kind": "quadrotor"}))
+    return run, compute_metrics(run)

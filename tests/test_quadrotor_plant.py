@@ -1,0 +1,253 @@
+"""The quadrotor plant: model, hover, acceleration steps through the attitude loop, the paper scenario,
+rotor limits, and its scenario keys."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import mujoco
+import numpy as np
+import pytest
+
+from mj_transport.errors import ScenarioError
+from mj_transport.loop import RunLog, simulate
+from mj_transport.metrics import compute_metrics
+from mj_transport.mjcf_model import build_quadrotor_spec, carried_masses, quadrotor_spec
+from mj_transport.plants import make_plant, registry
+from mj_transport.plants.quadrotor import (
+    QUADROTOR_KEYS,
+    QuadrotorOptions,
+    QuadrotorPlant,
+    hover_thrust,
+    parse_quadrotor_options,
+)
+from mj_transport.plots import plot_quadrotor
+from mj_transport.scenario import load_scenario
+
+QUAD = {"plant.kind": "quadrotor"}
+
+
+def _scenario(**overrides: object):  # type: ignore[no-untyped-def]
+    return load_scenario("paper", {**QUAD, **overrides})
+
+
+def test_model_compiles_and_steps_without_warnings() -> None:
+    opts = QuadrotorOptions()
+    m = quadrotor_spec(opts, 1.0).compile()
+    assert m.opt.density == 0.0 and m.opt.viscosity == 0.0  # MuJoCo's fluid drag off
+    for obj, n in ((mujoco.mjtObj.mjOBJ_BODY, m.nbody), (mujoco.mjtObj.mjOBJ_GEOM, m.ngeom), (mujoco.mjtObj.mjOBJ_SITE, m.nsite)):
+        assert all(mujoco.mj_id2name(m, obj, i) for i in range(1 if obj == mujoco.mjtObj.mjOBJ_BODY else 0, n))
+    assert m.nu == 4 and m.na == 4
+    assert (m.actuator_dyntype == mujoco.mjtDyn.mjDYN_FILTEREXACT).all()
+    np.testing.assert_allclose(m.actuator_dynprm[:, 0], opts.motor_tau)
+    np.testing.assert_allclose(m.actuator_ctrlrange, [[0.0, opts.max_thrust]] * 4)
+    np.testing.assert_allclose(m.actuator_actrange, [[0.0, opts.max_thrust]] * 4)
+    assert m.actuator_actearly.all()
+    np.testing.assert_allclose(m.actuator_gear[:, :5], [[0, 0, 1, 0, 0]] * 4)
+    np.testing.assert_allclose(np.abs(m.actuator_gear[:, 5]), opts.yaw_moment_coefficient)
+    assert m.actuator_gear[:, 5].sum() == 0.0  # two spin each way
+    np.testing.assert_allclose(np.abs(m.site_pos[[m.site(f"rotor{i}").id for i in range(1, 5)], :2]), opts.arm_length)
+    visual = [i for i in range(m.ngeom) if m.geom_group[i] == 2]
+    assert visual and all(m.geom_contype[i] == 0 and m.geom_conaffinity[i] == 0 for i in visual)
+    d = mujoco.MjData(m)
+    d.ctrl[:] = 9.81 / 4
+    d.act[:] = 9.81 / 4
+    for _ in range(500):
+        mujoco.mj_step(m, d)
+    assert not d.warning.number.any()
+    np.testing.assert_allclose(d.qvel, 0.0, atol=1e-9)  # hover on its own free joint
+
+    s = _scenario()
+    m = build_quadrotor_spec(s, opts).compile()
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key("rest").id)
+    for _ in range(1000):
+        mujoco.mj_step(m, d)
+    assert not d.warning.number.any()
+    assert np.isfinite(d.qpos).all()
+    # the hooks are the rod's ends, the centres of mass hook_offset above
+    np.testing.assert_allclose(d.site("drone1_hook").xpos, s.transport.start[0], atol=1e-9)
+    np.testing.assert_allclose(d.site("drone2_hook").xpos, s.transport.start[1], atol=1e-9)
+    np.testing.assert_allclose(d.site("drone1_com").xpos - d.site("drone1_hook").xpos, [0, 0, opts.hook_offset], atol=1e-9)
+
+
+def test_hover_with_the_rod_holds_position_on_the_weight_share() -> None:
+    s = _scenario()
+    plant = make_plant(s)
+    assert isinstance(plant, QuadrotorPlant)
+    x0 = plant.reset()
+    for _ in range(100):
+        x = plant.step(np.zeros(6))
+    np.testing.assert_allclose(x, x0, atol=1e-9)
+    sig = plant.signals()
+    share = np.repeat(hover_thrust(s), 4)
+    np.testing.assert_allclose(sig["rotor_thrust"], share, atol=1e-9)
+    np.testing.assert_allclose(share.reshape(2, 4).sum(axis=1), np.array(carried_masses(s)) * 9.81)
+    assert not sig["rotor_saturation"].any() and np.abs(sig["tilt"]).max() < 1e-9
+    assert np.abs(sig["rod_axial_load"]).max() < 1e-6  # a level rod hanging from two hooks: no axial load
+
+
+def test_recovers_from_a_tilted_start_to_the_weight_share() -> None:
+    # A wrong sign anywhere (mixer, gyro frame, moments) makes this diverge.
+    s = _scenario()
+    plant = QuadrotorPlant(s)
+    plant.reset()
+    d = plant.data
+    for adr, axis in ((7, (1.0, 0.3, 0.0)), (11, (-0.2, 1.0, 0.0))):
+        a = np.asarray(axis) / np.linalg.norm(axis)
+        d.qpos[adr : adr + 4] = np.concatenate(([math.cos(0.2)], math.sin(0.2) * a))  # 0.4 rad
+    d.qvel[6:12] = [1.0, -0.5, 0.8, 0.3, 0.4, -0.6]
+    mujoco.mj_step1(plant.model, d)
+    tilts = []
+    for _ in range(150):
+        plant.step(np.zeros(6))
+        tilts.append(plant.signals()["tilt"].max())
+    assert tilts[0] > 0.2
+    assert tilts[-1] < 1e-3
+    thrust = plant.signals()["rotor_thrust"].reshape(2, 4)
+    np.testing.assert_allclose(thrust.sum(axis=1), 4 * np.array(hover_thrust(s)), rtol=1e-3)  # the weight share
+    np.testing.assert_allclose(thrust, np.repeat(hover_thrust(s), 4).reshape(2, 4), atol=2e-2)  # yaw settling
+
+
+def _linear_step(tau: float, inertia: float, k_R: float, k_Omega: float) -> tuple[float, float]:
+    """90 % rise time and overshoot of the linearised tilt loop to a unit step:
+    J th'' = M, tau M' = M_c - M, M_c = -k_R (th - 1) - k_Omega th' (Euler, 10 us, 1.5 s)."""
+    dt = 1e-5
+    th = om = moment = 0.0
+    t90, peak = math.nan, 0.0
+    for i in range(1, 150_000):
+        m_c = -k_R * (th - 1.0) - k_Omega * om
+        moment += dt * (m_c - moment) / tau
+        om += dt * moment / inertia
+        th += dt * om
+        if th >= 0.9 and math.isnan(t90):
+            t90 = i * dt
+        peak = max(peak, th)
+    return t90, peak - 1.0
+
+
+@pytest.mark.parametrize("tau", [0.01, 0.05])
+def test_acceleration_step_is_realised_within_the_lag_and_the_attitude_bandwidth(tau: float) -> None:
+    # A step of 2 m/s^2 along x for both drones (the rod translates): the horizontal acceleration
+    # follows the tilt, whose loop with the motor lag is third order (tau s^3 + s^2 + 2 zeta w s + w^2
+    # with w = 20 rad/s, zeta = 1): 0.19 s to 90 % with tau = 0.01 s; with tau = 0.05 s the lag
+    # lowers the damping, the response overshoots and crosses 90 % sooner (0.13 s). Compared with
+    # the linearised loop, rise time and overshoot.
+    s = _scenario(**{"plant.quadrotor.motor_tau": tau})
+    plant = QuadrotorPlant(s)
+    plant.reset()
+    u = np.array([2.0, 0.0, 0.0, 2.0, 0.0, 0.0])
+    realised = []
+    for _ in range(150):
+        plant.step(u)
+        realised.append(plant.signals()["u_realised"])
+    r = np.array(realised)
+    dt = s.control_dt
+    t90 = (np.argmax(r[:, 0] >= 0.9 * 2.0) + 0.5) * dt  # u_realised is the step's mean
+    opts = s.plant.options
+    expected_t90, expected_overshoot = _linear_step(tau, opts.inertia[0], *opts.attitude_gains)
+    assert t90 == pytest.approx(expected_t90, abs=0.02)
+    assert r[:, 0].max() / 2.0 - 1.0 == pytest.approx(expected_overshoot, abs=0.04)
+    # Held 1.5 s later within 2 %: the rod pulls at the hook 5 cm below the centre of mass, a
+    # torque the attitude loop (no integral action) answers with a small attitude offset.
+    np.testing.assert_allclose(r[-1], u, atol=0.04)
+
+
+def test_with_the_hook_at_the_centre_of_mass_the_step_is_held_exactly() -> None:
+    s = _scenario(**{"plant.quadrotor.hook_offset": 0.0})
+    plant = QuadrotorPlant(s)
+    plant.reset()
+    u = np.array([2.0, 0.0, 0.0, 2.0, 0.0, 0.0])
+    for _ in range(150):
+        plant.step(u)
+    np.testing.assert_allclose(plant.signals()["u_realised"], u, atol=2e-3)
+
+
+def test_paper_scenario_on_quadrotors_arrives_and_reports_the_inner_loop(paper_quadrotor: tuple[RunLog, dict]) -> None:
+    run, m = paper_quadrotor
+    assert m["plant"] == "quadrotor"
+    assert m["arrival_time"] is not None and m["arrival_time"] < run.scenario.duration
+    assert m["rod_length_max_rel_error"] < 1e-9
+    for key in ("tilt_max_deg", "saturation_fraction", "accel_tracking_rms", "accel_tracking_max", "geometric_clearance"):
+        assert key in m
+    # u_max = 20 m/s^2 per axis asks more than 4 x 8 N can give 1.5 kg: saturation is counted
+    assert 0.0 < m["saturation_fraction"] < 1.0
+    a = run.arrays
+    assert a["drone_quat"].shape == (run.scenario.steps, 8)
+    np.testing.assert_allclose(np.linalg.norm(a["drone_quat"].reshape(-1, 4), axis=1), 1.0, atol=1e-9)
+    assert (a["rotor_thrust"] >= 0).all() and (a["rotor_thrust"] <= 8.0 + 1e-9).all()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured: with the paper's u_max = 20 m/s^2 the inner loop's tracking error (RMS about 5.6 m/s^2, "
+    "rotors saturated in about a quarter of the steps) lets the rod graze obstacle 1 (about 2 cm penetration)",
+)
+def test_paper_scenario_on_quadrotors_has_no_contact(paper_quadrotor: tuple[RunLog, dict]) -> None:
+    assert paper_quadrotor[1]["contacts"] == 0
+
+
+def test_quadrotor_plot(paper_quadrotor: tuple[RunLog, dict], tmp_path) -> None:  # type: ignore[no-untyped-def]
+    path = plot_quadrotor(paper_quadrotor[0], tmp_path / "quadrotor.png")
+    assert path.stat().st_size > 10_000
+
+
+def test_rotor_limit_near_hover_fails_honestly() -> None:
+    need = max(hover_thrust(_scenario()))
+    s = _scenario(**{"plant.quadrotor.max_thrust": 1.1 * need, "duration": 8.0})
+    run = simulate(s)  # no exception
+    m = compute_metrics(run)
+    assert m["saturation_fraction"] > 0.5
+    assert m["arrival_time"] is None or m["contacts"] > 0
+    assert m["rotor_thrust_max"] <= 1.1 * need + 1e-9
+
+
+def test_max_thrust_below_hover_is_rejected_with_the_figure_needed() -> None:
+    need = max(hover_thrust(_scenario()))
+    assert need == pytest.approx(1.5 * 9.81 / 4)
+    with pytest.raises(ScenarioError, match=f"{need:.3f} N per rotor"):
+        _scenario(**{"plant.quadrotor.max_thrust": 3.5})
+
+
+def test_options_defaults_and_gains_from_the_bandwidth() -> None:
+    o = parse_quadrotor_options({}, "plant.quadrotor")
+    assert o == QuadrotorOptions()
+    assert o.attitude_gains == pytest.approx((0.025 * 20**2, 2 * 20 * 0.025))
+    o = parse_quadrotor_options({"inertia": [0.05, 0.05, 0.06]}, "plant.quadrotor")
+    assert o.attitude_gains == pytest.approx((0.05 * 400, 2 * 20 * 0.05))
+    assert _scenario().plant.options == QuadrotorOptions()
+    assert registry.get("quadrotor").keys == QUADROTOR_KEYS
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "match"),
+    [
+        ("arm_length", -0.1, "positive"),
+        ("inertia", [0.01, 0.01, 0.05], "sum of the other two"),
+        ("inertia", [0.01, 0.01], "3 numbers"),
+        ("motor_tau", 0.0, "positive"),
+        ("yaw_moment_coefficient", "big", "number"),
+        ("hook_offset", -0.01, "non-negative"),
+        ("attitude_gains", [10.0, 0.0], "positive"),
+        ("attitude_rate", 300.0, "whole number of physics steps"),
+        ("attitude_rate", 5000.0, "whole number of physics steps"),
+        ("propellers", 4, "unknown key"),
+    ],
+)
+def test_bad_quadrotor_keys_are_rejected(key: str, value: object, match: str) -> None:
+    with pytest.raises(ScenarioError, match=match) as err:
+        _scenario(**{f"plant.quadrotor.{key}": value})
+    assert f"plant.quadrotor.{key}" in str(err.value)
+
+
+def test_attitude_rate_below_the_physics_rate_runs_the_loop_less_often() -> None:
+    s = _scenario(**{"plant.quadrotor.attitude_rate": 200.0})
+    plant = QuadrotorPlant(s)
+    assert plant.n_att == 5
+    plant.reset()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for _ in range(50):
+            plant.step(np.array([1.0, 0.0, 0.0, 1.0, 0.0, 0.0]))
+    assert plant.signals()["u_realised"][0] > 0.5
