@@ -46,9 +46,9 @@ roll/pitch inertia). Lee et al. prove exponential stability for attitude errors 
     A = \begin{bmatrix} 1 & \cdots & 1 \\ y_1 & \cdots & y_4 \\ -x_1 & \cdots & -x_4 \\
     c_1 & \cdots & c_4 \end{bmatrix},\qquad T = A^{-1}\,[f, M]^T.
 
-**Sequential desaturation** applies when :math:`A^{-1}[f, M]` leaves the limits (in the manner of PX4's mixer; priorities roll/pitch, then collective
-thrust, then yaw), with :math:`B = A^{-1} = [b_f\ b_x\ b_y\ b_z]` and limits
-:math:`0 \le T_i \le T_{max}`:
+**Sequential desaturation** applies when :math:`A^{-1}[f, M]` leaves the limits (in the manner of
+PX4's mixer; priorities roll/pitch, then collective thrust, then yaw), with
+:math:`B = A^{-1} = [b_f\ b_x\ b_y\ b_z]` and limits :math:`0 \le T_i \le T_{max}`:
 
 1. roll/pitch part :math:`p = b_x M_x + b_y M_y`; if its spread :math:`\max p - \min p` exceeds
    :math:`T_{max}`, scale :math:`p` down to spread :math:`T_{max}` (roll and pitch reduced in
@@ -89,12 +89,12 @@ _SAT_TOL = 1e-9  # [N] a rotor within this of a limit counts as inside it
 
 @dataclass(frozen=True)
 class AttitudeParams:
-    """Gains and limits of the geometric attitude controller.
+    r"""Gains and limits of the geometric attitude controller.
 
     Attributes:
         inertia: body inertia diag(J) [kg m^2].
-        k_R: attitude gain k_R [N m/rad].
-        k_Omega: angular-rate gain k_Omega [N m s/rad].
+        k_r: attitude gain :math:`k_R` [N m/rad].
+        k_omega: angular-rate gain :math:`k_\Omega` [N m s/rad].
         yaw: desired heading psi_d [rad].
         max_tilt: largest angle between the desired force and the vertical [rad].
         min_vertical: least vertical part of the desired force, as a fraction of the carried
@@ -102,8 +102,8 @@ class AttitudeParams:
     """
 
     inertia: tuple[float, float, float] = (0.025, 0.025, 0.030)
-    k_R: float = 10.0
-    k_Omega: float = 1.0
+    k_r: float = 10.0
+    k_omega: float = 1.0
     yaw: float = 0.0
     max_tilt: float = math.radians(60.0)
     min_vertical: float = 0.1
@@ -111,8 +111,8 @@ class AttitudeParams:
     def __post_init__(self) -> None:
         if len(self.inertia) != 3 or min(self.inertia) <= 0:
             raise ValueError("inertia must be three positive numbers [kg m^2]")
-        if self.k_R <= 0 or self.k_Omega <= 0:
-            raise ValueError("k_R and k_Omega must be positive")
+        if self.k_r <= 0 or self.k_omega <= 0:
+            raise ValueError("k_r and k_omega must be positive")
         if not 0 < self.max_tilt < math.pi / 2:
             raise ValueError("max_tilt must lie in (0, pi/2) [rad]")
         if not 0 < self.min_vertical <= 1:
@@ -131,7 +131,7 @@ class AttitudeParams:
             zeta: damping ratio [-].
         """
         j = 0.5 * (inertia[0] + inertia[1])
-        return cls(inertia=tuple(inertia), k_R=j * omega_n**2, k_Omega=2.0 * zeta * omega_n * j)  # type: ignore[arg-type]
+        return cls(inertia=tuple(inertia), k_r=j * omega_n**2, k_omega=2.0 * zeta * omega_n * j)  # type: ignore[arg-type]
 
 
 def vee(S: FloatArray) -> FloatArray:
@@ -156,26 +156,23 @@ def desired_attitude(F: FloatArray, yaw: float = 0.0) -> FloatArray:
     return Rd
 
 
+_P1 = [1, 2, 0]
+_P2 = [2, 0, 1]
+
+
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
     """Row-wise cross product of (n, 3) arrays (np.cross costs several times more for small n)."""
-    out = np.empty_like(a)
-    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
-    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
-    out[:, 0] = a1 * b2 - a2 * b1
-    out[:, 1] = a2 * b0 - a0 * b2
-    out[:, 2] = a0 * b1 - a1 * b0
-    return out
+    return a[:, _P1] * b[:, _P2] - a[:, _P2] * b[:, _P1]
+
+
+_VEE_PLUS = [7, 2, 3]  # (2, 1), (0, 2), (1, 0) of a row-major 3x3
+_VEE_MINUS = [5, 6, 1]  # (1, 2), (2, 0), (0, 1)
 
 
 def attitude_error(R: FloatArray, Rd: FloatArray) -> FloatArray:
     r""":math:`e_R = \frac12 (R_d^T R - R^T R_d)^\vee`, shape (n, 3)."""
-    E = np.swapaxes(Rd, -1, -2) @ R
-    e = np.empty(E.shape[:-1])
-    e[..., 0] = E[..., 2, 1] - E[..., 1, 2]
-    e[..., 1] = E[..., 0, 2] - E[..., 2, 0]
-    e[..., 2] = E[..., 1, 0] - E[..., 0, 1]
-    e *= 0.5
-    return e
+    E = (np.swapaxes(Rd, -1, -2) @ R).reshape(-1, 9)
+    return 0.5 * (E[:, _VEE_PLUS] - E[:, _VEE_MINUS])
 
 
 def tilt_angle(R: FloatArray) -> FloatArray:
@@ -190,14 +187,14 @@ class AttitudeCommand:
     Attributes:
         force: desired force F after the tilt limit (n, 3) [N].
         R_d: desired attitude (n, 3, 3).
-        e_R: attitude error (n, 3) [-].
+        e_rot: attitude error :math:`e_R` (n, 3) [-].
         thrust: collective thrust f (n,) [N].
         moment: body moments M (n, 3) [N m].
     """
 
     force: FloatArray
     R_d: FloatArray
-    e_R: FloatArray
+    e_rot: FloatArray
     thrust: FloatArray
     moment: FloatArray
 
@@ -219,10 +216,10 @@ class GeometricAttitudeController:
         self.J = np.asarray(params.inertia, dtype=float)
         self._tan_tilt = math.tan(params.max_tilt)
         self._fz_min = params.min_vertical * self.masses * self.gravity
-        self._k_R = params.k_R
+        self._k_r = params.k_r
         self._m_col = self.masses[:, None]
         self._weight = self.masses * self.gravity
-        self._k_Omega = params.k_Omega
+        self._k_omega = params.k_omega
 
     def desired_force(self, u: FloatArray) -> FloatArray:
         r""":math:`F = M(u + g e_3)` with the tilt limit, ``u`` (n, 3) [m/s^2] -> (n, 3) [N]."""
@@ -244,14 +241,29 @@ class GeometricAttitudeController:
             R: body-to-world rotations (n, 3, 3).
             Omega: body rates in the body frame (n, 3) [rad/s].
         """
+        F, Rd = self.desired(u)
+        e_R, f, M = self.thrust_and_moments(F, Rd, R, Omega)
+        return AttitudeCommand(F, Rd, e_R, f, M)
+
+    def desired(self, u: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Desired force (n, 3) [N] and attitude (n, 3, 3) of commanded accelerations ``u`` (n, 3).
+
+        They depend on ``u`` alone: a command held over several attitude updates needs them once.
+        """
         F = self.desired_force(np.array(u, dtype=float))
-        Rd = desired_attitude(F, self.params.yaw)
+        return F, desired_attitude(F, self.params.yaw)
+
+    def thrust_and_moments(
+        self, F: FloatArray, Rd: FloatArray, R: FloatArray, Omega: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Attitude error (n, 3), collective thrust (n,) [N] and body moments (n, 3) [N m] at attitude
+        ``R`` (n, 3, 3) and body rates ``Omega`` (n, 3) [rad/s] for a desired force and attitude."""
         e_R = attitude_error(R, Rd)
         f = (F * R[:, :, 2]).sum(axis=1)
         M = _cross(Omega, self.J * Omega)
-        M -= self._k_R * e_R
-        M -= self._k_Omega * Omega
-        return AttitudeCommand(F, Rd, e_R, f, M)
+        M -= self._k_r * e_R
+        M -= self._k_omega * Omega
+        return e_R, f, M
 
 
 class RotorMixer:
@@ -326,5 +338,5 @@ class RotorMixer:
         lam = np.clip(room.min(axis=1), 0.0, 1.0)
         T += lam[:, None] * y
         np.clip(T, 0.0, tmax, out=T)
-        saturated = (unc < -_SAT_TOL).any(axis=1) | (unc > tmax + _SAT_TOL).any(axis=1)
+        saturated: BoolArray = np.asarray((unc < -_SAT_TOL).any(axis=1) | (unc > tmax + _SAT_TOL).any(axis=1))
         return np.where(saturated[:, None], T, unc), saturated

@@ -39,11 +39,11 @@ if TYPE_CHECKING:
 __all__ = [
     "ACTUATOR_NAMES",
     "DRONE_BODIES",
-    "QUADROTOR_XML",
-    "ROTORS",
     "DRONE_SITES",
     "FLOOR_BELOW",
     "MODELS_DIR",
+    "QUADROTOR_XML",
+    "ROTORS",
     "SCENE_XML",
     "TRANSPORT_COLLISION_GEOMS",
     "ForceMap",
@@ -399,12 +399,19 @@ def build_quadrotor_spec(scenario: Scenario, options: QuadrotorOptions) -> mujoc
         spec.geom(f"{name}_top").material = f"{name}_mark"
     for name in DRONE_BODIES:
         hook = f"{name}_hook"
-        spec.add_sensor(name=f"{name}_pos", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=hook)
+        spec.add_sensor(
+            name=f"{name}_pos", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=hook
+        )
         spec.add_sensor(
             name=f"{name}_vel", type=mujoco.mjtSensor.mjSENS_FRAMELINVEL, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=hook
         )
     for name in DRONE_BODIES:
-        spec.add_sensor(name=f"{name}_rod_force", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"{name}_hook")
+        spec.add_sensor(
+            name=f"{name}_rod_force",
+            type=mujoco.mjtSensor.mjSENS_FORCE,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            objname=f"{name}_hook",
+        )
     thrust = spec.find_default("thrust")
     for name in ACTUATOR_NAMES:
         axis = np.zeros(6)
@@ -423,7 +430,11 @@ def build_quadrotor_spec(scenario: Scenario, options: QuadrotorOptions) -> mujoc
     level = qpos[3:7] * np.array([1.0, -1.0, -1.0, -1.0])  # ball = rod^-1: drones level in the world
     qpos[7:11] = level
     qpos[11:15] = level
-    hover = {f"{name}_rotor{i}": m * scenario.plant.gravity / ROTORS for name, m in zip(DRONE_BODIES, carried_masses(scenario), strict=True) for i in range(1, ROTORS + 1)}
+    hover = {
+        f"{name}_rotor{i}": m * scenario.plant.gravity / ROTORS
+        for name, m in zip(DRONE_BODIES, carried_masses(scenario), strict=True)
+        for i in range(1, ROTORS + 1)
+    }
     ctrl = np.array([hover.get(a.name, 0.0) for a in spec.actuators])
     act = np.array([hover[a.name] for a in spec.actuators if a.name in hover])
     _set_world(spec, scenario, qpos, ctrl, act)
@@ -464,7 +475,7 @@ def collision_radius(model: mujoco.MjModel) -> float:
     mujoco.mj_kinematics(model, data)
     # The segment between the points the state sensors droneK_pos measure (the drone sites, or the
     # hooks of quadrotors).
-    ends = []
+    ends: list[FloatArray] = []
     for name in ("drone1_pos", "drone2_pos"):
         sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name)
         if sid < 0:
@@ -483,8 +494,8 @@ def collision_radius(model: mujoco.MjModel) -> float:
             r = _segment_distance(p, a, b) + size[0]
         elif gtype == mujoco.mjtGeom.mjGEOM_CAPSULE:
             axis = data.geom_xmat[gid].reshape(3, 3)[:, 2]
-            ends = (p + size[1] * axis, p - size[1] * axis)
-            r = max(_segment_distance(e, a, b) for e in ends) + size[0]
+            tips = (p + size[1] * axis, p - size[1] * axis)
+            r = max(_segment_distance(e, a, b) for e in tips) + size[0]
         elif gtype == mujoco.mjtGeom.mjGEOM_BOX:  # the hull of its corners; distance is convex
             rot = data.geom_xmat[gid].reshape(3, 3)
             signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)

@@ -373,19 +373,37 @@ def plot_quadrotor(run: RunLog, path: Path) -> Path:
         ax[1].axhline(t_max, color="tab:red", ls="--", lw=0.9, label=f"limit {t_max:g} N")
     sat = a["rotor_saturation"].max(axis=1) > 0.0
     top = float(t_max if t_max is not None else thrust.max())
-    ax[1].fill_between(ts, 0.0, top, where=sat, step="post", color="tab:red", alpha=0.12, linewidth=0, label="saturated")
+    ax[1].fill_between(
+        ts, 0.0, top, where=sat, step="post", color="tab:red", alpha=0.12, linewidth=0, label="saturated"
+    )
     ax[1].set_ylabel("rotor thrust [N]\n(drone 1, drone 2; rotors 1-4)")
     ax[1].legend(fontsize=7, loc="upper right")
     u = a["u_applied"] if "u_applied" in a else a["u"]
     ur = a["u_realised"]
     for d in range(2):
-        ax[2].plot(ts, np.linalg.norm(u[:, 3 * d : 3 * d + 3], axis=1), color=DRONE_COLORS[d], lw=1.0, label=f"|u{d + 1}| commanded")
-        ax[2].plot(ts, np.linalg.norm(ur[:, 3 * d : 3 * d + 3], axis=1), color=DRONE_COLORS[d], lw=0.8, ls="--", alpha=0.8, label=f"|u{d + 1}| realised")
+        ax[2].plot(
+            ts,
+            np.linalg.norm(u[:, 3 * d : 3 * d + 3], axis=1),
+            color=DRONE_COLORS[d],
+            lw=1.0,
+            label=f"|u{d + 1}| commanded",
+        )
+        ax[2].plot(
+            ts,
+            np.linalg.norm(ur[:, 3 * d : 3 * d + 3], axis=1),
+            color=DRONE_COLORS[d],
+            lw=0.8,
+            ls="--",
+            alpha=0.8,
+            label=f"|u{d + 1}| realised",
+        )
     ax[2].set_ylabel("acceleration [m/s$^2$]")
     ax[2].legend(fontsize=7, ncol=2, loc="upper right")
     err = u - ur
     for d in range(2):
-        ax[3].plot(ts, np.linalg.norm(err[:, 3 * d : 3 * d + 3], axis=1), color=DRONE_COLORS[d], lw=1.0, label=f"drone {d + 1}")
+        ax[3].plot(
+            ts, np.linalg.norm(err[:, 3 * d : 3 * d + 3], axis=1), color=DRONE_COLORS[d], lw=1.0, label=f"drone {d + 1}"
+        )
     ax[3].set_ylabel("|commanded - realised|\n[m/s$^2$]")
     ax[3].legend(fontsize=7, loc="upper right")
     ax[3].set_xlabel("time [s]")

@@ -56,7 +56,7 @@ def _simulate_attitude(
         if mixer is not None:
             thrusts, _ = mixer.allocate(cmd.thrust, cmd.moment)
             M = mixer.wrench(thrusts)[0, 1:]
-        err.append(float(np.linalg.norm(cmd.e_R[0])))
+        err.append(float(np.linalg.norm(cmd.e_rot[0])))
         tilt.append(float(tilt_angle(R[None])[0]))
         W = W + dt * (M - np.cross(W, Jv * W)) / Jv
         R = R @ _expm_so3(W * dt)
@@ -86,7 +86,7 @@ def test_small_error_settles_at_the_design_bandwidth() -> None:
 def test_converges_with_the_mixer_in_the_loop_and_saturating() -> None:
     params = AttitudeParams.from_bandwidth(J, 20.0, 1.0)
     mixer = RotorMixer(XY, YAW, TMAX)
-    err, tilt = _simulate_attitude(_rot(np.array([0.0, 1.0, 0.0]), math.radians(120)), np.zeros(3), params, 3.0, mixer)
+    _, tilt = _simulate_attitude(_rot(np.array([0.0, 1.0, 0.0]), math.radians(120)), np.zeros(3), params, 3.0, mixer)
     assert tilt[-1] < 1e-3
 
 
@@ -170,7 +170,7 @@ def test_roll_and_pitch_scaled_keeping_direction_when_nothing_fits() -> None:
 
 def test_bad_params_are_rejected() -> None:
     with pytest.raises(ValueError):
-        AttitudeParams(k_R=0.0)
+        AttitudeParams(k_r=0.0)
     with pytest.raises(ValueError):
         AttitudeParams(inertia=(0.1, -0.1, 0.1))
     with pytest.raises(ValueError):

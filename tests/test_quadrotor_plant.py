@@ -36,7 +36,11 @@ def test_model_compiles_and_steps_without_warnings() -> None:
     opts = QuadrotorOptions()
     m = quadrotor_spec(opts, 1.0).compile()
     assert m.opt.density == 0.0 and m.opt.viscosity == 0.0  # MuJoCo's fluid drag off
-    for obj, n in ((mujoco.mjtObj.mjOBJ_BODY, m.nbody), (mujoco.mjtObj.mjOBJ_GEOM, m.ngeom), (mujoco.mjtObj.mjOBJ_SITE, m.nsite)):
+    for obj, n in (
+        (mujoco.mjtObj.mjOBJ_BODY, m.nbody),
+        (mujoco.mjtObj.mjOBJ_GEOM, m.ngeom),
+        (mujoco.mjtObj.mjOBJ_SITE, m.nsite),
+    ):
         assert all(mujoco.mj_id2name(m, obj, i) for i in range(1 if obj == mujoco.mjtObj.mjOBJ_BODY else 0, n))
     assert m.nu == 4 and m.na == 4
     assert (m.actuator_dyntype == mujoco.mjtDyn.mjDYN_FILTEREXACT).all()
@@ -69,7 +73,9 @@ def test_model_compiles_and_steps_without_warnings() -> None:
     # the hooks are the rod's ends, the centres of mass hook_offset above
     np.testing.assert_allclose(d.site("drone1_hook").xpos, s.transport.start[0], atol=1e-9)
     np.testing.assert_allclose(d.site("drone2_hook").xpos, s.transport.start[1], atol=1e-9)
-    np.testing.assert_allclose(d.site("drone1_com").xpos - d.site("drone1_hook").xpos, [0, 0, opts.hook_offset], atol=1e-9)
+    np.testing.assert_allclose(
+        d.site("drone1_com").xpos - d.site("drone1_hook").xpos, [0, 0, opts.hook_offset], atol=1e-9
+    )
 
 
 def test_hover_with_the_rod_holds_position_on_the_weight_share() -> None:
@@ -169,7 +175,13 @@ def test_paper_scenario_on_quadrotors_arrives_and_reports_the_inner_loop(paper_q
     assert m["plant"] == "quadrotor"
     assert m["arrival_time"] is not None and m["arrival_time"] < run.scenario.duration
     assert m["rod_length_max_rel_error"] < 1e-9
-    for key in ("tilt_max_deg", "saturation_fraction", "accel_tracking_rms", "accel_tracking_max", "geometric_clearance"):
+    for key in (
+        "tilt_max_deg",
+        "saturation_fraction",
+        "accel_tracking_rms",
+        "accel_tracking_max",
+        "geometric_clearance",
+    ):
         assert key in m
     # u_max = 20 m/s^2 per axis asks more than 4 x 8 N can give 1.5 kg: saturation is counted
     assert 0.0 < m["saturation_fraction"] < 1.0

@@ -107,7 +107,7 @@ class QuadrotorOptions:
     @property
     def attitude_params(self) -> AttitudeParams:
         """The attitude controller's parameters."""
-        return AttitudeParams(inertia=self.inertia, k_R=self.attitude_gains[0], k_Omega=self.attitude_gains[1])
+        return AttitudeParams(inertia=self.inertia, k_r=self.attitude_gains[0], k_omega=self.attitude_gains[1])
 
 
 def parse_quadrotor_options(raw: Mapping[str, Any], path: str) -> QuadrotorOptions:
@@ -137,7 +137,7 @@ def parse_quadrotor_options(raw: Mapping[str, Any], path: str) -> QuadrotorOptio
     c = _float(raw, "yaw_moment_coefficient", path, d.yaw_moment_coefficient, positive=True, unit=" [m]")
     hook = _float(raw, "hook_offset", path, d.hook_offset, nonneg=True, unit=" [m]")
     default_gains = AttitudeParams.from_bandwidth((inertia[0], inertia[1], inertia[2]), _OMEGA_N, _ZETA)
-    gains = _vector(raw, "attitude_gains", path, 2, (default_gains.k_R, default_gains.k_Omega), unit="")
+    gains = _vector(raw, "attitude_gains", path, 2, (default_gains.k_r, default_gains.k_omega), unit="")
     if min(gains) <= 0:
         raise ScenarioError(f"{path}.attitude_gains", list(gains), "expected two positive gains [k_R, k_Omega]")
     rate = _float(raw, "attitude_rate", path, d.attitude_rate, positive=True, unit=" [Hz]")
@@ -180,7 +180,11 @@ def check_quadrotor(scenario: Scenario) -> None:
     pdt, cdt = scenario.plant.physics_dt, scenario.control_dt
     n_att = 1.0 / (options.attitude_rate * pdt)
     n_sub = cdt / pdt
-    if n_att < 1 - 1e-9 or abs(n_att - round(n_att)) > 1e-6 * n_att or abs(n_sub / round(n_att) - round(n_sub / round(n_att))) > 1e-6 * n_sub:
+    if (
+        n_att < 1 - 1e-9
+        or abs(n_att - round(n_att)) > 1e-6 * n_att
+        or abs(n_sub / round(n_att) - round(n_sub / round(n_att))) > 1e-6 * n_sub
+    ):
         raise ScenarioError(
             f"{path}.attitude_rate",
             options.attitude_rate,
@@ -278,9 +282,10 @@ class QuadrotorPlant(MujocoPlant):
         step1, step2 = mujoco.mj_step1, mujoco.mj_step2
         n_att = self.n_att
         updates = 0
+        F, Rd = self.attitude.desired(u3)  # the command is held over the step
         for j in range(self.n_sub):
             if j % n_att == 0:
-                self._attitude_update(u3)
+                self._attitude_update(F, Rd)
                 updates += 1
             step2(m, d)
             step1(m, d)
@@ -292,11 +297,12 @@ class QuadrotorPlant(MujocoPlant):
         self._u_realised[:, 2] -= self._g
         return self._end_step(u)
 
-    def _attitude_update(self, u3: FloatArray) -> None:
-        """One pass of the attitude loop for both drones: state in, rotor controls out."""
+    def _attitude_update(self, F: FloatArray, Rd: FloatArray) -> None:
+        """One pass of the attitude loop for both drones (desired force F and attitude Rd of the held
+        command): state in, rotor controls out."""
         R = self.data.xmat[self._xmat_rows].reshape(2, 3, 3)
-        cmd = self.attitude(u3, R, self._gyro_view)
-        thrusts, saturated = self.mixer.allocate(cmd.thrust, cmd.moment)
+        _, f, moment = self.attitude.thrust_and_moments(F, Rd, R, self._gyro_view)
+        thrusts, saturated = self.mixer.allocate(f, moment)
         self._rotor_ctrl[:] = thrusts.ravel()
         self._sat += saturated
         np.minimum(self._cos_tilt_min, R[:, 2, 2], out=self._cos_tilt_min)
@@ -325,5 +331,6 @@ class QuadrotorPlant(MujocoPlant):
         """
         R = self.data.xmat[self._drone_bodies]
         thrust = R[:, [2, 5, 8]] * self._rotor_force.reshape(2, ROTORS).sum(axis=1)[:, None]
-        return rod_axial_load(self._state_view, self._cfrc_drones[0], self._cfrc_drones[1], self._act_force + thrust.ravel())
-
+        return rod_axial_load(
+            self._state_view, self._cfrc_drones[0], self._cfrc_drones[1], self._act_force + thrust.ravel()
+        )
