@@ -19,6 +19,7 @@ from mj_transport.plants.quadrotor import (
     QUADROTOR_KEYS,
     QuadrotorOptions,
     QuadrotorPlant,
+    fitting_u_max,
     hover_thrust,
     parse_quadrotor_options,
 )
@@ -198,6 +199,27 @@ def test_paper_scenario_on_quadrotors_arrives_and_reports_the_inner_loop(paper_q
 )
 def test_paper_scenario_on_quadrotors_has_no_contact(paper_quadrotor: tuple[RunLog, dict]) -> None:
     assert paper_quadrotor[1]["contacts"] == 0
+
+
+def test_fitting_u_max() -> None:
+    s = _scenario()
+    # 8 N per rotor, 1.5 kg: the collective bound is 8.15 m/s^2, the 60 deg tilt limit 5.40 m/s^2
+    assert fitting_u_max(s) == pytest.approx(9.81 * math.sqrt(3) / (math.sqrt(2) + math.sqrt(3)))
+    low = _scenario(**{"plant.quadrotor.max_thrust": 6.0})
+    c = 4 * 6.0 / 1.5
+    a = (math.sqrt(3 * c * c - 2 * 9.81**2) - 9.81) / 3
+    assert fitting_u_max(low) == pytest.approx(a)
+    assert 1.5 * math.sqrt(2 * a * a + (a + 9.81) ** 2) == pytest.approx(4 * 6.0)  # the worst corner uses all thrust
+
+
+def test_paper_scenario_with_the_fitting_u_max_arrives_with_no_contact() -> None:
+    s = _scenario()
+    u_max = math.floor(fitting_u_max(s))  # 5 m/s^2 for the default quadrotors
+    run = simulate(_scenario(**{"controller.u_max": float(u_max)}))
+    m = compute_metrics(run)
+    assert m["arrival_time"] is not None
+    assert m["contacts"] == 0 and min(m["geometric_clearance"]) > 0.0
+    assert m["saturation_fraction"] < 0.5  # attitude transients still saturate some steps
 
 
 def test_quadrotor_plot(paper_quadrotor: tuple[RunLog, dict], tmp_path) -> None:  # type: ignore[no-untyped-def]

@@ -39,6 +39,7 @@ averaged over the step's attitude updates: what the inner loop made of the comma
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -58,6 +59,7 @@ __all__ = [
     "QuadrotorOptions",
     "QuadrotorPlant",
     "check_quadrotor",
+    "fitting_u_max",
     "hover_thrust",
     "parse_quadrotor_options",
 ]
@@ -158,6 +160,30 @@ def hover_thrust(scenario: Scenario) -> tuple[float, float]:
     m1, m2 = carried_masses(scenario)
     g = scenario.plant.gravity
     return (m1 * g / ROTORS, m2 * g / ROTORS)
+
+
+def fitting_u_max(scenario: Scenario) -> float:
+    r"""The largest per-axis input bound ``controller.u_max`` the quadrotors can realise [m/s^2].
+
+    The controller may ask for any :math:`u_k` in the box :math:`|u_{k,i}| \le a`; the attitude loop
+    realises it while (1) the collective thrust suffices at the box's worst corner,
+    :math:`M_k \sqrt{2a^2 + (a + g)^2} \le 4 T_{max}`, i.e.
+    :math:`a \le (\sqrt{3c^2 - 2g^2} - g)/3` with :math:`c = 4T_{max}/M_k`; (2) the tilt limit
+    :math:`\beta_{max}` is not reached when falling and accelerating sideways at once,
+    :math:`\sqrt2\,a \le \tan\beta_{max}\,(g - a)`, i.e. :math:`a \le g\tan\beta_{max}/(\sqrt2 +
+    \tan\beta_{max})`; (3) the vertical force stays above its floor, :math:`a \le (1 - \epsilon) g`.
+    The minimum over both drones; no headroom is kept for the attitude moments, so expect some
+    saturation even below it.
+    """
+    options = _options(scenario)
+    params = options.attitude_params
+    g = scenario.plant.gravity
+    tan_b = math.tan(params.max_tilt)
+    bounds = [g * tan_b / (math.sqrt(2.0) + tan_b), (1.0 - params.min_vertical) * g]
+    for m in carried_masses(scenario):
+        c = ROTORS * options.max_thrust / m
+        bounds.append((math.sqrt(max(3.0 * c * c - 2.0 * g * g, 0.0)) - g) / 3.0)
+    return max(min(bounds), 0.0)
 
 
 def check_quadrotor(scenario: Scenario) -> None:
