@@ -49,6 +49,7 @@ __all__ = [
     "ForceMap",
     "build_model",
     "build_quadrotor_spec",
+    "build_scene_model",
     "build_spec",
     "carried_masses",
     "collision_radius",
@@ -439,6 +440,20 @@ def build_quadrotor_spec(scenario: Scenario, options: QuadrotorOptions) -> mujoc
     act = np.array([hover[a.name] for a in spec.actuators if a.name in hover])
     _set_world(spec, scenario, qpos, ctrl, act)
     return spec
+
+
+def build_scene_model(scenario: Scenario) -> mujoco.MjModel:
+    """The compiled scene the scenario's plant simulates: quadrotors for plant kind ``quadrotor``
+    (its options from ``scenario.plant.options``), the point drones of :func:`build_model`
+    otherwise. Renders replay logged ``qpos`` in it."""
+    if scenario.plant.kind == "quadrotor":
+        from mj_transport.plants.quadrotor import QuadrotorOptions
+
+        options = scenario.plant.options
+        if not isinstance(options, QuadrotorOptions):
+            options = QuadrotorOptions()
+        return build_quadrotor_spec(scenario, options).compile()
+    return build_model(scenario)
 
 
 def build_model(scenario: Scenario) -> mujoco.MjModel:

@@ -259,11 +259,11 @@ class _PanelRenderer:
     def __init__(self, panel: _Panel, job: _Job) -> None:
         import mujoco
 
-        from mj_transport.mjcf_model import build_model
+        from mj_transport.mjcf_model import build_scene_model
 
         self.mj = mujoco
         self.panel = panel
-        self.model = build_model(panel.scenario)
+        self.model = build_scene_model(panel.scenario)
         fast = job.quality == "fast"
         if fast:
             self.model.vis.quality.offsamples = 0
