@@ -293,6 +293,8 @@ class RotorMixer:
         if not np.allclose(self.B[:, 0], self.B[0, 0]):
             raise ValueError("the thrust column of A^-1 must be uniform (a symmetric layout)")
         self.max_thrust = float(max_thrust)
+        self._b_m_t = np.ascontiguousarray(self.B[:, 1:].T)  # (3, 4): moments to thrusts
+        self._b_f = self.B[:, 0].copy()  # collective thrust to thrusts
         self._b_rp = self.B[:, 1:3]
         self._b_z = self.B[:, 3]
 
@@ -302,10 +304,9 @@ class RotorMixer:
 
     def unconstrained(self, f: FloatArray, M: FloatArray) -> FloatArray:
         """:math:`A^{-1}[f, M]` (n, 4) [N], limits ignored."""
-        W = np.empty((f.shape[0], 4))
-        W[:, 0] = f
-        W[:, 1:] = M
-        return W @ self.B.T
+        T = np.asarray(M, dtype=float) @ self._b_m_t
+        T += np.asarray(f, dtype=float)[:, None] * self._b_f
+        return T
 
     def allocate(self, f: FloatArray, M: FloatArray) -> tuple[FloatArray, BoolArray]:
         """Rotor thrusts within ``[0, T_max]`` (see the module docstring for the order).
@@ -318,8 +319,6 @@ class RotorMixer:
             Thrusts (n, 4) [N] and a flag per drone: the unconstrained allocation was out of limits.
         """
         tmax = self.max_thrust
-        f = np.asarray(f, dtype=float)
-        M = np.asarray(M, dtype=float)
         unc = self.unconstrained(f, M)
         if unc.min() >= -_SAT_TOL and unc.max() <= tmax + _SAT_TOL:  # the usual case: nothing to do
             return unc, np.zeros(unc.shape[0], dtype=bool)

@@ -281,7 +281,13 @@ class QuadrotorPlant(MujocoPlant):
         self._rotor_ctrl = d.ctrl[rotor_slice]
         self._rotor_act = d.act[act_adr[0] : act_adr[0] + 2 * ROTORS]
         self._rotor_force = d.actuator_force[rotor_slice]
-        self._xmat_rows = self._drone_bodies
+        b1, b2 = (int(b) for b in self._drone_bodies)
+        if b2 != b1 + 1:
+            raise ValueError("the drone bodies must be consecutive in the model")
+        # Views into MjData, made once (its buffers do not move): attitudes, rotor controls and states.
+        self._R_view = d.xmat[b1 : b1 + 2].reshape(2, 3, 3)
+        self._rotor_ctrl2 = self._rotor_ctrl.reshape(2, ROTORS)
+        self._rotor_act2 = self._rotor_act.reshape(2, ROTORS)
         self._mass_col = np.asarray(carried_masses(scenario))[:, None]  # the true carried masses
         self._force_ctrl = d.ctrl[self._act_slice]  # the drag actuators: control = gust force
         self._g = scenario.plant.gravity
@@ -326,13 +332,13 @@ class QuadrotorPlant(MujocoPlant):
     def _attitude_update(self, F: FloatArray, Rd: FloatArray) -> None:
         """One pass of the attitude loop for both drones (desired force F and attitude Rd of the held
         command): state in, rotor controls out."""
-        R = self.data.xmat[self._xmat_rows].reshape(2, 3, 3)
+        R = self._R_view
         _, f, moment = self.attitude.thrust_and_moments(F, Rd, R, self._gyro_view)
         thrusts, saturated = self.mixer.allocate(f, moment)
-        self._rotor_ctrl[:] = thrusts.ravel()
+        self._rotor_ctrl2[:] = thrusts
         self._sat += saturated
         np.minimum(self._cos_tilt_min, R[:, 2, 2], out=self._cos_tilt_min)
-        self._thrust_sum += R[:, :, 2] * self._rotor_act.reshape(2, ROTORS).sum(axis=1)[:, None]
+        self._thrust_sum += R[:, :, 2] * self._rotor_act2.sum(axis=1)[:, None]
 
     def signals(self) -> dict[str, FloatArray]:
         """The MuJoCo plant's signals (see :meth:`MujocoPlant.signals`) and the quadrotors' (module docstring)."""
