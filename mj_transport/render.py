@@ -7,7 +7,8 @@ bodies; nothing runs inside the control loop. Each frame shows the drones and th
 their real geometry, obstacles coloured by the rod's clearance (green far, orange near, red
 below the safety bound or while their barrier row is active, bright red at contact), goal
 markers, trails of both drones over the last :data:`TRAIL_SECONDS`, and a text overlay with
-time, selected model, its estimate, :math:`\\phi`, least clearance and contact status; a
+time, selected model, its estimate, :math:`\\phi`, least clearance and contact status (on the
+quadrotor plant also each drone's tilt and which drones' rotors saturated); a
 contact adds a red border and "CONTACT".
 
 Processes and GL: frames are rendered by worker processes started with ``spawn``; each builds
@@ -174,6 +175,8 @@ class _Panel:
     theta: FloatArray  # (F, 6)
     phi: FloatArray  # (F,)
     margin: float  # [m]
+    tilt: FloatArray | None = None  # (F, 2) [deg] largest tilt of each drone in the step (quadrotors)
+    saturated: NDArray[np.bool_] | None = None  # (F, 2) a rotor allocation desaturated in the step
 
 
 def _panel(run: RunLog, times: FloatArray, label: str) -> _Panel:
@@ -216,6 +219,8 @@ def _panel(run: RunLog, times: FloatArray, label: str) -> _Panel:
         theta=np.asarray(a["theta_hat"], dtype=float)[s],
         phi=np.asarray(a["phi"], dtype=float)[s],
         margin=float(run.collision_radius + sc.controller.acbf.margin),
+        tilt=np.degrees(np.asarray(a["tilt_max"], dtype=float)[s]) if "tilt_max" in a else None,
+        saturated=(np.asarray(a["rotor_saturation"])[s] > 0.0) if "rotor_saturation" in a else None,
     )
 
 
@@ -403,6 +408,11 @@ class _Overlay:
             least,
             f"{status}    ACBF active: {', '.join(active) if active else '-'}",
         ]
+        if p.tilt is not None and p.saturated is not None:
+            sat = [f"{d + 1}" for d in np.nonzero(p.saturated[f])[0]]
+            lines.append(
+                f"tilt {p.tilt[f, 0]:4.1f} / {p.tilt[f, 1]:4.1f} deg    rotors saturated: {', '.join(sat) if sat else '-'}"
+            )
         pad = self.size // 2
         line_h = int(self.size * 1.25)
         box_w = min(frame.shape[1], max(int(self.font.getlength(s)) for s in lines) + 2 * pad)
