@@ -409,10 +409,8 @@ class _Overlay:
             f"{status}    ACBF active: {', '.join(active) if active else '-'}",
         ]
         if p.tilt is not None and p.saturated is not None:
-            sat = [f"{d + 1}" for d in np.nonzero(p.saturated[f])[0]]
-            lines.append(
-                f"tilt {p.tilt[f, 0]:4.1f} / {p.tilt[f, 1]:4.1f} deg    rotors saturated: {', '.join(sat) if sat else '-'}"
-            )
+            sat = ", ".join(f"{d + 1}" for d in np.nonzero(p.saturated[f])[0]) or "-"
+            lines.append(f"tilt {p.tilt[f, 0]:4.1f} / {p.tilt[f, 1]:4.1f} deg    rotors saturated: {sat}")
         pad = self.size // 2
         line_h = int(self.size * 1.25)
         box_w = min(frame.shape[1], max(int(self.font.getlength(s)) for s in lines) + 2 * pad)
