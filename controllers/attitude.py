@@ -156,23 +156,23 @@ def desired_attitude(F: FloatArray, yaw: float = 0.0) -> FloatArray:
     return Rd
 
 
-_P1 = [1, 2, 0]
-_P2 = [2, 0, 1]
+# Index arrays for ``take`` (several times cheaper than np.cross or fancy indexing with lists for
+# a few rows; each numpy call costs microseconds whatever the size).
+_P1 = np.array([1, 2, 0])
+_P2 = np.array([2, 0, 1])
+_VEE_PLUS = np.array([7, 2, 3])  # (2, 1), (0, 2), (1, 0) of a row-major 3x3
+_VEE_MINUS = np.array([5, 6, 1])  # (1, 2), (2, 0), (0, 1)
 
 
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Row-wise cross product of (n, 3) arrays (np.cross costs several times more for small n)."""
-    return a[:, _P1] * b[:, _P2] - a[:, _P2] * b[:, _P1]
-
-
-_VEE_PLUS = [7, 2, 3]  # (2, 1), (0, 2), (1, 0) of a row-major 3x3
-_VEE_MINUS = [5, 6, 1]  # (1, 2), (2, 0), (0, 1)
+    """Row-wise cross product of (n, 3) arrays."""
+    return a.take(_P1, axis=1) * b.take(_P2, axis=1) - a.take(_P2, axis=1) * b.take(_P1, axis=1)
 
 
 def attitude_error(R: FloatArray, Rd: FloatArray) -> FloatArray:
     r""":math:`e_R = \frac12 (R_d^T R - R^T R_d)^\vee`, shape (n, 3)."""
     E = (np.swapaxes(Rd, -1, -2) @ R).reshape(-1, 9)
-    return 0.5 * (E[:, _VEE_PLUS] - E[:, _VEE_MINUS])
+    return 0.5 * (E.take(_VEE_PLUS, axis=1) - E.take(_VEE_MINUS, axis=1))
 
 
 def tilt_angle(R: FloatArray) -> FloatArray:

@@ -291,9 +291,11 @@ class QuadrotorPlant(MujocoPlant):
         self._mass_col = np.asarray(carried_masses(scenario))[:, None]  # the true carried masses
         self._force_ctrl = d.ctrl[self._act_slice]  # the drag actuators: control = gust force
         self._g = scenario.plant.gravity
+        updates = self.n_sub // self.n_att
+        self._R_log = np.zeros((updates, 2, 3, 3))
+        self._act_log = np.zeros((updates, 2, ROTORS))
+        self._sat_log = np.zeros((updates, 2), dtype=bool)
         self._sat = np.zeros(2)
-        self._cos_tilt_min = np.ones(2)
-        self._thrust_sum = np.zeros((2, 3))
         self._tilt_max = np.zeros(2)
         self._u_realised = np.zeros((2, 3))
 
@@ -308,37 +310,41 @@ class QuadrotorPlant(MujocoPlant):
         u3 = u.reshape(2, 3)
         if self._gust is not None:
             self._force_ctrl[:] = self._gust[min(self._step_index, len(self._gust) - 1)]
-        self._sat[:] = 0.0
-        self._cos_tilt_min[:] = 1.0
-        self._thrust_sum[:] = 0.0
         step1, step2 = mujoco.mj_step1, mujoco.mj_step2
         n_att = self.n_att
-        updates = 0
+        i = 0
         F, Rd = self.attitude.desired(u3)  # the command is held over the step
         for j in range(self.n_sub):
             if j % n_att == 0:
-                self._attitude_update(F, Rd)
-                updates += 1
+                self._attitude_update(F, Rd, i)
+                i += 1
             step2(m, d)
             step1(m, d)
             if d.ncon:
                 self._record_contacts()
-        self._sat /= updates
-        self._tilt_max = np.arccos(np.clip(self._cos_tilt_min, -1.0, 1.0))
-        self._u_realised = self._thrust_sum / (updates * self._mass_col)
-        self._u_realised[:, 2] -= self._g
+        self._summarise_updates()
         return self._end_step(u)
 
-    def _attitude_update(self, F: FloatArray, Rd: FloatArray) -> None:
-        """One pass of the attitude loop for both drones (desired force F and attitude Rd of the held
-        command): state in, rotor controls out."""
+    def _attitude_update(self, F: FloatArray, Rd: FloatArray, i: int) -> None:
+        """Attitude update ``i`` of the step for both drones (desired force F and attitude Rd of the
+        held command): state in, rotor controls out; attitude, motor states and saturation kept
+        for the step's signals."""
         R = self._R_view
         _, f, moment = self.attitude.thrust_and_moments(F, Rd, R, self._gyro_view)
         thrusts, saturated = self.mixer.allocate(f, moment)
         self._rotor_ctrl2[:] = thrusts
-        self._sat += saturated
-        np.minimum(self._cos_tilt_min, R[:, 2, 2], out=self._cos_tilt_min)
-        self._thrust_sum += R[:, :, 2] * self._rotor_act2.sum(axis=1)[:, None]
+        self._R_log[i] = R
+        self._act_log[i] = self._rotor_act2
+        self._sat_log[i] = saturated
+
+    def _summarise_updates(self) -> None:
+        """Tilt, saturation and realised acceleration of the step from its attitude updates."""
+        R = self._R_log
+        self._sat = self._sat_log.mean(axis=0)
+        self._tilt_max = np.arccos(np.clip(R[:, :, 2, 2].min(axis=0), -1.0, 1.0))
+        thrust = np.einsum("unj,un->nj", R[:, :, :, 2], self._act_log.sum(axis=2))  # sum over updates
+        self._u_realised = thrust / (len(R) * self._mass_col)
+        self._u_realised[:, 2] -= self._g
 
     def signals(self) -> dict[str, FloatArray]:
         """The MuJoCo plant's signals (see :meth:`MujocoPlant.signals`) and the quadrotors' (module docstring)."""
