@@ -295,8 +295,9 @@ class RotorMixer:
         self.max_thrust = float(max_thrust)
         self._b_m_t = np.ascontiguousarray(self.B[:, 1:].T)  # (3, 4): moments to thrusts
         self._b_f = self.B[:, 0].copy()  # collective thrust to thrusts
-        self._b_rp = self.B[:, 1:3]
-        self._b_z = self.B[:, 3]
+        self._b_rp_rows = [(float(r[0]), float(r[1])) for r in self.B[:, 1:3]]  # roll/pitch to each rotor
+        self._b_z_list = [float(v) for v in self.B[:, 3]]
+        self._b_f0 = float(self.B[0, 0])
 
     def wrench(self, T: FloatArray) -> FloatArray:
         """Collective thrust and moments ``[f, Mx, My, Mz]`` of rotor thrusts ``T`` (n, 4) -> (n, 4)."""
@@ -322,20 +323,36 @@ class RotorMixer:
         unc = self.unconstrained(f, M)
         if unc.min() >= -_SAT_TOL and unc.max() <= tmax + _SAT_TOL:  # the usual case: nothing to do
             return unc, np.zeros(unc.shape[0], dtype=bool)
+        lo, hi = unc.min(axis=1), unc.max(axis=1)
+        saturated: BoolArray = (lo < -_SAT_TOL) | (hi > tmax + _SAT_TOL)
+        T = unc.copy()
+        for k in np.flatnonzero(saturated):
+            mx, my, mz = M[k].tolist()
+            T[k] = self._desaturate(float(f[k]), mx, my, mz)
+        return T, saturated
+
+    def _desaturate(self, f: float, mx: float, my: float, mz: float) -> list[float]:
+        """Sequential desaturation of one drone (module docstring, steps 1-3), on Python floats:
+        for four rotors numpy's cost per call would dominate."""
+        tmax = self.max_thrust
         # 1. roll/pitch, scaled down when no collective thrust can fit them.
-        p = M[:, 0:2] @ self._b_rp.T
-        spread = p.max(axis=1) - p.min(axis=1)
-        p *= np.where(spread > tmax, tmax / np.maximum(spread, 1e-300), 1.0)[:, None]
+        p = [bx * mx + by * my for bx, by in self._b_rp_rows]
+        spread = max(p) - min(p)
+        if spread > tmax:
+            scale = tmax / spread
+            p = [v * scale for v in p]
         # 2. collective thrust, shifted just enough to bring every rotor into its limits.
-        T = p + (self.B[0, 0] * f)[:, None]
-        lo, hi = T.min(axis=1), T.max(axis=1)
-        T += (np.maximum(-lo, 0.0) - np.maximum(hi - tmax, 0.0))[:, None]
-        # 3. yaw, with the largest fraction that fits.
-        y = M[:, 2:3] * self._b_z[None, :]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            room = np.where(y > 0, (tmax - T) / y, np.where(y < 0, -T / y, np.inf))
-        lam = np.clip(room.min(axis=1), 0.0, 1.0)
-        T += lam[:, None] * y
-        np.clip(T, 0.0, tmax, out=T)
-        saturated: BoolArray = np.asarray((unc < -_SAT_TOL).any(axis=1) | (unc > tmax + _SAT_TOL).any(axis=1))
-        return np.where(saturated[:, None], T, unc), saturated
+        base = self._b_f0 * f
+        T = [base + v for v in p]
+        shift = max(-min(T), 0.0) - max(max(T) - tmax, 0.0)
+        T = [t + shift for t in T]
+        # 3. yaw, with the largest fraction that fits: each rotor's headroom along its yaw share.
+        y = [b * mz for b in self._b_z_list]
+        lam = 1.0
+        for t, yi in zip(T, y, strict=True):
+            if yi > 0.0:
+                lam = min(lam, (tmax - t) / yi)
+            elif yi < 0.0:
+                lam = min(lam, -t / yi)
+        lam = max(lam, 0.0)
+        return [min(max(t + lam * yi, 0.0), tmax) for t, yi in zip(T, y, strict=True)]
