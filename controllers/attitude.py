@@ -214,6 +214,7 @@ class GeometricAttitudeController:
         self.masses = np.asarray(masses, dtype=float)
         self.gravity = float(gravity)
         self.J = np.asarray(params.inertia, dtype=float)
+        self._j_gyro = self.J.take(_P2) - self.J.take(_P1)
         self._tan_tilt = math.tan(params.max_tilt)
         self._fz_min = params.min_vertical * self.masses * self.gravity
         self._k_r = params.k_r
@@ -259,8 +260,9 @@ class GeometricAttitudeController:
         """Attitude error (n, 3), collective thrust (n,) [N] and body moments (n, 3) [N m] at attitude
         ``R`` (n, 3, 3) and body rates ``Omega`` (n, 3) [rad/s] for a desired force and attitude."""
         e_R = attitude_error(R, Rd)
-        f = (F * R[:, :, 2]).sum(axis=1)
-        M = _cross(Omega, self.J * Omega)
+        f = np.einsum("ni,ni->n", F, R[:, :, 2])
+        # Omega x J Omega for a diagonal J: ((J3 - J2) W2 W3, (J1 - J3) W3 W1, (J2 - J1) W1 W2)
+        M = self._j_gyro * Omega.take(_P1, axis=1) * Omega.take(_P2, axis=1)
         M -= self._k_r * e_R
         M -= self._k_omega * Omega
         return e_R, f, M

@@ -175,3 +175,23 @@ def test_bad_params_are_rejected() -> None:
         AttitudeParams(inertia=(0.1, -0.1, 0.1))
     with pytest.raises(ValueError):
         RotorMixer(np.zeros((4, 2)), YAW, TMAX)
+
+
+def test_moments_are_lees_law() -> None:
+    params = AttitudeParams(inertia=(0.02, 0.03, 0.05), k_r=7.0, k_omega=0.8)
+    ctl = GeometricAttitudeController(params, [1.5, 1.2], 9.81)
+    rng = np.random.default_rng(3)
+    u = rng.normal(size=(2, 3))
+    R = np.stack([_rot(rng.normal(size=3), 0.7), _rot(rng.normal(size=3), 1.9)])
+    W = rng.normal(size=(2, 3))
+    cmd = ctl(u, R, W)
+    J = np.array(params.inertia)
+    e_R = np.stack(
+        [
+            0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+            for E in cmd.R_d.transpose(0, 2, 1) @ R
+        ]
+    )
+    np.testing.assert_allclose(cmd.e_rot, e_R, atol=1e-14)
+    np.testing.assert_allclose(cmd.moment, -7.0 * e_R - 0.8 * W + np.cross(W, J * W), atol=1e-14)
+    np.testing.assert_allclose(cmd.thrust, np.einsum("ni,ni->n", cmd.force, R[:, :, 2]), atol=1e-14)
