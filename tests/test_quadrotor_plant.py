@@ -285,3 +285,19 @@ def test_attitude_rate_below_the_physics_rate_runs_the_loop_less_often() -> None
         for _ in range(50):
             plant.step(np.array([1.0, 0.0, 0.0, 1.0, 0.0, 0.0]))
     assert plant.signals()["u_realised"][0] > 0.5
+
+
+def test_wind_and_drag_act_on_the_drones_as_on_the_mujoco_plant() -> None:
+    # Level drones (u = 0), a 1.5 N wind on each along x, theta = 1 N s/m: each drone with half the
+    # rod (1.5 kg) obeys M v' = w - theta v, v(t) = (w / theta) (1 - exp(-theta t / M)). The hook
+    # at the centre of mass: below it, the rod's reaction at the hook would tilt the drones by
+    # 2 mrad (the attitude loop has no integral action) and add 2 % through the thrust.
+    s = _scenario(**{"plant.wind": [1.5, 0.0, 0.0], "plant.quadrotor.hook_offset": 0.0})
+    plant = QuadrotorPlant(s)
+    plant.reset()
+    for _ in range(50):
+        x = plant.step(np.zeros(6))
+    v = 1.5 * (1.0 - math.exp(-0.5 / 1.5))
+    np.testing.assert_allclose(x[[3, 9]], v, rtol=1e-3)
+    np.testing.assert_allclose(x[[4, 5, 10, 11]], 0.0, atol=1e-6)
+    assert plant.signals()["tilt"].max() < 1e-6  # the attitude loop holds the drones level
