@@ -41,11 +41,15 @@ def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
 
 
 def _simulate_attitude(
-    R0: np.ndarray, W0: np.ndarray, params: AttitudeParams, T: float, mixer: RotorMixer | None = None
+    R0: np.ndarray,
+    W0: np.ndarray,
+    params: AttitudeParams,
+    T: float,
+    mixer: RotorMixer | None = None,
+    dt: float = 5e-4,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Rigid-body attitude dynamics J W' = M - W x J W, R' = R hat(W) (Lie-Euler, dt 1e-4 s);
+    """Rigid-body attitude dynamics J W' = M - W x J W, R' = R hat(W) (Lie-Euler, step dt [s]);
     hover command u = 0, so R_d = I. Returns the attitude error norm and tilt over time."""
-    dt = 1e-4
     ctl = GeometricAttitudeController(params, [1.5], 9.81)
     Jv = np.asarray(params.inertia)
     R, W = R0.copy(), W0.astype(float).copy()
@@ -77,7 +81,7 @@ def test_small_error_settles_at_the_design_bandwidth() -> None:
     # omega_n = 20, zeta = 1: critically damped, e(t) = e0 (1 + w t) exp(-w t) from rest.
     params = AttitudeParams.from_bandwidth((0.025, 0.025, 0.025), 20.0, 1.0)
     e0 = 0.05
-    err, _ = _simulate_attitude(_rot(np.array([1.0, 0.0, 0.0]), e0), np.zeros(3), params, 0.3)
+    err, _ = _simulate_attitude(_rot(np.array([1.0, 0.0, 0.0]), e0), np.zeros(3), params, 0.3, dt=1e-4)
     t = np.arange(len(err)) * 1e-4
     expected = np.sin(e0) * (1 + 20 * t) * np.exp(-20 * t)  # |e_R| = sin(angle) for a single-axis error
     assert np.max(np.abs(err - expected)) < 2e-3 * e0
@@ -86,7 +90,7 @@ def test_small_error_settles_at_the_design_bandwidth() -> None:
 def test_converges_with_the_mixer_in_the_loop_and_saturating() -> None:
     params = AttitudeParams.from_bandwidth(J, 20.0, 1.0)
     mixer = RotorMixer(XY, YAW, TMAX)
-    _, tilt = _simulate_attitude(_rot(np.array([0.0, 1.0, 0.0]), math.radians(120)), np.zeros(3), params, 3.0, mixer)
+    _, tilt = _simulate_attitude(_rot(np.array([0.0, 1.0, 0.0]), math.radians(120)), np.zeros(3), params, 2.0, mixer)
     assert tilt[-1] < 1e-3
 
 
