@@ -142,7 +142,7 @@ def test_max_estimation_error_is_the_diagonal_of_any_box() -> None:
     assert max_estimation_error(lo, hi) == pytest.approx(np.sqrt(1 + 4 + 0 + 0 + 9 + 0.25))
 
 
-@pytest.mark.parametrize("rho", [0.0, 0.3])
+@pytest.mark.parametrize("rho", [0.0, 0.001, 0.3])
 def test_error_bound_factor_is_the_euler_contraction_of_the_update_law(rho: float) -> None:
     """One step of (11) against max_i |1 - dt lambda_i / c|, c = 1 + rho ||Omega||_F^2, and exp(-dt lambda_min / c)."""
     dt = 0.01

@@ -32,11 +32,12 @@ from controllers import (
     RodParams,
     SafetyFilterQp,
     TransportModel,
+    clf_rate_margin,
 )
 from controllers.safety_filter import SLACK_TOL
 
 MODEL = TransportModel((1.3, 0.8))
-GOAL = np.array([[3.0, 4.0, 4.0], [4.0, 4.0, 4.0]])
+GOAL = np.array([[3.1, 4.2, 3.7], [4.05, 3.9, 4.4]])  # all entries distinct
 CENTERS = np.array([[0.0, 0.0, 0.0], [-0.5, 1.5, 2.5], [2.0, -1.0, 0.5]])
 RADII = np.array([1.0, 0.8, 0.6])
 U_MAX = 20.0
@@ -206,13 +207,14 @@ def test_acbf_robust_term_is_needed() -> None:
 def test_exact_rod_row_is_the_baumgarte_condition_along_the_model(seed: int) -> None:
     rng = np.random.default_rng(80 + seed)
     params = RodParams(variant="exact", baumgarte_kp=30.0, baumgarte_kd=7.0)
-    rod = RodConstraint(MODEL, params, 1.0, 0.01)
+    length = 1.3
+    rod = RodConstraint(MODEL, params, length, 0.01)
     x, theta = random_state(rng), rng.uniform(0, 2, 6)
     x[6:9] += rng.normal(scale=0.05, size=3)  # not exactly one rod length
 
     def c(z: np.ndarray) -> float:
         d = z[0:3] - z[6:9]
-        return 0.5 * (float(d @ d) - 1.0)
+        return 0.5 * (float(d @ d) - length**2)
 
     def cdot(z: np.ndarray) -> float:
         return float((z[0:3] - z[6:9]) @ (z[3:6] - z[9:12]))
@@ -243,3 +245,27 @@ def test_discrete_rod_rows_along_one_euler_step(variant: str) -> None:
         else:
             expected = dt * float(x12 @ (u[0:3] - u[3:6]))
         assert a @ u - b == pytest.approx(expected, rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"variant": "stiff"}, "rod constraint must be one of"),
+        ({"baumgarte_kp": -1.0}, "Baumgarte gains must be non-negative"),
+        ({"baumgarte_kd": -1.0}, "Baumgarte gains must be non-negative"),
+        ({"baumgarte_kp": -1.0, "baumgarte_kd": 5.0}, "Baumgarte gains must be non-negative"),
+    ],
+)
+def test_rod_params_are_checked(kwargs: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        RodParams(**kwargs)
+
+
+def test_rod_params_accept_zero_gains() -> None:
+    RodParams(baumgarte_kp=0.0, baumgarte_kd=0.0)
+    RodParams(baumgarte_kp=0.5, baumgarte_kd=0.5)
+
+
+def test_clf_rate_margin_is_2_p12_over_p22_minus_c3() -> None:
+    assert clf_rate_margin(AclfParams()) == pytest.approx(1.0)
+    assert clf_rate_margin(AclfParams(c3=0.3, clf_matrix=((2.0, 0.6), (0.6, 0.8)))) == pytest.approx(1.2 / 0.8 - 0.3)

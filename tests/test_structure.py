@@ -228,3 +228,96 @@ def test_controller_perturbs_only_at_rest_next_to_a_barrier(structure: str) -> N
     y[0:3], y[6:9] = [-1.4, -10.5, 0.0], [-1.4, -9.5, 0.0]  # at rest, no barrier near
     y[3:6] = y[9:12] = 0.0
     assert not any(far.step(y).perturbed for _ in range(150)) and far.deadlock.count == 0
+
+
+# --- the deadlock detector, step by step ----------------------------------------------------------------
+
+GOAL_D = np.array([[5.0, 0.0, 0.0], [6.0, 0.2, 0.0]])
+
+
+def rest_state(offset1: float = 5.0, offset2: float = 5.0) -> np.ndarray:
+    """At rest, drone k ``offset_k`` metres short of its goal along x."""
+    x = np.zeros(12)
+    x[0:3] = GOAL_D[0] - [offset1, 0.0, 0.0]
+    x[6:9] = GOAL_D[1] - [offset2, 0.0, 0.0]
+    return x
+
+
+def run_monitor(monitor: DeadlockMonitor, states: list[np.ndarray], near: bool = True) -> list[np.ndarray]:
+    return [monitor.perturbation(x, near).copy() for x in states]
+
+
+def test_deadlock_window_and_duration_in_steps() -> None:
+    m = DeadlockMonitor(DeadlockParams(), GOAL_D, 0.01)
+    assert (m.window_steps, m.duration_steps) == (100, 20)  # 1 s and 0.2 s at 10 ms, no rounding up
+    short = DeadlockMonitor(DeadlockParams(window=0.01, duration=0.01), GOAL_D, 0.01)
+    assert (short.window_steps, short.duration_steps) == (1, 1)
+    assert m.active is False
+
+
+def test_deadlock_perturbation_shape_timing_and_count() -> None:
+    p = DeadlockParams(magnitude=0.7)
+    m = DeadlockMonitor(p, GOAL_D, 0.01)
+    x = rest_state()
+    out = run_monitor(m, [x] * 400)
+    on = [bool(np.any(o)) for o in out]
+    first = on.index(True)
+    assert first == 99 and on[first : first + 20] == [True] * 20 and not on[first + 20]
+    push = out[first]
+    assert np.linalg.norm(push[0:3]) == pytest.approx(0.7) and np.array_equal(push[0:3], push[3:6])
+    assert all(np.array_equal(o, push) for o in out[first : first + 20])  # the same push throughout
+    # Still at rest: the next one a full window after the last push ended.
+    second = on.index(True, first + 20)
+    assert second == first + 20 + 99
+    assert m.count == sum(1 for k in range(1, 400) if on[k] and not on[k - 1]) == 3
+    fresh = DeadlockMonitor(p, GOAL_D, 0.01)
+    zero = fresh.perturbation(x, True)
+    assert not np.any(zero) and not zero.flags.writeable and fresh.active is False
+
+
+def test_deadlock_directions_follow_the_seed() -> None:
+    def first_push(seed: int) -> np.ndarray:
+        m = DeadlockMonitor(DeadlockParams(seed=seed, window=0.01), GOAL_D, 0.01)
+        return m.perturbation(rest_state(), True)
+
+    assert np.array_equal(first_push(3), first_push(3)) and not np.array_equal(first_push(3), first_push(4))
+
+
+@pytest.mark.parametrize("index", [3, 4, 5, 9, 10, 11])
+def test_deadlock_any_velocity_component_above_tol_is_motion(index: int) -> None:
+    m = DeadlockMonitor(DeadlockParams(window=0.05), GOAL_D, 0.01)
+    x = rest_state()
+    x[index] = 0.021  # just above speed_tol = 0.02
+    assert not any(np.any(o) for o in run_monitor(m, [x] * 20))
+    x[index] = 0.019
+    assert any(np.any(o) for o in run_monitor(m, [x] * 20))
+
+
+@pytest.mark.parametrize(
+    ("off1", "off2", "far"),
+    [(0.0, 0.0, False), (0.09, 0.0, False), (0.0, 0.09, False), (0.11, 0.0, True), (0.0, 0.11, True)],
+)
+def test_deadlock_needs_either_drone_away_from_its_goal(off1: float, off2: float, far: bool) -> None:
+    m = DeadlockMonitor(DeadlockParams(window=0.05), GOAL_D, 0.01)
+    assert any(np.any(o) for o in run_monitor(m, [rest_state(off1, off2)] * 20)) == far
+
+
+def test_deadlock_rest_counter_restarts_after_motion() -> None:
+    m = DeadlockMonitor(DeadlockParams(window=0.05), GOAL_D, 0.01)  # five steps
+    moving = rest_state()
+    moving[3] = 1.0
+    seq = [rest_state()] * 3 + [moving] + [rest_state()] * 6
+    on = [bool(np.any(o)) for o in run_monitor(m, seq)]
+    assert on.index(True) == 4 + 4  # five resting steps after the motion: steps 4..8
+
+
+def test_deadlock_barrier_tol_is_strict() -> None:
+    m = DeadlockMonitor(DeadlockParams(barrier_tol=0.25), GOAL_D, 0.01)
+    assert not m.barrier_near(np.array([0.25]), np.array([False]))
+    assert m.barrier_near(np.array([0.2499]), np.array([False]))
+
+
+@pytest.mark.parametrize("key", ["speed_tol", "goal_tol", "window", "magnitude", "duration", "barrier_tol"])
+def test_deadlock_params_are_checked(key: str) -> None:
+    with pytest.raises(ValueError, match="deadlock tolerances, window, magnitude and duration must be positive"):
+        DeadlockParams(**{key: 0.0})
