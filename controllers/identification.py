@@ -26,11 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import solve_continuous_lyapunov
 
 from controllers.model import N_PARAM, N_STATE, VEL_INDEX, TransportModel
 
-__all__ = ["EstimationParams", "IdentificationBank", "initial_estimates"]
+__all__ = ["EstimationParams", "IdentificationBank", "initial_estimates", "lyapunov"]
 
 FloatArray = NDArray[np.float64]
 
@@ -74,6 +73,25 @@ class EstimationParams:
             raise ValueError("mu must be positive and rho non-negative")
 
 
+def lyapunov(A: FloatArray, Q: FloatArray) -> FloatArray:
+    r"""The solution :math:`P` of :math:`PA + A^TP = -Q` (A Hurwitz: P is unique), shape (n, n).
+
+    Written as one linear system in :math:`\mathrm{vec}(P)` (row-major):
+    :math:`(A^T \otimes I + I \otimes A^T)\,\mathrm{vec}(P) = -\mathrm{vec}(Q)`, an
+    :math:`n^2 \times n^2` solve done once at set-up (n = 12: 144 unknowns), so the package needs no
+    scipy.linalg. For :math:`A = a_0 I` it is :math:`P = Q / (-2a_0)`.
+
+    Args:
+        A: Hurwitz matrix, shape (n, n).
+        Q: right-hand side, shape (n, n), symmetric.
+    """
+    n = A.shape[0]
+    eye = np.eye(n)
+    K = np.kron(A.T, eye) + np.kron(eye, A.T)
+    P = np.linalg.solve(K, -np.asarray(Q, dtype=float).reshape(-1)).reshape(n, n)
+    return 0.5 * (P + P.T)
+
+
 def initial_estimates(params: EstimationParams) -> FloatArray:
     r"""Initial estimates :math:`\hat\theta_j(0)`, shape (N, 6), all inside S.
 
@@ -103,8 +121,7 @@ class IdentificationBank:
         self.model = model
         self.params = params
         self.A0 = params.a0 * np.eye(N_STATE)
-        # P A0 + A0^T P = -I  (scipy solves A X + X A^T = Q).
-        self.P = solve_continuous_lyapunov(self.A0.T, -np.eye(N_STATE))
+        self.P = lyapunov(self.A0, np.eye(N_STATE))  # P A0 + A0^T P = -I
         self.omega0 = np.array(x0, dtype=float)  # Omega_0(0) = x0
         self.omega_t = np.zeros((N_STATE, N_PARAM))  # Omega^T(0) = 0
         self.theta_hat = initial_estimates(params)  # (N, 6)

@@ -108,9 +108,11 @@ def _scenario(args: argparse.Namespace, extra: dict[str, Any] | None = None) -> 
 
 
 def _progress(label: str):  # type: ignore[no-untyped-def]
+    if not sys.stderr.isatty():
+        return None  # no bar to draw: tqdm is not even imported
     from tqdm import tqdm
 
-    bar = tqdm(total=100, desc=label, unit="%", leave=False, disable=not sys.stderr.isatty())
+    bar = tqdm(total=100, desc=label, unit="%", leave=False)
 
     def update(step: int, total: int) -> None:
         bar.n = int(100 * step / total)

@@ -17,6 +17,7 @@ from controllers import (
     initial_estimates,
     max_estimation_error,
 )
+from controllers.identification import lyapunov
 from mj_transport.plants.pointmass import PointMassPlant
 from mj_transport.scenario import load_scenario
 
@@ -39,6 +40,19 @@ def test_random_estimates_are_seeded_and_inside_s() -> None:
 
 def test_max_estimation_error_of_the_paper_box() -> None:
     assert max_estimation_error(np.zeros(6), 2 * np.ones(6)) == pytest.approx(2 * np.sqrt(6))
+
+
+def test_lyapunov_solution_matches_the_closed_form_and_the_equation() -> None:
+    """P A + A^T P = -Q: P = Q / (-2 a0) for A = a0 I, and the residual vanishes for a general Hurwitz A."""
+    for a0 in (-1.0, -1.5, -0.2):
+        assert np.array_equal(lyapunov(a0 * np.eye(12), np.eye(12)), np.eye(12) / (-2.0 * a0))
+    rng = np.random.default_rng(3)
+    B = rng.normal(size=(12, 12))
+    A = B - (np.max(np.linalg.eigvals(B).real) + 1.0) * np.eye(12)  # Hurwitz
+    Q = np.eye(12) + 0.1 * (B @ B.T)
+    P = lyapunov(A, Q)
+    assert np.allclose(P @ A + A.T @ P, -Q, atol=1e-10)
+    assert np.all(np.linalg.eigvalsh(P) > 0)  # Lyapunov: Q > 0 and A Hurwitz give P > 0
 
 
 def test_filter_matrix_is_the_diagonal_of_the_general_formula() -> None:
