@@ -317,7 +317,41 @@ def build_spec(scenario: Scenario) -> mujoco.MjSpec:
 
     _set_drag(spec, scenario)
     _set_world(spec, scenario, start_qpos(scenario), ForceMap.from_scenario(scenario)(np.zeros(6)))
+    _collision_pairs(spec)
     return spec
+
+
+def _collision_pairs(spec: mujoco.MjSpec) -> None:
+    """Collisions only where the transport can touch the world: explicit ``<pair>`` elements.
+
+    Each transport collision geom (:data:`TRANSPORT_COLLISION_GEOMS`) is paired with each other
+    geom that collides (obstacles, floor), and every ``contype``/``conaffinity`` is then cleared,
+    so MuJoCo's broad phase has nothing left to sweep: drone-drone, rod-drone and world-world
+    pairs are never tested (about 0.8 us of a 4.3 us physics step on ``paper``). A pair's contact
+    parameters are the ones MuJoCo would mix for the two geoms (equal priority): ``condim``,
+    friction, margin and gap the larger, ``solref``/``solimp`` weighted by ``solmix``, so contacts
+    behave as before (the ``collision`` scenario's contacts and log are unchanged bit for bit).
+    """
+    transport = [spec.geom(n) for n in TRANSPORT_COLLISION_GEOMS]
+    world = [g for g in spec.geoms if g.name not in TRANSPORT_COLLISION_GEOMS and (g.contype or g.conaffinity)]
+    for a in transport:
+        for b in world:
+            mix = 0.5 if a.solmix + b.solmix == 0 else float(a.solmix / (a.solmix + b.solmix))
+            fr = np.maximum(np.asarray(a.friction), np.asarray(b.friction))
+            spec.add_pair(
+                name=f"{a.name}__{b.name}",
+                geomname1=a.name,
+                geomname2=b.name,
+                condim=max(a.condim, b.condim),
+                friction=[fr[0], fr[0], fr[1], fr[2], fr[2]],
+                solref=mix * np.asarray(a.solref) + (1.0 - mix) * np.asarray(b.solref),
+                solimp=mix * np.asarray(a.solimp) + (1.0 - mix) * np.asarray(b.solimp),
+                margin=max(a.margin, b.margin),
+                gap=max(a.gap, b.gap),
+            )
+    for g in transport + world:
+        g.contype = 0
+        g.conaffinity = 0
 
 
 def quadrotor_spec(options: QuadrotorOptions, mass: float) -> mujoco.MjSpec:

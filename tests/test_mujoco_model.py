@@ -10,6 +10,7 @@ from mj_transport.mjcf_model import (
     ACTUATOR_NAMES,
     FLOOR_BELOW,
     SCENE_XML,
+    TRANSPORT_COLLISION_GEOMS,
     ForceMap,
     build_model,
     build_spec,
@@ -86,8 +87,14 @@ def test_scenario_values(model: mujoco.MjModel, scenario) -> None:  # type: igno
         g = model.geom(f"obstacle_{i}")
         assert g.size[0] == pytest.approx(o.radius)
         np.testing.assert_allclose(g.pos, o.center)
-        assert g.contype[0] and g.conaffinity[0]
     assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle_{n_obs}") == -1
+    # Collisions: exactly transport collision geom x (obstacle or floor), by explicit pairs.
+    transport = {model.geom(n).id for n in TRANSPORT_COLLISION_GEOMS}
+    world = {model.geom(f"obstacle_{i}").id for i in range(n_obs)} | {model.geom("floor").id}
+    pairs = {frozenset((int(a), int(b))) for a, b in zip(model.pair_geom1, model.pair_geom2, strict=True)}
+    assert pairs == {frozenset((a, b)) for a in transport for b in world}
+    assert not model.geom_contype.any() and not model.geom_conaffinity.any()  # no broad phase
+    assert set(model.pair_dim) == {3}
     np.testing.assert_allclose(model.site("goal1").pos, tr.goal[0])
     np.testing.assert_allclose(model.site("goal2").pos, tr.goal[1])
     lowest = min(min(p[2] for p in (*tr.start, *tr.goal)), min(o.center[2] - o.radius for o in scenario.obstacles))

@@ -20,7 +20,10 @@ input is the command after delay and lag; a scheduled drag change rewrites the a
 is already in the bias). With no disturbance configured none of this runs.
 
 Stepping is MuJoCo's split step ``mj_step2`` then ``mj_step1`` (as dm_control does), so after each
-physics step positions, velocities, sensors and contacts describe the new state. After each control
+physics step positions, velocities and contacts describe the new state; contacts are read after
+every physics step. Sensors (the state and the rod forces) are computed in the last physics step
+of a control step only: nothing in the dynamics reads them. Collisions are the explicit pairs of
+:mod:`mj_transport.mjcf_model` (transport against obstacles and floor). After each control
 step, any new MuJoCo warning or a non-finite state raises :class:`PlantDivergedError` naming the
 simulated time and the warning: MuJoCo would otherwise reset the state silently.
 """
@@ -123,6 +126,8 @@ class MujocoPlant:
         self.disturbances = Disturbances.from_plant_config(scenario.plant, scenario.control_dt, scenario.steps)
         m = self.model
 
+        self._flags = int(m.opt.disableflags)
+        self._flags_no_sensors = self._flags | int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
         self._key = _id(m, mujoco.mjtObj.mjOBJ_KEY, "rest")
         adr = [int(m.sensor_adr[_id(m, mujoco.mjtObj.mjOBJ_SENSOR, s)]) for s in _STATE_SENSORS]
         if adr != list(range(adr[0], adr[0] + 12, 3)):
@@ -193,12 +198,31 @@ class MujocoPlant:
         self.force_map(u, self._ctrl_view)
         if self._gust is not None:
             self._ctrl_view += self._gust[min(self._step_index, len(self._gust) - 1)]
-        step1, step2 = mujoco.mj_step1, mujoco.mj_step2
-        for _ in range(self.n_sub):
+        step1, step2, step = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_step
+        opt = m.opt
+        # The split steps (step2, step1) x n regrouped as step2, (step1 + step2) x (n - 1), step1:
+        # mj_step is step1 then step2, so the same calls run in the same order with half the
+        # Python round trips. Contacts are computed in step1 and left alone by step2, so after
+        # each mj_step they are those of the state after the previous physics step: every
+        # physics step's contacts are read, and no contact between control steps goes unseen.
+        # Sensors feed nothing back into the dynamics and are read only after the control step,
+        # so they (and the rod forces behind them) are computed in the last physics step alone.
+        if self.n_sub > 1:
+            opt.disableflags = self._flags_no_sensors
             step2(m, d)
-            step1(m, d)
+            for _ in range(self.n_sub - 2):
+                step(m, d)
+                if d.ncon:
+                    self._record_contacts()
+            opt.disableflags = self._flags
+            step(m, d)  # ends with the last physics step's step2: acceleration sensors, rod forces
             if d.ncon:
                 self._record_contacts()
+        else:
+            step2(m, d)
+        step1(m, d)
+        if d.ncon:
+            self._record_contacts()
         return self._end_step(u)
 
     def signals(self) -> dict[str, FloatArray]:
