@@ -16,6 +16,7 @@ The controller sees only the 12-vector state; it knows nothing of the plant behi
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -123,6 +124,9 @@ class ControlStep:
         aclf_us, acbf_us: QP update + solve time [us].
         theta_models: estimates of every model used at this step, shape (N, 6) [N s/m] (for
             checking Lemma 1 against the truth; the array is not modified afterwards).
+        bank_us: identification errors, performance index and switching [us].
+        rows_us: barrier rows, deadlock check, CLF row and rod row (the QPs' inputs) [us].
+        advance_us: filters, update law, phi and the index integral advanced [us].
     """
 
     u: FloatArray
@@ -145,6 +149,9 @@ class ControlStep:
     acbf_us: float
     theta_models: FloatArray | None = None
     fallback: bool = False
+    bank_us: float = 0.0
+    rows_us: float = 0.0
+    advance_us: float = 0.0
 
 
 class TransportController:
@@ -188,6 +195,8 @@ class TransportController:
 
     def step(self, x: FloatArray) -> ControlStep:
         """One control step at state x (shape (12,)); advances the adaptation with the result."""
+        clock = time.perf_counter
+        t0 = clock()
         x = np.asarray(x, dtype=float)
         errors = self.bank.errors(x)
         J = self.index.evaluate(errors)
@@ -196,6 +205,7 @@ class TransportController:
         theta_models = self.bank.theta_hat  # replaced, never written in place, by bank.advance
         theta_hat = theta_models[j].copy()
         phi = self.bound.phi
+        t1 = clock()
 
         st = self.config.settings
         u_max = st.u_max
@@ -208,7 +218,9 @@ class TransportController:
         if self.combined_qp is not None:
             G, bh = self.barriers.constraints(rows, theta_hat, phi)
             rod_a, rod_b = self.rod.row(x, theta_hat)
+            t2 = clock()
             both = self.combined_qp.solve(a, b, rod_a, rod_b, G, bh, push)
+            t3 = t4 = clock()
             u = np.minimum(np.maximum(both.u, -u_max), u_max)
             u_ref = u
             aclf_found = acbf_found = both.result.found
@@ -218,13 +230,16 @@ class TransportController:
             aclf_us, acbf_us = 0.0, both.result.solve_time_us
             fallback = both.fallback
         else:
+            t2 = clock()
             nominal = self.aclf_qp.solve(a, b)
+            t3 = clock()
             u_ref = np.minimum(np.maximum(nominal.u + push, -u_max), u_max) if perturbed else nominal.u
             aclf_found, aclf_us = nominal.result.found, nominal.result.solve_time_us
             aclf_slack = float(max(nominal.slack[0], 0.0))
             if st.safety_filter:
                 G, bh = self.barriers.constraints(rows, theta_hat, phi)
                 rod_a, rod_b = self.rod.row(x, theta_hat)
+                t4 = clock()
                 safe = self.safety_qp.solve(u_ref, rod_a, rod_b, G, bh)
                 # OSQP meets the box to its tolerance; clip so the plant never sees more than u_max.
                 u = np.minimum(np.maximum(safe.u, -u_max), u_max)
@@ -238,14 +253,17 @@ class TransportController:
                 active = np.zeros(n_obs, dtype=bool)
                 acbf_found, acbf_us = True, 0.0
                 fallback = False
+                t4 = clock()
         self._active = active
 
         # (11) over [t_k, t_k+1] with the Omega_k the Euler step of (10) uses:
         # theta_tilde_k+1 = (I - dt Omega_k Omega_k^T / c_k) theta_tilde_k. Read it before advance.
+        t6 = clock()
         spectrum = self.bank.gram_spectrum()
         self.bank.advance(x, u, self.dt, errors)
         self.bound.advance(*spectrum, self.dt)
         self.index.advance(self.dt)
+        t7 = clock()
         return ControlStep(
             u=u,
             u_ref=u_ref,
@@ -267,4 +285,7 @@ class TransportController:
             acbf_us=acbf_us,
             theta_models=theta_models,
             fallback=fallback,
+            bank_us=(t1 - t0) * 1e6,
+            rows_us=(t2 - t1 + t4 - t3) * 1e6,
+            advance_us=(t7 - t6) * 1e6,
         )

@@ -241,38 +241,25 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    """``mj-transport bench``: medians of the controller step and the whole loop step."""
-    overrides: dict[str, Any] = {}
-    if args.plant is not None:
-        overrides["plant.kind"] = args.plant
-    scenario = load_scenario(args.scenario, overrides)
-    from mj_transport.loop import simulate
+    """``mj-transport bench``: medians and p99 of each part of a control step (see mj_transport.bench)."""
+    from mj_transport.bench import bench, sweep, sweep_scenarios
 
-    runs = [simulate(scenario) for _ in range(args.repeat)]  # the recordings: bench reads timings only
-    ctl = np.concatenate([r["controller_us"] for r in runs])
-    loop = np.concatenate([r["controller_us"] + r["plant_us"] for r in runs])
-    aclf = np.concatenate([r["aclf_us"] for r in runs])
-    acbf = np.concatenate([r["acbf_us"] for r in runs])
-    plant = np.concatenate([r["plant_us"] for r in runs])
-    wall = float(np.median([r.wall_time for r in runs]))
-    result = {
-        "scenario": scenario.name,
-        "plant": scenario.plant.kind,
-        "models": scenario.controller.estimation.models,
-        "steps": scenario.steps,
-        "repeat": args.repeat,
-        "controller_step_us_median": float(np.median(ctl)),
-        "controller_step_us_p99": float(np.percentile(ctl, 99)),
-        "aclf_qp_us_median": float(np.median(aclf)),
-        "acbf_qp_us_median": float(np.median(acbf)),
-        "plant_step_us_median": float(np.median(plant)),
-        "loop_step_us_median": float(np.median(loop)),
-        "loop_step_us_p99": float(np.percentile(loop, 99)),
-        "wall_time_s_median": wall,
-        "realtime_factor": scenario.duration / wall,
-    }
-    for k, v in result.items():
-        print(f"{k:28s} {v:.1f}" if isinstance(v, float) else f"{k:28s} {v}")
+    if args.sweep:
+        rows = sweep(sweep_scenarios(args.scenario, args.plant or "pointmass"), args.repeat)
+        cols = ("controller", "bank", "rows", "aclf_qp", "acbf_qp", "advance", "plant", "log", "loop")
+        print(f"{'':12s}" + "".join(f"{c:>12s}" for c in cols) + f"{'ctl p99':>10s}")
+        for r in rows:
+            cells = "".join(f"{r.get(f'{c}_us_median', float('nan')):12.1f}" for c in cols)
+            print(f"{r['label']:12s}{cells}{r['controller_us_p99']:10.1f}")
+        print("medians [us] per control step")
+        result: Any = rows
+    else:
+        overrides: dict[str, Any] = {}
+        if args.plant is not None:
+            overrides["plant.kind"] = args.plant
+        result = bench(load_scenario(args.scenario, overrides), args.repeat)
+        for k, v in result.items():
+            print(f"{k:28s} {v:.1f}" if isinstance(v, float) else f"{k:28s} {v}")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2))
@@ -297,6 +284,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--plant", help=f"plant ({' | '.join(registry.names())})")
     b.add_argument("--repeat", type=int, default=1, help="number of runs (1)")
     b.add_argument("--json", type=Path, help="write the figures to this JSON file")
+    b.add_argument("--sweep", action="store_true", help="1, 4, 20, 60, 100 spheres and 11, 101, 1001 models (a table)")
     b.set_defaults(func=cmd_bench)
     cmp = sub.add_parser(
         "compare", help="run a scenario with switching on and off; overlay plots and a side-by-side video"

@@ -107,6 +107,9 @@ STEP_FIELDS: dict[str, Any] = {
     "perturbed": bool,
     "aclf_us": float,
     "acbf_us": float,
+    "bank_us": float,
+    "rows_us": float,
+    "advance_us": float,
 }
 
 
@@ -159,7 +162,7 @@ def _run(
     bound_ratio = np.empty(K)
     per_step: dict[str, np.ndarray] = {}
     fields: list[str] = []
-    timing = {"controller_us": np.empty(K), "plant_us": np.empty(K)}
+    timing = {"controller_us": np.empty(K), "plant_us": np.empty(K), "log_us": np.empty(K)}
     plant_series: dict[str, list[np.ndarray]] = {k: [np.asarray(v)] for k, v in plant.initial_signals().items()}
     report_every = max(1, K // 100)
     has_bank = False
@@ -191,6 +194,7 @@ def _run(
                 bound_ratio[k] = math.sqrt(float(np.max(np.einsum("ij,ij->i", err, err)))) / s.phi
         timing["controller_us"][k] = (t1 - t0) * 1e6
         timing["plant_us"][k] = (t2 - t1) * 1e6
+        timing["log_us"][k] = (time.perf_counter() - t2) * 1e6  # disturbance, signals, log rows
         if progress is not None and (k % report_every == 0 or k == K - 1):
             progress(k + 1, K)
     wall = time.perf_counter() - wall0
