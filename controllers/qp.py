@@ -17,19 +17,19 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import osqp
-import scipy.sparse as sp
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 __all__ = ["ROW_FLOOR", "QpError", "QpProblem", "QpResult", "QpSettings"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-_SOLVED = {int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)}
-_INF = float(osqp.constant("OSQP_INFTY"))
 ROW_FLOOR = 1e-9  # [-] a row is divided by max(its norm, ROW_FLOOR)
 
 
@@ -95,6 +95,13 @@ class QpProblem:
                 norm 1e-4 near the goal) stall it. Pass False only when the caller hands rows of
                 norm about one already (:func:`controllers.safety_filter.unit_rows`).
         """
+        # osqp (and the scipy.sparse it needs, ~0.13 s) is imported when a QP is first set up, so
+        # importing the package (render workers, the CLI's other commands) does not pay for it.
+        import osqp
+        import scipy.sparse as sp
+
+        self._solved = {int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)}
+        self._inf = float(osqp.constant("OSQP_INFTY"))
         self.n = P_mask.shape[0]
         self.m = A_mask.shape[0]
         self.settings = settings
@@ -169,8 +176,8 @@ class QpProblem:
             Ax = (A * scale[:, None]).take(self._A_flat)
         else:
             Ax = A.take(self._A_flat)
-        lo = np.maximum(lower, -_INF)
-        hi = np.minimum(upper, _INF)
+        lo = np.maximum(lower, -self._inf)
+        hi = np.minimum(upper, self._inf)
         Px = None if P is None else np.ascontiguousarray(P[self._P_idx])
         if self._ext is not None:
             self._ext.update_data_vec(q=q, l=lo, u=hi)
@@ -187,7 +194,7 @@ class QpProblem:
             res = self._solver.solve(raise_error=False)
             status_val, status, iters = int(res.info.status_val), str(res.info.status), int(res.info.iter)
             x, y = res.x, res.y
-        found = status_val in _SOLVED and x is not None and math.isfinite(float(x.sum()))
+        found = status_val in self._solved and x is not None and math.isfinite(float(x.sum()))
         elapsed = (time.perf_counter() - start) * 1e6
         if not found:
             return QpResult(False, np.array(fallback, dtype=float), status, iters, elapsed, np.zeros(self.m))

@@ -66,7 +66,8 @@ def test_qpos_from_positions_puts_the_drones_at_the_logged_positions(short_point
     run = short_pointmass
     model = build_model(run.scenario)
     data = mujoco.MjData(model)
-    qpos = qpos_from_positions(run["x"])
+    qpos = qpos_from_positions(model, run["x"])
+    assert qpos.shape == (len(run["x"]), model.nq)
     ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n) for n in ("drone1", "drone2")]
     L = run.scenario.transport.rod_length
     for k in range(0, len(qpos), 10):
