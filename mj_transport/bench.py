@@ -67,7 +67,7 @@ def bench(scenario: Scenario, repeat: int = 1) -> dict[str, Any]:
     for part, key in PARTS.items():
         if all(key in r.arrays for r in runs):
             pooled[part] = np.concatenate([np.asarray(r[key], dtype=float) for r in runs])
-    pooled["loop"] = sum(pooled[p] for p in ("controller", "plant", "log") if p in pooled)
+    pooled["loop"] = np.sum([pooled[p] for p in ("controller", "plant", "log") if p in pooled], axis=0)
     for part, values in pooled.items():
         result[f"{part}_us_median"] = float(np.median(values))
         result[f"{part}_us_p99"] = float(np.percentile(values, 99))
