@@ -214,3 +214,44 @@ def test_render_from_a_script_without_main_guard(gl: Path, tmp_path: Path) -> No
     proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert out.stat().st_size > 1000
+
+
+def test_frames_place_bodies_from_the_log_and_the_rebuilt_model(short_pointmass: RunLog) -> None:
+    """MuJoCo runs replay their logged qpos; runs without one (or of another width) are placed from x."""
+    from mj_transport.mjcf_model import build_model
+    from mj_transport.render.frames import frame_qpos, frame_times, panel
+
+    run = short_pointmass
+    model = build_model(run.scenario)
+    times = frame_times(run.scenario.duration, 10)
+    p = panel(run, times, "pm")
+    assert p.qpos is None
+    np.testing.assert_array_equal(frame_qpos(model, p), qpos_from_positions(model, p.positions))
+    logged = RunLog(run.scenario, {**run.arrays, "qpos": np.random.default_rng(0).random((len(run["t"]), model.nq))})
+    q = panel(logged, times, "log")
+    assert q.qpos is not None
+    assert frame_qpos(model, q) is q.qpos  # the log's own qpos, drawn as recorded
+    other = RunLog(run.scenario, {**run.arrays, "qpos": np.zeros((len(run["t"]), model.nq + 4))})
+    np.testing.assert_array_equal(frame_qpos(model, panel(other, times, "x")), frame_qpos(model, p))
+
+
+def test_segments_join_into_every_frame_in_order(gl: Path, short_pointmass: RunLog, tmp_path: Path) -> None:
+    """Three workers, 13 frames: the joined video equals the one a single worker encodes, frame by frame."""
+    one, three = (
+        VideoOptions(width=160, height=120, fps=13, workers=1),
+        VideoOptions(width=160, height=120, fps=13, workers=3),
+    )
+    timing = render_video(short_pointmass, tmp_path / "seg.mp4", three)
+    render_video(short_pointmass, tmp_path / "one.mp4", one)
+    joined, single = _frames(tmp_path / "seg.mp4"), _frames(tmp_path / "one.mp4")
+    assert len(joined) == len(single) == 13 == timing["frames"]
+    assert timing["workers"] == 3
+    assert not list(tmp_path.glob(".seg-*"))  # the segments are removed
+
+    # The HUD's first line (run time, model, phi) tells the frames apart; the 3-D picture is too flat to.
+    def hud(f: np.ndarray) -> np.ndarray:
+        return f[:12].astype(float)
+
+    M = np.array([[np.abs(hud(a) - hud(b)).mean() for b in single] for a in joined])
+    assert np.all(np.diag(M) <= M.min(axis=1) + 1e-12)  # joined frame k is single frame k
+    assert np.diag(M).max() < 1.5 < np.median(M)
