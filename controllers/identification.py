@@ -76,19 +76,25 @@ class EstimationParams:
 def lyapunov(A: FloatArray, Q: FloatArray) -> FloatArray:
     r"""The solution :math:`P` of :math:`PA + A^TP = -Q` (A Hurwitz: P is unique), shape (n, n).
 
-    Written as one linear system in :math:`\mathrm{vec}(P)` (row-major):
-    :math:`(A^T \otimes I + I \otimes A^T)\,\mathrm{vec}(P) = -\mathrm{vec}(Q)`, an
-    :math:`n^2 \times n^2` solve done once at set-up (n = 12: 144 unknowns), so the package needs no
-    scipy.linalg. For :math:`A = a_0 I` it is :math:`P = Q / (-2a_0)`.
+    For a diagonal :math:`A` (the filters' :math:`A_0 = a_0 I`) entry by entry:
+    :math:`P_{ij} = -Q_{ij} / (a_i + a_j)`, so :math:`P = Q / (-2a_0)` for :math:`A = a_0 I`.
+    Otherwise one linear system in :math:`\mathrm{vec}(P)` (row-major):
+    :math:`(A^T \otimes I + I \otimes A^T)\,\mathrm{vec}(P) = -\mathrm{vec}(Q)`,
+    :math:`n^2` unknowns. Either way the package needs no scipy.linalg.
 
     Args:
         A: Hurwitz matrix, shape (n, n).
         Q: right-hand side, shape (n, n), symmetric.
     """
+    A = np.asarray(A, dtype=float)
+    Q = np.asarray(Q, dtype=float)
     n = A.shape[0]
+    a = np.diag(A)
+    if np.array_equal(A, np.diag(a)):
+        return -Q / (a[:, None] + a[None, :])
     eye = np.eye(n)
     K = np.kron(A.T, eye) + np.kron(eye, A.T)
-    P = np.linalg.solve(K, -np.asarray(Q, dtype=float).reshape(-1)).reshape(n, n)
+    P = np.linalg.solve(K, -Q.reshape(-1)).reshape(n, n)
     return 0.5 * (P + P.T)
 
 

@@ -52,6 +52,8 @@ def test_lyapunov_solution_matches_the_closed_form_and_the_equation() -> None:
     Q = np.eye(12) + 0.1 * (B @ B.T)
     P = lyapunov(A, Q)
     assert np.allclose(P @ A + A.T @ P, -Q, atol=1e-10)
+    D = np.diag(-rng.random(12) - 0.1)  # diagonal: the entry-by-entry form
+    assert np.allclose(lyapunov(D, Q) @ D + D.T @ lyapunov(D, Q), -Q, atol=1e-12)
     assert np.all(np.linalg.eigvalsh(P) > 0)  # Lyapunov: Q > 0 and A Hurwitz give P > 0
 
 
