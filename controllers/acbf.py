@@ -40,9 +40,12 @@ from numpy.typing import NDArray
 
 from controllers.model import TransportModel
 
-__all__ = ["AcbfParams", "BarrierRows", "ObstacleBarriers"]
+__all__ = ["VECTOR_MIN", "AcbfParams", "BarrierRows", "ObstacleBarriers"]
 
 FloatArray = NDArray[np.float64]
+
+
+VECTOR_MIN = 20  # from this many obstacles on, the rows are computed as arrays over the obstacles
 
 
 @dataclass(frozen=True)
@@ -115,13 +118,59 @@ class ObstacleBarriers:
         self._centers = [tuple(c) for c in self.centers.tolist()]
         self._radii = self.radii.tolist()
         self._inv_m = (1.0 / model.masses[0], 1.0 / model.masses[1])
+        self._centers_t = np.ascontiguousarray(self.centers.T)  # (3, n)
 
     def rows(self, x: FloatArray) -> BarrierRows:
         """Barrier values and Lie derivatives at x (see the module docstring).
 
-        Written as scalar arithmetic on Python floats: for a handful of 3-vectors that is about
-        ten times faster than numpy, whose cost here is per call, not per element.
+        Up to :data:`VECTOR_MIN` - 1 obstacles: scalar arithmetic on Python floats, which for a
+        handful of 3-vectors beats numpy, whose cost is per call (CPU time on the 2-core machine:
+        4 us plus 1.4 us per obstacle). From :data:`VECTOR_MIN` on: the same formulas on arrays
+        over the obstacles (:meth:`rows_vectorised`: 27 us plus 0.1 us per obstacle); the two
+        paths agree to rounding (a test checks 1e-12 on random states).
         """
+        if self.count >= VECTOR_MIN:
+            return self.rows_vectorised(x)
+        return self.rows_scalar(x)
+
+    def rows_vectorised(self, x: FloatArray) -> BarrierRows:
+        """:meth:`rows` as array arithmetic over the obstacles: (3, n) arrays, one numpy call per operation.
+
+        The same formulas as :meth:`rows_scalar`; sums of three products go through BLAS or
+        ``einsum``, so the two paths agree to rounding (about 1e-16 relative), not bit for bit.
+        """
+        x1, v1, x2, v2 = x[0:3], x[3:6], x[6:9], x[9:12]
+        a = x1 - x2  # x12
+        b = v1 - v2  # v12
+        q = float(a @ a)
+        gamma = self.params.gamma
+        W = self._centers_t - x2[:, None]  # o - x2, (3, n)
+        s_ = a @ W
+        raw = s_ / q
+        eps = np.minimum(np.maximum(raw, 0.0), 1.0)
+        D = a[:, None] * eps - W  # x_eps - o
+        dist = np.sqrt(np.einsum("ij,ij->j", D, D))
+        N = D / dist
+        E = v2[:, None] + b[:, None] * eps  # v_eps
+        hdot = np.einsum("ij,ij->j", N, E)
+        h = dist - self.radii
+        lf = (np.einsum("ij,ij->j", E, E) - hdot * hdot) / dist + gamma * hdot
+        if self.params.include_eps_rate:
+            qdot = 2.0 * float(a @ b)
+            sdot = -float(v2 @ a) + b @ W
+            eps_dot = (sdot * q - s_ * qdot) / (q * q)
+            P = a[:, None] - (a @ N) * N  # P_n x12
+            rate = eps_dot * (b @ N + np.einsum("ij,ij->j", P, E) / dist)
+            lf = np.where((raw > 0.0) & (raw < 1.0), lf + rate, lf)
+        Lg = np.empty((self.count, 6))
+        Lg[:, 0:3] = (N * eps).T  # drone 1 part, eps n
+        np.subtract(N.T, Lg[:, 0:3], out=Lg[:, 3:6])  # drone 2 part, (1 - eps) n
+        im1, im2 = self._inv_m
+        y = np.concatenate((v1 * -im1, v2 * -im2))  # drag-regressor weights -v_k / m_k
+        return BarrierRows(eps, h, hdot + gamma * h, lf, Lg, Lg * y)
+
+    def rows_scalar(self, x: FloatArray) -> BarrierRows:
+        """:meth:`rows` in scalar arithmetic on Python floats, obstacle by obstacle."""
         x1x, x1y, x1z, v1x, v1y, v1z, x2x, x2y, x2z, v2x, v2y, v2z = x.tolist()
         ax, ay, az = x1x - x2x, x1y - x2y, x1z - x2z  # x12
         bx, by, bz = v1x - v2x, v1y - v2y, v1z - v2z  # v12

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from controllers import AcbfParams, AclfParams, ObstacleBarriers, QuadraticClf, TransportModel
+from controllers.acbf import VECTOR_MIN
 
 MODEL = TransportModel((1.3, 0.8))
 GOAL = np.array([[3.0, 4.0, 4.0], [4.0, 4.0, 4.0]])
@@ -129,3 +130,23 @@ def test_closest_point_is_the_minimiser() -> None:
             brute = np.linalg.norm(pts - CENTERS[i], axis=1).min() - RADII[i]
             assert rows.h[i] == pytest.approx(brute, abs=1e-6)
             assert rows.h[i] <= brute + 1e-12
+
+
+@pytest.mark.parametrize("include_eps_rate", [False, True])
+def test_vectorised_barrier_rows_equal_the_scalar_ones(include_eps_rate: bool) -> None:
+    """The array path over many obstacles and the per-obstacle scalar path agree on random states."""
+    rng = np.random.default_rng(7)
+    model = TransportModel((1.0, 1.3))
+    centers, radii = rng.normal(size=(37, 3)) * 3.0, rng.random(37) + 0.2
+    barriers = ObstacleBarriers(model, AcbfParams(include_eps_rate=include_eps_rate), centers, radii)
+    theta = rng.random(6) * 2.0
+    for _ in range(200):
+        x = rng.normal(size=12) * np.r_[np.full(3, 3.0), np.ones(3), np.full(3, 3.0), np.ones(3)]
+        a, b = barriers.rows_scalar(x), barriers.rows_vectorised(x)
+        for name in ("eps", "h", "h1", "Lf", "Lg", "LY"):
+            np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=1e-12, atol=1e-12)
+        Ga, ba = barriers.constraints(a, theta, 0.7)
+        Gb, bb = barriers.constraints(b, theta, 0.7)
+        np.testing.assert_allclose(Gb, Ga, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(bb, ba, rtol=1e-12, atol=1e-12)
+    assert barriers.count >= VECTOR_MIN  # so rows() takes the array path for this many obstacles
