@@ -84,10 +84,19 @@ def unit_row(a: FloatArray, b: float) -> tuple[FloatArray, float]:
     return a * s, b * s
 
 
-def _closed_form(u: FloatArray, n_slack: int, m: int, start: float) -> QpResult:
-    """The result record of a closed-form solution (slacks zero, no active inequality)."""
-    x = np.concatenate((u, np.zeros(n_slack)))
-    return QpResult(True, x, "solved (closed form)", 0, (time.perf_counter() - start) * 1e6, np.zeros(m))
+def _closed_form(u: FloatArray, zero_slack: FloatArray, zero_duals: FloatArray, start: float) -> QpResult:
+    """The result record of a closed-form solution (slacks zero, no active inequality).
+
+    ``zero_slack`` and ``zero_duals`` are the caller's read-only zero arrays (no allocation per step).
+    """
+    x = np.concatenate((u, zero_slack))
+    return QpResult(True, x, "solved (closed form)", 0, (time.perf_counter() - start) * 1e6, zero_duals)
+
+
+def _read_only_zeros(n: int) -> FloatArray:
+    z = np.zeros(n)
+    z.flags.writeable = False
+    return z
 
 
 @dataclass
@@ -154,7 +163,8 @@ class AclfQp(_FixedCost):
         self._fallback = np.zeros(n)
         self.h_weight, self.slack_penalty, self.u_max, self.m = h_weight, slack_penalty, u_max, 8
         self.closed_form = closed_form
-        self._zero_slack = np.zeros(1)
+        self._zero_slack = _read_only_zeros(1)
+        self._zero_duals = _read_only_zeros(self.m)
 
     def solve(self, a: FloatArray, b: float) -> QpOutcome:
         """Minimum-norm input with :math:`a^Tu \\le b` relaxed by the slack, in the box."""
@@ -164,7 +174,7 @@ class AclfQp(_FixedCost):
         if self.closed_form and (b_unit >= 0.0 or -self.h_weight * b_unit <= self.slack_penalty):
             u = a_unit * min(b_unit, 0.0)
             if float(np.abs(u).max()) <= self.u_max:
-                return QpOutcome(u, self._zero_slack, _closed_form(u, 1, self.m, start))
+                return QpOutcome(u, self._zero_slack, _closed_form(u, self._zero_slack, self._zero_duals, start))
         self.A[0, 0:6] = a_unit
         self.upper[0] = b_unit
         res = self.qp.solve(self.q, self.A, self.lower, self.upper, self._fallback, self._P_once())
@@ -223,7 +233,8 @@ class SafetyFilterQp(_FixedCost):
         self.u_max = u_max
         self.slack_penalty = slack_penalty
         self.closed_form = closed_form
-        self._zero_slack = np.zeros(1 + n_obstacles)
+        self._zero_slack = _read_only_zeros(1 + n_obstacles)
+        self._zero_duals = _read_only_zeros(m)
         self._r0 = r0
         self.obstacle_rows = np.arange(r0, r0 + n_obstacles)  # ACBF rows (40) in the QP
         self._last = np.zeros(n)
@@ -239,15 +250,8 @@ class SafetyFilterQp(_FixedCost):
             G: ACBF rows, shape (n, 6).
             b: ACBF right-hand sides, shape (n,).
         """
-        self.q[0:6] = -self.h_weight * u_ref
         rod_unit, rod_b_unit = unit_row(rod_a, rod_b)
         G, b = unit_rows(G, b)
-        self.A[0:2, 0:6] = rod_unit
-        self.upper[0] = rod_b_unit
-        self.lower[1] = rod_b_unit
-        r0, n_obs = self._r0, self.n_obs
-        self.A[r0 : r0 + n_obs, 0:6] = G
-        self.upper[r0 : r0 + n_obs] = b
         start = time.perf_counter()
         # Closed form without the box and the ACBF rows: project u_ref on the rod row.
         d0 = float(rod_unit @ u_ref) - rod_b_unit
@@ -255,7 +259,15 @@ class SafetyFilterQp(_FixedCost):
             u = u_ref - d0 * rod_unit
             if float(np.abs(u).max()) <= self.u_max and bool(np.all(G @ u <= b)):
                 self._held = u
-                return QpOutcome(u, self._zero_slack, _closed_form(u, 1 + n_obs, self.A.shape[0], start))
+                return QpOutcome(u, self._zero_slack, _closed_form(u, self._zero_slack, self._zero_duals, start))
+        # OSQP's numbers are written only when OSQP is needed.
+        self.q[0:6] = -self.h_weight * u_ref
+        self.A[0:2, 0:6] = rod_unit
+        self.upper[0] = rod_b_unit
+        self.lower[1] = rod_b_unit
+        r0, n_obs = self._r0, self.n_obs
+        self.A[r0 : r0 + n_obs, 0:6] = G
+        self.upper[r0 : r0 + n_obs] = b
         res = self.qp.solve(self.q, self.A, self.lower, self.upper, self._last, self._P_once())
         if not res.found:  # hold the last input returned (module docstring), slacks unknown: zero
             return QpOutcome(self._held.copy(), self._zero_slack, res, fallback=True)
