@@ -53,11 +53,12 @@ from numpy.typing import NDArray
 
 from controllers.qp import ROW_FLOOR, QpProblem, QpResult, QpSettings
 
-__all__ = ["SLACK_TOL", "AclfQp", "SafetyFilterQp", "unit_row", "unit_rows"]
+__all__ = ["CLOSED_FORM", "SLACK_TOL", "AclfQp", "SafetyFilterQp", "unit_row", "unit_rows"]
 
 FloatArray = NDArray[np.float64]
 
 SLACK_TOL = 1e-5  # [m/s^2] a slack above this counts as a relaxed step
+CLOSED_FORM = "solved (closed form)"  # QpResult.status of a closed-form solution (in the box, no row active)
 
 
 def unit_rows(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -90,7 +91,7 @@ def _closed_form(u: FloatArray, zero_slack: FloatArray, zero_duals: FloatArray, 
     ``zero_slack`` and ``zero_duals`` are the caller's read-only zero arrays (no allocation per step).
     """
     x = np.concatenate((u, zero_slack))
-    return QpResult(True, x, "solved (closed form)", 0, (time.perf_counter() - start) * 1e6, zero_duals)
+    return QpResult(True, x, CLOSED_FORM, 0, (time.perf_counter() - start) * 1e6, zero_duals)
 
 
 def _read_only_zeros(n: int) -> FloatArray:

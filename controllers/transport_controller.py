@@ -31,7 +31,7 @@ from controllers.identification import EstimationParams, IdentificationBank
 from controllers.model import TransportModel
 from controllers.qp import QpSettings
 from controllers.rod import RodConstraint, RodParams
-from controllers.safety_filter import AclfQp, SafetyFilterQp
+from controllers.safety_filter import CLOSED_FORM, AclfQp, SafetyFilterQp
 from controllers.switching import LogicSwitch, PerformanceIndex, SwitchingParams
 
 __all__ = ["STRUCTURES", "ControlStep", "ControllerConfig", "ControllerSettings", "TransportController"]
@@ -187,6 +187,8 @@ class TransportController:
         self.aclf_qp = AclfQp(st.h_weight, st.aclf.slack_penalty, st.u_max, st.qp)
         self.safety_qp = SafetyFilterQp(self.barriers.count, st.h_weight, st.acbf.slack_penalty, st.u_max, st.qp)
         self._active = np.zeros(self.barriers.count, dtype=bool)  # ACBF rows active at the last step
+        self._no_row_active = np.zeros(self.barriers.count, dtype=bool)
+        self._no_row_active.flags.writeable = False  # shared by the closed-form steps
         self.combined_qp: CombinedQp | None = None
         if st.structure == "combined":
             self.combined_qp = CombinedQp(
@@ -241,10 +243,13 @@ class TransportController:
                 rod_a, rod_b = self.rod.row(x, theta_hat)
                 t4 = clock()
                 safe = self.safety_qp.solve(u_ref, rod_a, rod_b, G, bh)
-                # OSQP meets the box to its tolerance; clip so the plant never sees more than u_max.
-                u = np.minimum(np.maximum(safe.u, -u_max), u_max)
-                acbf_slack = np.maximum(safe.slack, 0.0)
-                active = safe.result.duals[self.safety_qp.obstacle_rows] > _ACTIVE_DUAL
+                if safe.result.status == CLOSED_FORM:  # in the box, slacks zero, no row active
+                    u, acbf_slack, active = safe.u, safe.slack, self._no_row_active
+                else:
+                    # OSQP meets the box to its tolerance; clip so the plant never sees more than u_max.
+                    u = np.minimum(np.maximum(safe.u, -u_max), u_max)
+                    acbf_slack = np.maximum(safe.slack, 0.0)
+                    active = safe.result.duals[self.safety_qp.obstacle_rows] > _ACTIVE_DUAL
                 acbf_found, acbf_us = safe.result.found, safe.result.solve_time_us
                 fallback = safe.fallback
             else:
