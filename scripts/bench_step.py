@@ -25,12 +25,20 @@ def main() -> None:
     p.add_argument("--plant", default="pointmass")
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--set", action="append", default=[], help="scenario override KEY=VALUE (a number)")
+    p.add_argument("--spheres", type=int, help="this many obstacles: the scenario's, then far ones (as --sweep)")
     args = p.parse_args()
     over: dict[str, object] = {"plant.kind": args.plant}
     for kv in args.set:
         k, v = kv.split("=", 1)
         over[k] = int(v) if v.isdigit() else float(v)
     sc = load_scenario(args.scenario, over)
+    if args.spheres is not None:
+        import dataclasses
+
+        from mj_transport.bench import _ring
+
+        own = sc.obstacles[: args.spheres]
+        sc = dataclasses.replace(sc, obstacles=own + _ring(args.spheres - len(own), sc))
     run = simulate(sc)
     xs = np.asarray(run["x"])
     cfg = sc.controller_config(sc.believed_masses(), run.collision_radius)
