@@ -1,0 +1,40 @@
+"""mj_transport.bench: every part of a step is reported, and the sweep builds what it says."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mj_transport.bench import PARTS, bench, sweep_scenarios
+from mj_transport.scenario import load_scenario, segment_clearance
+
+
+def test_bench_reports_every_part_of_a_step() -> None:
+    sc = load_scenario("paper", {"plant.kind": "pointmass", "duration": 0.3})
+    r = bench(sc, repeat=2)
+    assert r["steps"] == 30 and r["repeat"] == 2
+    for part in (*PARTS, "loop"):
+        assert r[f"{part}_us_median"] > 0.0
+        assert r[f"{part}_us_p99"] >= r[f"{part}_us_median"]
+    # the loop step holds the controller, the plant and the logging
+    assert r["loop_us_median"] >= r["controller_us_median"]
+    # the timed parts of the controller step fit inside it
+    parts = sum(r[f"{p}_us_median"] for p in ("bank", "rows", "aclf_qp", "acbf_qp", "advance"))
+    assert parts <= r["controller_us_median"] * 1.5
+    with pytest.raises(ValueError, match="repeat"):
+        bench(sc, repeat=0)
+
+
+def test_sweep_scenarios_have_the_sphere_and_model_counts_and_far_spheres() -> None:
+    scs = dict(sweep_scenarios("paper", "pointmass", spheres=(1, 4, 20), models=(11, 1001)))
+    assert [len(scs[f"{n} spheres"].obstacles) for n in (1, 4, 20)] == [1, 4, 20]
+    assert scs["11 models"].controller.estimation.models == 11
+    assert scs["1001 models"].controller.estimation.models == 1001
+    base = load_scenario("paper", {"plant.kind": "pointmass"})
+    extra = scs["20 spheres"].obstacles[len(base.obstacles) :]
+    centers = np.array([o.center for o in extra])
+    radii = np.array([o.radius for o in extra])
+    # the added spheres stay at least 2.5 m from the straight route between start and goal
+    start = np.mean(np.asarray(base.transport.start), axis=0)
+    goal = np.mean(np.asarray(base.transport.goal), axis=0)
+    assert np.min(segment_clearance(start, goal, centers, radii)) > 2.5
