@@ -59,6 +59,16 @@ def test_wheel_installs_and_runs_from_another_directory(tmp_path: Path) -> None:
     where = run([str(py), "-c", "import mj_transport.mjcf_model as m; print(m.SCENE_XML)"], away, env)
     assert where.returncode == 0, where.stderr
     assert Path(where.stdout.strip()).is_relative_to(purelib)  # the wheel's copy, not the checkout's
+    # Every package of the checkout is in the wheel (pyproject lists them by hand).
+    source = Path(__file__).resolve().parents[1]
+    packages = sorted(
+        ".".join(init.parent.relative_to(source).parts)
+        for top in ("controllers", "mj_transport")
+        for init in (source / top).glob("**/__init__.py")
+    )
+    code = "import importlib, sys; [importlib.import_module(p) for p in sys.argv[1:]]"
+    imported = run([str(py), "-c", code, *packages], away, env)
+    assert imported.returncode == 0, imported.stderr
     done = run(
         [str(venv / "bin" / "mj-transport"), "run", "paper", "--no-video", "--no-plots", "--duration", "2", "--out=o"],
         away,
