@@ -3,9 +3,10 @@
 A :class:`Panel` holds one run's arrays sampled at the frame times: the nearest recorded state,
 and per-step signals (selected model, estimate, :math:`\\phi`, barrier activity, contacts) from
 the step that starts there. Where the bodies go is decided in the worker against the model rebuilt
-from the scenario (:func:`frame_qpos`): the logged ``qpos`` when the log has one of the model's
-width (MuJoCo runs), else the bodies placed from the logged drone positions
-(:func:`qpos_from_positions`, point-mass runs). Nothing here imports MuJoCo.
+from the scenario (:func:`frame_qpos`; for the ``quadrotor`` plant its scene of quadrotors): the
+logged ``qpos`` when the log has one of the model's width (MuJoCo runs), else the bodies placed
+from the logged drone positions (:func:`qpos_from_positions`, point-mass runs). Nothing here
+imports MuJoCo.
 """
 
 from __future__ import annotations
@@ -54,6 +55,8 @@ class Panel:
     theta: FloatArray  # (F, 6)
     phi: FloatArray  # (F,)
     margin: float  # [m] collision radius plus the ACBF margin
+    tilt: FloatArray | None = None  # (F, 2) [deg] largest tilt of each drone in the step (quadrotors)
+    saturated: NDArray[np.bool_] | None = None  # (F, 2) a rotor allocation desaturated in the step
 
 
 @dataclass
@@ -121,6 +124,8 @@ def panel(run: Any, times: FloatArray, label: str) -> Panel:
         theta=np.asarray(a["theta_hat"], dtype=float)[s],
         phi=np.asarray(a["phi"], dtype=float)[s],
         margin=float(run.collision_radius + sc.controller.acbf.margin),
+        tilt=np.degrees(np.asarray(a["tilt_max"], dtype=float)[s]) if "tilt_max" in a else None,
+        saturated=(np.asarray(a["rotor_saturation"])[s] > 0.0) if "rotor_saturation" in a else None,
     )
 
 

@@ -1,5 +1,6 @@
 """The heads-up display drawn onto each frame: time, selected model, its estimate, phi, least
-clearance, contact status, active barrier rows; a contact adds a red border and "CONTACT".
+clearance, contact status, active barrier rows (on the quadrotor plant also each drone's tilt and
+which drones' rotors saturated); a contact adds a red border and "CONTACT".
 
 Text is drawn from a glyph cache: each character of the monospaced font is rendered once by PIL
 into an alpha mask, and a line is the row of its characters' masks blended into the frame with
@@ -122,12 +123,16 @@ class Overlay:
         else:
             status = "contact: none"
         active = [f"O{i + 1}" for i in np.nonzero(p.active[f])[0]]
-        return [
+        lines = [
             f"t = {p.time[f]:6.2f} s    j* = {int(p.j_star[f]):3d}    phi = {p.phi[f]:6.3f}",
             f"theta_j* = [{th}]",
             least,
             f"{status}    ACBF active: {', '.join(active) if active else '-'}",
-        ], contact
+        ]
+        if p.tilt is not None and p.saturated is not None:  # quadrotor plant
+            sat = ", ".join(f"{d + 1}" for d in np.nonzero(p.saturated[f])[0]) or "-"
+            lines.append(f"tilt {p.tilt[f, 0]:4.1f} / {p.tilt[f, 1]:4.1f} deg    rotors saturated: {sat}")
+        return lines, contact
 
     def draw(self, frame: NDArray[np.uint8], p: Panel, f: int, label: str | None) -> NDArray[np.uint8]:
         """Draws the overlay onto ``frame`` (modified in place and returned)."""

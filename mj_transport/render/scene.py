@@ -54,11 +54,11 @@ class PanelRenderer:
     def __init__(self, panel: Panel, job: Job) -> None:
         import mujoco
 
-        from mj_transport.mjcf_model import build_model
+        from mj_transport.mjcf_model import build_scene_model
 
         self.mj = mujoco
         self.panel = panel
-        self.model = build_model(panel.scenario)
+        self.model = build_scene_model(panel.scenario)  # the scene the run's plant simulated
         self.fast = job.quality == "fast"
         if self.fast:
             self._light_look()
