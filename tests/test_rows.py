@@ -43,10 +43,11 @@ RADII = np.array([1.0, 0.8, 0.6])
 U_MAX = 20.0
 
 
-def random_state(rng: np.random.Generator) -> np.ndarray:
+def random_state(rng: np.random.Generator, length: float = 1.3) -> np.ndarray:
+    """A random state with the drones ``length`` apart (not 1: q = ||x12||^2 = 1 hides q factors)."""
     x = rng.normal(scale=2.0, size=12)
     direction = rng.normal(size=3)
-    x[6:9] = x[0:3] - direction / np.linalg.norm(direction)  # rod of length 1
+    x[6:9] = x[0:3] - length * direction / np.linalg.norm(direction)
     return x
 
 
@@ -135,6 +136,27 @@ def test_acbf_rows_are_h1dot_plus_alpha_h1_under_the_worst_theta(seed: int, phi:
             u = rng.normal(scale=5.0, size=6)
             h1dot = rate(lambda z, i=i: float(barriers.rows(z).h1[i]), x, theta_w, u)
             assert b[i] - G[i] @ u == pytest.approx(h1dot + params.alpha * rows.h1[i], rel=1e-6, abs=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_acbf_rows_with_the_eps_rate_where_the_closest_point_is_inside_the_rod(seed: int) -> None:
+    """eps* strictly between 0 and 1 (the obstacle beside the rod): the d(eps*)/dt term is exercised."""
+    rng = np.random.default_rng(70 + seed)
+    params = AcbfParams(alpha=3.0, gamma=0.7, include_eps_rate=True)
+    x, theta_hat, phi = random_state(rng), rng.uniform(0, 2, 6), 0.4
+    x12 = x[0:3] - x[6:9]
+    side = np.cross(x12, rng.normal(size=3))
+    center = x[6:9] + rng.uniform(0.2, 0.8) * x12 + 2.5 * side / np.linalg.norm(side)
+    barriers = ObstacleBarriers(MODEL, params, center[None, :], np.array([1.0]))
+    rows = barriers.rows(x)
+    assert 0.0 < rows.eps[0] < 1.0
+    G, b = barriers.constraints(rows, theta_hat, phi)
+    LY = rows.LY[0]
+    theta_w = theta_hat - phi * LY / np.linalg.norm(LY)
+    for _ in range(3):
+        u = rng.normal(scale=5.0, size=6)
+        h1dot = rate(lambda z: float(barriers.rows(z).h1[0]), x, theta_w, u)
+        assert b[0] - G[0] @ u == pytest.approx(h1dot + params.alpha * rows.h1[0], rel=1e-6, abs=1e-6)
 
 
 def test_acbf_rows_with_frozen_eps_hold_along_the_model_where_eps_is_clamped() -> None:
