@@ -89,6 +89,21 @@ def test_aclf_row_is_vdot_plus_c3_v_under_the_worst_theta(seed: int, phi: float)
         assert a @ u - b == pytest.approx(vdot + params.c3 * clf.value(x), rel=1e-6, abs=1e-6)
 
 
+def test_clf_value_is_the_quadratic_form_of_the_goal_errors() -> None:
+    """V = sum_k [e_k; v_k]^T (P_c kron I_3) [e_k; v_k], e_k = x_k - goal_k, written out independently."""
+    rng = np.random.default_rng(12)
+    params = AclfParams(clf_matrix=((1.7, 0.4), (0.4, 0.6)))
+    clf = QuadraticClf(MODEL, params, GOAL)
+    Pc = np.kron(np.asarray(params.clf_matrix), np.eye(3))
+    for _ in range(5):
+        x = random_state(rng)
+        V = 0.0
+        for k, base in enumerate((0, 6)):
+            z = np.concatenate((x[base : base + 3] - GOAL[k], x[base + 3 : base + 6]))
+            V += z @ Pc @ z
+        assert clf.value(x) == pytest.approx(V, rel=1e-12)
+
+
 def test_aclf_robust_term_is_needed() -> None:
     """The ACLF-QP's input decreases V at rate c3 for every theta in the ball only with ||L_YV|| phi."""
     rng = np.random.default_rng(3)

@@ -259,8 +259,12 @@ def test_deadlock_perturbation_shape_timing_and_count() -> None:
     p = DeadlockParams(magnitude=0.7)
     m = DeadlockMonitor(p, GOAL_D, 0.01)
     x = rest_state()
-    out = run_monitor(m, [x] * 400)
+    out, flags = [], []
+    for _ in range(400):
+        out.append(m.perturbation(x, True).copy())
+        flags.append(m.active)
     on = [bool(np.any(o)) for o in out]
+    assert flags == on  # active exactly while a push is handed out, its first step and the rest
     first = on.index(True)
     assert first == 99 and on[first : first + 20] == [True] * 20 and not on[first + 20]
     push = out[first]
