@@ -175,7 +175,7 @@ def test_controller_settings_accept_the_edges() -> None:
 # --- the controller's two structures, one step at a crafted state ------------------------------------
 
 
-def crafted(structure: str) -> tuple[TransportController, np.ndarray]:
+def crafted(structure: str, safety_filter: bool = True) -> tuple[TransportController, np.ndarray]:
     """A controller with one sphere at the origin and a rod 0.4 m from it flying at it at 2 m/s."""
     config = ControllerConfig(
         masses=(1.0, 1.0),
@@ -183,7 +183,7 @@ def crafted(structure: str) -> tuple[TransportController, np.ndarray]:
         rod_length=1.0,
         obstacle_centers=((0.0, 0.0, 0.0), (0.0, 6.0, 0.0)),
         obstacle_radii=(1.0, 1.0),
-        settings=ControllerSettings(structure=structure),
+        settings=ControllerSettings(structure=structure, safety_filter=safety_filter),
     )
     x = np.zeros(12)
     x[0:3], x[6:9] = [-1.4, -0.5, 0.0], [-1.4, 0.5, 0.0]
@@ -325,3 +325,11 @@ def test_deadlock_barrier_tol_is_strict() -> None:
 def test_deadlock_params_are_checked(key: str) -> None:
     with pytest.raises(ValueError, match="deadlock tolerances, window, magnitude and duration must be positive"):
         DeadlockParams(**{key: 0.0})
+
+
+def test_controller_step_without_the_safety_filter_applies_u_ref() -> None:
+    ctl, x = crafted("split", safety_filter=False)
+    s = ctl.step(x)
+    assert np.array_equal(s.u, s.u_ref) and np.any(s.u)
+    assert s.acbf_slack.shape == (3,) and not np.any(s.acbf_slack)
+    assert s.acbf_active.tolist() == [False, False] and s.acbf_found and not s.fallback
