@@ -1,0 +1,227 @@
+"""Where the runs execute: a local process pool, or Ray tasks. Both yield records as runs finish.
+
+:class:`LocalBackend` keeps ``workers`` spawned processes (no fork: MuJoCo and GL state are not
+fork-safe), each started with :data:`~mj_transport.campaign.worker.WORKER_ENV` in its
+environment, so one BLAS thread and ``MUJOCO_GL`` hold before numpy or MuJoCo load. One job at
+a time goes to each; a worker that does not answer within the run time limit plus a grace is
+killed and replaced (the run is a ``timeout``), one that dies is replaced (the run is an
+``error``). Workers ignore SIGINT: Ctrl-C reaches the runner, which stops them.
+
+:class:`RayBackend` submits the jobs as Ray tasks with the same environment through the task's
+runtime environment, at most one per cluster CPU in flight (so a task's submission is close to
+its start and the time limit means what it says), and collects them with ``ray.wait``.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import os
+import signal
+import time
+from collections import deque
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from multiprocessing.connection import Connection, wait
+from typing import Any, Protocol
+
+from mj_transport.campaign.worker import WORKER_ENV, Job, failed_record, run_job
+
+__all__ = ["BACKENDS", "Backend", "LocalBackend", "RayBackend", "make_backend"]
+
+log = logging.getLogger(__name__)
+
+BACKENDS = ("local", "ray")
+GRACE_S = 30.0  # [s] beyond the run time limit before a silent worker is killed
+POLL_S = 0.5  # [s]
+
+
+class Backend(Protocol):
+    """Runs jobs; yields their records in the order they finish."""
+
+    workers: int
+
+    def run(self, jobs: Sequence[Job]) -> Iterator[dict[str, Any]]:
+        """Yields one record per job."""
+        ...
+
+    def close(self) -> None:
+        """Stops the workers (a cluster only when this backend started it)."""
+        ...
+
+
+@contextmanager
+def _environment(env: dict[str, str]) -> Iterator[None]:
+    """Sets ``env`` in this process while a child is started (spawn copies the environment)."""
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _serve(conn: Connection) -> None:
+    """A local worker: runs the jobs it receives until it receives None."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    while True:
+        job = conn.recv()
+        if job is None:
+            break
+        conn.send(run_job(job))
+
+
+class _Worker:
+    def __init__(self, ctx: Any) -> None:
+        self.conn, child = ctx.Pipe()
+        with _environment(WORKER_ENV):
+            self.process = ctx.Process(target=_serve, args=(child,), daemon=True)
+            self.process.start()
+        child.close()
+        self.job: Job | None = None
+        self.started = 0.0
+
+    def give(self, job: Job) -> None:
+        self.job, self.started = job, time.perf_counter()
+        self.conn.send(job)
+
+    def stop(self, kill: bool = False) -> None:
+        if self.process.is_alive() and not kill:
+            try:
+                self.conn.send(None)
+            except (BrokenPipeError, OSError):
+                kill = True
+            self.process.join(timeout=5.0)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join()
+        self.conn.close()
+
+
+class LocalBackend:
+    """A pool of spawned worker processes.
+
+    Args:
+        workers: number of processes.
+    """
+
+    def __init__(self, workers: int) -> None:
+        self.workers = max(1, int(workers))
+        self._ctx = mp.get_context("spawn")
+        self._pool: list[_Worker] = []
+
+    def _ensure(self) -> None:
+        while len(self._pool) < self.workers:
+            self._pool.append(_Worker(self._ctx))
+
+    def _replace(self, w: _Worker) -> None:
+        w.stop(kill=True)
+        self._pool[self._pool.index(w)] = _Worker(self._ctx)
+
+    def run(self, jobs: Sequence[Job]) -> Iterator[dict[str, Any]]:
+        """Yields one record per job as each finishes."""
+        self._ensure()
+        pending = deque(jobs)
+        while True:
+            for w in self._pool:
+                if w.job is None and pending:
+                    w.give(pending.popleft())
+            busy = [w for w in self._pool if w.job is not None]
+            if not busy:
+                return
+            ready = wait([w.conn for w in busy], timeout=POLL_S)
+            now = time.perf_counter()
+            for w in busy:
+                job = w.job
+                assert job is not None
+                if w.conn in ready:
+                    try:
+                        rec = w.conn.recv()
+                    except (EOFError, OSError):
+                        code = w.process.exitcode
+                        self._replace(w)
+                        yield failed_record(job, "error", f"the worker process died (exit code {code})")
+                        continue
+                    w.job = None
+                    yield rec
+                elif job.timeout is not None and now - w.started > job.timeout + GRACE_S:
+                    self._replace(w)
+                    yield failed_record(job, "timeout", f"no answer within {job.timeout} s (+{GRACE_S} s); killed")
+
+    def close(self) -> None:
+        """Stops every worker (kills those still running a job)."""
+        for w in self._pool:
+            w.stop(kill=w.job is not None)
+        self._pool = []
+
+
+class RayBackend:
+    """Ray tasks on a running cluster (``address``) or on a local one started for the campaign.
+
+    Args:
+        workers: CPUs of a local cluster (ignored when connecting to ``address`` or when Ray is
+            already initialised in this process).
+        address: a cluster address (``"auto"``, ``"ray://host:10001"``, ...), or None.
+    """
+
+    def __init__(self, workers: int, address: str | None = None) -> None:
+        import ray
+
+        self._ray = ray
+        self._started = False
+        if not ray.is_initialized():
+            kwargs: dict[str, Any] = {"address": address} if address else {"num_cpus": max(1, int(workers))}
+            ray.init(include_dashboard=False, logging_level=logging.WARNING, **kwargs)
+            self._started = True
+        self.workers = max(1, int(ray.cluster_resources().get("CPU", workers)))
+        self._task = ray.remote(num_cpus=1, max_retries=0)(run_job).options(
+            runtime_env={"env_vars": dict(WORKER_ENV)}
+        )
+
+    def run(self, jobs: Sequence[Job]) -> Iterator[dict[str, Any]]:
+        """Yields one record per job as each finishes."""
+        ray = self._ray
+        pending = deque(jobs)
+        flight: dict[Any, tuple[Job, float]] = {}
+        while pending or flight:
+            while pending and len(flight) < self.workers:
+                job = pending.popleft()
+                flight[self._task.remote(job)] = (job, time.perf_counter())
+            ready, _ = ray.wait(list(flight), num_returns=1, timeout=POLL_S)
+            for ref in ready:
+                job, _t0 = flight.pop(ref)
+                try:
+                    yield ray.get(ref)
+                except ray.exceptions.RayError as exc:
+                    yield failed_record(job, "error", f"Ray: {type(exc).__name__}: {exc}".splitlines()[0])
+            now = time.perf_counter()
+            for ref, (job, t0) in list(flight.items()):
+                if job.timeout is not None and now - t0 > job.timeout + GRACE_S:
+                    ray.cancel(ref, force=True)
+                    del flight[ref]
+                    yield failed_record(job, "timeout", f"no answer within {job.timeout} s (+{GRACE_S} s); cancelled")
+
+    def close(self) -> None:
+        """Shuts Ray down when this backend started it."""
+        if self._started:
+            self._ray.shutdown()
+
+
+def make_backend(kind: str, workers: int, address: str | None = None) -> Backend:
+    """The backend named ``kind`` (see :data:`BACKENDS`)."""
+    if kind == "local":
+        return LocalBackend(workers)
+    if kind == "ray":
+        try:
+            return RayBackend(workers, address)
+        except ImportError as exc:
+            from mj_transport.errors import ScenarioError
+
+            raise ScenarioError("--backend", kind, "Ray is not installed: pip install 'mj-transport[ray]'") from exc
+    from mj_transport.errors import ScenarioError
+
+    raise ScenarioError("--backend", kind, f"expected one of {', '.join(BACKENDS)}")

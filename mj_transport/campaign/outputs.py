@@ -1,0 +1,329 @@
+"""What a campaign writes: runs.jsonl, results.csv, summary.json, report.md with plots, failures/.
+
+``runs.jsonl`` is the campaign's memory: one record per finished run, appended and flushed as
+it finishes (a killed campaign loses nothing finished; a torn last line is ignored on resume).
+Everything else is derived from it and rewritten at the end.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import subprocess
+from collections.abc import Iterable, Mapping, Sequence
+from importlib import metadata
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from mj_transport.campaign.spec import CampaignSpec
+from mj_transport.campaign.worker import OUTCOMES
+
+__all__ = [
+    "COLUMNS",
+    "RunsFile",
+    "format_table",
+    "provenance",
+    "read_runs",
+    "value_columns",
+    "write_files",
+    "write_report",
+    "write_results_csv",
+]
+
+COLUMNS = (
+    "index",
+    "run",
+    "cell",
+    "seed",
+    "redraws",
+    "outcome",
+    "arrival_time",
+    "min_clearance",
+    "min_h",
+    "contacts",
+    "max_penetration",
+    "slack_steps",
+    "failed_qp_steps",
+    "deadlock_perturbations",
+    "theta_error",
+    "rod_length_max_rel_error",
+    "first_unsafe_time",
+    "attribution",
+    "n_obstacles",
+    "sim_time_s",
+    "wall_time_s",
+    "message",
+)
+
+
+def _version(dist: str) -> str | None:
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def _git_commit() -> str | None:
+    root = Path(__file__).resolve().parents[2]
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
+        )
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+
+
+def provenance(spec: CampaignSpec) -> dict[str, Any]:
+    """The spec, its hash, the versions of the package and of mujoco, osqp and numpy, the git commit."""
+    return {
+        "spec": spec.raw,
+        "spec_source": spec.source,
+        "base_source": spec.base_source,
+        "spec_hash": spec.hash,
+        "package_version": _version("mj-transport"),
+        "git_commit": _git_commit(),
+        "versions": {name: _version(name) for name in ("mujoco", "osqp", "numpy", "scipy", "ray")},
+    }
+
+
+def read_runs(path: Path) -> list[dict[str, Any]]:
+    """The records of ``runs.jsonl``, first record per index kept, a torn last line ignored."""
+    if not path.is_file():
+        return []
+    seen: dict[int, dict[str, Any]] = {}
+    with path.open() as fh:
+        for line in fh:
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:  # a line cut short by a kill
+                continue
+            if isinstance(rec, dict) and "index" in rec:
+                seen.setdefault(int(rec["index"]), rec)
+    return [seen[i] for i in sorted(seen)]
+
+
+class RunsFile:
+    """``runs.jsonl`` opened for appending; each record is written and flushed at once."""
+
+    def __init__(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        # A torn last line from a kill: end it so the next record starts on its own line.
+        if path.is_file() and path.stat().st_size and not path.read_bytes().endswith(b"\n"):
+            with path.open("a") as fh:
+                fh.write("\n")
+        self._fh: IO[str] = path.open("a")
+
+    def append(self, record: Mapping[str, Any]) -> None:
+        """Writes one record as one line."""
+        self._fh.write(json.dumps(record, sort_keys=True) + "\n")
+        self._fh.flush()
+
+    def close(self) -> None:
+        """Closes the file."""
+        self._fh.close()
+
+
+def _flat(key: str, value: Any) -> list[tuple[str, Any]]:
+    if isinstance(value, list) and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value):
+        return [(f"{key}[{i}]", v) for i, v in enumerate(value)]
+    if isinstance(value, list | dict):
+        return [(key, json.dumps(value))]
+    return [(key, value)]
+
+
+def value_columns(records: Iterable[Mapping[str, Any]]) -> list[str]:
+    """The flattened value columns of the records, in first-seen order."""
+    cols: dict[str, None] = {}
+    for r in records:
+        for key, value in r.get("values", {}).items():
+            for name, _ in _flat(key, value):
+                cols.setdefault(name, None)
+    return list(cols)
+
+
+def write_results_csv(records: Sequence[Mapping[str, Any]], path: Path) -> None:
+    """One flat row per run, sorted by index: :data:`COLUMNS`, then every value (vectors as ``key[i]``)."""
+    extra = value_columns(records)
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow([*COLUMNS, *extra])
+        for r in sorted(records, key=lambda r: r["index"]):
+            flat = dict(kv for key, value in r.get("values", {}).items() for kv in _flat(key, value))
+            row = [r.get(c) for c in COLUMNS] + [flat.get(c) for c in extra]
+            w.writerow(["" if v is None else repr(v) if isinstance(v, float) else v for v in row])
+
+
+def write_files(folder: Path, files: Mapping[str, bytes]) -> None:
+    """Writes a run's kept files (scenario.toml, metrics.json, log.npz) into ``folder``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, data in files.items():
+        (folder / name).write_bytes(data)
+
+
+def _pct(r: Mapping[str, Any]) -> str:
+    if r["count"] == 0:
+        return f"0 (<{100 * r['hi']:.1f} %)"
+    return f"{100 * r['rate']:.1f} % [{100 * r['lo']:.1f}, {100 * r['hi']:.1f}]"
+
+
+def _cell_label(values: Mapping[str, Any]) -> str:
+    return ", ".join(f"{k}={json.dumps(v)}" for k, v in values.items()) or "all runs"
+
+
+def format_table(summary: Mapping[str, Any]) -> str:
+    """The outcome table: rows of cells (and overall), columns of outcomes that occurred."""
+    groups = [("overall", summary["overall"])]
+    if len(summary["cells"]) > 1:
+        groups += [(f"cell {c['cell']}: {_cell_label(c['values'])}", c) for c in summary["cells"]]
+    shown = [o for o in OUTCOMES if summary["overall"]["outcomes"][o]["count"] > 0 or o in ("ok", "contact")]
+    head = ["", "n", *shown, "failure"]
+    rows = [
+        [label, str(g["n"]), *(_pct(g["outcomes"][o]) for o in shown), _pct(g["failure"])] for label, g in groups
+    ]
+    widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
+    lines = ["  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)).rstrip() for r in [head, *rows]]
+    clear = summary["overall"]["min_clearance"]
+    arr = summary["overall"]["arrival_time"]
+    if clear:
+        lines.append(
+            f"least clearance [m]: min {clear['p0']:.3f}, p5 {clear['p5']:.3f}, median {clear['p50']:.3f}"
+        )
+    if arr:
+        lines.append(f"arrival time [s]: median {arr['p50']:.2f}, p95 {arr['p95']:.2f} ({arr['n']} arrived)")
+    inv = summary["overall"]["invalid_draws"]
+    if inv:
+        lines.append(f"invalid draws redrawn: {inv}")
+    for p in summary["pairs"]:
+        lines.append(
+            f"pair cell {p['a']} vs {p['b']} ({p['n']} paired runs): both ok {p['both_ok']}, only {p['a']} fails "
+            f"{p['only_a_fails']}, only {p['b']} fails {p['only_b_fails']}, both fail {p['both_fail']}, "
+            f"McNemar p = {p['mcnemar_p']:.3g}"
+        )
+    return "\n".join(lines)
+
+
+def _numeric_keys(records: Sequence[Mapping[str, Any]], keys: Sequence[str]) -> dict[str, np.ndarray]:
+    """A number per record for each sampled key (vectors by their mean component), where numeric."""
+    out = {}
+    for key in keys:
+        vals = []
+        for r in records:
+            v = r.get("values", {}).get(key)
+            if isinstance(v, bool):
+                v = float(v)
+            elif isinstance(v, list) and v and all(isinstance(c, int | float) for c in v):
+                v = float(np.mean(v))
+            vals.append(float(v) if isinstance(v, int | float) else math.nan)
+        arr = np.asarray(vals)
+        if np.isfinite(arr).all() and arr.size and np.ptp(arr) > 0:
+            out[key] = arr
+    return out
+
+
+def write_report(
+    out: Path, spec: CampaignSpec, records: Sequence[Mapping[str, Any]], summary: Mapping[str, Any], elapsed: float
+) -> list[Path]:
+    """Writes ``report.md`` and its PNG plots; returns the plot paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plots: list[Path] = []
+    clear = np.asarray([r["min_clearance"] for r in records if r.get("min_clearance") is not None], dtype=float)
+    arrival = np.asarray([r["arrival_time"] for r in records if r.get("arrival_time") is not None], dtype=float)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    if clear.size:
+        axes[0].hist(clear, bins=30, color="tab:blue")
+        axes[0].axvline(0.0, color="tab:red", lw=1)
+    axes[0].set(xlabel="least clearance [m]", ylabel="runs", title="clearance")
+    if arrival.size:
+        axes[1].hist(arrival, bins=30, color="tab:green")
+    axes[1].set(xlabel="arrival time [s]", ylabel="runs", title=f"arrival ({arrival.size} of {len(records)})")
+    fig.tight_layout()
+    plots.append(out / "distributions.png")
+    fig.savefig(plots[-1], dpi=110)
+    plt.close(fig)
+
+    sampled = _numeric_keys(records, [d.key for d in spec.sample])
+    if sampled:
+        fail = np.asarray([r["outcome"] != "ok" for r in records], dtype=float)
+        n = len(sampled)
+        fig, axes = plt.subplots(1, n, figsize=(3.6 * n, 3.2), squeeze=False)
+        for ax, (key, x) in zip(axes[0], sampled.items(), strict=True):
+            edges = np.unique(np.quantile(x, np.linspace(0, 1, 9)))
+            idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
+            mids = [(edges[i] + edges[i + 1]) / 2 for i in range(len(edges) - 1)]
+            rates = [fail[idx == i].mean() if np.any(idx == i) else math.nan for i in range(len(edges) - 1)]
+            ax.plot(mids, rates, "o-")
+            ax.set(xlabel=key, ylabel="failure rate", ylim=(-0.02, 1.02))
+        fig.tight_layout()
+        plots.append(out / "failure_vs_keys.png")
+        fig.savefig(plots[-1], dpi=110)
+        plt.close(fig)
+
+    cells = summary["cells"]
+    if len(cells) > 1:
+        fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(cells)), 3.6))
+        bottom = np.zeros(len(cells))
+        drawn = False
+        for o in OUTCOMES:
+            v = np.asarray([c["outcomes"][o]["rate"] for c in cells])
+            if v.any():
+                ax.bar(range(len(cells)), v, bottom=bottom, label=o)
+                bottom += v
+                drawn = True
+        ax.set_xticks(range(len(cells)), [_cell_label(c["values"]) for c in cells], rotation=20, ha="right")
+        ax.set(ylabel="fraction of runs", title="outcomes per cell")
+        if drawn:
+            ax.legend(fontsize=8)
+        fig.tight_layout()
+        plots.append(out / "cells.png")
+        fig.savefig(plots[-1], dpi=110)
+        plt.close(fig)
+
+    ov = summary["overall"]
+    lines = [
+        f"# Campaign `{spec.name}`",
+        "",
+        spec.description,
+        "",
+        f"Base scenario `{spec.base}`, {len(cells)} cell(s), {ov['n']} runs, seed {spec.seed}, "
+        f"spec hash `{spec.hash[:12]}`.",
+        f"Simulated {ov['sim_time_s']:.0f} s in {elapsed:.1f} s of wall time "
+        f"({ov['sim_time_s'] / elapsed if elapsed > 0 else math.nan:.1f} simulated s per wall s).",
+        "",
+        "## Outcomes (95 % Wilson intervals; zero counts give the upper bound 1 - 0.05^(1/n))",
+        "",
+        "```",
+        format_table(summary),
+        "```",
+        "",
+        f"Unsafe runs by attribution: {ov['attribution']['authority']} after the filter needed slack or a QP "
+        f"failed (out of authority), {ov['attribution']['model']} with the QPs feasible (model or estimate wrong).",
+        "",
+    ]
+    for p in plots:
+        lines += [f"![{p.stem}]({p.name})", ""]
+    worst = sorted((r for r in records if r.get("min_clearance") is not None), key=lambda r: r["min_clearance"])[:5]
+    if worst:
+        lines += ["## Least clearance", "", "| index | outcome | least clearance [m] | min h |", "|---|---|---|---|"]
+        lines += [
+            f"| {r['index']} | {r['outcome']} | {r['min_clearance']:.4f} | "
+            f"{'' if r.get('min_h') is None else format(r['min_h'], '.4f')} |"
+            for r in worst
+        ]
+        lines.append("")
+    (out / "report.md").write_text("\n".join(lines))
+    return plots

@@ -1,0 +1,350 @@
+"""The campaign runner: draws -> jobs -> backend -> records -> outputs.
+
+:func:`run_campaign` is the Python API the command line calls. A :class:`ScenarioSource` gives
+draws, each draw becomes one job per grid cell (record index ``run * n_cells + cell``), the
+backend runs them and yields records as they finish, and each record is appended to
+``runs.jsonl`` at once and told to the source. The derived outputs (results.csv, summary.json,
+report.md, videos) are written at the end, also after Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mj_transport.campaign.backends import BACKENDS, make_backend
+from mj_transport.campaign.outputs import (
+    COLUMNS,
+    RunsFile,
+    format_table,
+    provenance,
+    read_runs,
+    write_files,
+    write_report,
+    write_results_csv,
+)
+from mj_transport.campaign.source import Draw, IndependentSource, ScenarioSource
+from mj_transport.campaign.spec import CampaignSpec, load_spec
+from mj_transport.campaign.stats import max_halfwidth, summarize
+from mj_transport.campaign.worker import Job
+from mj_transport.errors import ScenarioError
+
+__all__ = ["KEEP_LOGS", "CampaignOptions", "CampaignResult", "jobs_for", "replay_raw", "run_campaign"]
+
+log = logging.getLogger(__name__)
+
+KEEP_LOGS = ("failures", "all", "none")
+Progress = Callable[[int, int, int], None]  # (done, total, failing so far)
+
+
+@dataclass
+class CampaignOptions:
+    """How to run a campaign (the command line's options).
+
+    Attributes:
+        runs: runs per cell (None: the spec's ``runs``).
+        workers: worker processes (None: the machine's cores).
+        backend: ``"local"`` or ``"ray"``.
+        address: Ray cluster address (None: a local cluster).
+        out: output folder (None: ``renders/campaigns/<name>``).
+        resume: run only the indices missing from ``runs.jsonl``.
+        only: run just these record indices again, logs kept, into ``OUT/only/``.
+        run_timeout: per-run time limit [s] (None: no limit).
+        until_halfwidth: add ``runs`` more per cell until every rate's 95 % interval is within
+            plus or minus this, or ``max_runs`` per cell is reached.
+        max_runs: cap of runs per cell with ``until_halfwidth``.
+        video_worst: render videos of this many runs of least clearance.
+        keep_logs: recordings kept: ``"failures"``, ``"all"`` or ``"none"``.
+        progress: called as ``progress(done, total, failing)`` after each run.
+        source: where the draws come from (None: independent draws).
+    """
+
+    runs: int | None = None
+    workers: int | None = None
+    backend: str = "local"
+    address: str | None = None
+    out: Path | None = None
+    resume: bool = False
+    only: tuple[int, ...] | None = None
+    run_timeout: float | None = None
+    until_halfwidth: float | None = None
+    max_runs: int | None = None
+    video_worst: int = 0
+    keep_logs: str = "failures"
+    progress: Progress | None = field(default=None, repr=False)
+    source: ScenarioSource | None = field(default=None, repr=False)
+
+
+@dataclass
+class CampaignResult:
+    """What a campaign gave.
+
+    Attributes:
+        out: the output folder.
+        spec: the campaign.
+        records: every finished record in the folder (this call's and earlier ones), by index.
+        summary: the statistics (see :func:`~mj_transport.campaign.stats.summarize`).
+        interrupted: Ctrl-C stopped it before the end.
+        elapsed_s: wall time of this call [s].
+        new_runs: runs finished by this call.
+        sim_time_s: simulated time of those runs [s].
+    """
+
+    out: Path
+    spec: CampaignSpec
+    records: list[dict[str, Any]]
+    summary: dict[str, Any]
+    interrupted: bool = False
+    elapsed_s: float = 0.0
+    new_runs: int = 0
+    sim_time_s: float = 0.0
+
+    @property
+    def throughput(self) -> float:
+        """Simulated seconds per wall second of this call."""
+        return self.sim_time_s / self.elapsed_s if self.elapsed_s > 0 else 0.0
+
+
+def _check_options(o: CampaignOptions) -> None:
+    if o.backend not in BACKENDS:
+        raise ScenarioError("--backend", o.backend, f"expected one of {', '.join(BACKENDS)}")
+    if o.keep_logs not in KEEP_LOGS:
+        raise ScenarioError("--keep-logs", o.keep_logs, f"expected one of {', '.join(KEEP_LOGS)}")
+    if o.runs is not None and o.runs < 1:
+        raise ScenarioError("--runs", o.runs, "expected a positive integer")
+    if o.workers is not None and o.workers < 1:
+        raise ScenarioError("--workers", o.workers, "expected a positive integer")
+    if o.run_timeout is not None and o.run_timeout <= 0:
+        raise ScenarioError("--run-timeout", o.run_timeout, "expected a positive number of seconds")
+    if o.until_halfwidth is not None:
+        if not 0 < o.until_halfwidth < 0.5:
+            raise ScenarioError("--until-halfwidth", o.until_halfwidth, "expected a number in (0, 0.5)")
+        if o.max_runs is None or o.max_runs < 1:
+            raise ScenarioError("--max-runs", o.max_runs, "expected a positive integer with --until-halfwidth")
+    if o.only is not None and (o.resume or o.until_halfwidth is not None):
+        raise ScenarioError("--only", list(o.only), "expected without --resume and --until-halfwidth")
+
+
+def jobs_for(
+    spec: CampaignSpec, draw: Draw, cells: Sequence[int] | None = None, timeout: float | None = None, keep: str = "failures"
+) -> list[Job]:
+    """The jobs of a draw: one per grid cell (or the given cells)."""
+    all_cells = spec.cells
+    out = []
+    for c in range(len(all_cells)) if cells is None else cells:
+        cell = all_cells[c]
+        values = {**cell, **draw.values}
+        raw = spec.scenario_raw(cell, draw.values, draw.obstacles)
+        n_obs = len(raw.get("obstacles", []))
+        out.append(
+            Job(
+                index=draw.run * len(all_cells) + c,
+                run=draw.run,
+                cell=c,
+                seed=draw.seed,
+                redraws=draw.redraws,
+                raw=raw,
+                source=spec.base_source,
+                values=values,
+                n_obstacles=n_obs,
+                timeout=timeout,
+                keep=keep,
+                u=draw.u,
+                obstacles=draw.obstacles,
+            )
+        )
+    return out
+
+
+def replay_raw(spec: CampaignSpec, record: Mapping[str, Any]) -> dict[str, Any]:
+    """The scenario table of a record, rebuilt from its values and obstacles (any source)."""
+    return spec.scenario_raw({}, record.get("values", {}), record.get("obstacles"))
+
+
+def _store(out: Path, rec: dict[str, Any]) -> None:
+    files = rec.pop("files", None)
+    if files:
+        folder = "failures" if rec["outcome"] != "ok" else "logs"
+        write_files(out / folder / str(rec["index"]), files)
+
+
+def _meta(spec: CampaignSpec, o: CampaignOptions) -> dict[str, Any]:
+    opts = {k: v for k, v in asdict(o).items() if k not in ("progress", "source")}
+    opts["out"] = str(o.out)
+    return {"provenance": provenance(spec), "options": opts}
+
+
+def _comparable(rec: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: rec.get(k) for k in COLUMNS if k != "wall_time_s"} | {"values": rec.get("values")}
+
+
+def _run_only(spec: CampaignSpec, o: CampaignOptions, out: Path, t0: float) -> CampaignResult:
+    assert o.only is not None
+    n_cells = len(spec.cells)
+    earlier = {r["index"]: r for r in read_runs(out / "runs.jsonl")}
+    source = IndependentSource(spec)
+    jobs = []
+    for index in o.only:
+        if index < 0:
+            raise ScenarioError("--only", index, "expected non-negative record indices")
+        run, cell = divmod(index, n_cells)
+        if index in earlier:  # rebuild from the record: works whatever source drew it
+            r = earlier[index]
+            draw = Draw(run, r["seed"], r.get("u", {}), {k: v for k, v in r["values"].items() if k not in spec.cells[cell]},
+                        r.get("obstacles"), r.get("redraws", 0))
+        else:
+            draw = source.draw(run)
+        jobs += jobs_for(spec, draw, [cell], o.run_timeout, "all")
+    only = out / "only"
+    only.mkdir(parents=True, exist_ok=True)
+    (only / "runs.jsonl").unlink(missing_ok=True)
+    runs_file = RunsFile(only / "runs.jsonl")
+    backend = make_backend(o.backend, min(len(jobs), o.workers or os.cpu_count() or 1), o.address)
+    records = []
+    try:
+        for rec in backend.run(jobs):
+            files = rec.pop("files", None)
+            if files:
+                write_files(only / str(rec["index"]), files)
+            if rec["index"] in earlier:
+                rec["same_as_campaign"] = _comparable(rec) == _comparable(earlier[rec["index"]])
+            runs_file.append(rec)
+            records.append(rec)
+    finally:
+        backend.close()
+        runs_file.close()
+    records.sort(key=lambda r: r["index"])
+    write_results_csv(records, only / "results.csv")
+    summary = summarize(records, spec.cells)
+    elapsed = time.perf_counter() - t0
+    return CampaignResult(
+        only, spec, records, summary, False, elapsed, len(records), sum(r["sim_time_s"] for r in records)
+    )
+
+
+def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | None = None) -> CampaignResult:
+    """Runs a campaign (or resumes it, or re-runs chosen runs) and writes its outputs.
+
+    Args:
+        spec: a parsed campaign, or a bundled name or path for :func:`load_spec`.
+        options: how to run it (defaults: the spec's runs, every core, the local pool).
+
+    Returns:
+        The records and statistics.
+
+    Raises:
+        ScenarioError: bad spec or options (naming the key), an output folder that holds
+            another campaign, or a spec that cannot be drawn.
+    """
+    t0 = time.perf_counter()
+    o = options or CampaignOptions()
+    _check_options(o)
+    if not isinstance(spec, CampaignSpec):
+        spec = load_spec(spec)
+    out = o.out or Path("renders") / "campaigns" / spec.name
+    o.out = out
+    if o.only is not None:
+        return _run_only(spec, o, out, t0)
+    runs_path, meta_path = out / "runs.jsonl", out / "campaign.json"
+    done = {r["index"]: r for r in read_runs(runs_path)}
+    if done and not o.resume:
+        raise ScenarioError("--out", str(out), "holds a campaign already; add --resume, or choose another --out")
+    if o.resume and meta_path.is_file():
+        before = json.loads(meta_path.read_text())["provenance"]["spec_hash"]
+        if before != spec.hash:
+            raise ScenarioError("--resume", str(out), "the campaign there was made from another spec (hash differs)")
+    out.mkdir(parents=True, exist_ok=True)
+    meta_path.write_text(json.dumps(_meta(spec, o), indent=2, default=str))
+
+    cells = spec.cells
+    n_cells = len(cells)
+    per_cell = o.runs or spec.runs
+    source = o.source or IndependentSource(spec)
+    workers = o.workers or os.cpu_count() or 1
+    runs_file = RunsFile(runs_path)
+    new: list[dict[str, Any]] = []
+    failing = sum(1 for r in done.values() if r["outcome"] != "ok")
+    interrupted = False
+    backend = None
+    asked = 0
+    target = per_cell
+    try:
+        backend = make_backend(o.backend, workers, o.address)
+        while True:
+            draws = source.ask(target - asked)
+            asked += len(draws)
+            jobs = [j for d in draws for j in jobs_for(spec, d, None, o.run_timeout, o.keep_logs) if j.index not in done]
+            total = target * n_cells
+            for rec in backend.run(jobs):
+                _store(out, rec)
+                runs_file.append(rec)
+                source.tell([rec])
+                done[rec["index"]] = rec
+                new.append(rec)
+                failing += rec["outcome"] != "ok"
+                if o.progress is not None:
+                    o.progress(len(done), total, failing)
+            if o.until_halfwidth is None or not draws:
+                break
+            assert o.max_runs is not None
+            width = max_halfwidth(summarize(list(done.values()), cells))
+            log.info("%d runs per cell: widest 95 %% halfwidth %.4f", target, width)
+            if width <= o.until_halfwidth or target >= o.max_runs:
+                break
+            target = min(o.max_runs, target + per_cell)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        if backend is not None:
+            backend.close()
+        runs_file.close()
+    records = read_runs(runs_path)
+    summary = summarize(records, cells)
+    elapsed = time.perf_counter() - t0
+    result = CampaignResult(
+        out, spec, records, summary, interrupted, elapsed, len(new), float(sum(r["sim_time_s"] for r in new))
+    )
+    _write_outputs(result, o)
+    return result
+
+
+def _write_outputs(result: CampaignResult, o: CampaignOptions) -> None:
+    out, spec, records = result.out, result.spec, result.records
+    write_results_csv(records, out / "results.csv")
+    doc = {
+        **_meta(spec, o),
+        "summary": result.summary,
+        "interrupted": result.interrupted,
+        "elapsed_s": result.elapsed_s,
+        "new_runs": result.new_runs,
+        "throughput_sim_s_per_wall_s": result.throughput,
+    }
+    (out / "summary.json").write_text(json.dumps(doc, indent=2, default=str))
+    (out / "table.txt").write_text(format_table(result.summary) + "\n")
+    write_report(out, spec, records, result.summary, result.elapsed_s)
+    if o.video_worst and not result.interrupted:
+        render_worst(result, o.video_worst)
+
+
+def render_worst(result: CampaignResult, k: int) -> list[Path]:
+    """Re-runs the ``k`` runs of least clearance in this process and renders each to ``videos/<index>.mp4``."""
+    from mj_transport.render import render_video
+    from mj_transport.scenario import parse_scenario
+
+    ranked = sorted((r for r in result.records if r.get("min_clearance") is not None), key=lambda r: r["min_clearance"])
+    paths = []
+    for rec in ranked[:k]:
+        scenario = parse_scenario(replay_raw(result.spec, rec), result.spec.base_source)
+        from mj_transport.campaign.worker import _simulate_one
+
+        run = _simulate_one(scenario)
+        path = result.out / "videos" / f"{rec['index']}.mp4"
+        render_video(run.log, path)
+        paths.append(path)
+    return paths

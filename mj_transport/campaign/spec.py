@@ -1,0 +1,271 @@
+"""Campaign files (TOML): parsing, validation and the bundled registry.
+
+A campaign names a base scenario and what varies around it::
+
+    name = "gusty"
+    base = "paper"            # bundled scenario name, or a .toml path relative to this file
+    runs = 200                # per grid cell
+    seed = 1
+    [set]                     # dotted scenario keys -> fixed values, applied to every run
+    "plant.kind" = "pointmass"
+    [sample]                  # dotted scenario keys -> distributions, drawn per run
+    "plant.drag" = { uniform = [0.2, 1.8] }
+    [grid]                    # dotted scenario keys -> lists; the cartesian product of cells
+    "controller.switching.enabled" = [true, false]
+    [obstacles]               # optional random sphere field (see ObstacleField)
+    count = [2, 8]
+    radius = [0.4, 1.2]
+    region = [[-3, -3, -3], [3, 3, 3]]
+    keep_clear = 0.3
+
+Scenario keys are treated generically: any key that :func:`mj_transport.scenario.scenario_keys`
+lists (or a field under one of its tables) may be set, sampled or gridded, and the drawn scenario
+goes through the scenario parser. Errors raise :class:`~mj_transport.errors.ScenarioError`
+naming the campaign key, so the command line prints one line and exits 2.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import json
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mj_transport.campaign.distributions import Distribution, ObstacleField, parse_distribution, parse_obstacle_field
+from mj_transport.errors import ScenarioError
+from mj_transport.scenario import parse_scenario, read_scenario_toml, scenario_keys
+
+__all__ = [
+    "CAMPAIGN_DIR",
+    "CampaignSpec",
+    "bundled_campaigns",
+    "get_dotted",
+    "load_spec",
+    "parse_spec",
+    "set_dotted",
+]
+
+CAMPAIGN_DIR = Path(__file__).resolve().parents[1] / "campaigns"
+SPEC_KEYS = ("name", "description", "base", "runs", "seed", "set", "sample", "grid", "obstacles")
+
+
+def set_dotted(raw: dict[str, Any], dotted: str, value: Any) -> None:
+    """Sets ``raw[a][b][c] = value`` for the key ``a.b.c``, creating tables on the way."""
+    parts = dotted.split(".")
+    node = raw
+    for i, p in enumerate(parts[:-1]):
+        child = node.setdefault(p, {})
+        if not isinstance(child, dict):
+            raise ScenarioError(".".join(parts[: i + 1]), child, "expected a table")
+        node = child
+    node[parts[-1]] = copy.deepcopy(value)
+
+
+def get_dotted(raw: Mapping[str, Any], dotted: str) -> Any:
+    """The value at ``a.b.c``, or None when a part is missing."""
+    node: Any = raw
+    for p in dotted.split("."):
+        if not isinstance(node, Mapping) or p not in node:
+            return None
+        node = node[p]
+    return node
+
+
+def _is_scenario_key(key: str, known: list[str]) -> bool:
+    if key == "obstacles" or key.startswith("obstacles."):
+        return False
+    return any(k == key or k.startswith(key + ".") or key.startswith(k + ".") for k in known)
+
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    """A parsed campaign.
+
+    Attributes:
+        name: campaign name (the default output folder's name).
+        base: the base scenario as given (bundled name or path).
+        base_raw: the base scenario's TOML table, unvalidated.
+        base_source: where the base was read from.
+        runs: runs per grid cell.
+        seed: campaign seed; run i's draws come from ``SeedSequence(seed, spawn_key=(i, ...))``.
+        fixed: dotted keys set on every run.
+        sample: distributions drawn per run, in file order.
+        grid: ``(key, values)`` per grid axis, in file order.
+        obstacles: the random obstacle field, or None to keep the base's obstacles.
+        raw: the campaign's TOML table.
+        source: the campaign file.
+        description: free text.
+    """
+
+    name: str
+    base: str
+    base_raw: dict[str, Any]
+    base_source: str
+    runs: int
+    seed: int
+    fixed: dict[str, Any] = field(default_factory=dict)
+    sample: tuple[Distribution, ...] = ()
+    grid: tuple[tuple[str, tuple[Any, ...]], ...] = ()
+    obstacles: ObstacleField | None = None
+    raw: dict[str, Any] = field(default_factory=dict)
+    source: str = "<campaign>"
+    description: str = ""
+
+    @property
+    def cells(self) -> list[dict[str, Any]]:
+        """The grid cells (the cartesian product of the grid axes), ``[{}]`` without a grid."""
+        keys = [k for k, _ in self.grid]
+        return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(v for _, v in self.grid))]
+
+    @property
+    def hash(self) -> str:
+        """SHA-256 of the campaign and its base scenario (canonical JSON), hex."""
+        text = json.dumps({"campaign": self.raw, "base": self.base_raw}, sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def scenario_raw(
+        self, cell: Mapping[str, Any], values: Mapping[str, Any], obstacles: list[dict[str, Any]] | None
+    ) -> dict[str, Any]:
+        """The scenario table of one run: base, then ``[set]``, the cell, the drawn values and obstacles."""
+        raw = copy.deepcopy(self.base_raw)
+        for key, value in (*self.fixed.items(), *cell.items(), *values.items()):
+            set_dotted(raw, key, value)
+        if obstacles is not None:
+            raw["obstacles"] = copy.deepcopy(obstacles)
+        return raw
+
+
+def _keys_table(raw: Mapping[str, Any], table: str, known: list[str]) -> Mapping[str, Any]:
+    t = raw.get(table, {})
+    if not isinstance(t, Mapping):
+        raise ScenarioError(table, t, "expected a table of dotted scenario keys")
+    for key in t:
+        if not _is_scenario_key(key, known):
+            hint = "; a random obstacle field goes in the [obstacles] table" if key.startswith("obstacles") else ""
+            raise ScenarioError(f'{table}."{key}"', t[key], f"not a scenario key (see `mj-transport list`){hint}")
+    return t
+
+
+def _int(raw: Mapping[str, Any], key: str, default: int | None, minimum: int) -> int:
+    v = raw.get(key, default)
+    if v is None:
+        raise ScenarioError(key, None, "missing; expected an integer")
+    if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
+        raise ScenarioError(key, v, f"expected an integer >= {minimum}")
+    return v
+
+
+def parse_spec(raw: Mapping[str, Any], source: str = "<campaign>") -> CampaignSpec:
+    """Validates a campaign given as the dictionary read from TOML.
+
+    Raises:
+        ScenarioError: the first problem, naming the campaign key (``sample."plant.drag".uniform``).
+    """
+    for key in raw:
+        if key not in SPEC_KEYS:
+            raise ScenarioError(key, raw[key], f"unknown key; allowed here: {', '.join(SPEC_KEYS)}")
+    name = raw.get("name", Path(source).stem)
+    if not isinstance(name, str) or not name or "/" in name:
+        raise ScenarioError("name", name, "expected a non-empty string without '/'")
+    description = raw.get("description", "")
+    if not isinstance(description, str):
+        raise ScenarioError("description", description, "expected a string")
+    base = raw.get("base")
+    if not isinstance(base, str) or not base:
+        raise ScenarioError("base", base, "expected a bundled scenario name or a path to a .toml file")
+    base_arg = base
+    if base.endswith(".toml") and not Path(base).is_absolute() and source != "<campaign>":
+        base_arg = str(Path(source).parent / base)
+    try:
+        base_raw, base_source = read_scenario_toml(base_arg)
+    except ScenarioError as exc:
+        raise ScenarioError("base", base, exc.allowed) from exc
+    runs = _int(raw, "runs", 100, 1)
+    seed = _int(raw, "seed", 0, 0)
+    known = scenario_keys()
+    fixed = dict(_keys_table(raw, "set", known))
+    sample_raw = _keys_table(raw, "sample", known)
+    grid_raw = _keys_table(raw, "grid", known)
+    for key in sample_raw:
+        if key in fixed or key in grid_raw:
+            raise ScenarioError(f'sample."{key}"', sample_raw[key], "the key is also in [set] or [grid]; keep one")
+    for key in grid_raw:
+        if key in fixed:
+            raise ScenarioError(f'grid."{key}"', grid_raw[key], "the key is also in [set]; keep one")
+    base_with_set = copy.deepcopy(base_raw)
+    for key, value in fixed.items():
+        set_dotted(base_with_set, key, value)
+    sample = tuple(
+        parse_distribution(key, d, get_dotted(base_with_set, key), "sample") for key, d in sample_raw.items()
+    )
+    grid = []
+    for key, values in grid_raw.items():
+        if not isinstance(values, list) or not values:
+            raise ScenarioError(f'grid."{key}"', values, "expected a non-empty list of values")
+        grid.append((key, tuple(values)))
+    obstacles = parse_obstacle_field(raw["obstacles"]) if "obstacles" in raw else None
+    spec = CampaignSpec(
+        name=name,
+        base=base,
+        base_raw=base_raw,
+        base_source=base_source,
+        runs=runs,
+        seed=seed,
+        fixed=fixed,
+        sample=sample,
+        grid=tuple(grid),
+        obstacles=obstacles,
+        raw=copy.deepcopy(dict(raw)),
+        source=source,
+        description=description,
+    )
+    _check_values(spec)
+    return spec
+
+
+def _check_values(spec: CampaignSpec) -> None:
+    """Each cell with the fixed keys must pass the scenario parser on the keys the campaign sets."""
+    for cell in spec.cells:
+        try:
+            parse_scenario(spec.scenario_raw(cell, {}, None), spec.base_source)
+        except ScenarioError as exc:
+            for table, keys in (("set", spec.fixed), ("grid", cell)):
+                for key in keys:
+                    if exc.field == key or exc.field.startswith((key + ".", key + "[")):
+                        raise ScenarioError(f'{table}."{key}"', keys[key], str(exc)) from exc
+            # Other problems (a base obstacle on the start, a drag outside S) may be what the
+            # sampled keys fix; the draws will tell.
+
+
+def bundled_campaigns() -> list[str]:
+    """Names of the campaigns shipped with the package."""
+    return sorted(p.stem for p in CAMPAIGN_DIR.glob("*.toml"))
+
+
+def load_spec(name_or_path: str | Path) -> CampaignSpec:
+    """Loads and validates a bundled campaign by name, or a campaign file by path.
+
+    Raises:
+        ScenarioError: no such campaign, malformed TOML, or an invalid key (named).
+    """
+    text = str(name_or_path)
+    path = Path(text)
+    if path.suffix != ".toml":
+        if text not in bundled_campaigns():
+            raise ScenarioError(
+                "SPEC", text, f"expected a bundled campaign ({', '.join(bundled_campaigns())}) or a path to a .toml file"
+            )
+        path = CAMPAIGN_DIR / f"{text}.toml"
+    if not path.is_file():
+        raise ScenarioError("SPEC", str(path), "no such file")
+    try:
+        with path.open("rb") as fh:
+            raw = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(str(path), "malformed TOML", str(exc)) from exc
+    return parse_spec(raw, str(path))

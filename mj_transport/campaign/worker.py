@@ -1,0 +1,324 @@
+"""One campaign run in a worker process: simulate, classify, attribute, package.
+
+:func:`run_job` is what every backend calls, in a process whose environment
+:data:`WORKER_ENV` set before numpy and MuJoCo loaded (one BLAS thread, headless GL). It never
+raises for a run's own failure: a run that raises is the outcome ``error`` with its message, one
+that overruns its time limit is ``timeout``, and a diverged plant is ``diverged``.
+
+Outcomes, first match wins:
+
+* ``error`` -- the run raised; ``timeout`` -- it passed the run time limit;
+* ``diverged`` -- the plant diverged (:class:`~mj_transport.plants.PlantDivergedError`);
+* ``contact`` -- MuJoCo reported a contact of the transport with an obstacle;
+* ``clearance`` -- the least clearance (MuJoCo's geometric one where there is one, else the
+  segment's) went negative, or the barrier h did, without contact;
+* ``qp_failure`` -- some ACLF-QP or ACBF-QP found no solution, the run otherwise safe;
+* ``no_arrival`` -- safe, but not at the goal within its tolerance at the end;
+* ``ok``.
+
+Attribution of an unsafe run (contact or clearance) reads the log: the first unsafe state, and
+whether any ACBF slack or any failed QP came before it (``authority``: the filter ran out of
+authority) or not (``model``: the model or the estimate was wrong while the QP was feasible).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import signal
+import threading
+import time
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = [
+    "FAILURES",
+    "OUTCOMES",
+    "WORKER_ENV",
+    "Job",
+    "RunTimeoutError",
+    "attribute",
+    "classify",
+    "failed_record",
+    "run_job",
+]
+
+WORKER_ENV = {
+    "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "VECLIB_MAXIMUM_THREADS": "1",
+    "NUMEXPR_NUM_THREADS": "1",
+}
+OUTCOMES = ("ok", "contact", "clearance", "no_arrival", "diverged", "qp_failure", "timeout", "error")
+FAILURES = tuple(o for o in OUTCOMES if o != "ok")
+UNSAFE = ("contact", "clearance")
+
+
+@dataclass(frozen=True)
+class Job:
+    """One run of one grid cell, everything a worker needs.
+
+    Attributes:
+        index: record index, ``run * n_cells + cell``.
+        run: run number (shared by the cells: the same draw).
+        cell: grid cell number.
+        seed: disturbance seed of the run.
+        redraws: invalid draws rejected before this one.
+        raw: the scenario table (base, fixed keys, cell values, draw), unvalidated.
+        source: the base scenario's file, for messages.
+        values: the cell's and the draw's values by dotted key (copied into the record).
+        n_obstacles: number of obstacles of the run.
+        timeout: run time limit [s], or None.
+        keep: which runs return their recording (metrics.json, log.npz): ``"all"``,
+            ``"failures"`` (those that do not end ``ok``) or ``"none"``; a failing run always
+            returns its scenario.toml.
+        u: the draw's unit-cube point per key (copied into the record, for a search).
+        obstacles: the drawn obstacle field (copied into the record), or None.
+    """
+
+    index: int
+    run: int
+    cell: int
+    seed: int
+    redraws: int
+    raw: dict[str, Any]
+    source: str
+    values: dict[str, Any] = field(default_factory=dict)
+    n_obstacles: int = 0
+    timeout: float | None = None
+    keep: str = "failures"
+    u: dict[str, list[float]] = field(default_factory=dict)
+    obstacles: list[dict[str, Any]] | None = None
+
+
+class RunTimeoutError(Exception):
+    """The run passed its time limit."""
+
+
+@contextmanager
+def _time_limit(seconds: float | None) -> Iterator[None]:
+    """Raises RunTimeoutError in this thread after ``seconds`` (POSIX, main thread; else no limit here).
+
+    The local backend also kills a worker that does not come back (a hang inside C code).
+    """
+    usable = seconds is not None and hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread()
+    if not usable:
+        yield
+        return
+
+    def _raise(signum: int, frame: Any) -> None:
+        raise RunTimeoutError(f"the run took longer than {seconds} s")
+
+    previous = signal.signal(signal.SIGALRM, _raise)
+    signal.setitimer(signal.ITIMER_REAL, float(seconds))  # type: ignore[arg-type]
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+@dataclass
+class _Run:
+    """What one simulation gives: the scenario, the recording and its metrics."""
+
+    scenario: Any
+    log: Any
+    metrics: dict[str, Any]
+
+
+def _simulate_one(scenario: Any) -> _Run:
+    """The one call into the experiment code (to become ``mj_transport.experiment.simulate``)."""
+    from mj_transport.loop import simulate
+    from mj_transport.metrics import compute_metrics
+
+    log = simulate(scenario)
+    return _Run(scenario, log, compute_metrics(log))
+
+
+def _min(values: Any, default: float | None = None) -> float | None:
+    vals = [float(v) for v in values] if isinstance(values, list | tuple) else [float(values)]
+    return min(vals) if vals else default
+
+
+def least_clearance(metrics: Mapping[str, Any]) -> float | None:
+    """The run's least clearance [m]: MuJoCo's geometric one where measured, else the segment's."""
+    geo = metrics.get("geometric_clearance")
+    return _min(geo if geo is not None else metrics.get("min_clearance", []))
+
+
+def least_h(arrays: Mapping[str, Any]) -> float | None:
+    """The least barrier value h over the run and the obstacles (the robustness a search minimises)."""
+    h = arrays.get("h")
+    return float(h.min()) if h is not None and h.size else None
+
+
+def classify(metrics: Mapping[str, Any], arrays: Mapping[str, Any]) -> str:
+    """The outcome of a run that finished (see the module docstring)."""
+    if metrics.get("contacts", 0) > 0:
+        return "contact"
+    clear = least_clearance(metrics)
+    h = least_h(arrays)
+    if (clear is not None and clear < 0.0) or (h is not None and h < 0.0):
+        return "clearance"
+    if metrics.get("aclf_failed_steps", 0) + metrics.get("acbf_failed_steps", 0) > 0:
+        return "qp_failure"
+    if metrics.get("arrival_time") is None:
+        return "no_arrival"
+    return "ok"
+
+
+def attribute(arrays: Mapping[str, Any]) -> dict[str, Any]:
+    """When the run was first unsafe and what the QPs did before, from the log.
+
+    State k is unsafe when a clearance of state k is negative, when h at step k (evaluated at
+    state k) is negative, or when step k - 1 (from state k - 1 to k) had a contact. Steps before
+    the first unsafe state k* are those with index < k*.
+
+    Returns:
+        ``first_unsafe_time`` [s] (None when never unsafe), ``slack_before`` (an ACBF obstacle
+        slack above the solver's tolerance at some step before), ``failed_before`` (an ACLF-QP or
+        ACBF-QP without solution before), ``attribution`` (``"authority"`` when either, else
+        ``"model"``; None when never unsafe).
+    """
+    import numpy as np
+
+    from controllers.safety_filter import SLACK_TOL
+
+    t = np.asarray(arrays["t"])
+    n = len(t)
+    unsafe = np.zeros(n, dtype=bool)
+    for name in ("clearance", "geometric_clearance"):
+        if name in arrays and np.asarray(arrays[name]).size:
+            unsafe |= np.any(np.asarray(arrays[name]) < 0.0, axis=1)[:n]
+    if "h" in arrays and np.asarray(arrays["h"]).size:
+        h_bad = np.any(np.asarray(arrays["h"]) < 0.0, axis=1)
+        unsafe[: len(h_bad)] |= h_bad
+    if "contact_steps" in arrays and np.asarray(arrays["contact_steps"]).size:
+        c_bad = np.any(np.asarray(arrays["contact_steps"]) > 0, axis=1)
+        unsafe[1 : len(c_bad) + 1] |= c_bad
+    hits = np.flatnonzero(unsafe)
+    if hits.size == 0:
+        return {"first_unsafe_time": None, "slack_before": False, "failed_before": False, "attribution": None}
+    k = int(hits[0])
+    slack = np.asarray(arrays["acbf_slack"])[:k, 1:]
+    slack_before = bool(slack.size and np.any(slack > SLACK_TOL))
+    failed_before = bool(
+        np.any(~np.asarray(arrays["aclf_found"])[:k]) or np.any(~np.asarray(arrays["acbf_found"])[:k])
+    )
+    return {
+        "first_unsafe_time": float(t[k]),
+        "slack_before": slack_before,
+        "failed_before": failed_before,
+        "attribution": "authority" if slack_before or failed_before else "model",
+    }
+
+
+def _row(metrics: Mapping[str, Any], arrays: Mapping[str, Any]) -> dict[str, Any]:
+    pen = metrics.get("max_penetration", [])
+    return {
+        "arrival_time": metrics.get("arrival_time"),
+        "min_clearance": least_clearance(metrics),
+        "min_h": least_h(arrays),
+        "contacts": int(metrics.get("contacts", 0)),
+        "max_penetration": max(pen) if pen else 0.0,
+        "slack_steps": int(metrics.get("acbf_slack_steps", 0)),
+        "failed_qp_steps": int(metrics.get("aclf_failed_steps", 0) + metrics.get("acbf_failed_steps", 0)),
+        "deadlock_perturbations": int(metrics.get("deadlock_perturbations", 0)),
+        "theta_error": metrics.get("theta_error"),
+        "rod_length_max_rel_error": metrics.get("rod_length_max_rel_error"),
+    }
+
+
+def _files(job: Job, run: _Run | None, outcome: str) -> dict[str, bytes] | None:
+    """The files a run returns: its scenario when it failed, its recording per ``job.keep``."""
+    import numpy as np
+    import tomli_w
+
+    failed = outcome != "ok"
+    recording = job.keep == "all" or (job.keep == "failures" and failed)
+    if not (failed or recording):
+        return None
+    files = {"scenario.toml": tomli_w.dumps(job.raw).encode()}
+    if run is not None and recording:
+        files["metrics.json"] = json.dumps(run.metrics, indent=2).encode()
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **run.log.arrays)
+        files["log.npz"] = buf.getvalue()
+    return files
+
+
+def failed_record(job: Job, outcome: str, message: str, wall: float = 0.0) -> dict[str, Any]:
+    """The record of a run that gave no results (it raised, hung or its worker died)."""
+    rec: dict[str, Any] = {
+        "index": job.index,
+        "run": job.run,
+        "cell": job.cell,
+        "seed": job.seed,
+        "redraws": job.redraws,
+        "outcome": outcome,
+        "message": message,
+        "sim_time_s": 0.0,
+        "wall_time_s": wall,
+        "n_obstacles": job.n_obstacles,
+        "values": job.values,
+        "obstacles": job.obstacles,
+        "u": job.u,
+    }
+    files = _files(job, None, outcome)
+    if files:
+        rec["files"] = files
+    return rec
+
+
+def run_job(job: Job) -> dict[str, Any]:
+    """Runs one job; returns its record (a ``runs.jsonl`` row) with ``files`` when kept.
+
+    The record has ``index, run, cell, seed, redraws, outcome, message``, the row columns
+    (``arrival_time, min_clearance, min_h, contacts, ...``), the attribution, ``sim_time_s``,
+    ``wall_time_s``, ``n_obstacles`` and ``values``.
+    """
+    from mj_transport.plants import PlantDivergedError
+    from mj_transport.scenario import parse_scenario
+
+    for k, v in WORKER_ENV.items():
+        os.environ.setdefault(k, v)
+    wall0 = time.perf_counter()
+    try:
+        with _time_limit(job.timeout):
+            scenario = parse_scenario(job.raw, job.source)
+            run = _simulate_one(scenario)
+    except RunTimeoutError as exc:
+        return failed_record(job, "timeout", str(exc), time.perf_counter() - wall0)
+    except PlantDivergedError as exc:
+        return failed_record(job, "diverged", str(exc), time.perf_counter() - wall0)
+    except Exception as exc:  # a process boundary: one run's failure is its outcome, not the campaign's
+        return failed_record(job, "error", f"{type(exc).__name__}: {exc}", time.perf_counter() - wall0)
+    wall = time.perf_counter() - wall0
+    arrays = run.log.arrays
+    rec: dict[str, Any] = {
+        "index": job.index,
+        "run": job.run,
+        "cell": job.cell,
+        "seed": job.seed,
+        "redraws": job.redraws,
+        "outcome": classify(run.metrics, arrays),
+        "message": "",
+        **_row(run.metrics, arrays),
+        **attribute(arrays),
+        "sim_time_s": float(arrays["t"][-1]),
+        "wall_time_s": wall,
+        "n_obstacles": job.n_obstacles,
+        "values": job.values,
+        "obstacles": job.obstacles,
+        "u": job.u,
+    }
+    files = _files(job, run, rec["outcome"])
+    if files:
+        rec["files"] = files
+    return rec
