@@ -1,4 +1,4 @@
-"""The command line: ``mj-transport run | check | compare | render | bench | list``.
+"""The command line: ``mj-transport run | check | compare | render | bench | list | campaign``.
 
 A thin shell over :mod:`mj_transport.experiment`: it parses, calls and prints. Nothing imports
 it. Bad input prints one line naming the field, the value and what is allowed, and exits 2.
@@ -237,6 +237,10 @@ def cmd_list(args: argparse.Namespace) -> int:
     for name in bundled_scenarios():
         s = load_scenario(name)
         print(f"{name:16s} {s.plant.kind:9s} {s.duration:5.1f} s  {len(s.obstacles)} obstacles  {s.description}")
+    from mj_transport.campaign.cli import list_campaigns
+
+    for line in list_campaigns():
+        print(line)
     return EXIT_OK
 
 
@@ -298,6 +302,9 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--out", type=Path, help="output folder (default RUN_DIR)")
     add_video_options(rd)
     rd.set_defaults(func=cmd_render)
+    from mj_transport.campaign.cli import add_campaign_parser
+
+    add_campaign_parser(sub)
     return p
 
 

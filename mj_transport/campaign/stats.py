@@ -27,6 +27,7 @@ __all__ = [
     "PERCENTILES",
     "max_halfwidth",
     "mcnemar_exact",
+    "neighbour_pairs",
     "paired_table",
     "percentiles",
     "rate",
@@ -140,11 +141,29 @@ def summarize(records: Sequence[Mapping[str, Any]], cells: Sequence[Mapping[str,
     out: dict[str, Any] = {"overall": _group(records), "cells": []}
     for c, (cell, recs) in enumerate(zip(cells, by_cell, strict=True)):
         out["cells"].append({"cell": c, "values": dict(cell), **_group(recs)})
-    pairs = []
-    for i in range(len(cells)):
+    out["pairs"] = [
+        {"a": i, "b": j, "key": key, **paired_table(by_cell[i], by_cell[j])} for i, j, key in neighbour_pairs(cells)
+    ]
+    return out
+
+
+def neighbour_pairs(cells: Sequence[Mapping[str, Any]]) -> list[tuple[int, int, str]]:
+    """Pairs of cells that differ in one grid key only, at neighbouring values of it: ``(a, b, key)``."""
+    keys = list(cells[0]) if cells else []
+    values: dict[str, list[Any]] = {k: [] for k in keys}
+    for c in cells:
+        for k in keys:
+            if c[k] not in values[k]:
+                values[k].append(c[k])
+    out = []
+    for i, a in enumerate(cells):
         for j in range(i + 1, len(cells)):
-            pairs.append({"a": i, "b": j, **paired_table(by_cell[i], by_cell[j])})
-    out["pairs"] = pairs
+            b = cells[j]
+            diff = [k for k in keys if a[k] != b[k]]
+            if len(diff) == 1:
+                k = diff[0]
+                if abs(values[k].index(a[k]) - values[k].index(b[k])) == 1:
+                    out.append((i, j, k))
     return out
 
 
