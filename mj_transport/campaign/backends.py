@@ -178,9 +178,7 @@ class RayBackend:
             ray.init(include_dashboard=False, logging_level=logging.WARNING, **kwargs)
             self._started = True
         self.workers = max(1, int(ray.cluster_resources().get("CPU", workers)))
-        self._task = ray.remote(num_cpus=1, max_retries=0)(run_job).options(
-            runtime_env={"env_vars": dict(WORKER_ENV)}
-        )
+        self._task = ray.remote(num_cpus=1, max_retries=0)(run_job).options(runtime_env={"env_vars": dict(WORKER_ENV)})
 
     def run(self, jobs: Sequence[Job]) -> Iterator[dict[str, Any]]:
         """Yields one record per job as each finishes."""

@@ -120,7 +120,9 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if args.only is not None:
         for r in result.records:
             same = r.get("same_as_campaign")
-            check = "" if same is None else (", same as the campaign's record" if same else ", DIFFERS from the campaign's")
+            check = (
+                "" if same is None else (", same as the campaign's record" if same else ", DIFFERS from the campaign's")
+            )
             print(f"run {r['index']}: {r['outcome']}, least clearance {r.get('min_clearance')}{check}")
         print(f"wrote {result.out}/")
         return 0

@@ -229,11 +229,7 @@ def parse_obstacle_field(raw: Any) -> ObstacleField:
     if r_lo <= 0:
         raise ScenarioError("obstacles.radius", raw["radius"], "expected positive radii [m]")
     region = raw.get("region")
-    if (
-        not isinstance(region, list)
-        or len(region) != 2
-        or not all(isinstance(p, list) and len(p) == 3 for p in region)
-    ):
+    if not isinstance(region, list) or len(region) != 2 or not all(isinstance(p, list) and len(p) == 3 for p in region):
         raise ScenarioError("obstacles.region", region, "expected two corners [[x, y, z], [x, y, z]] [m]")
     lo = tuple(_num(c, f"obstacles.region[0][{i}]") for i, c in enumerate(region[0]))
     hi = tuple(_num(c, f"obstacles.region[1][{i}]") for i, c in enumerate(region[1]))

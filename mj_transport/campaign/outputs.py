@@ -188,17 +188,13 @@ def format_table(summary: Mapping[str, Any]) -> str:
         groups += [(f"cell {c['cell']}: {_cell_label(c['values'])}", c) for c in summary["cells"]]
     shown = [o for o in OUTCOMES if summary["overall"]["outcomes"][o]["count"] > 0 or o in ("ok", "contact")]
     head = ["", "n", *shown, "failure"]
-    rows = [
-        [label, str(g["n"]), *(_pct(g["outcomes"][o]) for o in shown), _pct(g["failure"])] for label, g in groups
-    ]
+    rows = [[label, str(g["n"]), *(_pct(g["outcomes"][o]) for o in shown), _pct(g["failure"])] for label, g in groups]
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
     lines = ["  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)).rstrip() for r in [head, *rows]]
     clear = summary["overall"]["min_clearance"]
     arr = summary["overall"]["arrival_time"]
     if clear:
-        lines.append(
-            f"least clearance [m]: min {clear['p0']:.3f}, p5 {clear['p5']:.3f}, median {clear['p50']:.3f}"
-        )
+        lines.append(f"least clearance [m]: min {clear['p0']:.3f}, p5 {clear['p5']:.3f}, median {clear['p50']:.3f}")
     if arr:
         lines.append(f"arrival time [s]: median {arr['p50']:.2f}, p95 {arr['p95']:.2f} ({arr['n']} arrived)")
     inv = summary["overall"]["invalid_draws"]

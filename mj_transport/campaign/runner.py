@@ -132,7 +132,11 @@ def _check_options(o: CampaignOptions) -> None:
 
 
 def jobs_for(
-    spec: CampaignSpec, draw: Draw, cells: Sequence[int] | None = None, timeout: float | None = None, keep: str = "failures"
+    spec: CampaignSpec,
+    draw: Draw,
+    cells: Sequence[int] | None = None,
+    timeout: float | None = None,
+    keep: str = "failures",
 ) -> list[Job]:
     """The jobs of a draw: one per grid cell (or the given cells)."""
     all_cells = spec.cells
@@ -196,8 +200,14 @@ def _run_only(spec: CampaignSpec, o: CampaignOptions, out: Path, t0: float) -> C
         run, cell = divmod(index, n_cells)
         if index in earlier:  # rebuild from the record: works whatever source drew it
             r = earlier[index]
-            draw = Draw(run, r["seed"], r.get("u", {}), {k: v for k, v in r["values"].items() if k not in spec.cells[cell]},
-                        r.get("obstacles"), r.get("redraws", 0))
+            draw = Draw(
+                run,
+                r["seed"],
+                r.get("u", {}),
+                {k: v for k, v in r["values"].items() if k not in spec.cells[cell]},
+                r.get("obstacles"),
+                r.get("redraws", 0),
+            )
         else:
             draw = source.draw(run)
         jobs += jobs_for(spec, draw, [cell], o.run_timeout, "all")
@@ -279,7 +289,9 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
         while True:
             draws = source.ask(target - asked)
             asked += len(draws)
-            jobs = [j for d in draws for j in jobs_for(spec, d, None, o.run_timeout, o.keep_logs) if j.index not in done]
+            jobs = [
+                j for d in draws for j in jobs_for(spec, d, None, o.run_timeout, o.keep_logs) if j.index not in done
+            ]
             total = target * n_cells
             for rec in backend.run(jobs):
                 _store(out, rec)

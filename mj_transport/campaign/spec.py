@@ -258,7 +258,9 @@ def load_spec(name_or_path: str | Path) -> CampaignSpec:
     if path.suffix != ".toml":
         if text not in bundled_campaigns():
             raise ScenarioError(
-                "SPEC", text, f"expected a bundled campaign ({', '.join(bundled_campaigns())}) or a path to a .toml file"
+                "SPEC",
+                text,
+                f"expected a bundled campaign ({', '.join(bundled_campaigns())}) or a path to a .toml file",
             )
         path = CAMPAIGN_DIR / f"{text}.toml"
     if not path.is_file():

@@ -106,7 +106,9 @@ def _time_limit(seconds: float | None) -> Iterator[None]:
 
     The local backend also kills a worker that does not come back (a hang inside C code).
     """
-    usable = seconds is not None and hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread()
+    usable = (
+        seconds is not None and hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread()
+    )
     if not usable:
         yield
         return
@@ -208,9 +210,7 @@ def attribute(arrays: Mapping[str, Any]) -> dict[str, Any]:
     k = int(hits[0])
     slack = np.asarray(arrays["acbf_slack"])[:k, 1:]
     slack_before = bool(slack.size and np.any(slack > SLACK_TOL))
-    failed_before = bool(
-        np.any(~np.asarray(arrays["aclf_found"])[:k]) or np.any(~np.asarray(arrays["acbf_found"])[:k])
-    )
+    failed_before = bool(np.any(~np.asarray(arrays["aclf_found"])[:k]) or np.any(~np.asarray(arrays["acbf_found"])[:k]))
     return {
         "first_unsafe_time": float(t[k]),
         "slack_before": slack_before,

@@ -1,0 +1,315 @@
+"""Campaigns: statistics, spec errors, seed determinism across workers and backends, pairing,
+resume, the unsafe campaign replayed by `mj-transport check`, and --only bit for bit."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mj_transport.campaign import CampaignOptions, IndependentSource, load_spec, run_campaign
+from mj_transport.campaign.backends import LocalBackend
+from mj_transport.campaign.runner import jobs_for
+from mj_transport.campaign.stats import mcnemar_exact, rate, wilson, zero_failure_bound
+from mj_transport.campaign.worker import Job, attribute, run_job
+from mj_transport.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+CLI = [sys.executable, "-m", "mj_transport.cli"]
+
+SMALL = """
+name = "small"
+base = "paper"
+runs = {runs}
+seed = 7
+[set]
+"plant.kind" = "pointmass"
+duration = 2.0
+"controller.estimation.models" = 11
+[sample]
+"plant.drag" = {{ uniform = [0.2, 1.8] }}
+"plant.wind" = {{ normal = [0.0, 0.3], size = 3 }}
+[grid]
+"controller.switching.enabled" = [true, false]
+[obstacles]
+count = [1, 3]
+radius = [0.4, 1.0]
+region = [[-3.0, -3.0, -3.0], [3.0, 3.0, 3.0]]
+keep_clear = 0.3
+"""
+
+
+def _spec(tmp_path: Path, text: str, name: str = "spec.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def _csv_without_wall(path: Path) -> list[list[str]]:
+    rows = [line.split(",") for line in path.read_text().splitlines()]
+    col = rows[0].index("wall_time_s")
+    return [r[:col] + r[col + 1 :] for r in rows]
+
+
+# --- statistics ---------------------------------------------------------------------------------
+
+
+def test_zero_failure_bound_is_the_rate_that_shows_no_failure_one_time_in_twenty() -> None:
+    for n in (1, 10, 100, 1000):
+        p = zero_failure_bound(n)
+        assert (1 - p) ** n == pytest.approx(0.05, rel=1e-12)
+        if n >= 100:
+            assert p == pytest.approx(-math.log(0.05) / n, rel=0.02)  # about 3/n, the rule of three
+    r = rate(0, 200)
+    assert r["rate"] == 0.0 and r["hi"] == pytest.approx(zero_failure_bound(200)) and r["hi"] > 0
+
+
+def test_wilson_ends_solve_the_score_equation() -> None:
+    z = 1.959963984540054
+    for k, n in ((5, 40), (1, 10), (37, 50), (20, 20)):
+        phat = k / n
+        for p in wilson(k, n):
+            if 0.0 < p < 1.0:
+                assert (phat - p) ** 2 == pytest.approx(z * z * p * (1 - p) / n, rel=1e-9)
+
+
+def test_mcnemar_exact_matches_the_binomial_tail() -> None:
+    assert mcnemar_exact(0, 0) == 1.0
+    assert mcnemar_exact(0, 6) == pytest.approx(2 * 0.5**6)
+    assert mcnemar_exact(1, 9) == pytest.approx(2 * (1 + 10) / 2**10)
+
+
+# --- spec errors --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("body", "named"),
+    [
+        ('[sample]\n"plant.dragg" = { uniform = [0.2, 1.8] }', 'sample."plant.dragg"'),
+        ('[sample]\n"plant.drag" = { uniform = [1.8, 0.2] }', 'sample."plant.drag".uniform'),
+        ('[sample]\n"plant.drag" = { gamma = [1.0, 1.0] }', 'sample."plant.drag"'),
+        ('[set]\n"controller.u_max" = "fast"', 'set."controller.u_max"'),
+        ('[grid]\n"controller.switching.enabled" = []', 'grid."controller.switching.enabled"'),
+        ("[obstacles]\ncount = [2, 1]\nradius = [0.5, 1.0]\nregion = [[0, 0, 0], [1, 1, 1]]", "obstacles.count"),
+        ("runz = 3", "runz"),
+    ],
+)
+def test_a_spec_error_names_the_key_and_exits_2(tmp_path: Path, capsys, body: str, named: str) -> None:
+    path = _spec(tmp_path, f'name = "bad"\nbase = "paper"\nruns = 2\n{body}\n')
+    assert main(["campaign", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and named in err
+
+
+# --- draws --------------------------------------------------------------------------------------
+
+
+def test_draws_are_a_function_of_seed_and_run_and_stay_valid(tmp_path: Path) -> None:
+    spec = load_spec(_spec(tmp_path, SMALL.format(runs=4)))
+    a = IndependentSource(spec).ask(6)
+    b = [IndependentSource(spec).draw(r) for r in (5, 2)]
+    assert a[5] == b[0] and a[2] == b[1]
+    assert len({d.seed for d in a}) == 6
+    for d in a:
+        drag = np.asarray(d.values["plant.drag"])
+        assert drag.shape == (6,) and np.all((drag >= 0.2) & (drag <= 1.8))
+        assert 1 <= len(d.obstacles or []) <= 3
+
+
+def test_pairing_cells_share_the_draw_and_differ_only_in_the_grid_key(tmp_path: Path) -> None:
+    spec = load_spec(_spec(tmp_path, SMALL.format(runs=2)))
+    draw = IndependentSource(spec).draw(3)
+    a, b = jobs_for(spec, draw)
+    assert (a.index, b.index) == (6, 7) and a.run == b.run == 3 and a.seed == b.seed
+    assert a.raw["controller"]["switching"]["enabled"] is True
+    assert b.raw["controller"]["switching"]["enabled"] is False
+    b.raw["controller"]["switching"]["enabled"] = True
+    assert a.raw == b.raw
+
+
+# --- worker -------------------------------------------------------------------------------------
+
+
+def test_attribution_reads_the_first_unsafe_state_and_what_came_before() -> None:
+    K = 10
+    arrays = {
+        "t": np.arange(K + 1) * 0.1,
+        "clearance": np.ones((K + 1, 1)),
+        "h": np.ones((K, 1)),
+        "acbf_slack": np.zeros((K, 2)),
+        "aclf_found": np.ones(K, dtype=bool),
+        "acbf_found": np.ones(K, dtype=bool),
+    }
+    assert attribute(arrays)["first_unsafe_time"] is None
+    arrays["h"][6, 0] = -0.01
+    arrays["acbf_slack"][0, 0] = 1.0  # the rod's slack is not the obstacle filter's
+    got = attribute(arrays)
+    assert got["first_unsafe_time"] == pytest.approx(0.6) and got["attribution"] == "model"
+    arrays["acbf_slack"][5, 1] = 0.1
+    assert attribute(arrays)["attribution"] == "authority"
+    arrays["acbf_slack"][5, 1] = 0.0
+    arrays["acbf_found"][6] = False  # at the unsafe step, not before it
+    assert attribute(arrays)["attribution"] == "model"
+
+
+def test_a_run_that_raises_is_an_error_with_its_message_and_one_too_long_a_timeout(tmp_path: Path) -> None:
+    spec = load_spec(_spec(tmp_path, SMALL.format(runs=1)))
+    job = jobs_for(spec, IndependentSource(spec).draw(0))[0]
+    bad = Job(**{**job.__dict__, "raw": {**job.raw, "duration": -1.0}})
+    rec = run_job(bad)
+    assert rec["outcome"] == "error" and "duration" in rec["message"]
+    slow = Job(**{**job.__dict__, "raw": {**job.raw, "duration": 200.0}, "timeout": 0.2})
+    backend = LocalBackend(1)
+    try:
+        (rec,) = list(backend.run([slow]))
+    finally:
+        backend.close()
+    assert rec["outcome"] == "timeout" and rec["wall_time_s"] < 5.0
+
+
+# --- campaigns ----------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def small_campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Three runs x two cells on two workers, every log kept."""
+    tmp = tmp_path_factory.mktemp("small")
+    spec = _spec(tmp, SMALL.format(runs=3))
+    run_campaign(spec, CampaignOptions(workers=2, out=tmp / "w2", keep_logs="all"))
+    return tmp
+
+
+def test_results_are_equal_with_one_and_two_workers(small_campaign: Path) -> None:
+    out = small_campaign / "w1"
+    res = run_campaign(small_campaign / "spec.toml", CampaignOptions(workers=1, out=out))
+    assert [r["index"] for r in res.records] == list(range(6))
+    assert _csv_without_wall(out / "results.csv") == _csv_without_wall(small_campaign / "w2" / "results.csv")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["provenance"]["spec_hash"] == res.spec.hash
+    assert set(summary["provenance"]["versions"]) >= {"mujoco", "osqp", "numpy"}
+    assert (out / "report.md").is_file() and (out / "distributions.png").is_file()
+
+
+def test_only_reruns_bit_for_bit(small_campaign: Path) -> None:
+    out = small_campaign / "w2"
+    res = run_campaign(small_campaign / "spec.toml", CampaignOptions(workers=2, out=out, only=(1, 4)))
+    assert [r["index"] for r in res.records] == [1, 4]
+    assert all(r["same_as_campaign"] for r in res.records)
+    for i in (1, 4):
+        folder = "failures" if res.records[(i > 1)]["outcome"] != "ok" else "logs"
+        with np.load(out / folder / str(i) / "log.npz") as a, np.load(out / "only" / str(i) / "log.npz") as b:
+            timing = {"aclf_us", "acbf_us", "controller_us", "plant_us"}
+            for key in set(a.files) - timing:
+                np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+def test_resume_after_a_torn_runs_file_gives_each_index_once(small_campaign: Path, tmp_path: Path) -> None:
+    out = tmp_path / "resumed"
+    out.mkdir()
+    lines = (small_campaign / "w2" / "runs.jsonl").read_text().splitlines()
+    (out / "runs.jsonl").write_text("\n".join(lines[:2]) + "\n" + lines[2][: len(lines[2]) // 2])
+    with pytest.raises(Exception, match="--resume"):
+        run_campaign(small_campaign / "spec.toml", CampaignOptions(workers=2, out=out))
+    res = run_campaign(small_campaign / "spec.toml", CampaignOptions(workers=2, out=out, resume=True))
+    assert res.new_runs == 4
+    indices = [
+        json.loads(line)["index"]
+        for line in (out / "runs.jsonl").read_text().splitlines()
+        if line.startswith("{") and line.endswith("}")
+    ]
+    assert sorted(indices) == list(range(6))
+    assert _csv_without_wall(out / "results.csv") == _csv_without_wall(small_campaign / "w2" / "results.csv")
+
+
+def test_ctrl_c_stops_cleanly_and_resume_finishes(tmp_path: Path) -> None:
+    spec = _spec(tmp_path, SMALL.format(runs=40).replace("duration = 2.0", "duration = 4.0"))
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(
+        [*CLI, "campaign", str(spec), "--out", str(out), "--workers", "2"],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    runs = out / "runs.jsonl"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and (not runs.is_file() or len(runs.read_text().splitlines()) < 3):
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "--resume" in err
+    done = len(runs.read_text().splitlines())
+    assert 3 <= done < 80
+    assert main(["campaign", str(spec), "--out", str(out), "--workers", "2", "--resume"]) == 0
+    indices = [json.loads(line)["index"] for line in runs.read_text().splitlines()]
+    assert sorted(indices) == list(range(80))
+
+
+UNSAFE = """
+name = "unsafe"
+base = "collision"
+runs = 2
+seed = 3
+[set]
+"plant.kind" = "{plant}"
+"controller.safety_filter" = false
+"controller.estimation.models" = 11
+[sample]
+"metrics.goal_tolerance" = {{ uniform = [0.04, 0.06] }}  # leaves the dynamics alone
+"""
+
+
+@pytest.mark.parametrize(("plant", "outcome"), [("mujoco", "contact"), ("pointmass", "clearance")])
+def test_an_unsafe_campaign_reports_it_and_its_failures_replay_with_check(
+    tmp_path: Path, plant: str, outcome: str
+) -> None:
+    spec = _spec(tmp_path, UNSAFE.format(plant=plant))
+    res = run_campaign(spec, CampaignOptions(workers=2, out=tmp_path / "out"))
+    assert [r["outcome"] for r in res.records] == [outcome, outcome]
+    rec = res.records[1]
+    assert rec["first_unsafe_time"] is not None and rec["attribution"] == "model"  # no filter, no slack
+    failure = tmp_path / "out" / "failures" / "1"
+    assert (failure / "log.npz").is_file()
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    check = subprocess.run(
+        [*CLI, "check", str(failure / "scenario.toml"), "--out", str(tmp_path / "check")],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert check.returncode == 1, check.stdout + check.stderr
+    m = json.loads((tmp_path / "check" / "metrics.json").read_text())
+    assert m["contacts"] == rec["contacts"]
+    least = min(m.get("geometric_clearance", m["min_clearance"]))
+    assert least == rec["min_clearance"]
+
+
+# --- Ray ----------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="session")
+def ray_cluster():  # type: ignore[no-untyped-def]
+    """One local 2-CPU Ray cluster for every Ray test, shut down at the end."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()
+
+
+def test_ray_gives_the_local_results(ray_cluster, small_campaign: Path) -> None:  # type: ignore[no-untyped-def]
+    out = small_campaign / "ray"
+    res = run_campaign(small_campaign / "spec.toml", CampaignOptions(backend="ray", out=out))
+    assert not res.interrupted and len(res.records) == 6
+    assert _csv_without_wall(out / "results.csv") == _csv_without_wall(small_campaign / "w2" / "results.csv")
+    assert math.isfinite(res.throughput)
