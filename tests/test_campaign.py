@@ -206,7 +206,7 @@ def test_only_reruns_bit_for_bit(small_campaign: Path) -> None:
     for i in (1, 4):
         folder = "failures" if res.records[(i > 1)]["outcome"] != "ok" else "logs"
         with np.load(out / folder / str(i) / "log.npz") as a, np.load(out / "only" / str(i) / "log.npz") as b:
-            timing = {"aclf_us", "acbf_us", "controller_us", "plant_us"}
+            timing = {"aclf_us", "acbf_us", "controller_us", "plant_us", "wall_time"}
             for key in set(a.files) - timing:
                 np.testing.assert_array_equal(a[key], b[key], err_msg=key)
 
@@ -313,3 +313,16 @@ def test_ray_gives_the_local_results(ray_cluster, small_campaign: Path) -> None:
     assert not res.interrupted and len(res.records) == 6
     assert _csv_without_wall(out / "results.csv") == _csv_without_wall(small_campaign / "w2" / "results.csv")
     assert math.isfinite(res.throughput)
+
+
+def test_every_bundled_campaign_loads_and_draws_a_valid_seeded_run() -> None:
+    from mj_transport.campaign import bundled_campaigns
+    from mj_transport.scenario import parse_scenario
+
+    assert {"robustness", "wind", "drag_steps"} <= set(bundled_campaigns())
+    for name in bundled_campaigns():
+        spec = load_spec(name)
+        draw = IndependentSource(spec).draw(0)
+        for job in jobs_for(spec, draw):
+            scenario = parse_scenario(job.raw, job.source)
+            assert scenario.plant.seed == draw.seed  # every cell: the same disturbance seed

@@ -89,7 +89,7 @@ class _RadiusCache:
                 self._by_kind[kind] = float(plant.collision_radius)
             finally:
                 plant.close()
-        return scenario.transport.drone_mass, self._by_kind[kind]
+        return scenario.believed_masses(), self._by_kind[kind]
 
 
 _radius = _RadiusCache()

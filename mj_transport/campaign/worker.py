@@ -23,16 +23,19 @@ authority) or not (``model``: the model or the estimate was wrong while the QP w
 
 from __future__ import annotations
 
-import io
-import json
 import os
 import signal
+import tempfile
 import threading
 import time
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from mj_transport.experiment import Run
 
 __all__ = [
     "FAILURES",
@@ -125,22 +128,11 @@ def _time_limit(seconds: float | None) -> Iterator[None]:
         signal.signal(signal.SIGALRM, previous)
 
 
-@dataclass
-class _Run:
-    """What one simulation gives: the scenario, the recording and its metrics."""
+def _simulate_one(scenario: Any) -> Run:
+    """The one call into the experiment code."""
+    from mj_transport.experiment import simulate
 
-    scenario: Any
-    log: Any
-    metrics: dict[str, Any]
-
-
-def _simulate_one(scenario: Any) -> _Run:
-    """The one call into the experiment code (to become ``mj_transport.experiment.simulate``)."""
-    from mj_transport.loop import simulate
-    from mj_transport.metrics import compute_metrics
-
-    log = simulate(scenario)
-    return _Run(scenario, log, compute_metrics(log))
+    return simulate(scenario)
 
 
 def _min(values: Any, default: float | None = None) -> float | None:
@@ -154,18 +146,12 @@ def least_clearance(metrics: Mapping[str, Any]) -> float | None:
     return _min(geo if geo is not None else metrics.get("min_clearance", []))
 
 
-def least_h(arrays: Mapping[str, Any]) -> float | None:
-    """The least barrier value h over the run and the obstacles (the robustness a search minimises)."""
-    h = arrays.get("h")
-    return float(h.min()) if h is not None and h.size else None
-
-
-def classify(metrics: Mapping[str, Any], arrays: Mapping[str, Any]) -> str:
+def classify(metrics: Mapping[str, Any]) -> str:
     """The outcome of a run that finished (see the module docstring)."""
     if metrics.get("contacts", 0) > 0:
         return "contact"
     clear = least_clearance(metrics)
-    h = least_h(arrays)
+    h = metrics.get("min_h")
     if (clear is not None and clear < 0.0) or (h is not None and h < 0.0):
         return "clearance"
     if metrics.get("aclf_failed_steps", 0) + metrics.get("acbf_failed_steps", 0) > 0:
@@ -219,12 +205,12 @@ def attribute(arrays: Mapping[str, Any]) -> dict[str, Any]:
     }
 
 
-def _row(metrics: Mapping[str, Any], arrays: Mapping[str, Any]) -> dict[str, Any]:
+def _row(metrics: Mapping[str, Any]) -> dict[str, Any]:
     pen = metrics.get("max_penetration", [])
     return {
         "arrival_time": metrics.get("arrival_time"),
         "min_clearance": least_clearance(metrics),
-        "min_h": least_h(arrays),
+        "min_h": metrics.get("min_h"),
         "contacts": int(metrics.get("contacts", 0)),
         "max_penetration": max(pen) if pen else 0.0,
         "slack_steps": int(metrics.get("acbf_slack_steps", 0)),
@@ -235,22 +221,24 @@ def _row(metrics: Mapping[str, Any], arrays: Mapping[str, Any]) -> dict[str, Any
     }
 
 
-def _files(job: Job, run: _Run | None, outcome: str) -> dict[str, bytes] | None:
-    """The files a run returns: its scenario when it failed, its recording per ``job.keep``."""
-    import numpy as np
-    import tomli_w
+def _files(job: Job, run: Run | None, outcome: str) -> dict[str, bytes] | None:
+    """The files a run returns: its scenario when it failed, its recording per ``job.keep``.
 
+    With a run, the files are those of ``Run.save`` (the fully resolved ``scenario.toml``,
+    ``metrics.json``, and ``log.npz`` when the recording is kept); without one (the run raised),
+    the scenario table as drawn.
+    """
     failed = outcome != "ok"
     recording = job.keep == "all" or (job.keep == "failures" and failed)
     if not (failed or recording):
         return None
-    files = {"scenario.toml": tomli_w.dumps(job.raw).encode()}
-    if run is not None and recording:
-        files["metrics.json"] = json.dumps(run.metrics, indent=2).encode()
-        buf = io.BytesIO()
-        np.savez_compressed(buf, **run.log.arrays)
-        files["log.npz"] = buf.getvalue()
-    return files
+    if run is None:
+        import tomli_w
+
+        return {"scenario.toml": tomli_w.dumps(job.raw).encode()}
+    with tempfile.TemporaryDirectory(prefix="mj-campaign-") as tmp:
+        folder = run.save(tmp, log=recording)
+        return {p.name: p.read_bytes() for p in sorted(Path(folder).iterdir()) if p.is_file()}
 
 
 def failed_record(job: Job, outcome: str, message: str, wall: float = 0.0) -> dict[str, Any]:
@@ -307,9 +295,9 @@ def run_job(job: Job) -> dict[str, Any]:
         "cell": job.cell,
         "seed": job.seed,
         "redraws": job.redraws,
-        "outcome": classify(run.metrics, arrays),
+        "outcome": classify(run.metrics),
         "message": "",
-        **_row(run.metrics, arrays),
+        **_row(run.metrics),
         **attribute(arrays),
         "sim_time_s": float(arrays["t"][-1]),
         "wall_time_s": wall,
