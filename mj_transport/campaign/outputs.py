@@ -41,6 +41,7 @@ COLUMNS = (
     "redraws",
     "outcome",
     "arrival_time",
+    "final_goal_error",
     "min_clearance",
     "min_h",
     "contacts",
@@ -197,6 +198,9 @@ def format_table(summary: Mapping[str, Any]) -> str:
         lines.append(f"least clearance [m]: min {clear['p0']:.3f}, p5 {clear['p5']:.3f}, median {clear['p50']:.3f}")
     if arr:
         lines.append(f"arrival time [s]: median {arr['p50']:.2f}, p95 {arr['p95']:.2f} ({arr['n']} arrived)")
+    goal = summary["overall"].get("final_goal_error")
+    if goal:
+        lines.append(f"final goal error [m]: median {goal['p50']:.3f}, p95 {goal['p95']:.3f}, max {goal['p100']:.3f}")
     inv = summary["overall"]["invalid_draws"]
     if inv:
         lines.append(f"invalid draws redrawn: {inv}")

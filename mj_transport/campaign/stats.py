@@ -119,6 +119,7 @@ def _group(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "min_clearance": percentiles([r.get("min_clearance") for r in records]),
         "min_h": percentiles([r.get("min_h") for r in records]),
         "arrival_time": percentiles([r.get("arrival_time") for r in records]),
+        "final_goal_error": percentiles([r.get("final_goal_error") for r in records]),
         "attribution": {
             "authority": sum(1 for r in unsafe if r.get("attribution") == "authority"),
             "model": sum(1 for r in unsafe if r.get("attribution") == "model"),

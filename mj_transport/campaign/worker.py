@@ -207,8 +207,10 @@ def attribute(arrays: Mapping[str, Any]) -> dict[str, Any]:
 
 def _row(metrics: Mapping[str, Any]) -> dict[str, Any]:
     pen = metrics.get("max_penetration", [])
+    goal = metrics.get("final_goal_error")
     return {
         "arrival_time": metrics.get("arrival_time"),
+        "final_goal_error": max(goal) if goal else None,
         "min_clearance": least_clearance(metrics),
         "min_h": metrics.get("min_h"),
         "contacts": int(metrics.get("contacts", 0)),
