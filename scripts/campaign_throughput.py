@@ -48,8 +48,19 @@ def main() -> None:
     exe = Path(sys.executable).parent / "mj-transport"
     t0 = time.perf_counter()
     subprocess.run(
-        ["xargs", "-P", str(args.workers), "-I{}", str(exe), "run", f"{scen_dir}/{{}}.toml", "--no-video",
-         "--no-plots", "--out", f"{args.out}/single/{{}}"],
+        [
+            "xargs",
+            "-P",
+            str(args.workers),
+            "-I{}",
+            str(exe),
+            "run",
+            f"{scen_dir}/{{}}.toml",
+            "--no-video",
+            "--no-plots",
+            "--out",
+            f"{args.out}/single/{{}}",
+        ],
         input="\n".join(p.stem for p in paths),
         text=True,
         check=True,
@@ -58,7 +69,9 @@ def main() -> None:
     t_single = time.perf_counter() - t0
     sim = res.sim_time_s
     print(f"{len(paths)} runs, {sim:.0f} simulated s")
-    print(f"campaign, {args.workers} workers:           {t_campaign:7.1f} s wall, {sim / t_campaign:6.1f} sim s / wall s")
+    print(
+        f"campaign, {args.workers} workers:           {t_campaign:7.1f} s wall, {sim / t_campaign:6.1f} sim s / wall s"
+    )
     print(f"mj-transport run, {args.workers} at a time: {t_single:7.1f} s wall, {sim / t_single:6.1f} sim s / wall s")
     print(f"ratio: {t_single / t_campaign:.2f}x")
     print(res.summary["overall"]["outcomes"])

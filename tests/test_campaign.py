@@ -326,3 +326,22 @@ def test_every_bundled_campaign_loads_and_draws_a_valid_seeded_run() -> None:
         for job in jobs_for(spec, draw):
             scenario = parse_scenario(job.raw, job.source)
             assert scenario.plant.seed == draw.seed  # every cell: the same disturbance seed
+
+
+def test_until_halfwidth_adds_runs_until_every_interval_is_narrow_enough(tmp_path: Path) -> None:
+    from mj_transport.campaign.stats import max_halfwidth
+
+    spec = _spec(tmp_path, SMALL.format(runs=2).replace("duration = 2.0", "duration = 1.0"))
+    opts = CampaignOptions(workers=2, out=tmp_path / "out", until_halfwidth=0.3, max_runs=20, keep_logs="none")
+    res = run_campaign(spec, opts)
+    per_cell = len(res.records) // 2
+    assert len(res.records) == 2 * per_cell and per_cell % 2 == 0 and per_cell > 2
+    assert max_halfwidth(res.summary) <= 0.3 or per_cell == 20
+    shorter = summarize_first(res.records, per_cell - 2, res.spec.cells)
+    assert max_halfwidth(shorter) > 0.3  # it did not run more than it needed
+
+
+def summarize_first(records: list, per_cell: int, cells: list) -> dict:
+    from mj_transport.campaign.stats import summarize
+
+    return summarize([r for r in records if r["run"] < per_cell], cells)
