@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mj_transport.campaign import CampaignOptions, IndependentSource, load_spec, run_campaign
+from mj_transport.campaign import CampaignOptions, Draw, IndependentSource, load_spec, run_campaign
 from mj_transport.campaign.backends import LocalBackend
 from mj_transport.campaign.runner import jobs_for
 from mj_transport.campaign.stats import mcnemar_exact, rate, wilson, zero_failure_bound
@@ -345,3 +345,36 @@ def summarize_first(records: list, per_cell: int, cells: list) -> dict:
     from mj_transport.campaign.stats import summarize
 
     return summarize([r for r in records if r["run"] < per_cell], cells)
+
+
+def test_a_search_source_gets_each_batch_told_before_it_is_asked_again(tmp_path: Path) -> None:
+    from mj_transport.campaign.source import make_draw, unit_dimensions
+
+    spec = load_spec(_spec(tmp_path, SMALL.format(runs=4).replace("duration = 2.0", "duration = 1.0")))
+    plain = IndependentSource(spec).draw(1)
+    assert make_draw(spec, 1, plain.u) == Draw(1, plain.seed, plain.u, plain.values, plain.obstacles)
+
+    class Proposals:
+        """Proposes the unit cube's centre shifted by the batch number; records what it was told."""
+
+        def __init__(self) -> None:
+            self.next_run, self.told, self.asked_after = 0, [], []
+
+        def ask(self, n: int) -> list[Draw]:
+            self.asked_after.append(len(self.told))
+            out = []
+            for _ in range(n):
+                u = {name: [0.3 + 0.1 * len(self.asked_after)] * dim for name, dim in unit_dimensions(spec)}
+                out.append(make_draw(spec, self.next_run, u))
+                self.next_run += 1
+            return out
+
+        def tell(self, records) -> None:  # type: ignore[no-untyped-def]
+            self.told += list(records)
+
+    source = Proposals()
+    res = run_campaign(spec, CampaignOptions(workers=2, out=tmp_path / "out", source=source, batch=2))
+    assert source.asked_after == [0, 4]  # two draws x two cells told before the second batch
+    assert [r["index"] for r in res.records] == list(range(8))
+    assert res.records[7]["u"]["plant.drag"] == [0.5] * 6
+    assert res.records[7]["values"]["plant.drag"] == pytest.approx([0.2 + 0.5 * 1.6] * 6)

@@ -63,6 +63,8 @@ class CampaignOptions:
         keep_logs: recordings kept: ``"failures"``, ``"all"`` or ``"none"``.
         progress: called as ``progress(done, total, failing)`` after each run.
         source: where the draws come from (None: independent draws).
+        batch: draws asked of the source at a time, each batch finished (and told) before the
+            next is asked (None: all at once; a search sets its population size).
     """
 
     runs: int | None = None
@@ -79,6 +81,7 @@ class CampaignOptions:
     keep_logs: str = "failures"
     progress: Progress | None = field(default=None, repr=False)
     source: ScenarioSource | None = field(default=None, repr=False)
+    batch: int | None = None
 
 
 @dataclass
@@ -286,23 +289,26 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
     target = per_cell
     try:
         backend = make_backend(o.backend, workers, o.address)
+        exhausted = False
         while True:
-            draws = source.ask(target - asked)
-            asked += len(draws)
-            jobs = [
-                j for d in draws for j in jobs_for(spec, d, None, o.run_timeout, o.keep_logs) if j.index not in done
-            ]
-            total = target * n_cells
-            for rec in backend.run(jobs):
-                _store(out, rec)
-                runs_file.append(rec)
-                source.tell([rec])
-                done[rec["index"]] = rec
-                new.append(rec)
-                failing += rec["outcome"] != "ok"
-                if o.progress is not None:
-                    o.progress(len(done), total, failing)
-            if o.until_halfwidth is None or not draws:
+            while asked < target and not exhausted:
+                n = target - asked if o.batch is None else min(o.batch, target - asked)
+                draws = source.ask(n)
+                exhausted = not draws
+                asked += len(draws)
+                jobs = [
+                    j for d in draws for j in jobs_for(spec, d, None, o.run_timeout, o.keep_logs) if j.index not in done
+                ]
+                for rec in backend.run(jobs):
+                    _store(out, rec)
+                    runs_file.append(rec)
+                    source.tell([rec])
+                    done[rec["index"]] = rec
+                    new.append(rec)
+                    failing += rec["outcome"] != "ok"
+                    if o.progress is not None:
+                        o.progress(len(done), target * n_cells, failing)
+            if o.until_halfwidth is None or exhausted:
                 break
             assert o.max_runs is not None
             width = max_halfwidth(summarize(list(done.values()), cells))

@@ -24,7 +24,16 @@ from mj_transport.campaign.spec import CampaignSpec
 from mj_transport.errors import ScenarioError
 from mj_transport.scenario import Scenario, parse_scenario, scenario_keys, segment_clearance
 
-__all__ = ["MAX_REDRAWS", "Draw", "IndependentSource", "ScenarioSource", "check_draw", "unit_dimensions"]
+__all__ = [
+    "MAX_REDRAWS",
+    "Draw",
+    "IndependentSource",
+    "ScenarioSource",
+    "check_draw",
+    "make_draw",
+    "run_seed",
+    "unit_dimensions",
+]
 
 MAX_REDRAWS = 1000
 SEED_KEY = "plant.seed"
@@ -119,6 +128,33 @@ def check_draw(spec: CampaignSpec, values: Mapping[str, Any], obstacles: list[di
                         )
 
 
+def make_draw(spec: CampaignSpec, run: int, u: Mapping[str, Sequence[float]], seed_key: bool | None = None) -> Draw:
+    """The draw at the unit-cube point ``u`` (one list per name of :func:`unit_dimensions`).
+
+    What a search proposes goes through here: the values are the distributions' ``ppf`` of
+    ``u``, the disturbance seed is run ``run``'s, and the draw is checked like any other.
+
+    Args:
+        spec: the campaign.
+        run: the run number the draw gets.
+        u: coordinates in [0, 1) per sampled key (and ``"obstacles"``).
+        seed_key: set ``plant.seed`` to the run's seed (None: when the campaign does not fix it).
+
+    Raises:
+        ScenarioError: the draw is not a valid scenario in some cell.
+    """
+    if seed_key is None:
+        chosen = {*spec.fixed, *(k for k, _ in spec.grid), *(d.key for d in spec.sample)}
+        seed_key = SEED_KEY in scenario_keys() and SEED_KEY not in chosen
+    values: dict[str, Any] = {d.key: d.ppf(u[d.key]) for d in spec.sample}
+    obstacles = spec.obstacles.ppf(u["obstacles"]) if spec.obstacles is not None else None
+    seed = run_seed(spec, run)
+    if seed_key:
+        values[SEED_KEY] = seed
+    check_draw(spec, values, obstacles)
+    return Draw(run, seed, {k: [float(c) for c in v] for k, v in u.items()}, values, obstacles)
+
+
 def run_seed(spec: CampaignSpec, run: int) -> int:
     """The disturbance seed of run ``run``."""
     return int(np.random.SeedSequence(spec.seed, spawn_key=(run, 1)).generate_state(1, np.uint32)[0])
@@ -148,25 +184,17 @@ class IndependentSource:
             ScenarioError: :data:`MAX_REDRAWS` draws in a row were invalid (the spec cannot be met).
         """
         spec = self.spec
+        dims = unit_dimensions(spec)
         rejections: list[str] = []
         for attempt in range(MAX_REDRAWS):
             rng = np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(run, 0, attempt)))
-            u: dict[str, list[float]] = {}
-            values: dict[str, Any] = {}
-            for d in spec.sample:
-                u[d.key], values[d.key] = d.sample(rng)
-            obstacles = None
-            if spec.obstacles is not None:
-                u["obstacles"], obstacles = spec.obstacles.sample(rng)
-            seed = run_seed(spec, run)
-            if self._seed_key:
-                values[SEED_KEY] = seed
+            u = {name: [float(v) for v in rng.random(dim)] for name, dim in dims}
             try:
-                check_draw(spec, values, obstacles)
+                draw = make_draw(spec, run, u, seed_key=self._seed_key)
             except ScenarioError as exc:
                 rejections.append(str(exc).splitlines()[0])
                 continue
-            return Draw(run, seed, u, values, obstacles, attempt, tuple(rejections))
+            return Draw(draw.run, draw.seed, draw.u, draw.values, draw.obstacles, attempt, tuple(rejections))
         raise ScenarioError(
             "sample",
             f"{MAX_REDRAWS} draws of run {run}",
