@@ -19,8 +19,7 @@ import multiprocessing as mp
 import os
 import signal
 import time
-from collections import deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from multiprocessing.connection import Connection, wait
 from typing import Any, Protocol
@@ -41,8 +40,8 @@ class Backend(Protocol):
 
     workers: int
 
-    def run(self, jobs: Sequence[Job]) -> Iterator[dict[str, Any]]:
-        """Yields one record per job."""
+    def run(self, jobs: Iterable[Job]) -> Iterator[dict[str, Any]]:
+        """Yields one record per job; ``jobs`` is consumed lazily, as workers free up."""
         ...
 
     def close(self) -> None:
@@ -122,14 +121,19 @@ class LocalBackend:
         w.stop(kill=True)
         self._pool[self._pool.index(w)] = _Worker(self._ctx)
 
-    def run(self, jobs: Sequence[Job]) -> Iterator[dict[str, Any]]:
+    def run(self, jobs: Iterable[Job]) -> Iterator[dict[str, Any]]:
         """Yields one record per job as each finishes."""
         self._ensure()
-        pending = deque(jobs)
+        pending = iter(jobs)
+        more = True
         while True:
             for w in self._pool:
-                if w.job is None and pending:
-                    w.give(pending.popleft())
+                if w.job is None and more:
+                    job = next(pending, None)
+                    if job is None:
+                        more = False
+                    else:
+                        w.give(job)
             busy = [w for w in self._pool if w.job is not None]
             if not busy:
                 return
@@ -180,14 +184,18 @@ class RayBackend:
         self.workers = max(1, int(ray.cluster_resources().get("CPU", workers)))
         self._task = ray.remote(num_cpus=1, max_retries=0)(run_job).options(runtime_env={"env_vars": dict(WORKER_ENV)})
 
-    def run(self, jobs: Sequence[Job]) -> Iterator[dict[str, Any]]:
+    def run(self, jobs: Iterable[Job]) -> Iterator[dict[str, Any]]:
         """Yields one record per job as each finishes."""
         ray = self._ray
-        pending = deque(jobs)
+        pending = iter(jobs)
+        more = True
         flight: dict[Any, tuple[Job, float]] = {}
-        while pending or flight:
-            while pending and len(flight) < self.workers:
-                job = pending.popleft()
+        while more or flight:
+            while more and len(flight) < self.workers:
+                job = next(pending, None)
+                if job is None:
+                    more = False
+                    break
                 flight[self._task.remote(job)] = (job, time.perf_counter())
             ready, _ = ray.wait(list(flight), num_returns=1, timeout=POLL_S)
             for ref in ready:

@@ -13,7 +13,7 @@ import json
 import logging
 import os
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -290,16 +290,24 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
     try:
         backend = make_backend(o.backend, workers, o.address)
         exhausted = False
-        while True:
+
+        def stream(target: int) -> Iterator[Job]:
+            """Independent draws stream (a few asked at a time, as workers free up); a search gets
+            one whole batch, finished and told before the next is asked."""
+            nonlocal asked, exhausted
+            chunk = o.batch or 4 * workers
             while asked < target and not exhausted:
-                n = target - asked if o.batch is None else min(o.batch, target - asked)
-                draws = source.ask(n)
+                draws = source.ask(min(chunk, target - asked))
                 exhausted = not draws
                 asked += len(draws)
-                jobs = [
-                    j for d in draws for j in jobs_for(spec, d, None, o.run_timeout, o.keep_logs) if j.index not in done
-                ]
-                for rec in backend.run(jobs):
+                for d in draws:
+                    yield from (j for j in jobs_for(spec, d, None, o.run_timeout, o.keep_logs) if j.index not in done)
+                if o.batch is not None:
+                    return
+
+        while True:
+            while asked < target and not exhausted:
+                for rec in backend.run(stream(target)):
                     _store(out, rec)
                     runs_file.append(rec)
                     source.tell([rec])
