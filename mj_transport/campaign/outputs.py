@@ -210,6 +210,12 @@ def format_table(summary: Mapping[str, Any]) -> str:
             f"{p['only_a_fails']}, only {p['b']} fails {p['only_b_fails']}, both fail {p['both_fail']}, "
             f"McNemar p = {p['mcnemar_p']:.3g}"
         )
+        u = p["unsafe"]
+        if u["n"] > u["both_ok"]:
+            lines.append(
+                f"  unsafe only: only {p['a']} {u['only_a_fails']}, only {p['b']} {u['only_b_fails']}, "
+                f"both {u['both_fail']}, McNemar p = {u['mcnemar_p']:.3g}"
+            )
     return "\n".join(lines)
 
 

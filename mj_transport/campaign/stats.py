@@ -86,10 +86,12 @@ def mcnemar_exact(b: int, c: int) -> float:
     return min(1.0, 2.0 * tail)
 
 
-def paired_table(a: Sequence[Mapping[str, Any]], b: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """The paired 2x2 table of two cells' records, matched by run number (failure: outcome not ok)."""
-    ra = {r["run"]: r["outcome"] != "ok" for r in a}
-    rb = {r["run"]: r["outcome"] != "ok" for r in b}
+def paired_table(
+    a: Sequence[Mapping[str, Any]], b: Sequence[Mapping[str, Any]], fails: Sequence[str] = FAILURES
+) -> dict[str, Any]:
+    """The paired 2x2 table of two cells' records by run number; a run fails when its outcome is in ``fails``."""
+    ra = {r["run"]: r["outcome"] in fails for r in a}
+    rb = {r["run"]: r["outcome"] in fails for r in b}
     runs = sorted(set(ra) & set(rb))
     both_ok = sum(1 for i in runs if not ra[i] and not rb[i])
     only_a = sum(1 for i in runs if ra[i] and not rb[i])
@@ -143,7 +145,14 @@ def summarize(records: Sequence[Mapping[str, Any]], cells: Sequence[Mapping[str,
     for c, (cell, recs) in enumerate(zip(cells, by_cell, strict=True)):
         out["cells"].append({"cell": c, "values": dict(cell), **_group(recs)})
     out["pairs"] = [
-        {"a": i, "b": j, "key": key, **paired_table(by_cell[i], by_cell[j])} for i, j, key in neighbour_pairs(cells)
+        {
+            "a": i,
+            "b": j,
+            "key": key,
+            **paired_table(by_cell[i], by_cell[j]),
+            "unsafe": paired_table(by_cell[i], by_cell[j], UNSAFE),
+        }
+        for i, j, key in neighbour_pairs(cells)
     ]
     return out
 
