@@ -31,13 +31,20 @@ def main() -> None:
     p.add_argument("--runs", type=int, default=10, help="runs per cell (10)")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--out", type=Path, default=Path("renders/campaigns/throughput"))
+    p.add_argument("--repeat", type=int, default=1, help="alternate campaign and baseline this many times (1)")
     args = p.parse_args()
-    shutil.rmtree(args.out, ignore_errors=True)
+    for i in range(args.repeat):
+        measure(args, args.out / str(i))
+
+
+def measure(args: argparse.Namespace, out: Path) -> None:
+    """One campaign, then the same runs one process each."""
+    shutil.rmtree(out, ignore_errors=True)
     spec = load_spec(args.spec)
-    res = run_campaign(spec, CampaignOptions(runs=args.runs, workers=args.workers, out=args.out / "campaign"))
+    res = run_campaign(spec, CampaignOptions(runs=args.runs, workers=args.workers, out=out / "campaign"))
     t_campaign = res.elapsed_s
 
-    scen_dir = args.out / "scenarios"
+    scen_dir = out / "scenarios"
     scen_dir.mkdir(parents=True)
     paths = []
     for draw in IndependentSource(spec).ask(args.runs):
@@ -59,7 +66,7 @@ def main() -> None:
             "--no-video",
             "--no-plots",
             "--out",
-            f"{args.out}/single/{{}}",
+            f"{out}/single/{{}}",
         ],
         input="\n".join(p.stem for p in paths),
         text=True,
@@ -73,8 +80,7 @@ def main() -> None:
         f"campaign, {args.workers} workers:           {t_campaign:7.1f} s wall, {sim / t_campaign:6.1f} sim s / wall s"
     )
     print(f"mj-transport run, {args.workers} at a time: {t_single:7.1f} s wall, {sim / t_single:6.1f} sim s / wall s")
-    print(f"ratio: {t_single / t_campaign:.2f}x")
-    print(res.summary["overall"]["outcomes"])
+    print(f"ratio: {t_single / t_campaign:.2f}x", flush=True)
 
 
 if __name__ == "__main__":
