@@ -238,9 +238,25 @@ def _numeric_keys(records: Sequence[Mapping[str, Any]], keys: Sequence[str]) -> 
 
 
 def write_report(
-    out: Path, spec: CampaignSpec, records: Sequence[Mapping[str, Any]], summary: Mapping[str, Any], elapsed: float
+    out: Path,
+    spec: CampaignSpec,
+    records: Sequence[Mapping[str, Any]],
+    summary: Mapping[str, Any],
+    elapsed: float,
+    new_runs: int,
+    sim_time: float,
 ) -> list[Path]:
-    """Writes ``report.md`` and its PNG plots; returns the plot paths."""
+    """Writes ``report.md`` and its PNG plots; returns the plot paths.
+
+    Args:
+        out: the campaign folder.
+        spec: the campaign.
+        records: every record.
+        summary: their statistics.
+        elapsed: wall time of this call [s].
+        new_runs: runs this call made (a resume makes fewer, an output refresh none).
+        sim_time: simulated time of those runs [s].
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -265,15 +281,18 @@ def write_report(
     sampled = _numeric_keys(records, [d.key for d in spec.sample])
     if sampled:
         fail = np.asarray([r["outcome"] != "ok" for r in records], dtype=float)
+        unsafe = np.asarray([r["outcome"] in ("contact", "clearance") for r in records], dtype=float)
         n = len(sampled)
         fig, axes = plt.subplots(1, n, figsize=(3.6 * n, 3.2), squeeze=False)
         for ax, (key, x) in zip(axes[0], sampled.items(), strict=True):
             edges = np.unique(np.quantile(x, np.linspace(0, 1, 9)))
             idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
             mids = [(edges[i] + edges[i + 1]) / 2 for i in range(len(edges) - 1)]
-            rates = [fail[idx == i].mean() if np.any(idx == i) else math.nan for i in range(len(edges) - 1)]
-            ax.plot(mids, rates, "o-")
-            ax.set(xlabel=key, ylabel="failure rate", ylim=(-0.02, 1.02))
+            for flag, label in ((fail, "failure (not ok)"), (unsafe, "unsafe (contact, clearance)")):
+                rates = [flag[idx == i].mean() if np.any(idx == i) else math.nan for i in range(len(edges) - 1)]
+                ax.plot(mids, rates, "o-", label=label)
+            ax.set(xlabel=key, ylabel="rate", ylim=(-0.02, 1.02))
+            ax.legend(fontsize=7)
         fig.tight_layout()
         plots.append(out / "failure_vs_keys.png")
         fig.savefig(plots[-1], dpi=110)
@@ -307,8 +326,12 @@ def write_report(
         "",
         f"Base scenario `{spec.base}`, {len(cells)} cell(s), {ov['n']} runs, seed {spec.seed}, "
         f"spec hash `{spec.hash[:12]}`.",
-        f"Simulated {ov['sim_time_s']:.0f} s in {elapsed:.1f} s of wall time "
-        f"({ov['sim_time_s'] / elapsed if elapsed > 0 else math.nan:.1f} simulated s per wall s).",
+        (
+            f"This call ran {new_runs} runs: {sim_time:.0f} simulated s in {elapsed:.1f} s of wall time "
+            f"({sim_time / elapsed if elapsed > 0 else math.nan:.1f} simulated s per wall s)."
+            if new_runs
+            else "This call ran no new runs (outputs written again from runs.jsonl)."
+        ),
         "",
         "## Outcomes (95 % Wilson intervals; zero counts give the upper bound 1 - 0.05^(1/n))",
         "",

@@ -353,7 +353,7 @@ def _write_outputs(result: CampaignResult, o: CampaignOptions) -> None:
     }
     (out / "summary.json").write_text(json.dumps(doc, indent=2, default=str))
     (out / "table.txt").write_text(format_table(result.summary) + "\n")
-    write_report(out, spec, records, result.summary, result.elapsed_s)
+    write_report(out, spec, records, result.summary, result.elapsed_s, result.new_runs, result.sim_time_s)
     if o.video_worst and not result.interrupted:
         render_worst(result, o.video_worst)
 
