@@ -206,7 +206,8 @@ def test_only_reruns_bit_for_bit(small_campaign: Path) -> None:
     for i in (1, 4):
         folder = "failures" if res.records[(i > 1)]["outcome"] != "ok" else "logs"
         with np.load(out / folder / str(i) / "log.npz") as a, np.load(out / "only" / str(i) / "log.npz") as b:
-            timing = {"aclf_us", "acbf_us", "controller_us", "plant_us", "wall_time"}
+            timing = {k for k in a.files if k.endswith("_us")} | {"wall_time"}  # clocks, not results
+            assert {"x", "u", "h", "theta_hat"} <= set(a.files) - timing
             for key in set(a.files) - timing:
                 np.testing.assert_array_equal(a[key], b[key], err_msg=key)
 
