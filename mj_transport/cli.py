@@ -1,4 +1,4 @@
-"""The command line: ``mj-transport run | check | compare | render | bench | list | campaign``.
+"""The command line: ``mj-transport run | check | compare | render | bench | list | campaign | falsify``.
 
 A thin shell over :mod:`mj_transport.experiment`: it parses, calls and prints. Nothing imports
 it. Bad input prints one line naming the field, the value and what is allowed, and exits 2.
@@ -303,8 +303,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_video_options(rd)
     rd.set_defaults(func=cmd_render)
     from mj_transport.campaign.cli import add_campaign_parser
+    from mj_transport.falsify.cli import add_falsify_parser
 
     add_campaign_parser(sub)
+    add_falsify_parser(sub)
     return p
 
 

@@ -15,7 +15,7 @@ fits the spec's own distributions: each coordinate has a kind,
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,11 +74,11 @@ class Space:
             raise KeyError(group)
         return cols
 
-    def split(self, u: Sequence[float]) -> dict[str, list[float]]:
+    def split(self, u: Sequence[float] | np.ndarray) -> dict[str, list[float]]:
         """A point as ``{key: its coordinates}`` (the campaign's ``Draw.u``)."""
         return {g: [float(u[i]) for i in self.columns(g)] for g in self.groups}
 
-    def join(self, parts: dict[str, Sequence[float]]) -> np.ndarray:
+    def join(self, parts: Mapping[str, Sequence[float]]) -> np.ndarray:
         """The inverse of :meth:`split`."""
         u = np.empty(self.d)
         for g in self.groups:
