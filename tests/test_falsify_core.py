@@ -125,7 +125,7 @@ def test_invalid_points_cost_nothing_and_are_asked_again() -> None:
         return [None if u[2] < 0.5 else float(u[0]) for u in U]
 
     tr = run_search(CrossEntropySearch(SPACE, 0), half_invalid, 50, 10, SPACE.d)
-    assert len(tr.scores) == 50 and tr.invalid > 10
+    assert len(tr.scores) == 50 and tr.invalid > 3
     assert np.all(tr.points[:, 2] >= 0.5)
 
 

@@ -1,7 +1,8 @@
 """The failure boundary over two coordinates: a grid over them, the rest drawn.
 
-Cell (i, j) sets coordinate ``a`` to the centre of its i-th of ``n_a`` slices of [0, 1) and
-``b`` to the j-th of ``n_b``; the other coordinates take ``reps`` draws shared by every cell
+Cell (i, j) sets coordinate ``a`` to the i-th of the points ``ua`` of [0, 1) and ``b`` to the
+j-th of ``ub`` (by default the centres of equal slices; a caller mapping a normal key passes
+points even in z instead); the other coordinates take ``reps`` draws shared by every cell
 (common random numbers, so neighbouring cells differ only in the two keys). Per cell: the
 least score and the failure rate over its draws.
 """
@@ -31,12 +32,16 @@ class FailureMap:
     scores: np.ndarray
 
 
-def map_points(d: int, a: int, b: int, n_a: int, n_b: int, reps: int, seed: int = 0) -> np.ndarray:
+def centres(n: int) -> np.ndarray:
+    """The centres of ``n`` equal slices of [0, 1)."""
+    return (np.arange(n) + 0.5) / n
+
+
+def map_points(d: int, a: int, b: int, ua: np.ndarray, ub: np.ndarray, reps: int, seed: int = 0) -> np.ndarray:
     """The points of the map, shape ``(n_b * n_a * reps, d)``, row ``(j * n_a + i) * reps + r``."""
     rng = np.random.default_rng(seed)
     rest = rng.random((reps, d))
-    ua = (np.arange(n_a) + 0.5) / n_a
-    ub = (np.arange(n_b) + 0.5) / n_b
+    n_a, n_b = len(ua), len(ub)
     P = np.tile(rest, (n_b * n_a, 1))
     P[:, a] = np.repeat(np.tile(ua, n_b), reps)
     P[:, b] = np.repeat(np.repeat(ub, n_a), reps)
@@ -44,12 +49,24 @@ def map_points(d: int, a: int, b: int, n_a: int, n_b: int, reps: int, seed: int 
 
 
 def failure_map(
-    objective: Objective, d: int, a: int, b: int, n_a: int = 8, n_b: int = 8, reps: int = 4, seed: int = 0
+    objective: Objective,
+    d: int,
+    a: int,
+    b: int,
+    n_a: int = 8,
+    n_b: int = 8,
+    reps: int = 4,
+    seed: int = 0,
+    ua: np.ndarray | None = None,
+    ub: np.ndarray | None = None,
 ) -> FailureMap:
-    """Evaluates the grid (one batch) and reduces it per cell."""
+    """Evaluates the grid (one batch) and reduces it per cell (``ua``, ``ub``: the cells' points)."""
     if a == b or not (0 <= a < d and 0 <= b < d):
         raise ValueError("two different coordinates expected")
-    P = map_points(d, a, b, n_a, n_b, reps, seed)
+    ua = centres(n_a) if ua is None else np.asarray(ua, dtype=float)
+    ub = centres(n_b) if ub is None else np.asarray(ub, dtype=float)
+    n_a, n_b = len(ua), len(ub)
+    P = map_points(d, a, b, ua, ub, reps, seed)
     got = list(objective(P))
     S = np.array([math.nan if s is None else float(s) for s in got]).reshape(n_b, n_a, reps)
     finite = np.where(np.isnan(S), np.inf, S)
@@ -58,4 +75,4 @@ def failure_map(
     with np.errstate(invalid="ignore", divide="ignore"):
         rate = np.where(n_valid > 0, ((S < 0.0) & valid).sum(axis=2) / np.maximum(n_valid, 1), np.nan)
     least = np.where(n_valid > 0, finite.min(axis=2), np.nan)
-    return FailureMap((np.arange(n_a) + 0.5) / n_a, (np.arange(n_b) + 0.5) / n_b, least, rate, S)
+    return FailureMap(ua, ub, least, rate, S)

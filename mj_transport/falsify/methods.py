@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from typing import Any, Protocol
 
 import numpy as np
+from scipy import special
 
 from mj_transport.falsify.proposal import ProductProposal
 from mj_transport.falsify.space import Space
@@ -27,6 +28,8 @@ from mj_transport.falsify.space import Space
 __all__ = ["METHODS", "CrossEntropySearch", "OptunaSearch", "RandomSearch", "SearchMethod", "make_method"]
 
 METHODS = ("cem", "cmaes", "tpe", "random")
+CHOICE_FLOOR = 0.05  # no category of a choice falls below this in a cross-entropy search
+Z_RANGE = 6.0  # a normal key is searched within this many standard deviations
 
 
 class SearchMethod(Protocol):
@@ -70,10 +73,19 @@ class CrossEntropySearch:
         population: points per generation (the fit waits for this many valid scores).
         elite: the fraction of a generation, by least score, that the proposal is fitted to.
         smoothing: alpha of :meth:`ProductProposal.fit`.
+        widen: the first generation's spread over the spec's own (see
+            :meth:`ProductProposal.widen`): a search, unlike an estimate, need not start at the
+            nominal, and a normal key's tail is where failures hide.
     """
 
     def __init__(
-        self, space: Space, seed: int = 0, population: int = 20, elite: float = 0.3, smoothing: float = 0.9
+        self,
+        space: Space,
+        seed: int = 0,
+        population: int = 12,
+        elite: float = 0.25,
+        smoothing: float = 0.9,
+        widen: float = 2.0,
     ) -> None:
         if population < 2 or not 0 < elite <= 1 or not 0 < smoothing <= 1:
             raise ValueError("population >= 2, 0 < elite <= 1 and 0 < smoothing <= 1 expected")
@@ -82,7 +94,7 @@ class CrossEntropySearch:
         self.population = population
         self.elite = elite
         self.smoothing = smoothing
-        self.proposal = ProductProposal.nominal(space)
+        self.proposal = ProductProposal.nominal(space).widen(widen)
         self.generations = 0
         self._asked: np.ndarray = np.empty((0, space.d))
         self._points: list[np.ndarray] = []
@@ -102,16 +114,19 @@ class CrossEntropySearch:
         if len(self._scores) >= self.population:
             order = np.argsort(np.asarray(self._scores), kind="stable")
             n_elite = max(2, math.ceil(self.elite * len(order)))
-            self.proposal = self.proposal.fit(np.asarray(self._points)[order[:n_elite]], None, self.smoothing)
+            elite_u = np.asarray(self._points)[order[:n_elite]]
+            self.proposal = self.proposal.fit(elite_u, None, self.smoothing, p_min=CHOICE_FLOOR)
             self.generations += 1
             self._points, self._scores = [], []
 
 
 class OptunaSearch:
-    """Optuna's CMA-ES or TPE sampler, ask and tell.
+    r"""Optuna's CMA-ES or TPE sampler, ask and tell.
 
-    Coordinates are floats on [0, 1); with TPE a ``choice`` coordinate is a categorical (the
-    centre of its cell is the point). The study minimises the score; an invalid point is a
+    Coordinates are floats on [0, 1), but a ``normal`` coordinate is searched as
+    :math:`z = \Phi^{-1}(u)` in [-Z_RANGE, Z_RANGE] (its key's own scale, where its tail is
+    room to move rather than the last thousandth of the cube); with TPE a ``choice`` coordinate
+    is a categorical (the centre of its cell is the point). The study minimises the score; an invalid point is a
     failed trial.
 
     Args:
@@ -159,7 +174,9 @@ class OptunaSearch:
             for r in range(n):
                 trial = self.study.ask()
                 for i, dim in enumerate(self.space.dims):
-                    if dim.kind == "choice" and self.kind == "tpe":
+                    if dim.kind == "normal":
+                        out[r, i] = special.ndtr(trial.suggest_float(f"x{i}", -Z_RANGE, Z_RANGE))
+                    elif dim.kind == "choice" and self.kind == "tpe":
                         k = trial.suggest_categorical(f"x{i}", list(range(dim.n)))
                         out[r, i] = (int(k) + 0.5) / dim.n
                     else:
@@ -184,7 +201,7 @@ def make_method(name: str, space: Space, seed: int = 0, batch: int = 1) -> Searc
     if name == "random":
         return RandomSearch(space, seed)
     if name == "cem":
-        return CrossEntropySearch(space, seed, population=max(20, batch))
+        return CrossEntropySearch(space, seed, population=max(12, batch))
     if name in ("cmaes", "tpe"):
         return OptunaSearch(space, name, seed, batch)
     from mj_transport.errors import ScenarioError

@@ -97,13 +97,16 @@ class ProductProposal:
                 out += np.log(dim.n * self.probs[i][k])
         return out
 
-    def fit(self, U: np.ndarray, weights: np.ndarray | None = None, smoothing: float = 1.0) -> ProductProposal:
+    def fit(
+        self, U: np.ndarray, weights: np.ndarray | None = None, smoothing: float = 1.0, p_min: float = P_MIN
+    ) -> ProductProposal:
         """The weighted maximum-likelihood (moment) fit to ``U``, smoothed toward this proposal.
 
         Args:
             U: the elite points, shape ``(n, d)``, ``n >= 1``.
             weights: non-negative weights (likelihood ratios), or None for equal weights.
             smoothing: alpha in (0, 1]; 1 takes the new fit as it is.
+            p_min: floor of a category's probability (a search keeps every category alive).
         """
         U = np.clip(np.atleast_2d(np.asarray(U, dtype=float)), U_EPS, 1.0 - U_EPS)
         w = np.ones(len(U)) if weights is None else np.asarray(weights, dtype=float)
@@ -117,7 +120,7 @@ class ProductProposal:
             if dim.kind == "choice":
                 k = np.minimum((x * dim.n).astype(int), dim.n - 1)
                 counts = np.bincount(k, weights=w, minlength=dim.n)
-                pk = np.maximum(smoothing * counts + (1.0 - smoothing) * probs[i], P_MIN)
+                pk = np.maximum(smoothing * counts + (1.0 - smoothing) * probs[i], p_min)
                 probs[i] = pk / pk.sum()
                 continue
             if dim.kind == "normal":

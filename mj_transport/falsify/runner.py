@@ -33,7 +33,7 @@ from mj_transport.campaign.backends import Backend, make_backend
 from mj_transport.campaign.distributions import Distribution
 from mj_transport.campaign.spec import CampaignSpec, get_dotted, load_spec
 from mj_transport.errors import ScenarioError
-from mj_transport.falsify.boundary import FailureMap, failure_map
+from mj_transport.falsify.boundary import FailureMap, centres, failure_map
 from mj_transport.falsify.estimate import ISEstimate, MCEstimate, estimate_failure, mc_from_counts
 from mj_transport.falsify.evaluate import SCORES, CampaignEvaluator, space_of
 from mj_transport.falsify.methods import METHODS, RandomSearch, make_method
@@ -45,6 +45,7 @@ __all__ = ["FalsifyOptions", "FalsifyResult", "nominal_point", "run_falsify"]
 
 log = logging.getLogger(__name__)
 
+MAP_Z = 4.0  # a normal key's map axis spans this many standard deviations either side
 NEAR_M = 1.0  # [m] an obstacle whose clearance never fell below this is "never close"
 
 
@@ -162,6 +163,15 @@ def _cdf(d: Distribution, value: Any) -> list[float] | None:
             return None
         u.append((v - a) / (b - a) if d.kind == "uniform" else math.log(v / a) / math.log(b / a))
     return [min(max(x, 0.0), 1.0 - 1e-12) for x in u]
+
+
+def _map_axis(space: Space, col: int, n: int) -> np.ndarray:
+    """A map axis on the cube: equal slices, or for a normal key points even in z over +-MAP_Z."""
+    if space.dims[col].kind != "normal":
+        return centres(n)
+    from scipy import special
+
+    return np.asarray(special.ndtr(np.linspace(-MAP_Z, MAP_Z, n)))
 
 
 def _curves_csv(path: Path, traces: Mapping[str, SearchTrace]) -> None:
@@ -362,15 +372,16 @@ def run_falsify(spec: CampaignSpec | str | Path, options: FalsifyOptions | None 
             keys = o.map
             a, b = space.columns(keys[0])[0], space.columns(keys[1])[0]
             ev_map = evaluator(out / "map")
+            grids = [_map_axis(space, space.columns(k)[0], o.map_size) for k in keys]
             fm = failure_map(
                 stage("map", ev_map, o.map_size**2 * o.map_reps),
                 space.d,
                 a,
                 b,
-                o.map_size,
-                o.map_size,
-                o.map_reps,
-                o.seed,
+                reps=o.map_reps,
+                seed=o.seed,
+                ua=grids[0],
+                ub=grids[1],
             )
             ev_map.close()
             dist = {d.key: d for d in spec.sample}

@@ -1,0 +1,85 @@
+"""`mj-transport falsify` through the campaign runner, on a campaign whose failure set is known:
+the safety filter is a sampled choice and the obstacle sits on the straight line, so a run fails
+(h < 0) exactly when the filter is off."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from mj_transport.campaign import load_spec, run_campaign
+from mj_transport.campaign.runner import CampaignOptions
+from mj_transport.cli import main
+from mj_transport.errors import ScenarioError
+from mj_transport.falsify.evaluate import space_of
+from mj_transport.falsify.runner import FalsifyOptions, nominal_point, run_falsify
+
+KNOWN = """
+name = "known"
+base = "collision"
+runs = 4
+seed = 3
+[set]
+"plant.kind" = "pointmass"
+duration = 4.0
+"controller.estimation.models" = 11
+[sample]
+"controller.safety_filter" = { choice = [true, false] }
+"plant.gust.intensity" = { uniform = [0.0, 0.2] }
+"""
+
+
+def _spec(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "spec.toml"
+    path.write_text(text)
+    return path
+
+
+def test_a_spec_with_nothing_to_sample_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = _spec(tmp_path, 'name = "fixed"\nbase = "collision"\n[set]\n"plant.kind" = "pointmass"\n')
+    with pytest.raises(ScenarioError, match="nothing to search"):
+        space_of(load_spec(path))
+    assert main(["falsify", str(path), "--out", str(tmp_path / "o")]) == 2
+    assert "nothing to search" in capsys.readouterr().err
+
+
+def test_map_keys_must_be_sampled_scalars(tmp_path: Path) -> None:
+    with pytest.raises(ScenarioError, match="--map"):
+        run_falsify(_spec(tmp_path, KNOWN), FalsifyOptions(map=("plant.gust.intensity", "controller.u_max")))
+
+
+def test_nominal_values_are_the_base_scenarios(tmp_path: Path) -> None:
+    spec = load_spec(_spec(tmp_path, KNOWN))
+    nominal = nominal_point(spec, space_of(spec))
+    assert nominal["plant.gust.intensity"] == [0.0]  # no gust by default
+    assert nominal["controller.safety_filter"] is not None  # the [set]/base value is a choice
+
+
+def test_falsify_finds_the_known_failures_shrinks_and_replays(tmp_path: Path) -> None:
+    out = tmp_path / "f"
+    r = run_falsify(
+        _spec(tmp_path, KNOWN),
+        FalsifyOptions(method="tpe", budget=6, batch=2, workers=2, out=out, video=False, worst=2, seed=1),
+    )
+    records = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+    assert len(records) == 6 == len(r.trace.scores)
+    for rec in records:  # the known failure set: exactly the runs with the filter off
+        assert (rec["score"] < 0.0) == (rec["values"]["controller.safety_filter"] is False), rec
+        assert rec["score"] == rec["min_h"]
+    assert r.trace.failures > 0 and r.random is not None
+    # The worst runs replay bit for bit through the campaign command's --only path.
+    assert all(w["same_on_replay"] for w in r.summary["worst"])
+    again = run_campaign(
+        load_spec(_spec(tmp_path, KNOWN)), CampaignOptions(only=(r.summary["worst"][0]["index"],), out=out)
+    )
+    assert again.records[0]["same_as_campaign"] is True
+    # Shrinking keeps the run failing, pulls the gust to its nominal 0 and keeps the obstacle it needs.
+    sh = r.summary["shrink"]
+    assert sh["shrunk"] is not None and sh["shrunk"]["score"] < 0.0
+    assert sh["values"]["plant.gust.intensity"] == 0.0
+    assert sh["values"]["controller.safety_filter"] is False
+    assert (out / sh["shrunk"]["folder"] / "scenario.toml").is_file()
+    assert (out / sh["original"]["folder"] / "scenario.toml").is_file()
+    assert (out / "progress.png").is_file() and (out / "progress.csv").read_text().startswith("evaluation,")
