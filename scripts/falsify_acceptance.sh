@@ -1,21 +1,34 @@
 #!/usr/bin/env bash
-# The falsification acceptance figures (issue 13) on the bundled `hard` campaign, in order:
-#  1. one full run: CEM search with random at the same budget, the worst replayed and rendered,
-#     shrinking, the importance-sampling estimate beside Monte Carlo of equal cost, one map;
-#  2. evaluations to the first failure for cem, cmaes and tpe, 5 seeds each.
-# Usage: scripts/falsify_acceptance.sh [OUT] (renders/falsify/acceptance); WORKERS=2 by default.
+# The falsification acceptance figures (issue 13) on the bundled `hard` campaign:
+#  full: one CEM search with random at the same budget, the worst replayed and rendered,
+#        shrinking, the importance-sampling estimate beside Monte Carlo of equal cost;
+#  map:  the failure boundary over gust intensity and sensor noise;
+#  methods: evaluations to the first failure for cem, cmaes and tpe, 5 seeds each, up to BUDGET.
+# Usage: scripts/falsify_acceptance.sh [OUT] [full|map|methods ...] (renders/falsify/acceptance, all);
+# WORKERS=2, BUDGET=200 by default.
 set -euo pipefail
 OUT=${1:-renders/falsify/acceptance}
+shift || true
+PARTS=${*:-full map methods}
 W=${WORKERS:-2}
-BUDGET=${BUDGET:-50}
+BUDGET=${BUDGET:-200}
 mkdir -p "$OUT"
-mj-transport falsify hard --method cem --budget 60 --batch 4 --workers "$W" --seed 0 \
-  --estimate --estimate-level 80 --estimate-final 240 \
-  --map plant.sensor_noise.position,controller.u_max --map-size 6 --map-reps 2 \
-  --out "$OUT/full" | tee "$OUT/full.txt"
-for m in cem cmaes tpe; do
-  for s in 0 1 2 3 4; do
-    mj-transport falsify hard --method "$m" --budget "$BUDGET" --batch 4 --workers "$W" --seed "$s" \
-      --no-baseline --no-video --no-shrink --worst 0 --out "$OUT/$m-$s" | head -1 | tee -a "$OUT/methods.txt"
-  done
+for part in $PARTS; do
+  case $part in
+  full)
+    mj-transport falsify hard --method cem --budget 60 --batch 4 --workers "$W" --seed 0 \
+      --estimate --estimate-level 80 --estimate-final 240 --out "$OUT/full" | tee "$OUT/full.txt" ;;
+  map)
+    mj-transport falsify hard --method random --budget 4 --batch 4 --workers "$W" --seed 0 --worst 0 \
+      --no-video --no-shrink --map plant.gust.intensity,plant.sensor_noise.position --map-size 8 --map-reps 3 \
+      --out "$OUT/map" | tee "$OUT/map.txt" ;;
+  methods)
+    for m in tpe cmaes cem; do
+      for s in 0 1 2 3 4; do
+        mj-transport falsify hard --method "$m" --budget "$BUDGET" --until-failure --batch 4 --workers "$W" \
+          --seed "$s" --no-baseline --no-video --no-shrink --worst 0 --out "$OUT/$m-$s" > "$OUT/$m-$s.txt"
+        head -1 "$OUT/$m-$s.txt" | tee -a "$OUT/methods.txt"
+      done
+    done ;;
+  esac
 done

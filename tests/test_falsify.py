@@ -83,3 +83,23 @@ def test_falsify_finds_the_known_failures_shrinks_and_replays(tmp_path: Path) ->
     assert (out / sh["shrunk"]["folder"] / "scenario.toml").is_file()
     assert (out / sh["original"]["folder"] / "scenario.toml").is_file()
     assert (out / "progress.png").is_file() and (out / "progress.csv").read_text().startswith("evaluation,")
+
+
+def test_nominal_coordinates_invert_each_distribution() -> None:
+    """ppf(cdf(v)) = v: the shrinking target is the nominal value itself, in every kind."""
+    from mj_transport.campaign.distributions import parse_distribution
+    from mj_transport.falsify.runner import _cdf
+
+    cases = [
+        ({"uniform": [2.0, 6.0]}, 3.0),
+        ({"loguniform": [0.1, 10.0]}, 2.0),
+        ({"normal": [1.0, 0.5]}, 1.7),
+        ({"choice": ["a", "b", "c"]}, "b"),
+    ]
+    for raw, value in cases:
+        d = parse_distribution("k", raw, None)
+        u = _cdf(d, value)
+        assert u is not None
+        got = d.ppf(u)
+        assert got == value if isinstance(value, str) else got == pytest.approx(value)
+    assert _cdf(parse_distribution("k", {"uniform": [2.0, 6.0]}, None), 9.0) is None  # outside the support

@@ -48,6 +48,9 @@ def add_falsify_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--map-size", type=int, default=8, help="cells per map axis (8)")
     p.add_argument("--map-reps", type=int, default=2, help="draws per map cell (2)")
     p.add_argument("--run-timeout", type=float, help="classify a run longer than this as timeout [s]")
+    p.add_argument(
+        "--until-failure", action="store_true", help="stop the search after the batch with its first failure"
+    )
     p.set_defaults(func=cmd_falsify)
     return p
 
@@ -99,18 +102,19 @@ def cmd_falsify(args: argparse.Namespace) -> int:
         map_size=args.map_size,
         map_reps=args.map_reps,
         run_timeout=args.run_timeout,
+        until_failure=args.until_failure,
         progress=_Lines(),
     )
     r = run_falsify(spec, o)
     s = r.summary
     print(
-        f"{args.method}: least {args.score} {s['least_score']:.4g}, {s['failures']} failures in {args.budget}, "
+        f"{args.method}: least {args.score} {s['least_score']:.4g}, {s['failures']} failures in {len(r.trace.scores)}, "
         f"first failure: {_first(s['first_failure'], args.budget)}"
     )
     if r.random is not None:
         rs = s["random"]
         print(
-            f"random: least {args.score} {rs['least_score']:.4g}, {rs['failures']} failures in {args.budget}, "
+            f"random: least {args.score} {rs['least_score']:.4g}, {rs['failures']} failures in {len(r.random.scores)}, "
             f"first failure: {_first(rs['first_failure'], args.budget)}"
         )
     for w in s.get("worst", []):

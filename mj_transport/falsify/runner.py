@@ -72,6 +72,8 @@ class FalsifyOptions:
         map: two sampled scalar keys to map.
         map_size: cells per axis; map_reps: draws per cell.
         run_timeout: per-run time limit [s].
+        until_failure: stop the search (and the random baseline) after the batch with its first
+            failure: evaluations to the first failure for less than the budget.
         progress: called as ``progress(stage, done, total)``.
     """
 
@@ -95,6 +97,7 @@ class FalsifyOptions:
     map_size: int = 8
     map_reps: int = 2
     run_timeout: float | None = None
+    until_failure: bool = False
     progress: Callable[[str, int, int], None] | None = field(default=None, repr=False)
 
 
@@ -291,18 +294,24 @@ def run_falsify(spec: CampaignSpec | str | Path, options: FalsifyOptions | None 
     try:
         ev = evaluator(out)
         trace = run_search(
-            make_method(o.method, space, o.seed, batch), stage(o.method, ev, o.budget), o.budget, batch, space.d
+            make_method(o.method, space, o.seed, batch),
+            stage(o.method, ev, o.budget),
+            o.budget,
+            batch,
+            space.d,
+            o.until_failure,
         )
         ev.close()
         result = FalsifyResult(out, spec, trace)
         summary["first_failure"] = trace.first_failure
         summary["failures"] = trace.failures
         summary["least_score"] = float(trace.scores.min())
+        summary["evaluations"] = len(trace.scores)
         traces = {o.method: trace}
         if o.baseline and o.method != "random":
             ev_r = evaluator(out / "random")
             result.random = run_search(
-                RandomSearch(space, o.seed), stage("random", ev_r, o.budget), o.budget, batch, space.d
+                RandomSearch(space, o.seed), stage("random", ev_r, o.budget), o.budget, batch, space.d, o.until_failure
             )
             ev_r.close()
             traces["random"] = result.random

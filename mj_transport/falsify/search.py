@@ -58,8 +58,11 @@ class SearchTrace:
         return [int(i) for i in np.argsort(self.scores, kind="stable")[:k]]
 
 
-def run_search(method: SearchMethod, objective: Objective, budget: int, batch: int, d: int) -> SearchTrace:
-    """Spends ``budget`` evaluations, ``batch`` at a time.
+def run_search(
+    method: SearchMethod, objective: Objective, budget: int, batch: int, d: int, until_failure: bool = False
+) -> SearchTrace:
+    """Spends ``budget`` evaluations, ``batch`` at a time (or stops after the batch with the first
+    failure when ``until_failure``).
 
     Raises:
         RuntimeError: the method keeps proposing invalid points (more than
@@ -82,5 +85,7 @@ def run_search(method: SearchMethod, objective: Objective, budget: int, batch: i
         points += [u for u, _ in valid]
         scores += [float(s) for _, s in valid]
         batches.append(len(valid))
+        if until_failure and any(s < 0.0 for _, s in valid):
+            break
     P = np.asarray(points).reshape(len(points), d)
     return SearchTrace(P, np.asarray(scores, dtype=float), invalid, batches)
