@@ -107,6 +107,9 @@ def cmd_falsify(args: argparse.Namespace) -> int:
     )
     r = run_falsify(spec, o)
     s = r.summary
+    if s.get("interrupted"):
+        print(f"interrupted; the runs so far are in {r.out}/ (runs.jsonl of each stage)", file=sys.stderr)
+        return 130
     print(
         f"{args.method}: least {args.score} {s['least_score']:.4g}, {s['failures']} failures in {len(r.trace.scores)}, "
         f"first failure: {_first(s['first_failure'], args.budget)}"

@@ -119,6 +119,7 @@ class CampaignEvaluator:
         self.records: list[dict[str, Any]] = []
         self.draws: list[Draw] = []
         self.invalid = 0
+        self.closed = False
 
     def draw(self, u: np.ndarray, seed: int | None = None) -> Draw | None:
         """The draw at ``u`` with the next run number, or None when it is not a valid scenario.
@@ -177,6 +178,9 @@ class CampaignEvaluator:
         """Writes ``results.csv`` and ``summary.json`` of the folder; stops the backend it started."""
         import json
 
+        if self.closed:
+            return
+        self.closed = True
         self._runs.close()
         if self._own:
             self.backend.close()

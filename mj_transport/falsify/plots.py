@@ -39,6 +39,14 @@ def plot_progress(curves: Mapping[str, np.ndarray], path: Path, score: str, firs
     return path
 
 
+def _edges(c: np.ndarray) -> np.ndarray:
+    """Cell edges around the centres ``c`` (midpoints, the ends mirrored)."""
+    if len(c) == 1:
+        return np.array([c[0] - 0.5, c[0] + 0.5])
+    mid = 0.5 * (c[1:] + c[:-1])
+    return np.concatenate([[2 * c[0] - mid[0]], mid, [2 * c[-1] - mid[-1]]])
+
+
 def plot_map(
     xs: Sequence[float],
     ys: Sequence[float],
@@ -48,20 +56,36 @@ def plot_map(
     path: Path,
     score: str,
 ) -> Path:
-    """Two panels over the keys: the least score (its 0 contour is the boundary) and the failure rate."""
+    """Two panels over the keys: the least score (its 0 contour is the boundary) and the failure rate.
+
+    Cells with at least one failure are outlined in black; rows and columns without a valid
+    draw (a negative noise, say) are left out.
+    """
+    from matplotlib.patches import Rectangle
+
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
     x, y = np.asarray(xs, dtype=float), np.asarray(ys, dtype=float)
+    cols = ~np.all(np.isnan(least), axis=0)
+    rows = ~np.all(np.isnan(least), axis=1)
+    if cols.any() and rows.any():
+        x, y = x[cols], y[rows]
+        least, rate = least[np.ix_(rows, cols)], rate[np.ix_(rows, cols)]
+    xe, ye = _edges(x), _edges(y)
     lim = float(np.nanmax(np.abs(least[np.isfinite(least)]))) if np.isfinite(least).any() else 1.0
     im0 = axes[0].pcolormesh(x, y, least, cmap="RdBu", vmin=-lim, vmax=lim, shading="nearest")
     fig.colorbar(im0, ax=axes[0], label=f"least {score}")
     im1 = axes[1].pcolormesh(x, y, rate, cmap="Reds", vmin=0.0, vmax=1.0, shading="nearest")
     fig.colorbar(im1, ax=axes[1], label="failure rate")
     for ax, title in zip(
-        axes, (f"least {score} (black: {score} = 0)", "failure rate (black: least score = 0)"), strict=True
+        axes,
+        (f"least {score} (line: {score} = 0, boxes: failed)", "failure rate (boxes: cells that failed)"),
+        strict=True,
     ):
         if np.nanmin(least) < 0.0 < np.nanmax(least) and len(x) > 1 and len(y) > 1:
             ax.contour(x, y, np.nan_to_num(least, nan=lim), levels=[0.0], colors="k", linewidths=2)
+        for j, i in zip(*np.nonzero(np.nan_to_num(rate) > 0.0), strict=True):
+            ax.add_patch(Rectangle((xe[i], ye[j]), xe[i + 1] - xe[i], ye[j + 1] - ye[j], fill=False, ec="k", lw=2.0))
         ax.set_xlabel(labels[0])
         ax.set_ylabel(labels[1])
         ax.set_title(title)

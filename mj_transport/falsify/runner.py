@@ -36,7 +36,7 @@ from mj_transport.errors import ScenarioError
 from mj_transport.falsify.boundary import FailureMap, centres, failure_map
 from mj_transport.falsify.estimate import ISEstimate, MCEstimate, estimate_failure, mc_from_counts
 from mj_transport.falsify.evaluate import SCORES, CampaignEvaluator, space_of
-from mj_transport.falsify.methods import METHODS, RandomSearch, make_method
+from mj_transport.falsify.methods import METHODS, Z_RANGE, RandomSearch, make_method
 from mj_transport.falsify.search import SearchTrace, run_search
 from mj_transport.falsify.shrink import Move, shrink
 from mj_transport.falsify.space import Space
@@ -45,7 +45,7 @@ __all__ = ["FalsifyOptions", "FalsifyResult", "nominal_point", "run_falsify"]
 
 log = logging.getLogger(__name__)
 
-MAP_Z = 4.0  # a normal key's map axis spans this many standard deviations either side
+MAP_Z = Z_RANGE  # a normal key's map axis spans the search's standard deviations either side
 NEAR_M = 1.0  # [m] an obstacle whose clearance never fell below this is "never close"
 
 
@@ -268,8 +268,11 @@ def run_falsify(spec: CampaignSpec | str | Path, options: FalsifyOptions | None 
     batch = o.batch or workers
     backend: Backend = make_backend(o.backend, workers, o.address)
 
+    opened: list[CampaignEvaluator] = []
+
     def evaluator(folder: Path) -> CampaignEvaluator:
-        return CampaignEvaluator(spec, folder, o.score, shared=backend, run_timeout=o.run_timeout)
+        opened.append(CampaignEvaluator(spec, folder, o.score, shared=backend, run_timeout=o.run_timeout))
+        return opened[-1]
 
     def stage(name: str, ev: CampaignEvaluator, total: int) -> Callable[[np.ndarray], list[float | None]]:
         def call(U: np.ndarray) -> list[float | None]:
@@ -419,7 +422,12 @@ def run_falsify(spec: CampaignSpec | str | Path, options: FalsifyOptions | None 
                 "size": o.map_size,
                 "reps": o.map_reps,
             }
+    except KeyboardInterrupt:
+        summary["interrupted"] = True
+        result = FalsifyResult(out, spec, SearchTrace(np.empty((0, space.d)), np.empty(0)))
     finally:
+        for e in opened:  # an interrupted stage still leaves its results.csv
+            e.close()
         backend.close()
     summary["elapsed_s"] = time.perf_counter() - t0
     (out / "falsify.json").write_text(json.dumps(summary, indent=2, default=str))
