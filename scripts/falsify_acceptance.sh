@@ -3,13 +3,15 @@
 #  full: one CEM search with random at the same budget, the worst replayed and rendered,
 #        shrinking, the importance-sampling estimate beside Monte Carlo of equal cost;
 #  map:  the failure boundary over gust intensity and sensor noise;
-#  methods: evaluations to the first failure for cem, cmaes and tpe, 5 seeds each, up to BUDGET.
+#  methods: evaluations to the first failure for cem, cmaes and tpe, 5 seeds each, up to BUDGET;
+#  estimate1: a second importance-sampling estimate (seed 1), no search, no Monte Carlo;
+#  demo: a TPE search that fails (seed 2): progress plot, the worst replayed and rendered, shrinking.
 # Usage: scripts/falsify_acceptance.sh [OUT] [full|map|methods ...] (renders/falsify/acceptance, all);
 # WORKERS=2, BUDGET=200 by default.
 set -euo pipefail
 OUT=${1:-renders/falsify/acceptance}
 shift || true
-PARTS=${*:-full map methods}
+PARTS=${*:-full map methods estimate1 demo}
 W=${WORKERS:-2}
 BUDGET=${BUDGET:-200}
 mkdir -p "$OUT"
@@ -30,5 +32,25 @@ for part in $PARTS; do
         head -1 "$OUT/$m-$s.txt" | tee -a "$OUT/methods.txt"
       done
     done ;;
+  estimate1)
+    cat > "$OUT/estimate1.py" <<'PY'  # a file, not stdin: spawned workers re-import __main__
+import json, sys
+from pathlib import Path
+from mj_transport.campaign.spec import load_spec
+from mj_transport.falsify.estimate import estimate_failure
+from mj_transport.falsify.evaluate import CampaignEvaluator
+
+if __name__ == "__main__":
+    ev = CampaignEvaluator(load_spec("hard"), Path(sys.argv[1]), "h", "local", 2)
+    try:
+        est = estimate_failure(ev.space, ev, seed=1, n_level=80, n_final=240)
+    finally:
+        ev.close()
+    print(json.dumps(est.as_dict()))
+PY
+    python "$OUT/estimate1.py" "$OUT/estimate1" | tee "$OUT/estimate1.json" ;;
+  demo)
+    mj-transport falsify hard --method tpe --budget 60 --batch 4 --workers "$W" --seed 2 --out "$OUT/demo" \
+      | tee "$OUT/demo.txt" ;;
   esac
 done
