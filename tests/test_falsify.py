@@ -103,3 +103,5 @@ def test_nominal_coordinates_invert_each_distribution() -> None:
         got = d.ppf(u)
         assert got == value if isinstance(value, str) else got == pytest.approx(value)
     assert _cdf(parse_distribution("k", {"uniform": [2.0, 6.0]}, None), 9.0) is None  # outside the support
+    top = parse_distribution("k", {"loguniform": [4.0, 20.0]}, None)
+    assert top.ppf(_cdf(top, 20.0)) == 20.0  # a shrunk u_max is the nominal 20 itself, not 19.99999...

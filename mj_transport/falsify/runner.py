@@ -165,7 +165,7 @@ def _cdf(d: Distribution, value: Any) -> list[float] | None:
         if v is None or not a <= v <= b or a == b:
             return None
         u.append((v - a) / (b - a) if d.kind == "uniform" else math.log(v / a) / math.log(b / a))
-    return [min(max(x, 0.0), 1.0 - 1e-12) for x in u]
+    return [min(max(x, 0.0), 1.0) for x in u]  # ppf(1) is the upper end exactly
 
 
 def _map_axis(space: Space, col: int, n: int) -> np.ndarray:
