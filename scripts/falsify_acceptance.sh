@@ -4,7 +4,7 @@
 #        shrinking, the importance-sampling estimate beside Monte Carlo of equal cost;
 #  map:  the failure boundary over gust intensity and sensor noise;
 #  methods: evaluations to the first failure for cem, cmaes and tpe, 5 seeds each, up to BUDGET;
-#  estimate1: a second importance-sampling estimate (seed 1), no search, no Monte Carlo;
+#  estimate1: two more importance-sampling estimates (seeds 1, 2), no search, no Monte Carlo;
 #  demo: a TPE search that fails (seed 2): progress plot, the worst replayed and rendered, shrinking.
 # Usage: scripts/falsify_acceptance.sh [OUT] [full|map|methods ...] (renders/falsify/acceptance, all);
 # WORKERS=2, BUDGET=200 by default.
@@ -43,12 +43,14 @@ from mj_transport.falsify.evaluate import CampaignEvaluator
 if __name__ == "__main__":
     ev = CampaignEvaluator(load_spec("hard"), Path(sys.argv[1]), "h", "local", 2)
     try:
-        est = estimate_failure(ev.space, ev, seed=1, n_level=80, n_final=240)
+        est = estimate_failure(ev.space, ev, seed=int(sys.argv[2]), n_level=80, n_final=240)
     finally:
         ev.close()
     print(json.dumps(est.as_dict()))
 PY
-    python "$OUT/estimate1.py" "$OUT/estimate1" | tee "$OUT/estimate1.json" ;;
+    for s in 1 2; do
+      python "$OUT/estimate1.py" "$OUT/estimate-seed$s" "$s" | tee "$OUT/estimate-seed$s.json"
+    done ;;
   demo)
     mj-transport falsify hard --method tpe --budget 60 --batch 4 --workers "$W" --seed 2 --out "$OUT/demo" \
       | tee "$OUT/demo.txt" ;;
