@@ -197,3 +197,33 @@ def test_controller_counts_and_logs_fallback_steps() -> None:
     if fb[0]:
         assert np.all(run["u"][0] == 0.0)  # nothing to hold yet: zero, the transport is at rest
     assert np.abs(run["u"]).max() <= 20.0
+
+
+def test_aclf_qp_slack_balances_the_weights() -> None:
+    """KKT of min h/2 ||u||^2 + p d + d^2/2, a^T u - d <= b: u = -(lambda/h) a, d = lambda - p.
+
+    h = 2, p = 10, b = -30 (beyond the closed form's reach, -h b > p): lambda = 80/3, d = 50/3.
+    """
+    qp = AclfQp(2.0, 10.0, 20.0, S)
+    a = np.array([0.0, 1.0, 0.0, 0.0, 1.0, 0.0]) / np.sqrt(2.0)
+    out = qp.solve(3.0 * a, -90.0)  # the same row scaled by 3: unit-scaled inside
+    assert out.result.found and out.result.status != "solved (closed form)"
+    assert np.allclose(out.u, -(40.0 / 3.0) * a, atol=1e-4)
+    assert out.slack[0] == pytest.approx(50.0 / 3.0, abs=1e-4)
+
+
+def test_safety_filter_relaxes_the_rod_row_and_each_barrier_by_its_own_slack() -> None:
+    """Box |u| <= 20 against u1x - u2x = +-50 (rod) and u1z >= 30 (barrier 2): the slacks in unit rows."""
+    qp = SafetyFilterQp(2, 1.0, 1e2, 20.0, S)
+    rod_a = np.array([1.0, 0, 0, -1.0, 0, 0])
+    G = np.array([[-1.0, 0, 0, 0, 0, 0], [0, 0, -1.0, 0, 0, 0]])
+    out = qp.solve(np.zeros(6), rod_a, 50.0, G, np.array([30.0, -30.0]))
+    assert out.result.found
+    assert out.u[0] == pytest.approx(20.0, abs=1e-3) and out.u[3] == pytest.approx(-20.0, abs=1e-3)
+    assert out.u[2] == pytest.approx(20.0, abs=1e-3)
+    delta_r, delta_1, delta_2 = out.slack
+    assert delta_r == pytest.approx(10.0 / np.sqrt(2.0), abs=1e-3) and delta_1 < SLACK_TOL
+    assert delta_2 == pytest.approx(10.0, abs=1e-3)
+    out = qp.solve(np.zeros(6), rod_a, -50.0, G, np.array([30.0, 30.0]))
+    assert out.u[0] == pytest.approx(-20.0, abs=1e-3) and out.u[3] == pytest.approx(20.0, abs=1e-3)
+    assert out.slack[0] == pytest.approx(10.0 / np.sqrt(2.0), abs=1e-3) and np.all(out.slack[1:] < SLACK_TOL)
