@@ -20,7 +20,9 @@ exactly. The candidate ACBF (32)/(35) is :math:`h_1 = \dot h + \gamma h`, and wi
     + n^T(\epsilon^* a_1 + (1-\epsilon^*)a_2)
 
 so :math:`L_gh_1 = [\epsilon^*n^T, (1-\epsilon^*)n^T]`,
-:math:`L_Yh_1 = [-\epsilon^*(n\odot v_1)^T/m_1, -(1-\epsilon^*)(n\odot v_2)^T/m_2]`, and
+:math:`L_Yh_1 = [-\epsilon^*(n\odot v_1)^T/m_1, -(1-\epsilon^*)(n\odot v_2)^T/m_2]` (with the
+force columns of :mod:`controllers.model` also :math:`[\epsilon^*n^T/m_1, (1-\epsilon^*)n^T/m_2]`,
+that is :math:`L_gh_1\,W`: :math:`a_k` gains :math:`F_k/m_k`), and
 :math:`L_fh_1` holds the rest. The :math:`\dot\epsilon^*` term (zero when
 :math:`\epsilon^*` is clamped) depends on velocities only; the paper freezes
 :math:`\epsilon^*` (option ``include_eps_rate = False``). The safe constraint (33)/(36) is
@@ -32,6 +34,7 @@ so :math:`L_gh_1 = [\epsilon^*n^T, (1-\epsilon^*)n^T]`,
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -87,7 +90,7 @@ class BarrierRows:
         h1: candidate ACBF h1 = hdot + gamma h, shape (n,) [m/s].
         Lf: L_f h1, shape (n,).
         Lg: L_g h1, shape (n, 6).
-        LY: L_Y h1, shape (n, 6).
+        LY: L_Y h1, shape (n, p).
     """
 
     eps: FloatArray
@@ -119,6 +122,7 @@ class ObstacleBarriers:
         self._radii = self.radii.tolist()
         self._inv_m = (1.0 / model.masses[0], 1.0 / model.masses[1])
         self._centers_t = np.ascontiguousarray(self.centers.T)  # (3, n)
+        self._force_weights = np.asarray(model.inv_mass_per_param) if model.disturbance else None
 
     def rows(self, x: FloatArray) -> BarrierRows:
         """Barrier values and Lie derivatives at x (see the module docstring).
@@ -129,9 +133,10 @@ class ObstacleBarriers:
         over the obstacles (:meth:`rows_vectorised`: 27 us plus 0.1 us per obstacle); the two
         paths agree to rounding (a test checks 1e-12 on random states).
         """
-        if self.count >= VECTOR_MIN:
-            return self.rows_vectorised(x)
-        return self.rows_scalar(x)
+        rows = self.rows_vectorised(x) if self.count >= VECTOR_MIN else self.rows_scalar(x)
+        if self._force_weights is not None:  # force columns of Y: L_g h1 / m_k
+            rows = dataclasses.replace(rows, LY=np.concatenate((rows.LY, rows.Lg * self._force_weights), axis=1))
+        return rows
 
     def rows_vectorised(self, x: FloatArray) -> BarrierRows:
         """:meth:`rows` as array arithmetic over the obstacles: (3, n) arrays, one numpy call per operation.

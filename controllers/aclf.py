@@ -17,6 +17,12 @@ Condition (17) holds in the error coordinates with :math:`c_1, c_2` the extreme 
     L_gV = [\,2(p_{12}e_1+p_{22}v_1)^T,\ 2(p_{12}e_2+p_{22}v_2)^T\,],\quad
     L_YV = [\,-2(p_{12}e_1+p_{22}v_1)^T\mathrm{diag}(v_1)/m_1,\ \ldots\,].
 
+With the force columns (:mod:`controllers.model`, :math:`L_YV = L_gV\,W`) :math:`L_YV` gains
+:math:`[\,2(p_{12}e_1+p_{22}v_1)^T/m_1,\ 2(p_{12}e_2+p_{22}v_2)^T/m_2\,]`. These do not vanish
+with the velocity, so near the goal the robust term :math:`\|L_YV\|\varphi` is of the order
+of :math:`\|L_gV\|\varphi/m`: the row then asks for an input of about :math:`\varphi/m` against
+:math:`L_gV` (a sliding-mode-like margin against the unknown part of the force).
+
 Condition (18) with unbounded input: the infimum over u is :math:`-\infty` unless
 :math:`L_gV = 0`, that is :math:`v_k = -(p_{12}/p_{22})e_k`; there :math:`L_YV = 0` and
 :math:`L_fV = -2(p_{12}/p_{22})V`, so (18) holds if and only if :math:`2p_{12}/p_{22} \ge c_3`
@@ -91,7 +97,7 @@ class ClfRows:
         V: the CLF value.
         LfV: drift derivative.
         LgV: input derivative, shape (6,).
-        LYV: parameter derivative, shape (6,).
+        LYV: parameter derivative, shape (p,).
     """
 
     V: float
@@ -117,6 +123,7 @@ class QuadraticClf:
         (self.p11, self.p12), (_, self.p22) = params.clf_matrix
         self._goal_list = self.goal.reshape(6).tolist()
         self._inv_m_list = model.inv_mass_per_param.tolist()
+        self._force = model.disturbance
 
     def value(self, x: FloatArray) -> float:
         """V(x)."""
@@ -139,6 +146,8 @@ class QuadraticClf:
                 LfV += 2.0 * ge * v
                 LgV[3 * k + a] = 2.0 * gv
                 LYV[3 * k + a] = -2.0 * gv * v * self._inv_m_list[3 * k + a]
+        if self._force:  # force columns: L_gV / m_k
+            LYV += [g * im for g, im in zip(LgV, self._inv_m_list, strict=True)]
         return ClfRows(V, LfV, np.array(LgV), np.array(LYV))
 
     def constraint(self, x: FloatArray, theta_hat: FloatArray, phi: float) -> tuple[FloatArray, float]:

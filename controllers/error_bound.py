@@ -13,6 +13,12 @@ In discrete time the update law (10) with forward Euler gives
 :math:`\max_i |1 - \Delta t\lambda_i/c|`. That equals :math:`1 - \Delta t\lambda_{min}/c \le
 e^{-\Delta t\lambda_{min}/c}` while :math:`\Delta t\lambda_{max}/c \le 1`, so the paper's factor
 is used then; otherwise the larger discrete factor is used, so the bound never fails.
+
+With the force columns (p = 12, :mod:`controllers.identification`) the box is the larger S
+(:math:`\|\tilde\vartheta\|` over drag and force widths) and
+:math:`\lambda_{min}(\Omega\Omega^T) = 0` at every instant, so :math:`\varphi` keeps its
+initial value: still a bound (the contraction factor is at most 1), but the robust terms of (28)
+and (36) then carry the whole width of S throughout.
 """
 
 from __future__ import annotations
@@ -37,8 +43,13 @@ class ErrorBound:
 
     def __init__(self, theta_min: FloatArray, theta_max: FloatArray, rho: float) -> None:
         self.phi = max_estimation_error(theta_min, theta_max)
+        self.initial = self.phi
         self.rho = rho
         self.discrete_corrections = 0  # steps where dt*lambda_max/c > 1
+
+    def reset(self) -> None:
+        r"""Back to :math:`\varphi = \|\tilde\vartheta\|` (a restart of the identification)."""
+        self.phi = self.initial
 
     def advance(self, lam_min: float, lam_max: float, frobenius_sq: float, dt: float) -> float:
         r"""Advances :math:`\varphi` over one step.

@@ -1,7 +1,8 @@
 r"""The rigid-rod constraint (26)/(38), in three readings chosen by name.
 
 With :math:`x_{12} = x_1 - x_2`, :math:`v_{12} = v_1 - v_2`, :math:`c = \tfrac12(\|x_{12}\|^2-L^2)`
-and the estimated drag accelerations :math:`d_k = -v_k\odot\hat\theta_k/m_k`, each variant is one
+and the estimated drag accelerations :math:`d_k = -v_k\odot\hat\theta_k/m_k` (plus
+:math:`\hat F_k/m_k` with the force columns of :mod:`controllers.model`), each variant is one
 equality row :math:`a^T u = b` with :math:`a = [x_{12}^T, -x_{12}^T]`:
 
 ``literal``
@@ -72,9 +73,10 @@ class RodConstraint:
         self.length = length
         self.dt = dt
         self._inv_m = (1.0 / model.masses[0], 1.0 / model.masses[1])
+        self._force = model.disturbance
 
     def row(self, x: FloatArray, theta_hat: FloatArray) -> tuple[FloatArray, float]:
-        """The equality :math:`a^Tu = b` at x.
+        """The equality :math:`a^Tu = b` at x, for the estimate ``theta_hat`` (shape (p,)).
 
         Returns:
             ``(a, b)``, ``a`` of shape (6,).
@@ -85,7 +87,7 @@ class RodConstraint:
         variant = self.params.variant
         if variant == "literal":
             return a * self.dt, 0.0
-        t1x, t1y, t1z, t2x, t2y, t2z = theta_hat.tolist()
+        t1x, t1y, t1z, t2x, t2y, t2z = theta_hat[0:6].tolist()
         im1, im2 = self._inv_m
         # x12^T (d1 - d2) with d_k = -v_k * theta_k / m_k
         d12 = -(
@@ -93,6 +95,9 @@ class RodConstraint:
             + ay * (v1y * t1y * im1 - v2y * t2y * im2)
             + az * (v1z * t1z * im1 - v2z * t2z * im2)
         )
+        if self._force:  # d_k also holds F_k / m_k
+            f1x, f1y, f1z, f2x, f2y, f2z = theta_hat[6:12].tolist()
+            d12 += ax * (f1x * im1 - f2x * im2) + ay * (f1y * im1 - f2y * im2) + az * (f1z * im1 - f2z * im2)
         bx, by, bz = v1x - v2x, v1y - v2y, v1z - v2z  # v12
         xv = ax * bx + ay * by + az * bz
         if variant == "velocity":

@@ -7,6 +7,27 @@ Performance index of model j (:math:`\omega_j` a vector, so :math:`\omega_j^2` r
 
     J_j(t) = \alpha\|\omega_j(t)\|^2 + \beta\int_0^t \|\omega_j(\tau)\|^2 d\tau
 
+Beyond the paper, a forgetting rate :math:`\lambda \ge 0` (``forgetting``; 0 is (16)):
+
+.. math::
+
+    J_j(t) = \alpha\|\omega_j(t)\|^2 + \beta\,I_j(t),\qquad
+    I_j(t) = \int_0^t e^{-\lambda(t-\tau)}\|\omega_j(\tau)\|^2 d\tau .
+
+With :math:`\|\omega_j\|^2 = s_{j,k}` held over each step (the rectangle rule of (16)), the
+integral is advanced exactly: :math:`I_{j,k+1} = a\,I_{j,k} + \frac{1-a}{\lambda}s_{j,k}`,
+:math:`a = e^{-\lambda\Delta t}`, which tends to :math:`I_{j,k} + \Delta t\,s_{j,k}` as
+:math:`\lambda \to 0` (that branch is used for :math:`\lambda = 0`, so the paper's index is
+unchanged bit for bit). The integral then weighs the last :math:`1/\lambda` seconds, and its
+normalised value :math:`\bar s_j = I_j\,\lambda/(1 - e^{-\lambda t})` is the weighted mean of
+:math:`\|\omega_j\|^2` over that window (:meth:`PerformanceIndex.mean_square`).
+
+A jump of the true parameters shows as a rise of that mean for the selected model; with
+``reseed`` on, :class:`JumpDetector` confirms one when :math:`\sqrt{\bar s_{j^*}}` exceeds
+``jump_threshold`` for ``jump_confirm`` seconds, at least ``jump_holdoff`` seconds after the start
+or the last restart. What the controller then does (restart the filters, the bank and
+:math:`\varphi`) is in :mod:`controllers.transport_controller`.
+
 Switching: model 1 is current at t = 0 and is kept for at least :math:`T_{min}`. When
 :math:`\min_j J_j \le J_c - \xi` (hysteresis :math:`\xi`), the minimiser :math:`j^*` becomes a
 candidate; if :math:`J_{j^*} \le J_c - \xi` keeps holding over the following :math:`T_{min}`
@@ -23,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["LogicSwitch", "PerformanceIndex", "SwitchingParams"]
+__all__ = ["JumpDetector", "LogicSwitch", "PerformanceIndex", "SwitchingParams"]
 
 FloatArray = NDArray[np.float64]
 
@@ -38,6 +59,12 @@ class SwitchingParams:
         beta: weight beta of the integrated error in (16) [1/s].
         t_min: confirmation and dwell time T_min [s].
         xi: hysteresis xi [same unit as J].
+        forgetting: forgetting rate lambda of the integral in J (0: the paper's (16)) [1/s].
+        reseed: restart the identification at a confirmed jump (needs ``forgetting`` > 0).
+        jump_threshold: RMS of the selected model's identification error over the forgetting
+            window above which a jump is suspected [state units, m and m/s].
+        jump_confirm: how long the suspicion must hold to confirm the jump [s].
+        jump_holdoff: no jump is confirmed this soon after the start or a restart [s].
     """
 
     enabled: bool = True
@@ -45,20 +72,36 @@ class SwitchingParams:
     beta: float = 10.0
     t_min: float = 0.001
     xi: float = 0.005
+    forgetting: float = 0.0
+    reseed: bool = False
+    jump_threshold: float = 0.05
+    jump_confirm: float = 0.2
+    jump_holdoff: float = 3.0
 
     def __post_init__(self) -> None:
         if self.alpha <= 0 or self.beta <= 0:
             raise ValueError("alpha and beta must be positive")
         if self.t_min < 0 or self.xi < 0:
             raise ValueError("t_min and xi must be non-negative")
+        if self.forgetting < 0:
+            raise ValueError("forgetting must be non-negative [1/s]")
+        if self.reseed and self.forgetting <= 0:
+            raise ValueError("reseed needs forgetting > 0 (the jump test reads the forgetting window)")
+        if self.jump_threshold <= 0 or self.jump_confirm < 0 or self.jump_holdoff < 0:
+            raise ValueError("jump_threshold must be positive, jump_confirm and jump_holdoff non-negative")
 
 
 class PerformanceIndex:
-    r"""Performance index (16) of every model, integrated with the rectangle rule."""
+    r"""Performance index (16) of every model, integrated with the rectangle rule (exactly
+    discounted with ``forgetting`` > 0)."""
 
     def __init__(self, n_models: int, params: SwitchingParams) -> None:
         self.params = params
         self.integral = np.zeros(n_models)
+        self._elapsed = 0.0  # [s] since the start or the last reset
+        self._decay = 1.0
+        self._gain = 0.0
+        self._dt = 0.0
 
     def evaluate(self, errors: FloatArray) -> FloatArray:
         r""":math:`J_j` at the current step from :math:`\omega_j` (N, 12); does not advance."""
@@ -67,8 +110,61 @@ class PerformanceIndex:
         return self.params.alpha * sq + self.params.beta * self.integral
 
     def advance(self, dt: float) -> None:
-        r"""Adds :math:`\|\omega_j\|^2\,\Delta t` of the last :meth:`evaluate` to the integral."""
-        self.integral += self._last_sq * dt
+        r"""Adds :math:`\|\omega_j\|^2\,\Delta t` of the last :meth:`evaluate` to the integral
+        (with forgetting: :math:`I \leftarrow aI + \frac{1-a}{\lambda}\|\omega_j\|^2`)."""
+        self._elapsed += dt
+        lam = self.params.forgetting
+        if lam == 0.0:
+            self.integral += self._last_sq * dt
+            return
+        if dt != self._dt:
+            self._dt, self._decay = dt, math.exp(-lam * dt)
+            self._gain = -math.expm1(-lam * dt) / lam
+        self.integral = self._decay * self.integral + self._gain * self._last_sq
+
+    def mean_square(self) -> FloatArray:
+        r"""Weighted mean :math:`\bar s_j` of :math:`\|\omega_j\|^2` over the window, shape (N,).
+
+        :math:`I_j` divided by the total weight :math:`(1 - e^{-\lambda t})/\lambda` (by
+        :math:`t` without forgetting); zeros before the first step.
+        """
+        lam, t = self.params.forgetting, self._elapsed
+        if t == 0.0:
+            return np.zeros_like(self.integral)
+        weight = -math.expm1(-lam * t) / lam if lam > 0.0 else t
+        return self.integral / weight
+
+    def reset(self) -> None:
+        """Forgets the whole past (a restart of the identification)."""
+        self.integral = np.zeros_like(self.integral)
+        self._elapsed = 0.0
+
+
+class JumpDetector:
+    """Confirms a jump of the true parameters from the selected model's windowed error."""
+
+    def __init__(self, params: SwitchingParams, dt: float) -> None:
+        self.params = params
+        self.confirm_steps = max(1, math.ceil(params.jump_confirm / dt - 1e-9))
+        self.holdoff_steps = math.ceil(params.jump_holdoff / dt - 1e-9)
+        self.count = 0  # confirmed jumps
+        self._since_restart = 0
+        self._suspect = 0
+
+    def update(self, mean_square: float) -> bool:
+        """Takes the selected model's :math:`\bar s_{j^*}`; True when a jump is confirmed now."""
+        self._since_restart += 1
+        if not self.params.reseed:
+            return False
+        if mean_square > self.params.jump_threshold**2:
+            self._suspect += 1
+        else:
+            self._suspect = 0
+        if self._suspect >= self.confirm_steps and self._since_restart > self.holdoff_steps:
+            self.count += 1
+            self._since_restart, self._suspect = 0, 0
+            return True
+        return False
 
 
 class LogicSwitch:
@@ -108,3 +204,8 @@ class LogicSwitch:
             self._candidate, self._candidate_steps, self._since_switch = None, 0, 0
             return True
         return False
+
+    def select(self, j: int) -> None:
+        """Makes model j current now (a restart of the bank); it is kept for the dwell time."""
+        self.current = j
+        self._candidate, self._candidate_steps, self._since_switch = None, 0, 0

@@ -11,6 +11,19 @@ Per control step at state :math:`x`:
 4. filters (3)-(4), update law (10), :math:`\varphi` and the integral of (16) advance with
    :math:`(x, u)`.
 
+Beyond the paper, with ``switching.reseed`` a confirmed jump of the truth
+(:class:`~controllers.switching.JumpDetector`) restarts the identification before step 1 at
+:math:`t_r`: :math:`\Omega_0 = x(t_r)`, :math:`\Omega^T = 0`, the bank back to its initial
+estimates in S with the model nearest the current best replaced by that best (made current, so
+the estimate in use does not jump), the integral of (16) to zero and
+:math:`\varphi = \|\tilde\vartheta\|`. These are the hypotheses of (9) and Lemma 1 at
+:math:`t = 0`, all met again at :math:`t_r` (every estimate and the truth in S), so if the truth
+is constant after :math:`t_r` the filter error is zero and :math:`\|\tilde\theta_j\| \le
+\varphi` from :math:`t_r` on, and the robust terms of (28) and (36) are valid again. Restarting
+only :math:`\varphi` and the estimates would not do: the filter error left by the jump would
+drive the update law and the bound could fail. Between the jump and its confirmation no bound
+holds (the truth left the hypothesis of the lemma); the run measures by how much.
+
 The controller sees only the 12-vector state; it knows nothing of the plant behind it.
 """
 
@@ -27,12 +40,12 @@ from controllers.aclf import AclfParams, QuadraticClf
 from controllers.combined_qp import CombinedQp
 from controllers.deadlock import DeadlockMonitor, DeadlockParams
 from controllers.error_bound import ErrorBound
-from controllers.identification import EstimationParams, IdentificationBank
+from controllers.identification import EstimationParams, IdentificationBank, initial_estimates
 from controllers.model import TransportModel
 from controllers.qp import QpSettings
 from controllers.rod import RodConstraint, RodParams
 from controllers.safety_filter import CLOSED_FORM, AclfQp, SafetyFilterQp
-from controllers.switching import LogicSwitch, PerformanceIndex, SwitchingParams
+from controllers.switching import JumpDetector, LogicSwitch, PerformanceIndex, SwitchingParams
 
 __all__ = ["STRUCTURES", "ControlStep", "ControllerConfig", "ControllerSettings", "TransportController"]
 
@@ -108,7 +121,8 @@ class ControlStep:
             combined structure, which has no nominal input, the combined QP's input itself.
         j_star: selected model, 1-based as in the paper.
         switched: the selection changed at this step.
-        theta_hat: estimate of the selected model, shape (6,) [N s/m].
+        theta_hat: estimate of the selected model, shape (p,): drag [N s/m], then with
+            ``estimation.disturbance`` the force on drone 1 and 2 [N].
         phi: bound (11) used at this step.
         J: performance index of every model, shape (N,).
         h: clearance to every (inflated) obstacle, shape (n,) [m].
@@ -122,8 +136,11 @@ class ControlStep:
         fallback: the safety filter's (or the combined) QP failed and ``u`` is the held last input (see
             :mod:`controllers.safety_filter`).
         aclf_us, acbf_us: QP update + solve time [us].
-        theta_models: estimates of every model used at this step, shape (N, 6) [N s/m] (for
-            checking Lemma 1 against the truth; the array is not modified afterwards).
+        theta_models: estimates of every model used at this step, shape (N, p), same layout
+            as ``theta_hat`` (for checking Lemma 1 against the truth; the array is not modified
+            afterwards).
+        restarted: the identification was restarted at this step (a confirmed jump); None
+            unless ``switching.reseed``.
         bank_us: identification errors, performance index and switching [us].
         rows_us: barrier rows, deadlock check, CLF row and rod row (the QPs' inputs) [us].
         advance_us: filters, update law, phi and the index integral advanced [us].
@@ -152,6 +169,7 @@ class ControlStep:
     bank_us: float = 0.0
     rows_us: float = 0.0
     advance_us: float = 0.0
+    restarted: bool | None = None
 
 
 class TransportController:
@@ -167,13 +185,15 @@ class TransportController:
         """
         self.config = config
         self.dt = dt
-        self.model = TransportModel(tuple(config.masses))  # type: ignore[arg-type]
         st = config.settings
         est = st.estimation
+        self.model = TransportModel(tuple(config.masses), est.disturbance)  # type: ignore[arg-type]
         self.bank = IdentificationBank(self.model, est, np.asarray(x0, dtype=float))
-        self.bound = ErrorBound(np.asarray(est.theta_min), np.asarray(est.theta_max), est.rho)
+        self.bound = ErrorBound(*est.box(), est.rho)
         self.index = PerformanceIndex(est.models, st.switching)
         self.switch = LogicSwitch(st.switching, dt)
+        self.jumps = JumpDetector(st.switching, dt)
+        self._reseed = st.switching.reseed
         goal = np.asarray(config.goal, dtype=float)
         self.clf = QuadraticClf(self.model, st.aclf, goal)
         self.rod = RodConstraint(self.model, st.rod, config.rod_length, dt)
@@ -204,6 +224,11 @@ class TransportController:
         J = self.index.evaluate(errors)
         switched = self.switch.update(J)
         j = self.switch.current
+        restarted = self._reseed and self.jumps.update(float(self.index.mean_square()[j]))
+        if restarted:
+            j = self._restart(x, j)
+            errors = self.bank.errors(x)
+            J = self.index.evaluate(errors)
         theta_models = self.bank.theta_hat  # replaced, never written in place, by bank.advance
         theta_hat = theta_models[j].copy()
         phi = self.bound.phi
@@ -293,4 +318,18 @@ class TransportController:
             bank_us=(t1 - t0) * 1e6,
             rows_us=(t2 - t1 + t4 - t3) * 1e6,
             advance_us=(t7 - t6) * 1e6,
+            restarted=restarted if self._reseed else None,
         )
+
+    def _restart(self, x: FloatArray, j: int) -> int:
+        """Restarts filters, bank, bound and index at x around the current best; returns its index."""
+        best = self.bank.theta_hat[j]
+        fresh = initial_estimates(self.config.settings.estimation)
+        lo, hi = self.config.settings.estimation.box()
+        near = int(np.argmin(np.einsum("ij,ij->i", fresh - best, fresh - best)))
+        fresh[near] = np.minimum(np.maximum(best, lo), hi)
+        self.bank.restart(x, fresh)
+        self.bound.reset()
+        self.index.reset()
+        self.switch.select(near)
+        return near

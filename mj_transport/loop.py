@@ -23,10 +23,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controllers import ControllerConfig, TransportController, initial_estimates
+from mj_transport.disturbances import Disturbances
 from mj_transport.plants import Plant, make_plant
 from mj_transport.scenario import Scenario, segment_clearance
 
-__all__ = ["STEP_FIELDS", "Controller", "ControllerFactory", "RunLog", "simulate"]
+__all__ = ["STEP_FIELDS", "Controller", "ControllerFactory", "RunLog", "parameter_truth", "simulate"]
 
 log = logging.getLogger(__name__)
 
@@ -105,6 +106,7 @@ STEP_FIELDS: dict[str, Any] = {
     "acbf_active": bool,
     "fallback": bool,
     "perturbed": bool,
+    "restarted": bool,
     "aclf_us": float,
     "acbf_us": float,
     "bank_us": float,
@@ -190,7 +192,7 @@ def _run(
             for name in fields:
                 per_step[name][k] = getattr(s, name)
             if has_bank:
-                err = s.theta_models - dist.theta(k)
+                err = s.theta_models - parameter_truth(dist, k, s.theta_models.shape[1])
                 bound_ratio[k] = math.sqrt(float(np.max(np.einsum("ij,ij->i", err, err)))) / s.phi
         timing["controller_us"][k] = (t1 - t0) * 1e6
         timing["plant_us"][k] = (t2 - t1) * 1e6
@@ -230,6 +232,18 @@ def _run(
         arrays[name] = value
     log.info("ran %s on %s: %d steps in %.2f s", scenario.name, scenario.plant.kind, K, wall)
     return RunLog(scenario, arrays, plant.collision_radius, wall)
+
+
+def parameter_truth(dist: Disturbances, k: int, n_param: int) -> FloatArray:
+    """The truth a bank of ``n_param`` parameters estimates at step k, shape (n_param,).
+
+    6: the drag. 12 (``estimation.disturbance``): the drag, then the constant part of the
+    disturbance force on drone 1 and 2, the wind [N]. Gusts are zero-mean and outside the model,
+    so they are not part of the truth.
+    """
+    if n_param == 6:
+        return dist.theta(k)
+    return np.concatenate((dist.theta(k), dist.wind, dist.wind))
 
 
 def _allocate(s: Any, K: int, per_step: dict[str, np.ndarray]) -> tuple[list[str], bool]:

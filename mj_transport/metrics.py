@@ -41,7 +41,9 @@ def compute_metrics(run: RunLog) -> dict[str, Any]:
     ctl = s.controller
     # theta_hat logged at step k is the estimate used there; the final one is the last row.
     has = set(a)
-    theta_final = a["theta_hat"][-1] if "theta_hat" in has else np.full(6, np.nan)
+    # With estimation.disturbance the estimate holds 12 components: drag, then the force.
+    theta_all = a["theta_hat"][-1] if "theta_hat" in has else np.full(6, np.nan)
+    theta_final = theta_all[0:6]
     m: dict[str, Any] = {
         "scenario": s.name,
         "plant": s.plant.kind,
@@ -66,6 +68,16 @@ def compute_metrics(run: RunLog) -> dict[str, Any]:
         "theta_hat": _f(theta_final),
         "theta_error": float(np.abs(theta_final - theta_true).max()),
     }
+    if theta_all.size > 6:
+        wind = np.asarray(s.plant.wind, dtype=float)
+        force_true = np.concatenate((wind, wind))
+        m["disturbance_true"] = _f(force_true)
+        m["disturbance_hat"] = _f(theta_all[6:12])
+        m["disturbance_error"] = float(np.abs(theta_all[6:12] - force_true).max())
+    if "theta_hat" in has and a["theta_true"].ndim == 2 and np.any(np.diff(a["theta_true"], axis=0)):
+        m.update(_reconvergence(t, a["theta_hat"][:, 0:6], a["theta_true"]))
+    if "restarted" in has:
+        m["restart_times"] = _f(t[np.nonzero(a["restarted"])[0]])
     if "h" in has:
         m["min_barrier_h"] = _f(a["h"].min(axis=0)) if a["h"].size else []
         m["min_h"] = float(a["h"].min()) if a["h"].size else None
@@ -152,6 +164,31 @@ def _quadrotor_metrics(run: RunLog) -> dict[str, Any]:
         "accel_tracking_max": float(np.abs(err).max()) if err.size else 0.0,
         "rotor_thrust_max": float(a["rotor_thrust"].max()) if a["rotor_thrust"].size else 0.0,
     }
+
+
+RECONVERGENCE_TOL = 0.1  # [N s/m], max-norm theta error of the selected model
+
+
+def _reconvergence(t: np.ndarray, theta_hat: np.ndarray, theta_true: np.ndarray) -> dict[str, Any]:
+    """After each jump of the true drag: when the selected model's error settles below the tolerance.
+
+    ``theta_reconvergence_time[i]`` is the time from jump i until the max-norm error of the
+    selected estimate against the truth of that moment falls below ``RECONVERGENCE_TOL`` and stays
+    below it until the next jump or the end (None if it never does) [s].
+    """
+    err = np.abs(theta_hat - theta_true).max(axis=1)
+    jumps = (np.nonzero(np.any(np.diff(theta_true, axis=0) != 0.0, axis=1))[0] + 1).tolist()
+    out: list[float | None] = []
+    for i, k0 in enumerate(jumps):
+        k1 = jumps[i + 1] if i + 1 < len(jumps) else len(err)
+        above = np.nonzero(err[k0:k1] >= RECONVERGENCE_TOL)[0]
+        if above.size == 0:
+            out.append(0.0)
+        elif above[-1] == k1 - k0 - 1:
+            out.append(None)
+        else:
+            out.append(float(t[k0 + above[-1] + 1] - t[k0]))
+    return {"drag_jump_times": _f(t[jumps]), "theta_reconvergence_time": out}
 
 
 def _mujoco_safety(run: RunLog) -> dict[str, Any]:

@@ -250,7 +250,7 @@ def plot_estimates(run: RunLog, path: Path) -> Path:
     fig = _figure(8.0, 6.0)
     ax1, ax2 = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": (2, 1)})
     ts = _step_times(run)
-    th, true = run["theta_hat"], run["theta_true"]
+    th, true = run["theta_hat"][:, 0:6], run["theta_true"]  # the drag part (force columns: see metrics)
     for i in range(th.shape[1]):
         color = f"C{i}"
         ax1.plot(ts, th[:, i], color=color, lw=1.2, label=THETA_NAMES[i])

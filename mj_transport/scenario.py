@@ -545,6 +545,16 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
                 list(drag),
                 f"the true drag must lie in S = [theta_min, theta_max] (Assumption 1): [{list(lo)}, {list(hi)}]",
             )
+    if estimation.disturbance:
+        wind = np.tile(np.asarray(plant.wind, dtype=float), 2)
+        dlo, dhi = np.asarray(estimation.disturbance_min), np.asarray(estimation.disturbance_max)
+        if np.any(wind < dlo) or np.any(wind > dhi):
+            raise ScenarioError(
+                "plant.wind",
+                list(plant.wind),
+                "with controller.estimation.disturbance the wind on each drone must lie in the force box "
+                f"(Assumption 1): [{list(dlo)}, {list(dhi)}] [N]",
+            )
     controller = ControllerSettings(
         u_max=u_max,
         safety_filter=safety,

@@ -121,7 +121,7 @@ def panel(run: Any, times: FloatArray, label: str) -> Panel:
         active=np.asarray(a["acbf_active"], dtype=bool)[s].reshape(F, n_obs),
         contact=np.asarray(contact, dtype=bool).reshape(F, n_obs),
         j_star=np.asarray(a["j_star"])[s].astype(np.int32),
-        theta=np.asarray(a["theta_hat"], dtype=float)[s],
+        theta=np.asarray(a["theta_hat"], dtype=float)[s][:, 0:6],  # the drag part
         phi=np.asarray(a["phi"], dtype=float)[s],
         margin=float(run.collision_radius + sc.controller.acbf.margin),
         tilt=np.degrees(np.asarray(a["tilt_max"], dtype=float)[s]) if "tilt_max" in a else None,
