@@ -19,7 +19,7 @@ from controllers.model import TransportModel
 from controllers.qp import QpProblem, QpResult, QpSettings
 from controllers.rod import ROD_CONSTRAINTS, RodConstraint, RodParams
 from controllers.safety_filter import AclfQp, SafetyFilterQp
-from controllers.switching import LogicSwitch, PerformanceIndex, SwitchingParams
+from controllers.switching import JumpDetector, LogicSwitch, PerformanceIndex, SwitchingParams
 from controllers.transport_controller import (
     STRUCTURES,
     ControllerConfig,
@@ -44,6 +44,7 @@ __all__ = [
     "ErrorBound",
     "EstimationParams",
     "IdentificationBank",
+    "JumpDetector",
     "LogicSwitch",
     "ObstacleBarriers",
     "PerformanceIndex",

@@ -74,7 +74,7 @@ class SwitchingParams:
     xi: float = 0.005
     forgetting: float = 0.0
     reseed: bool = False
-    jump_threshold: float = 0.05
+    jump_threshold: float = 0.1
     jump_confirm: float = 0.2
     jump_holdoff: float = 3.0
 
