@@ -194,7 +194,7 @@ def test_loop_bound_ratio_uses_the_extended_truth_and_the_wind_error_vanishes() 
 
 
 def test_wind_outside_the_force_box_and_reseed_without_forgetting_are_rejected() -> None:
-    with pytest.raises(ScenarioError, match="plant.wind"):
+    with pytest.raises(ScenarioError, match=r"plant\.wind"):
         load_scenario("wind", {"plant.wind": [1.5, 0.0, 0.0]})
     load_scenario("paper", {"plant.wind": [1.5, 0.0, 0.0]})  # outside the model when the option is off
     with pytest.raises(ScenarioError, match="forgetting"):
