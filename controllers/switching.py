@@ -23,10 +23,14 @@ normalised value :math:`\bar s_j = I_j\,\lambda/(1 - e^{-\lambda t})` is the wei
 :math:`\|\omega_j\|^2` over that window (:meth:`PerformanceIndex.mean_square`).
 
 A jump of the true parameters shows as a rise of that mean for the selected model; with
-``reseed`` on, :class:`JumpDetector` confirms one when :math:`\sqrt{\bar s_{j^*}}` exceeds
-``jump_threshold`` for ``jump_confirm`` seconds, at least ``jump_holdoff`` seconds after the start
-or the last restart. What the controller then does (restart the filters, the bank and
-:math:`\varphi`) is in :mod:`controllers.transport_controller`.
+``reseed`` on, :class:`JumpDetector` confirms one when :math:`\sqrt{\bar s_{j^*}}` exceeds both
+``jump_threshold`` and ``jump_ratio`` times its least value since the hold-off ended, for
+``jump_confirm`` seconds, at least ``jump_holdoff`` seconds after the start or the last restart.
+The ratio makes the test relative to the error level the bank has reached (a bank with no model
+near the truth keeps a large error without any jump; MuJoCo's rod forces, outside (24), add
+one). The thresholds are empirical (REPRODUCTION.md): a false alarm costs re-convergence, not
+safety. What the controller then does (restart the filters, the bank and :math:`\varphi`) is in
+:mod:`controllers.transport_controller`.
 
 Switching: model 1 is current at t = 0 and is kept for at least :math:`T_{min}`. When
 :math:`\min_j J_j \le J_c - \xi` (hysteresis :math:`\xi`), the minimiser :math:`j^*` becomes a
@@ -63,6 +67,7 @@ class SwitchingParams:
         reseed: restart the identification at a confirmed jump (needs ``forgetting`` > 0).
         jump_threshold: RMS of the selected model's identification error over the forgetting
             window above which a jump is suspected [state units, m and m/s].
+        jump_ratio: ... and above this many times its least value since the hold-off ended [-].
         jump_confirm: how long the suspicion must hold to confirm the jump [s].
         jump_holdoff: no jump is confirmed this soon after the start or a restart [s].
     """
@@ -75,6 +80,7 @@ class SwitchingParams:
     forgetting: float = 0.0
     reseed: bool = False
     jump_threshold: float = 0.1
+    jump_ratio: float = 1.5
     jump_confirm: float = 0.2
     jump_holdoff: float = 3.0
 
@@ -87,8 +93,10 @@ class SwitchingParams:
             raise ValueError("forgetting must be non-negative [1/s]")
         if self.reseed and self.forgetting <= 0:
             raise ValueError("reseed needs forgetting > 0 (the jump test reads the forgetting window)")
-        if self.jump_threshold <= 0 or self.jump_confirm < 0 or self.jump_holdoff < 0:
-            raise ValueError("jump_threshold must be positive, jump_confirm and jump_holdoff non-negative")
+        if self.jump_threshold <= 0 or self.jump_ratio < 1 or self.jump_confirm < 0 or self.jump_holdoff < 0:
+            raise ValueError(
+                "jump_threshold must be positive, jump_ratio at least 1, jump_confirm and jump_holdoff non-negative"
+            )
 
 
 class PerformanceIndex:
@@ -150,19 +158,22 @@ class JumpDetector:
         self.count = 0  # confirmed jumps
         self._since_restart = 0
         self._suspect = 0
+        self._floor = math.inf  # least mean square since the hold-off ended
 
     def update(self, mean_square: float) -> bool:
         """Takes the selected model's :math:`\bar s_{j^*}`; True when a jump is confirmed now."""
         self._since_restart += 1
-        if not self.params.reseed:
+        p = self.params
+        if not p.reseed or self._since_restart <= self.holdoff_steps:
             return False
-        if mean_square > self.params.jump_threshold**2:
+        self._floor = min(self._floor, mean_square)
+        if mean_square > p.jump_threshold**2 and mean_square > p.jump_ratio**2 * self._floor:
             self._suspect += 1
         else:
             self._suspect = 0
-        if self._suspect >= self.confirm_steps and self._since_restart > self.holdoff_steps:
+        if self._suspect >= self.confirm_steps:
             self.count += 1
-            self._since_restart, self._suspect = 0, 0
+            self._since_restart, self._suspect, self._floor = 0, 0, math.inf
             return True
         return False
 

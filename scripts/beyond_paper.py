@@ -30,7 +30,7 @@ DRAWS = 4  # per wind cell: the paper's drag, then uniform samples in S
 JUMPS = {"diag": [1.6] * 6, "mixed": [1.9, 0.1, 1.9, 0.1, 1.9, 0.1]}  # [N s/m] at t = 5 s
 VARIANTS: dict[str, dict[str, Any]] = {
     "paper index": {},
-    "forgetting 1/s": {"controller.switching.forgetting": 1.0},
+    "forgetting 1 per s": {"controller.switching.forgetting": 1.0},
     "forgetting + reseed": {"controller.switching.forgetting": 1.0, "controller.switching.reseed": True},
 }
 PLANTS = ("pointmass", "mujoco")
@@ -137,7 +137,7 @@ def jump_table(results: dict[str, dict[str, Any]]) -> str:
     for name, m in results.items():
         if not name.startswith("jump/"):
             continue
-        _, plant, jump, init, label = name.split("/")
+        _, plant, jump, init, label = name.split("/", 4)
         restarts = m.get("restart_times")
         lines.append(
             f"| {plant} | {jump} | {init} | {label.replace('_', ' ')} | {_time(m['theta_reconvergence_time'][0])} "
@@ -169,7 +169,13 @@ def main() -> None:
     p.add_argument("--out", default="renders/beyond")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--only", choices=("wind", "jump", "paper"), default=None)
+    p.add_argument("--from-summary", action="store_true", help="print the tables of OUT/summary.json, run nothing")
     args = p.parse_args()
+    if args.from_summary:
+        results = json.loads((Path(args.out) / "summary.json").read_text())
+        results = {k.replace("forgetting_1/s", "forgetting_1_per_s"): v for k, v in results.items()}
+        print(wind_table(results), jump_table(results), paper_table(results), sep="\n\n")
+        return
     cells = []
     if args.only in (None, "wind"):
         cells += wind_cells()

@@ -18,6 +18,7 @@ from controllers import (
     AclfParams,
     EstimationParams,
     IdentificationBank,
+    JumpDetector,
     ObstacleBarriers,
     PerformanceIndex,
     QuadraticClf,
@@ -238,3 +239,23 @@ def test_restart_at_a_confirmed_jump_restores_9_and_lemma_1() -> None:
         load_scenario("paper", {"plant.kind": "pointmass", "duration": 10.0, "plant.drag_schedule": [[5.0, [1.6] * 6]]})
     )
     assert plain.metrics["theta_reconvergence_time"] == [None]  # the paper's index keeps the old model
+
+
+def test_jump_detector_needs_a_rise_above_both_the_threshold_and_its_own_floor() -> None:
+    params = SwitchingParams(forgetting=1.0, reseed=True, jump_threshold=0.1, jump_ratio=1.5, jump_confirm=0.05)
+    dt = 0.01
+
+    def first_alarm(levels: list[float]) -> int | None:
+        det = JumpDetector(params, dt)
+        for k, rms in enumerate(levels):
+            if det.update(rms * rms):
+                return k
+        return None
+
+    hold = JumpDetector(params, dt).holdoff_steps
+    assert first_alarm([0.3] * (hold + 500)) is None  # a large but steady error is no jump
+    assert first_alarm([0.3] * (hold + 100) + [0.44] * 100) is None  # a rise of less than 1.5x
+    assert first_alarm([0.01] * (hold + 100) + [0.09] * 100) is None  # 9x, but below the threshold
+    k = first_alarm([0.3] * (hold + 100) + [0.5] * 100)
+    assert k == hold + 100 + JumpDetector(params, dt).confirm_steps - 1  # confirmed after jump_confirm
+    assert first_alarm([0.5] * 10 + [0.01] * hold) is None  # nothing during the hold-off
