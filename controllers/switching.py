@@ -64,7 +64,8 @@ class SwitchingParams:
         t_min: confirmation and dwell time T_min [s].
         xi: hysteresis xi [same unit as J].
         forgetting: forgetting rate lambda of the integral in J (0: the paper's (16)) [1/s].
-        reseed: restart the identification at a confirmed jump (needs ``forgetting`` > 0).
+        reseed: restart the identification at a confirmed jump (the test reads the forgetting
+            window; with ``forgetting`` = 0 the window is the whole past since the last restart).
         jump_threshold: RMS of the selected model's identification error over the forgetting
             window above which a jump is suspected [state units, m and m/s].
         jump_ratio: ... and above this many times its least value since the hold-off ended [-].
@@ -91,8 +92,6 @@ class SwitchingParams:
             raise ValueError("t_min and xi must be non-negative")
         if self.forgetting < 0:
             raise ValueError("forgetting must be non-negative [1/s]")
-        if self.reseed and self.forgetting <= 0:
-            raise ValueError("reseed needs forgetting > 0 (the jump test reads the forgetting window)")
         if self.jump_threshold <= 0 or self.jump_ratio < 1 or self.jump_confirm < 0 or self.jump_holdoff < 0:
             raise ValueError(
                 "jump_threshold must be positive, jump_ratio at least 1, jump_confirm and jump_holdoff non-negative"

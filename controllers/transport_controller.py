@@ -226,7 +226,8 @@ class TransportController:
         j = self.switch.current
         restarted = self._reseed and self.jumps.update(float(self.index.mean_square()[j]))
         if restarted:
-            j = self._restart(x, j)
+            j_before, j = j, self._restart(x, j)
+            switched = switched or j != j_before
             errors = self.bank.errors(x)
             J = self.index.evaluate(errors)
         theta_models = self.bank.theta_hat  # replaced, never written in place, by bank.advance

@@ -194,12 +194,10 @@ def test_loop_bound_ratio_uses_the_extended_truth_and_the_wind_error_vanishes() 
     assert m["disturbance_error"] < 0.01 and m["disturbance_true"] == [0.5, 0.0, 0.0] * 2
 
 
-def test_wind_outside_the_force_box_and_reseed_without_forgetting_are_rejected() -> None:
+def test_wind_outside_the_force_box_is_rejected_when_the_wind_is_estimated() -> None:
     with pytest.raises(ScenarioError, match=r"plant\.wind"):
         load_scenario("wind", {"plant.wind": [1.5, 0.0, 0.0]})
     load_scenario("paper", {"plant.wind": [1.5, 0.0, 0.0]})  # outside the model when the option is off
-    with pytest.raises(ScenarioError, match="forgetting"):
-        load_scenario("paper", {"controller.switching.reseed": True})
 
 
 def test_forgetting_integral_is_the_exact_discretisation() -> None:
