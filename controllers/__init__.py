@@ -13,7 +13,7 @@ from controllers.acbf import AcbfParams, BarrierRows, ObstacleBarriers
 from controllers.aclf import AclfParams, QuadraticClf, clf_rate_margin
 from controllers.combined_qp import CombinedQp
 from controllers.deadlock import DeadlockMonitor, DeadlockParams
-from controllers.error_bound import ErrorBound, max_estimation_error
+from controllers.error_bound import AxisErrorBound, ErrorBound, max_estimation_error
 from controllers.identification import EstimationParams, IdentificationBank, initial_estimates
 from controllers.model import TransportModel
 from controllers.qp import QpProblem, QpResult, QpSettings
@@ -34,6 +34,7 @@ __all__ = [
     "AcbfParams",
     "AclfParams",
     "AclfQp",
+    "AxisErrorBound",
     "BarrierRows",
     "CombinedQp",
     "ControlStep",

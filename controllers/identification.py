@@ -43,7 +43,9 @@ from numpy.typing import NDArray
 
 from controllers.model import N_PARAM, N_PARAM_DISTURBANCE, N_STATE, VEL_INDEX, TransportModel
 
-__all__ = ["EstimationParams", "IdentificationBank", "initial_estimates", "lyapunov"]
+__all__ = ["ERROR_BOUNDS", "EstimationParams", "IdentificationBank", "initial_estimates", "lyapunov"]
+
+ERROR_BOUNDS = ("paper", "per_axis")
 
 FloatArray = NDArray[np.float64]
 
@@ -66,6 +68,8 @@ class EstimationParams:
         disturbance_min: lower corner of the force part of S, drone 1 then drone 2, x y z,
             shape (6,) [N] (used with ``disturbance``).
         disturbance_max: upper corner of the force part of S, shape (6,) [N].
+        bound: ``"paper"`` (phi of (11)) or ``"per_axis"`` (the tighter bound of
+            :class:`~controllers.error_bound.AxisErrorBound`, beyond the paper).
     """
 
     models: int = 101
@@ -79,6 +83,7 @@ class EstimationParams:
     disturbance: bool = False
     disturbance_min: tuple[float, ...] = (-1.0,) * 6
     disturbance_max: tuple[float, ...] = (1.0,) * 6
+    bound: str = "paper"
 
     def __post_init__(self) -> None:
         if self.models < 1:
@@ -93,6 +98,8 @@ class EstimationParams:
             raise ValueError("disturbance_min must not exceed disturbance_max")
         if self.init not in ("grid", "random"):
             raise ValueError(f"init must be 'grid' or 'random', got {self.init!r}")
+        if self.bound not in ERROR_BOUNDS:
+            raise ValueError(f"bound must be one of {ERROR_BOUNDS}, got {self.bound!r}")
         if self.a0 >= 0.0:
             raise ValueError(f"a0 must be negative (A0 = a0 I Hurwitz), got {self.a0}")
         if self.mu <= 0.0 or self.rho < 0.0:
@@ -200,6 +207,13 @@ class IdentificationBank:
         z = self.omega_t[self._vel_rows, self._force_cols].tolist()
         s = [a + b * b for a, b in zip(sq, z, strict=True)]
         return 0.0, max(s), sum(s)
+
+    def axis_entries(self) -> FloatArray:
+        r"""The entries of :math:`\Omega^T` in each velocity row, its drag then its force column, (6, p/6)."""
+        w = self.omega_t[self._vel_rows, self._cols]
+        if self.n_param == N_PARAM:
+            return w[:, None]
+        return np.stack((w, self.omega_t[self._vel_rows, self._force_cols]), axis=1)
 
     def errors(self, x: FloatArray) -> FloatArray:
         r"""Identification errors (5) :math:`\omega_j = x - \Omega_0 - \Omega^T\hat\theta_j`, (N, 12).

@@ -39,7 +39,7 @@ from controllers.acbf import AcbfParams, ObstacleBarriers
 from controllers.aclf import AclfParams, QuadraticClf
 from controllers.combined_qp import CombinedQp
 from controllers.deadlock import DeadlockMonitor, DeadlockParams
-from controllers.error_bound import ErrorBound
+from controllers.error_bound import AxisErrorBound, ErrorBound
 from controllers.identification import EstimationParams, IdentificationBank, initial_estimates
 from controllers.model import TransportModel
 from controllers.qp import QpSettings
@@ -189,7 +189,9 @@ class TransportController:
         est = st.estimation
         self.model = TransportModel(tuple(config.masses), est.disturbance)  # type: ignore[arg-type]
         self.bank = IdentificationBank(self.model, est, np.asarray(x0, dtype=float))
-        self.bound = ErrorBound(*est.box(), est.rho)
+        self.bound: ErrorBound | AxisErrorBound = (
+            AxisErrorBound(*est.box(), est.rho) if est.bound == "per_axis" else ErrorBound(*est.box(), est.rho)
+        )
         self.index = PerformanceIndex(est.models, st.switching)
         self.switch = LogicSwitch(st.switching, dt)
         self.jumps = JumpDetector(st.switching, dt)
@@ -291,8 +293,11 @@ class TransportController:
         # theta_tilde_k+1 = (I - dt Omega_k Omega_k^T / c_k) theta_tilde_k. Read it before advance.
         t6 = clock()
         spectrum = self.bank.gram_spectrum()
+        if isinstance(self.bound, AxisErrorBound):  # the same step, axis by axis
+            self.bound.advance(self.bank.axis_entries(), spectrum[2], self.dt)
+        else:
+            self.bound.advance(*spectrum, self.dt)
         self.bank.advance(x, u, self.dt, errors)
-        self.bound.advance(*spectrum, self.dt)
         self.index.advance(self.dt)
         t7 = clock()
         return ControlStep(

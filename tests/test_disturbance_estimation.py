@@ -16,6 +16,8 @@ import pytest
 from controllers import (
     AcbfParams,
     AclfParams,
+    AxisErrorBound,
+    ErrorBound,
     EstimationParams,
     IdentificationBank,
     JumpDetector,
@@ -151,8 +153,8 @@ def test_extended_filter_matrix_and_spectrum() -> None:
     assert hi == pytest.approx(lam[-1], rel=1e-9) and fro == pytest.approx(np.trace(gram), rel=1e-9)
 
 
-@pytest.mark.parametrize("init", ["grid", "random"])
-def test_filter_error_and_lemma_1_with_a_constant_wind(init: str) -> None:
+@pytest.mark.parametrize(("init", "bound"), [("grid", "paper"), ("random", "paper"), ("random", "per_axis")])
+def test_filter_error_and_lemma_1_with_a_constant_wind(init: str, bound: str) -> None:
     """(9) and Lemma 1 for the extended truth [theta, wind, wind] on the point-mass plant."""
     s = load_scenario(
         "paper",
@@ -163,6 +165,7 @@ def test_filter_error_and_lemma_1_with_a_constant_wind(init: str) -> None:
             "plant.drag": [0.7, 1.2, 1.0, 1.4, 0.9, 0.5],
             "controller.estimation.disturbance": True,
             "controller.estimation.init": init,
+            "controller.estimation.bound": bound,
         },
     )
     plant = PointMassPlant(s)
@@ -257,3 +260,33 @@ def test_jump_detector_needs_a_rise_above_both_the_threshold_and_its_own_floor()
     k = first_alarm([0.3] * (hold + 100) + [0.5] * 100)
     assert k == hold + 100 + JumpDetector(params, dt).confirm_steps - 1  # confirmed after jump_confirm
     assert first_alarm([0.5] * 10 + [0.01] * hold) is None  # nothing during the hold-off
+
+
+@pytest.mark.parametrize("disturbance", [False, True])
+def test_per_axis_bound_holds_and_never_exceeds_the_papers(disturbance: bool) -> None:
+    """AxisErrorBound along a run: above every model's error, below (11) advanced with the same Omega_k."""
+    s = load_scenario(
+        "paper_random",
+        {
+            "plant.kind": "pointmass",
+            "duration": 8.0,
+            "plant.wind": WIND if disturbance else [0.0, 0.0, 0.0],
+            "controller.estimation.disturbance": disturbance,
+        },
+    )
+    plant = PointMassPlant(s)
+    x = plant.reset()
+    ctl = TransportController(s.controller_config(s.true_masses(), 0.0), x, s.control_dt)
+    lo, hi = s.controller.estimation.box()
+    axis, paper = AxisErrorBound(lo, hi, 0.0), ErrorBound(lo, hi, 0.0)
+    truth = np.concatenate((s.plant.drag, WIND, WIND)) if disturbance else np.asarray(s.plant.drag)
+    worst = 0.0
+    for _ in range(s.steps):
+        a, spectrum = ctl.bank.axis_entries(), ctl.bank.gram_spectrum()  # Omega_k, before the step
+        x = plant.step(ctl.step(x).u)
+        axis.advance(a, spectrum[2], s.control_dt)
+        paper.advance(*spectrum, s.control_dt)
+        worst = max(worst, float(np.linalg.norm(ctl.bank.theta_hat - truth, axis=1).max()) / axis.phi)
+        assert axis.phi <= paper.phi * (1 + 1e-12)
+    assert worst <= 1.0 + 1e-9
+    assert axis.phi < 0.9 * max_estimation_error(lo, hi)  # it does shrink, with the force columns too
