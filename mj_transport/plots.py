@@ -247,10 +247,23 @@ THETA_NAMES = tuple(rf"$\theta_{{{i + 1}}}$" for i in range(6))
 
 def plot_estimates(run: RunLog, path: Path) -> Path:
     """Fig. 10: the six components of the selected estimate, true values dashed, and phi."""
-    fig = _figure(8.0, 6.0)
-    ax1, ax2 = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": (2, 1)})
+    force = run["theta_hat"].shape[1] > 6  # estimation.disturbance: the force part in a panel of its own
+    fig = _figure(8.0, 8.0 if force else 6.0)
+    axes = fig.subplots(
+        3 if force else 2, 1, sharex=True, gridspec_kw={"height_ratios": (2, 1.5, 1) if force else (2, 1)}
+    )
+    ax1, ax2 = axes[0], axes[-1]
     ts = _step_times(run)
-    th, true = run["theta_hat"][:, 0:6], run["theta_true"]  # the drag part (force columns: see metrics)
+    th, true = run["theta_hat"][:, 0:6], run["theta_true"]
+    if force:
+        wind = np.tile(np.asarray(run.scenario.plant.wind, dtype=float), 2)
+        for i in range(6):
+            label = f"$F_{{{i // 3 + 1},{'xyz'[i % 3]}}}$"
+            axes[1].plot(ts, run["theta_hat"][:, 6 + i], color=f"C{i}", lw=1.2, label=label)
+            axes[1].axhline(wind[i], color=f"C{i}", lw=0.9, ls="--", alpha=0.8)
+        axes[1].set_ylabel("force estimate [N]")
+        axes[1].grid(alpha=0.3)
+        axes[1].legend(ncol=6, fontsize=8, loc="lower right")
     for i in range(th.shape[1]):
         color = f"C{i}"
         ax1.plot(ts, th[:, i], color=color, lw=1.2, label=THETA_NAMES[i])

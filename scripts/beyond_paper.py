@@ -32,8 +32,18 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "paper index": {},
     "forgetting 1 per s": {"controller.switching.forgetting": 1.0},
     "forgetting + reseed": {"controller.switching.forgetting": 1.0, "controller.switching.reseed": True},
+    "reseed, per-axis bound": {
+        "controller.switching.forgetting": 1.0,
+        "controller.switching.reseed": True,
+        "controller.estimation.bound": "per_axis",
+    },
 }
 PLANTS = ("pointmass", "mujoco")
+WIND_OPTIONS: dict[str, dict[str, Any]] = {
+    "off": {},
+    "on": {"controller.estimation.disturbance": True},
+    "on+per_axis": {"controller.estimation.disturbance": True, "controller.estimation.bound": "per_axis"},
+}
 
 
 def wind_cells() -> list[tuple[str, dict[str, Any]]]:
@@ -42,19 +52,11 @@ def wind_cells() -> list[tuple[str, dict[str, Any]]]:
     cells = []
     for plant in PLANTS:
         for w in WINDS:
-            for on in (False, True):
+            for option, extra in WIND_OPTIONS.items():
                 for d, drag in enumerate(drags):
-                    name = f"wind/{plant}/w{w}/{'on' if on else 'off'}/d{d}"
+                    name = f"wind/{plant}/w{w}/{option}/d{d}"
                     cells.append(
-                        (
-                            name,
-                            {
-                                "plant.kind": plant,
-                                "plant.wind": [w, 0.0, 0.0],
-                                "plant.drag": drag,
-                                "controller.estimation.disturbance": on,
-                            },
-                        )
+                        (name, {"plant.kind": plant, "plant.wind": [w, 0.0, 0.0], "plant.drag": drag, **extra})
                     )
     return cells
 
@@ -86,6 +88,8 @@ def paper_cells() -> list[tuple[str, dict[str, Any]]]:
         "disturbance": {"controller.estimation.disturbance": True},
         "forgetting": {"controller.switching.forgetting": 1.0},
         "forgetting+reseed": {"controller.switching.forgetting": 1.0, "controller.switching.reseed": True},
+        "per_axis": {"controller.estimation.bound": "per_axis"},
+        "disturbance+per_axis": {"controller.estimation.disturbance": True, "controller.estimation.bound": "per_axis"},
     }
     return [(f"paper/{plant}/{k}", {"plant.kind": plant, **v}) for plant in PLANTS for k, v in opts.items()]
 
@@ -111,12 +115,15 @@ def wind_table(results: dict[str, dict[str, Any]]) -> str:
     ]
     for plant in PLANTS:
         for w in WINDS:
-            for on in (False, True):
-                ms = [results[f"wind/{plant}/w{w}/{'on' if on else 'off'}/d{d}"] for d in range(DRAWS)]
+            for option in WIND_OPTIONS:
+                key = f"wind/{plant}/w{w}/{option}/d"
+                if key + "0" not in results:
+                    continue
+                ms = [results[key + str(d)] for d in range(DRAWS)]
                 err = [max(m["final_goal_error"]) for m in ms]
                 arr = [m["arrival_time"] for m in ms if m["arrival_time"] is not None]
                 lines.append(
-                    f"| {plant} | {w:.2f} | {'on' if on else 'off'} | {len(arr)}/{len(ms)} "
+                    f"| {plant} | {w:.2f} | {option} | {len(arr)}/{len(ms)} "
                     f"| {np.median(err):.4f}, {max(err):.4f} | {sum(m['contacts'] for m in ms)} "
                     f"| {min(least_clearance(m) for m in ms):.3f} "
                     f"| {np.median(arr) if arr else float('nan'):.2f} |"
