@@ -226,14 +226,16 @@ def test_forgetting_integral_is_the_exact_discretisation() -> None:
     assert np.array_equal(paper.integral, total)
 
 
-def test_restart_at_a_confirmed_jump_restores_9_and_lemma_1() -> None:
-    s = load_scenario("drag_jump", {"plant.kind": "pointmass", "duration": 10.0})
+@pytest.mark.parametrize("bound", ["paper", "per_axis"])
+def test_restart_at_a_confirmed_jump_restores_9_and_lemma_1(bound: str) -> None:
+    s = load_scenario("drag_jump", {"plant.kind": "pointmass", "duration": 10.0, "controller.estimation.bound": bound})
     run = simulate(s)
     m = run.metrics
     restarts = m["restart_times"]
     assert len(restarts) == 1 and 5.0 < restarts[0] < 6.0  # confirmed within a second of the jump
     k_r = round(restarts[0] / s.control_dt)
-    assert np.all(run["bound_ratio"][k_r:] <= 1.0 + 1e-9)  # Lemma 1 from the restart on
+    assert np.all(run["bound_ratio"][:500] <= 1.0 + 1e-9)  # the bound holds before the jump,
+    assert np.all(run["bound_ratio"][k_r:] <= 1.0 + 1e-9)  # and again from the restart on
     assert m["theta_reconvergence_time"][0] is not None and m["theta_reconvergence_time"][0] < 2.0
     assert m["contacts"] == 0 and min(m["min_clearance"]) > 0.0
     plain = simulate(
