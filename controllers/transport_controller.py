@@ -12,7 +12,7 @@ Per control step at state :math:`x`:
    :math:`(x, u)`.
 
 Beyond the paper, with ``switching.reseed`` a confirmed jump of the truth
-(:class:`~controllers.switching.JumpDetector`) restarts the identification before step 1 at
+(:class:`~controllers.switching.JumpDetector`) restarts the identification, before item 1 above, at
 :math:`t_r`: :math:`\Omega_0 = x(t_r)`, :math:`\Omega^T = 0`, the bank back to its initial
 estimates in S with the model nearest the current best replaced by that best (made current, so
 the estimate in use does not jump), the integral of (16) to zero and
