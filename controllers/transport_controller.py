@@ -328,11 +328,16 @@ class TransportController:
         )
 
     def _restart(self, x: FloatArray, j: int) -> int:
-        """Restarts filters, bank, bound and index at x around the current best; returns its index."""
+        """Restarts filters, bank, bound and index at x around the current best; returns its index.
+
+        The current best replaces the fresh model nearest to it, or, with switching off (model 1
+        throughout), model 1 itself.
+        """
         best = self.bank.theta_hat[j]
-        fresh = initial_estimates(self.config.settings.estimation)
-        lo, hi = self.config.settings.estimation.box()
-        near = int(np.argmin(np.einsum("ij,ij->i", fresh - best, fresh - best)))
+        st = self.config.settings
+        fresh = initial_estimates(st.estimation)
+        lo, hi = st.estimation.box()
+        near = int(np.argmin(np.einsum("ij,ij->i", fresh - best, fresh - best))) if st.switching.enabled else j
         fresh[near] = np.minimum(np.maximum(best, lo), hi)
         self.bank.restart(x, fresh)
         self.bound.reset()

@@ -292,3 +292,16 @@ def test_per_axis_bound_holds_and_never_exceeds_the_papers(disturbance: bool) ->
         assert axis.phi <= paper.phi * (1 + 1e-12)
     assert worst <= 1.0 + 1e-9
     assert axis.phi < 0.9 * max_estimation_error(lo, hi)  # it does shrink, with the force columns too
+
+
+def test_restart_with_switching_off_keeps_model_1() -> None:
+    over = {
+        "plant.kind": "pointmass",
+        "duration": 8.0,
+        "controller.switching.enabled": False,
+        "controller.estimation.theta_min": [1.0] * 6,  # model 1 is then the truth before the jump
+    }
+    s = load_scenario("drag_jump", over)
+    run = simulate(s)
+    assert len(run.metrics["restart_times"]) == 1
+    assert np.all(run["j_star"] == 1) and run.metrics["switch_count"] == 0
