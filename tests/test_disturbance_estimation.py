@@ -32,6 +32,7 @@ from controllers import (
     initial_estimates,
     max_estimation_error,
 )
+from controllers.acbf import VECTOR_MIN
 from mj_transport.errors import ScenarioError
 from mj_transport.experiment import simulate
 from mj_transport.plants.pointmass import PointMassPlant
@@ -87,15 +88,20 @@ def test_clf_force_columns_match_finite_differences(seed: int) -> None:
         assert rows.LYV[c] == pytest.approx(directional(clf.value, x, Y[:, c]), rel=1e-6, abs=1e-6)
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_h1_force_columns_match_finite_differences(seed: int) -> None:
+@pytest.mark.parametrize("many", [False, True])  # the scalar and the vectorised path of the rows
+@pytest.mark.parametrize("seed", range(4))
+def test_h1_force_columns_match_finite_differences(seed: int, many: bool) -> None:
     rng = np.random.default_rng(300 + seed)
-    barriers = ObstacleBarriers(MODEL, AcbfParams(include_eps_rate=True), CENTERS, RADII)
+    centers, radii = CENTERS, RADII
+    if many:
+        n = VECTOR_MIN + 2
+        centers, radii = rng.uniform(-4, 4, (n, 3)), rng.uniform(0.3, 0.8, n)
+    barriers = ObstacleBarriers(MODEL, AcbfParams(include_eps_rate=True), centers, radii)
     x, theta, u = random_state(rng), random_theta(rng), rng.normal(size=6)
     rows = barriers.rows(x)
-    assert rows.LY.shape == (len(RADII), 12)
+    assert rows.LY.shape == (len(radii), 12)
     Y = MODEL.Y(x)
-    for i in range(len(RADII)):
+    for i in range(len(radii)):
 
         def h1(z: np.ndarray, i: int = i) -> float:
             return float(barriers.rows(z).h1[i])
