@@ -4,7 +4,9 @@ Per control step at state :math:`x`:
 
 1. identification errors (5) of every model, performance index (16), switching (Sec. III-B)
    pick :math:`j^*`; :math:`\hat\theta_{j^*}` and :math:`\varphi` (11) are read;
-2. ACLF-QP (27)-(29) gives :math:`u_{ref}` (plus a deadlock perturbation when one is due);
+2. ACLF-QP (27)-(29) gives :math:`u_{ref}` (plus a deadlock perturbation when one is due; with
+   the ``escape`` deadlock policy the ACLF may be pointed at an intermediate goal instead, see
+   :mod:`controllers.deadlock`);
 3. the safety filter (37)-(40) gives :math:`u` (or :math:`u = u_{ref}` when it is off);
    with ``structure = "combined"`` steps 2 and 3 are one CLF-CBF-QP instead
    (:mod:`controllers.combined_qp`, the baseline of contribution 3), with no nominal input;
@@ -133,6 +135,9 @@ class ControlStep:
         acbf_slack: rod slack then obstacle slacks, shape (n + 1,).
         acbf_active: obstacle rows active at the solution, shape (n,).
         perturbed: a deadlock perturbation is applied.
+        stalled: the deadlock detector counts this step as at rest, off the goal, next to a
+            barrier.
+        escaping: an escape route is followed (the ACLF's goal is an intermediate one).
         fallback: the safety filter's (or the combined) QP failed and ``u`` is the held last input (see
             :mod:`controllers.safety_filter`).
         aclf_us, acbf_us: QP update + solve time [us].
@@ -170,6 +175,8 @@ class ControlStep:
     rows_us: float = 0.0
     advance_us: float = 0.0
     restarted: bool | None = None
+    stalled: bool | None = None
+    escaping: bool | None = None
 
 
 class TransportController:
@@ -205,7 +212,15 @@ class TransportController:
             np.asarray(config.obstacle_centers).reshape(-1, 3),
             np.asarray(config.obstacle_radii),
         )
-        self.deadlock = DeadlockMonitor(st.deadlock, goal, dt)
+        self.deadlock = DeadlockMonitor(
+            st.deadlock,
+            goal,
+            dt,
+            self.barriers.centers,
+            self.barriers.radii,
+            config.rod_length,
+            np.asarray(x0, dtype=float),
+        )
         self.aclf_qp = AclfQp(st.h_weight, st.aclf.slack_penalty, st.u_max, st.qp)
         self.safety_qp = SafetyFilterQp(self.barriers.count, st.h_weight, st.acbf.slack_penalty, st.u_max, st.qp)
         self._active = np.zeros(self.barriers.count, dtype=bool)  # ACBF rows active at the last step
@@ -244,7 +259,9 @@ class TransportController:
         # Deadlock: only at rest next to a barrier (h close, or a row active at the last step).
         push = self.deadlock.perturbation(x, self.deadlock.barrier_near(rows.h, self._active))
         perturbed = self.deadlock.active
-        a, b = self.clf.constraint(x, theta_hat, phi)
+        target = self.deadlock.target(x)
+        clf = self.clf if target is None else QuadraticClf(self.model, st.aclf, target)
+        a, b = clf.constraint(x, theta_hat, phi)
         if self.combined_qp is not None:
             G, bh = self.barriers.constraints(rows, theta_hat, phi)
             rod_a, rod_b = self.rod.row(x, theta_hat)
@@ -325,6 +342,8 @@ class TransportController:
             rows_us=(t2 - t1 + t4 - t3) * 1e6,
             advance_us=(t7 - t6) * 1e6,
             restarted=restarted if self._reseed else None,
+            stalled=self.deadlock.stalled,
+            escaping=target is not None,
         )
 
     def _restart(self, x: FloatArray, j: int) -> int:

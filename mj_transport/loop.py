@@ -107,6 +107,8 @@ STEP_FIELDS: dict[str, Any] = {
     "fallback": bool,
     "perturbed": bool,
     "restarted": bool,
+    "stalled": bool,
+    "escaping": bool,
     "aclf_us": float,
     "acbf_us": float,
     "bank_us": float,
@@ -271,4 +273,6 @@ def _controller_totals(ctl: Any) -> dict[str, np.ndarray]:
     deadlock = getattr(ctl, "deadlock", None)
     if deadlock is not None and hasattr(deadlock, "count"):
         out["deadlock_count"] = np.asarray(deadlock.count)
+    if deadlock is not None and hasattr(deadlock, "escapes"):
+        out["deadlock_escape_count"] = np.asarray(deadlock.escapes)
     return out
