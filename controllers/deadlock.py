@@ -86,9 +86,7 @@ class DeadlockParams:
 
     def escape(self) -> EscapeParams:
         """The planner's settings."""
-        return EscapeParams(
-            cell=self.escape_cell, clearance=self.escape_clearance, lookahead=self.escape_lookahead
-        )
+        return EscapeParams(cell=self.escape_cell, clearance=self.escape_clearance, lookahead=self.escape_lookahead)
 
 
 class DeadlockMonitor:

@@ -193,8 +193,8 @@ class EscapePlanner:
         p = self.params
         pts = np.array(self._points + ([] if extra is None else [extra]))
         reach = self.radii + self.R + p.pad
-        lo = np.min(np.vstack((pts - p.pad, self.centers - reach[:, None])), axis=0) if self.centers.size else pts.min(0) - p.pad
-        hi = np.max(np.vstack((pts + p.pad, self.centers + reach[:, None])), axis=0) if self.centers.size else pts.max(0) + p.pad
+        lo = np.min(np.vstack((pts - p.pad, self.centers - reach[:, None])), axis=0)
+        hi = np.max(np.vstack((pts + p.pad, self.centers + reach[:, None])), axis=0)
         shape = np.maximum(np.ceil((hi - lo) / p.cell).astype(int) + 1, 2)
         axes = [lo[i] + p.cell * np.arange(shape[i]) for i in range(3)]
         grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)

@@ -9,7 +9,7 @@ import numpy as np
 from controllers.safety_filter import SLACK_TOL
 from mj_transport.loop import RunLog
 
-__all__ = ["arrival_time", "compute_metrics"]
+__all__ = ["arrival_time", "compute_metrics", "deadlock_episodes"]
 
 
 def arrival_time(t: np.ndarray, x: np.ndarray, goal: np.ndarray, tol: float) -> float | None:
@@ -20,6 +20,52 @@ def arrival_time(t: np.ndarray, x: np.ndarray, goal: np.ndarray, tol: float) -> 
         return float(t[0])
     last = int(outside[-1])
     return None if last == len(t) - 1 else float(t[last + 1])
+
+
+def deadlock_episodes(
+    t: np.ndarray,
+    x: np.ndarray,
+    goal: np.ndarray,
+    near: np.ndarray,
+    speed_tol: float,
+    goal_tol: float,
+    window: float,
+) -> list[tuple[float, float]]:
+    """The deadlocks of a recorded run, as ``(start, end)`` times [s].
+
+    A state is stalled when both drone speeds are below ``speed_tol``, the larger goal error is
+    above ``goal_tol`` and a barrier is near (``near``, per step: some h below the detector's
+    h_tol or an ACBF row active), the detector's own test read from the log. Stalled stretches
+    separated by less than ``window`` (a perturbation that the transport returns from) are one
+    episode, and an episode is a deadlock when it holds at least ``window`` of stalled time.
+
+    Args:
+        t: times, shape (K + 1,) [s].
+        x: states, shape (K + 1, 12).
+        goal: goals, shape (2, 3) [m].
+        near: barrier near at step k, shape (K,).
+        speed_tol, goal_tol, window: the detector's v_tol [m/s], e_tol [m], T_w [s].
+    """
+    K = len(near)
+    if K == 0:
+        return []
+    xs = x[:K]
+    speed = np.maximum(np.linalg.norm(xs[:, 3:6], axis=1), np.linalg.norm(xs[:, 9:12], axis=1))
+    err = np.maximum(np.linalg.norm(xs[:, 0:3] - goal[0], axis=1), np.linalg.norm(xs[:, 6:9] - goal[1], axis=1))
+    stalled = (speed < speed_tol) & (err > goal_tol) & near
+    dt = float(t[1] - t[0])
+    idx = np.nonzero(stalled)[0]
+    episodes: list[tuple[float, float]] = []
+    if idx.size == 0:
+        return episodes
+    gap = window / dt
+    breaks = np.nonzero(np.diff(idx) > gap)[0]
+    starts = np.concatenate(([0], breaks + 1))
+    ends = np.concatenate((breaks, [idx.size - 1]))
+    for a, b in zip(starts, ends, strict=True):
+        if (b - a + 1) * dt >= window - 1e-9:
+            episodes.append((float(t[idx[a]]), float(t[idx[b] + 1])))
+    return episodes
 
 
 def _f(v: Any) -> Any:
@@ -110,6 +156,8 @@ def compute_metrics(run: RunLog) -> dict[str, Any]:
     if "acbf_active" in has:
         m["acbf_active_steps"] = int(np.sum(np.any(a["acbf_active"], axis=1)))
     m["deadlock_perturbations"] = int(a["deadlock_count"]) if "deadlock_count" in has else 0
+    m["deadlock_escapes"] = int(a["deadlock_escape_count"]) if "deadlock_escape_count" in has else 0
+    m.update(_deadlock(run, m["arrival_time"]))
     m.update(
         {
             "u_max_abs": float(np.abs(a["u"]).max()),
@@ -139,6 +187,28 @@ def compute_metrics(run: RunLog) -> dict[str, Any]:
     if "u_realised" in a:
         m.update(_quadrotor_metrics(run))
     return m
+
+
+def _deadlock(run: RunLog, arrival: float | None) -> dict[str, Any]:
+    """``deadlock_time`` [s] and ``deadlocked`` (see :func:`deadlock_episodes`).
+
+    ``deadlocked``: the run did not arrive and its last deadlock lasts until within T_w of the
+    end. Needs the barrier values ``h`` in the log (``acbf_active`` too where logged).
+    """
+    a = run.arrays
+    if "h" not in a:
+        return {}
+    p = run.scenario.controller.deadlock
+    near = np.any(a["h"] < p.barrier_tol, axis=1)
+    if "acbf_active" in a:
+        near |= np.any(a["acbf_active"], axis=1)
+    t = a["t"]
+    episodes = deadlock_episodes(t, a["x"], a["goal"], near, p.speed_tol, p.goal_tol, p.window)
+    last = episodes[-1][1] if episodes else -np.inf
+    return {
+        "deadlock_time": float(sum(b - s for s, b in episodes)),
+        "deadlocked": bool(arrival is None and last >= float(t[-1]) - p.window),
+    }
 
 
 def _quadrotor_metrics(run: RunLog) -> dict[str, Any]:

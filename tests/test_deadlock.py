@@ -1,0 +1,117 @@
+"""Deadlocks (Sec. IV-C, issue 12): the detector, the escape policy, the planner and the metrics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.deadlock import DeadlockMonitor, DeadlockParams
+from controllers.escape import EscapeParams, EscapePlanner, point_clearance, segment_sphere_clearance
+from mj_transport.loop import simulate
+from mj_transport.metrics import compute_metrics, deadlock_episodes
+from mj_transport.scenario import ScenarioError, load_scenario
+
+
+@pytest.fixture(scope="module")
+def escape_run():
+    run = simulate(load_scenario("deadlock", {"controller.deadlock.policy": "escape"}))
+    return run, compute_metrics(run)
+
+
+def test_escape_brings_the_deadlock_scenario_home_safely(escape_run) -> None:
+    """The head-on stall is left by an escape route, not a perturbation, with every barrier kept."""
+    run, m = escape_run
+    assert m["arrival_time"] is not None and not m["deadlocked"]
+    assert m["deadlock_escapes"] >= 1 and m["deadlock_perturbations"] == 0 and not run["perturbed"].any()
+    assert run["escaping"].any() and not run["escaping"][-1]  # the route was dropped before the end
+    # The route changed u_ref only: the filter kept h and the true clearance positive throughout.
+    assert run["h"].min() > 0.0 and min(m["min_clearance"]) > 0.0
+    assert m["acbf_failed_steps"] == 0
+    # While escaping the ACLF points away from the straight line through the sphere: u_ref differs
+    # from what the final goal would ask (x along the line, y off it).
+    esc = run["escaping"]
+    assert np.abs(run["u_ref"][esc][:, [1, 4]]).max() > 0.1
+
+
+def test_escape_stall_was_declared_where_perturb_declares_it(escape_run) -> None:
+    """Both policies declare the same first deadlock (same detector); only the way out differs."""
+    run, m = escape_run
+    perturb = simulate(load_scenario("deadlock"))
+    k_escape = int(np.argmax(run["escaping"]))
+    k_perturb = int(np.argmax(perturb["perturbed"]))
+    assert k_escape == k_perturb
+    assert m["deadlock_time"] == pytest.approx(compute_metrics(perturb)["deadlock_time"])
+
+
+def test_no_deadlock_metrics_without_a_stall() -> None:
+    """A run that never stalls next to a barrier has no deadlock time; one that stays stalled does."""
+    stuck = compute_metrics(simulate(load_scenario("deadlock", {"controller.deadlock.enabled": False})))
+    assert stuck["deadlocked"] and stuck["arrival_time"] is None
+    assert 10.0 < stuck["deadlock_time"] < 13.0  # stalled from about 8 s to the end at 20 s
+    wind = compute_metrics(simulate(load_scenario("paper", {"plant.kind": "pointmass", "plant.wind": [0.5, 0, 0]})))
+    assert max(wind["final_goal_error"]) > 0.1  # at rest off the goal ...
+    assert wind["deadlock_time"] == 0.0 and not wind["deadlocked"]  # ... but with no barrier near
+
+
+def test_deadlock_episodes_known_answer() -> None:
+    """Stalled stretches closer than T_w merge; an episode needs T_w of stalled time."""
+    dt, K = 0.1, 100
+    t = np.arange(K + 1) * dt
+    x = np.zeros((K + 1, 12))
+    x[:, 0] = x[:, 6] = -5.0  # far from the goal at 0
+    x[:, 3] = 1.0  # moving ...
+    x[20:35, 3] = 0.0  # ... at rest for 1.5 s from t = 2
+    x[40:50, 3] = 0.0  # 1.0 s more after a 0.5 s gap: the same episode
+    x[80:85, 3] = 0.0  # 0.5 s only: not a deadlock
+    near = np.ones(K, dtype=bool)
+    eps = deadlock_episodes(t, x, np.zeros((2, 3)), near, 0.02, 0.1, 1.0)
+    assert eps == [(pytest.approx(2.0), pytest.approx(5.0))]
+    near[:] = False
+    assert deadlock_episodes(t, x, np.zeros((2, 3)), near, 0.02, 0.1, 1.0) == []
+
+
+def _planner(centers, radii, goal=(5.0, 0.0, 0.0), start=(-5.0, 0.0, 0.0)) -> EscapePlanner:
+    return EscapePlanner(
+        EscapeParams(), np.array(centers, float), np.array(radii, float), 1.0, np.array(goal), np.array(start)
+    )
+
+
+def test_route_keeps_the_rod_clear_of_every_inflated_sphere() -> None:
+    """Every route segment keeps L/2 + clearance from the spheres, but for the joins at its ends,
+    which keep at least their end point's clearance."""
+    centers = [[0.0, 0.0, 0.0], [0.0, 2.2, 0.0], [0.0, -2.2, 0.3]]
+    radii = [1.05, 1.0, 1.0]
+    planner = _planner(centers, radii)
+    start = np.array([-1.6, 0.05, 0.0])  # stalled in front of the middle sphere
+    route = planner.plan(start)
+    assert route is not None
+    c, r = np.array(centers), np.array(radii)
+    pts = route.points
+    assert np.allclose(pts[0], start) and np.allclose(pts[-1], planner.goal)
+    for k in range(len(pts) - 1):
+        need = min(planner.R, point_clearance(pts[k], c, r), point_clearance(pts[k + 1], c, r))
+        assert segment_sphere_clearance(pts[k], pts[k + 1], c, r) >= need - 1e-9
+    assert segment_sphere_clearance(start, planner.goal, c, r) < 0.0  # the straight line is blocked
+    # The carrot runs ahead of the closest point and never backwards.
+    a = route.carrot(start)
+    b = route.carrot(start)
+    assert np.allclose(a, b) and np.linalg.norm(a - start) == pytest.approx(route.lookahead, abs=0.31)
+
+
+def test_no_route_falls_back_to_the_perturbation() -> None:
+    """A goal walled in by spheres (every gap narrower than the rod) has no route: perturb instead."""
+    axes = np.vstack((np.eye(3), -np.eye(3)))
+    centers, radii = 1.0 * axes, 0.9 * np.ones(6)
+    params = DeadlockParams(policy="escape")
+    goal = np.array([[-0.5, 0.0, 0.0], [0.5, 0.0, 0.0]]) * 0.05  # a tiny rod goal in the cavity
+    mon = DeadlockMonitor(params, goal, 0.01, centers, radii, 1.0, np.r_[-4.0, 0, 0, 0, 0, 0, -3.0, 0, 0, 0, 0, 0])
+    x = np.zeros(12)
+    x[0], x[6] = -2.9, -1.9  # at rest off the goal
+    for _ in range(mon.window_steps):
+        mon.perturbation(x, True)
+    assert mon.count == 1 and mon.escapes == 0 and mon.active and mon.route is None
+
+
+def test_policy_is_checked() -> None:
+    with pytest.raises(ScenarioError, match="policy"):
+        load_scenario("deadlock", {"controller.deadlock.policy": "wiggle"})
