@@ -75,7 +75,7 @@ class DeadlockParams:
     seed: int = 0
     escape_cell: float = 0.3
     escape_clearance: float = 0.1
-    escape_lookahead: float = 1.0
+    escape_lookahead: float = 2.0
 
     def __post_init__(self) -> None:
         if self.policy not in POLICIES:

@@ -81,7 +81,7 @@ class EscapeParams:
 
     cell: float = 0.3
     clearance: float = 0.1
-    lookahead: float = 1.0
+    lookahead: float = 2.0
     join_radius: float = 2.0
     block_radius: float = 0.6
     pad: float = 1.5
