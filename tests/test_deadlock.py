@@ -118,3 +118,19 @@ def test_no_route_falls_back_to_the_perturbation() -> None:
 def test_policy_is_checked() -> None:
     with pytest.raises(ScenarioError, match="policy"):
         load_scenario("deadlock", {"controller.deadlock.policy": "wiggle"})
+
+
+def test_a_stable_deadlock_defeats_the_perturbation_and_not_the_escape() -> None:
+    """Reis et al.'s stable equilibrium, in a concave pocket: every push decays back to the same
+    rest point, so perturb stays stuck; the escape route leaves the pocket, safely."""
+    runs = {
+        p: simulate(load_scenario("deadlock_pocket", {"controller.deadlock.policy": p})) for p in ("perturb", "escape")
+    }
+    stuck, home = compute_metrics(runs["perturb"]), compute_metrics(runs["escape"])
+    assert stuck["deadlocked"] and stuck["arrival_time"] is None
+    assert stuck["deadlock_perturbations"] >= 5 and stuck["deadlock_time"] > 15.0
+    assert max(stuck["final_goal_error"]) > 5.0
+    assert np.sum(runs["perturb"]["acbf_active"][-1]) >= 3  # held by several rows at once
+    assert home["arrival_time"] is not None and not home["deadlocked"]
+    assert home["deadlock_escapes"] >= 1 and home["deadlock_perturbations"] == 0
+    assert runs["escape"]["h"].min() > 0.0 and min(home["min_clearance"]) > 0.0
