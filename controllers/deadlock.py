@@ -81,7 +81,7 @@ class DeadlockParams:
         if self.policy not in POLICIES:
             raise ValueError(f"policy must be one of {', '.join(POLICIES)}, got {self.policy!r}")
         if min(self.speed_tol, self.goal_tol, self.window, self.magnitude, self.duration, self.barrier_tol) <= 0:
-            raise ValueError("deadlock tolerances, window, barrier_tol, magnitude and duration must be positive")
+            raise ValueError("deadlock tolerances, window, magnitude and duration must be positive")
         self.escape()  # validates the escape settings
 
     def escape(self) -> EscapeParams:
