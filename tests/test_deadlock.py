@@ -134,3 +134,39 @@ def test_a_stable_deadlock_defeats_the_perturbation_and_not_the_escape() -> None
     assert home["arrival_time"] is not None and not home["deadlocked"]
     assert home["deadlock_escapes"] >= 1 and home["deadlock_perturbations"] == 0
     assert runs["escape"]["h"].min() > 0.0 and min(home["min_clearance"]) > 0.0
+
+
+def test_campaign_outcome_deadlock_apart_from_no_arrival() -> None:
+    """A run that ends stuck next to a barrier is a `deadlock`, one merely late is `no_arrival`."""
+    from mj_transport.campaign.worker import classify
+
+    stuck = compute_metrics(simulate(load_scenario("deadlock", {"controller.deadlock.enabled": False})))
+    assert classify(stuck) == "deadlock"
+    late = compute_metrics(simulate(load_scenario("deadlock", {"duration": 6.0})))  # still on its way
+    assert late["arrival_time"] is None and not late["deadlocked"] and classify(late) == "no_arrival"
+
+
+def test_deadlock_fields_campaign_puts_two_spheres_on_the_straight_line() -> None:
+    from mj_transport.campaign import IndependentSource, load_spec
+    from mj_transport.campaign.runner import jobs_for
+
+    spec = load_spec("deadlock_fields")
+    assert spec.obstacles is not None and spec.obstacles.on_line == 2
+    a, b = (np.asarray(p) for p in spec.obstacles.line)  # type: ignore[union-attr]
+    assert np.allclose(a, [-3.5, -5.0, -5.0]) and np.allclose(b, [3.5, 4.0, 4.0])
+    draw = IndependentSource(spec).draw(0)
+    assert draw.obstacles is not None and 6 <= len(draw.obstacles) <= 12
+    for o in draw.obstacles[:2]:  # on the segment, between a quarter and three quarters of the way
+        c = np.asarray(o["center"])
+        f = float((c - a) @ (b - a) / ((b - a) @ (b - a)))
+        assert np.allclose(c, a + f * (b - a)) and 0.25 <= f <= 0.75
+    cells = {(j.raw["controller"]["u_max"], j.raw["controller"]["deadlock"]["policy"]) for j in jobs_for(spec, draw)}
+    assert cells == {(u, p) for u in (3.0, 6.0, 20.0) for p in ("perturb", "escape")}
+
+
+def test_on_line_is_checked() -> None:
+    from mj_transport.campaign.distributions import parse_obstacle_field
+
+    field = {"count": [2, 4], "radius": [0.5, 1.0], "region": [[-1, -1, -1], [1, 1, 1]]}
+    with pytest.raises(ScenarioError, match="on_line"):
+        parse_obstacle_field({**field, "on_line": 3})

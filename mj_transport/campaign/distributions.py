@@ -156,12 +156,17 @@ class ObstacleField:
     uniform in the region and radii uniform in ``[radius_min, radius_max]``. A sphere whose
     inflated surface comes within ``keep_clear`` of the rod at its start or goal makes the whole
     draw invalid (it is redrawn and counted): the unit cube keeps ``1 + 4 count_max`` dimensions.
+    The first ``on_line`` spheres are centred on the straight line between the start and goal
+    midpoints of the rod (``line``, set from the base scenario), at the fraction
+    ``0.25 + 0.5 u`` of the way, ``u`` the first of their three centre coordinates.
 
     Attributes:
         count_min, count_max: number of spheres (inclusive).
         radius_min, radius_max: radius [m].
         region_lo, region_hi: corners of the box of centres [m].
         keep_clear: free distance from the rod at start and goal, beyond the inflated radius [m].
+        on_line: spheres centred on the straight start-goal line (at most count_min).
+        line: start and goal midpoints of the rod [m] (needed when on_line > 0).
     """
 
     count_min: int
@@ -171,6 +176,8 @@ class ObstacleField:
     region_lo: tuple[float, float, float]
     region_hi: tuple[float, float, float]
     keep_clear: float = 0.0
+    on_line: int = 0
+    line: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
 
     @property
     def dim(self) -> int:
@@ -186,7 +193,13 @@ class ObstacleField:
         out = []
         for j in range(count):
             c = u[1 + 4 * j : 4 + 4 * j]
-            center = [lo + float(ci) * (hi - lo) for ci, lo, hi in zip(c, self.region_lo, self.region_hi, strict=True)]
+            if j < self.on_line and self.line is not None:
+                f = 0.25 + 0.5 * float(c[0])
+                center = [a + f * (b - a) for a, b in zip(self.line[0], self.line[1], strict=True)]
+            else:
+                center = [
+                    lo + float(ci) * (hi - lo) for ci, lo, hi in zip(c, self.region_lo, self.region_hi, strict=True)
+                ]
             radius = self.radius_min + float(u[4 + 4 * j]) * (self.radius_max - self.radius_min)
             out.append({"center": center, "radius": radius})
         return out
@@ -218,7 +231,7 @@ def parse_obstacle_field(raw: Any) -> ObstacleField:
     """
     if not isinstance(raw, Mapping):
         raise ScenarioError("obstacles", raw, "expected a table with count, radius, region and optionally keep_clear")
-    allowed = {"count", "radius", "region", "keep_clear"}
+    allowed = {"count", "radius", "region", "keep_clear", "on_line"}
     for k in raw:
         if k not in allowed:
             raise ScenarioError(f"obstacles.{k}", raw[k], f"unknown key; allowed here: {', '.join(sorted(allowed))}")
@@ -239,4 +252,9 @@ def parse_obstacle_field(raw: Any) -> ObstacleField:
     keep = _num(keep, "obstacles.keep_clear")
     if keep < 0:
         raise ScenarioError("obstacles.keep_clear", keep, "expected a non-negative distance [m]")
-    return ObstacleField(int(n_lo), int(n_hi), r_lo, r_hi, (lo[0], lo[1], lo[2]), (hi[0], hi[1], hi[2]), keep)
+    on_line = raw.get("on_line", 0)
+    if isinstance(on_line, bool) or not isinstance(on_line, int) or not 0 <= on_line <= n_lo:
+        raise ScenarioError(
+            "obstacles.on_line", on_line, f"expected an integer from 0 to the least count ({int(n_lo)})"
+        )
+    return ObstacleField(int(n_lo), int(n_hi), r_lo, r_hi, (lo[0], lo[1], lo[2]), (hi[0], hi[1], hi[2]), keep, on_line)

@@ -27,6 +27,7 @@ naming the campaign key, so the command line prints one line and exits 2.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -35,6 +36,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from mj_transport.campaign.distributions import Distribution, ObstacleField, parse_distribution, parse_obstacle_field
 from mj_transport.errors import ScenarioError
@@ -225,6 +228,12 @@ def parse_spec(raw: Mapping[str, Any], source: str = "<campaign>") -> CampaignSp
         description=description,
     )
     _check_values(spec)
+    if obstacles is not None and obstacles.on_line:
+        # The straight line of the base scenario (resolved: pose forms and snapping applied).
+        t = parse_scenario(spec.scenario_raw(spec.cells[0], {}, None), spec.base_source).transport
+        a, b = np.asarray(t.start, dtype=float).mean(axis=0), np.asarray(t.goal, dtype=float).mean(axis=0)
+        line = ((float(a[0]), float(a[1]), float(a[2])), (float(b[0]), float(b[1]), float(b[2])))
+        spec = dataclasses.replace(spec, obstacles=dataclasses.replace(obstacles, line=line))
     return spec
 
 

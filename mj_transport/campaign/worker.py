@@ -13,6 +13,8 @@ Outcomes, first match wins:
 * ``clearance`` -- the least clearance (MuJoCo's geometric one where there is one, else the
   segment's) went negative, or the barrier h did, without contact;
 * ``qp_failure`` -- some ACLF-QP or ACBF-QP found no solution, the run otherwise safe;
+* ``deadlock`` -- safe, not at the goal, and still at rest next to a barrier at the end (the
+  metric ``deadlocked``: a stall of Sec. IV-C that the deadlock policy did not resolve);
 * ``no_arrival`` -- safe, but not at the goal within its tolerance at the end;
 * ``ok``.
 
@@ -57,7 +59,7 @@ WORKER_ENV = {
     "VECLIB_MAXIMUM_THREADS": "1",
     "NUMEXPR_NUM_THREADS": "1",
 }
-OUTCOMES = ("ok", "contact", "clearance", "no_arrival", "diverged", "qp_failure", "timeout", "error")
+OUTCOMES = ("ok", "contact", "clearance", "deadlock", "no_arrival", "diverged", "qp_failure", "timeout", "error")
 FAILURES = tuple(o for o in OUTCOMES if o != "ok")
 UNSAFE = ("contact", "clearance")
 
@@ -157,7 +159,7 @@ def classify(metrics: Mapping[str, Any]) -> str:
     if metrics.get("aclf_failed_steps", 0) + metrics.get("acbf_failed_steps", 0) > 0:
         return "qp_failure"
     if metrics.get("arrival_time") is None:
-        return "no_arrival"
+        return "deadlock" if metrics.get("deadlocked") else "no_arrival"
     return "ok"
 
 
