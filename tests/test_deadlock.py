@@ -1,0 +1,172 @@
+"""Deadlocks (Sec. IV-C, issue 12): the detector, the escape policy, the planner and the metrics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.deadlock import DeadlockMonitor, DeadlockParams
+from controllers.escape import EscapeParams, EscapePlanner, point_clearance, segment_sphere_clearance
+from mj_transport.loop import simulate
+from mj_transport.metrics import compute_metrics, deadlock_episodes
+from mj_transport.scenario import ScenarioError, load_scenario
+
+
+@pytest.fixture(scope="module")
+def escape_run():
+    run = simulate(load_scenario("deadlock", {"controller.deadlock.policy": "escape"}))
+    return run, compute_metrics(run)
+
+
+def test_escape_brings_the_deadlock_scenario_home_safely(escape_run) -> None:
+    """The head-on stall is left by an escape route, not a perturbation, with every barrier kept."""
+    run, m = escape_run
+    assert m["arrival_time"] is not None and not m["deadlocked"]
+    assert m["deadlock_escapes"] >= 1 and m["deadlock_perturbations"] == 0 and not run["perturbed"].any()
+    assert run["escaping"].any() and not run["escaping"][-1]  # the route was dropped before the end
+    # The route changed u_ref only: the filter kept the true clearance positive throughout, and h
+    # (which includes the 0.05 m margin) within a few mm of zero: the rows hold at every step, but
+    # in discrete time with eps* frozen (the paper's choice) h can dip a little when the transport
+    # slides along the sphere at speed (-0.004 m here; the perturbation slides slower).
+    assert min(m["min_clearance"]) > 0.0 and run["h"].min() > -0.01
+    assert m["acbf_failed_steps"] == 0
+    # While escaping the ACLF points away from the straight line through the sphere: u_ref differs
+    # from what the final goal would ask (x along the line, y off it).
+    esc = run["escaping"]
+    assert np.abs(run["u_ref"][esc][:, [1, 4]]).max() > 0.1
+
+
+def test_escape_stall_was_declared_where_perturb_declares_it(escape_run) -> None:
+    """Both policies declare the same first deadlock (same detector); only the way out differs."""
+    run, m = escape_run
+    perturb = simulate(load_scenario("deadlock"))
+    k_escape = int(np.argmax(run["escaping"]))
+    k_perturb = int(np.argmax(perturb["perturbed"]))
+    assert k_escape == k_perturb
+    assert m["deadlock_time"] == pytest.approx(compute_metrics(perturb)["deadlock_time"], abs=0.02)  # T_w, +- a step
+
+
+def test_no_deadlock_metrics_without_a_stall() -> None:
+    """A run that never stalls next to a barrier has no deadlock time; one that stays stalled does."""
+    stuck = compute_metrics(simulate(load_scenario("deadlock", {"controller.deadlock.enabled": False})))
+    assert stuck["deadlocked"] and stuck["arrival_time"] is None
+    assert 10.0 < stuck["deadlock_time"] < 13.0  # stalled from about 8 s to the end at 20 s
+    wind = compute_metrics(simulate(load_scenario("paper", {"plant.kind": "pointmass", "plant.wind": [0.5, 0, 0]})))
+    assert max(wind["final_goal_error"]) > 0.1  # at rest off the goal ...
+    assert wind["deadlock_time"] == 0.0 and not wind["deadlocked"]  # ... but with no barrier near
+
+
+def test_deadlock_episodes_known_answer() -> None:
+    """Stalled stretches closer than T_w merge; an episode needs T_w of stalled time."""
+    dt, K = 0.1, 100
+    t = np.arange(K + 1) * dt
+    x = np.zeros((K + 1, 12))
+    x[:, 0] = x[:, 6] = -5.0  # far from the goal at 0
+    x[:, 3] = 1.0  # moving ...
+    x[20:35, 3] = 0.0  # ... at rest for 1.5 s from t = 2
+    x[40:50, 3] = 0.0  # 1.0 s more after a 0.5 s gap: the same episode
+    x[80:85, 3] = 0.0  # 0.5 s only: not a deadlock
+    near = np.ones(K, dtype=bool)
+    eps = deadlock_episodes(t, x, np.zeros((2, 3)), near, 0.02, 0.1, 1.0)
+    assert eps == [(pytest.approx(2.0), pytest.approx(5.0))]
+    near[:] = False
+    assert deadlock_episodes(t, x, np.zeros((2, 3)), near, 0.02, 0.1, 1.0) == []
+
+
+def _planner(centers, radii, goal=(5.0, 0.0, 0.0), start=(-5.0, 0.0, 0.0)) -> EscapePlanner:
+    return EscapePlanner(
+        EscapeParams(), np.array(centers, float), np.array(radii, float), 1.0, np.array(goal), np.array(start)
+    )
+
+
+def test_route_keeps_the_rod_clear_of_every_inflated_sphere() -> None:
+    """Every route segment keeps L/2 + clearance from the spheres, but for the joins at its ends,
+    which keep at least their end point's clearance."""
+    centers = [[0.0, 0.0, 0.0], [0.0, 2.2, 0.0], [0.0, -2.2, 0.3]]
+    radii = [1.05, 1.0, 1.0]
+    planner = _planner(centers, radii)
+    start = np.array([-1.6, 0.05, 0.0])  # stalled in front of the middle sphere
+    route = planner.plan(start)
+    assert route is not None
+    c, r = np.array(centers), np.array(radii)
+    pts = route.points
+    assert np.allclose(pts[0], start) and np.allclose(pts[-1], planner.goal)
+    for k in range(len(pts) - 1):
+        need = min(planner.R, point_clearance(pts[k], c, r), point_clearance(pts[k + 1], c, r))
+        assert segment_sphere_clearance(pts[k], pts[k + 1], c, r) >= need - 1e-9
+    assert segment_sphere_clearance(start, planner.goal, c, r) < 0.0  # the straight line is blocked
+    # The carrot runs ahead of the closest point and never backwards.
+    a = route.carrot(start)
+    b = route.carrot(start)
+    assert np.allclose(a, b) and np.linalg.norm(a - start) == pytest.approx(route.lookahead, abs=0.31)
+
+
+def test_no_route_falls_back_to_the_perturbation() -> None:
+    """A goal walled in by spheres (every gap narrower than the rod) has no route: perturb instead."""
+    axes = np.vstack((np.eye(3), -np.eye(3)))
+    centers, radii = 1.0 * axes, 0.9 * np.ones(6)
+    params = DeadlockParams(policy="escape")
+    goal = np.array([[-0.5, 0.0, 0.0], [0.5, 0.0, 0.0]]) * 0.05  # a tiny rod goal in the cavity
+    mon = DeadlockMonitor(params, goal, 0.01, centers, radii, 1.0, np.r_[-4.0, 0, 0, 0, 0, 0, -3.0, 0, 0, 0, 0, 0])
+    x = np.zeros(12)
+    x[0], x[6] = -2.9, -1.9  # at rest off the goal
+    for _ in range(mon.window_steps):
+        mon.perturbation(x, True)
+    assert mon.count == 1 and mon.escapes == 0 and mon.active and mon.route is None
+
+
+def test_policy_is_checked() -> None:
+    with pytest.raises(ScenarioError, match="policy"):
+        load_scenario("deadlock", {"controller.deadlock.policy": "wiggle"})
+
+
+def test_a_stable_deadlock_defeats_the_perturbation_and_not_the_escape() -> None:
+    """Reis et al.'s stable equilibrium, in a concave pocket: every push decays back to the same
+    rest point, so perturb stays stuck; the escape route leaves the pocket, safely."""
+    runs = {
+        p: simulate(load_scenario("deadlock_pocket", {"controller.deadlock.policy": p})) for p in ("perturb", "escape")
+    }
+    stuck, home = compute_metrics(runs["perturb"]), compute_metrics(runs["escape"])
+    assert stuck["deadlocked"] and stuck["arrival_time"] is None
+    assert stuck["deadlock_perturbations"] >= 5 and stuck["deadlock_time"] > 15.0
+    assert max(stuck["final_goal_error"]) > 5.0
+    assert np.sum(runs["perturb"]["acbf_active"][-1]) >= 3  # held by several rows at once
+    assert home["arrival_time"] is not None and not home["deadlocked"]
+    assert home["deadlock_escapes"] >= 1 and home["deadlock_perturbations"] == 0
+    assert runs["escape"]["h"].min() > 0.0 and min(home["min_clearance"]) > 0.0
+
+
+def test_campaign_outcome_deadlock_apart_from_no_arrival() -> None:
+    """A run that ends stuck next to a barrier is a `deadlock`, one merely late is `no_arrival`."""
+    from mj_transport.campaign.worker import classify
+
+    stuck = compute_metrics(simulate(load_scenario("deadlock", {"controller.deadlock.enabled": False})))
+    assert classify(stuck) == "deadlock"
+    late = compute_metrics(simulate(load_scenario("deadlock", {"duration": 6.0})))  # still on its way
+    assert late["arrival_time"] is None and not late["deadlocked"] and classify(late) == "no_arrival"
+
+
+def test_deadlock_fields_campaign_puts_two_spheres_on_the_straight_line() -> None:
+    from mj_transport.campaign import IndependentSource, load_spec
+    from mj_transport.campaign.runner import jobs_for
+
+    spec = load_spec("deadlock_fields")
+    assert spec.obstacles is not None and spec.obstacles.on_line == 2
+    a, b = (np.asarray(p) for p in spec.obstacles.line)  # type: ignore[union-attr]
+    assert np.allclose(a, [-3.5, -5.0, -5.0]) and np.allclose(b, [3.5, 4.0, 4.0])
+    draw = IndependentSource(spec).draw(0)
+    assert draw.obstacles is not None and 6 <= len(draw.obstacles) <= 12
+    for o in draw.obstacles[:2]:  # on the segment, between a quarter and three quarters of the way
+        c = np.asarray(o["center"])
+        f = float((c - a) @ (b - a) / ((b - a) @ (b - a)))
+        assert np.allclose(c, a + f * (b - a)) and 0.25 <= f <= 0.75
+    cells = {(j.raw["controller"]["u_max"], j.raw["controller"]["deadlock"]["policy"]) for j in jobs_for(spec, draw)}
+    assert cells == {(u, p) for u in (3.0, 6.0, 20.0) for p in ("perturb", "escape")}
+
+
+def test_on_line_is_checked() -> None:
+    from mj_transport.campaign.distributions import parse_obstacle_field
+
+    field = {"count": [2, 4], "radius": [0.5, 1.0], "region": [[-1, -1, -1], [1, 1, 1]]}
+    with pytest.raises(ScenarioError, match="on_line"):
+        parse_obstacle_field({**field, "on_line": 3})
