@@ -11,8 +11,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from mj_transport.loop import simulate
-from mj_transport.metrics import compute_metrics
+from mj_transport.experiment import simulate
 from mj_transport.scenario import load_scenario
 
 RUNS: list[tuple[str, str, dict[str, Any]]] = [
@@ -67,7 +66,7 @@ def main() -> None:
     for label, name, overrides in RUNS:
         if args.only and label not in args.only:
             continue
-        m = compute_metrics(simulate(load_scenario(name, overrides)))
+        m = simulate(load_scenario(name, overrides)).metrics
         (args.out / f"{label}.json").write_text(json.dumps(m, indent=2))
         print(f"| {label} | " + " | ".join(f(m) for _, f in COLUMNS) + " |", flush=True)
 

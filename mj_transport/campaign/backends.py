@@ -16,15 +16,14 @@ from __future__ import annotations
 
 import logging
 import multiprocessing as mp
-import os
 import signal
 import time
 from collections.abc import Iterable, Iterator
-from contextlib import contextmanager
 from multiprocessing.connection import Connection, wait
 from typing import Any, Protocol
 
 from mj_transport.campaign.worker import WORKER_ENV, Job, failed_record, run_job
+from mj_transport.processes import environment
 
 __all__ = ["BACKENDS", "Backend", "LocalBackend", "RayBackend", "make_backend"]
 
@@ -49,21 +48,6 @@ class Backend(Protocol):
         ...
 
 
-@contextmanager
-def _environment(env: dict[str, str]) -> Iterator[None]:
-    """Sets ``env`` in this process while a child is started (spawn copies the environment)."""
-    saved = {k: os.environ.get(k) for k in env}
-    os.environ.update(env)
-    try:
-        yield
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
 def _serve(conn: Connection) -> None:
     """A local worker: runs the jobs it receives until it receives None."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -77,7 +61,7 @@ def _serve(conn: Connection) -> None:
 class _Worker:
     def __init__(self, ctx: Any) -> None:
         self.conn, child = ctx.Pipe()
-        with _environment(WORKER_ENV):
+        with environment(WORKER_ENV):
             self.process = ctx.Process(target=_serve, args=(child,), daemon=True)
             self.process.start()
         child.close()

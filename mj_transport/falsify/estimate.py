@@ -43,29 +43,12 @@ from typing import Any
 
 import numpy as np
 
+from mj_transport.campaign.stats import Z95, wilson, zero_failure_bound
 from mj_transport.falsify.proposal import ProductProposal
 from mj_transport.falsify.search import Objective
 from mj_transport.falsify.space import Space
 
 __all__ = ["Z95", "ISEstimate", "MCEstimate", "estimate_failure", "monte_carlo", "wilson", "zero_failure_bound"]
-
-Z95 = 1.959963984540054
-
-
-def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson's score interval for ``k`` of ``n``."""
-    if n <= 0:
-        return 0.0, 1.0
-    p = k / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
-
-
-def zero_failure_bound(n: int, confidence: float = 0.95) -> float:
-    """Upper bound on a probability never seen in ``n`` runs: ``1 - (1 - confidence)^(1/n)``."""
-    return 1.0 if n <= 0 else 1.0 - (1.0 - confidence) ** (1.0 / n)
 
 
 @dataclass

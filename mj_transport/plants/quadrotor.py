@@ -51,6 +51,7 @@ from numpy.typing import NDArray
 from controllers.attitude import AttitudeParams, GeometricAttitudeController, RotorMixer
 from mj_transport.errors import ScenarioError
 from mj_transport.mjcf_model import DRONE_BODIES, ROTORS, build_quadrotor_spec, carried_masses, collision_radius
+from mj_transport.plants import registry
 from mj_transport.plants.mujoco_plant import MujocoPlant, _id, rod_axial_load
 from mj_transport.scenario import Scenario, _check_keys, _float, _vector
 
@@ -66,16 +67,7 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-QUADROTOR_KEYS = (
-    "arm_length",
-    "inertia",
-    "max_thrust",
-    "motor_tau",
-    "yaw_moment_coefficient",
-    "hook_offset",
-    "attitude_gains",
-    "attitude_rate",
-)
+QUADROTOR_KEYS = registry.get("quadrotor").keys  # the table's keys are declared once, with the kind
 _OMEGA_N = 20.0  # [rad/s] natural frequency of the default attitude gains
 _ZETA = 1.0  # [-] their damping
 

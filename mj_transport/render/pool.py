@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mj_transport.processes import environment
 from mj_transport.render.backend import INSTALL_HINT, RenderBackendError, backends
 from mj_transport.render.frames import Job
 
@@ -149,21 +150,6 @@ def _main_module_hidden() -> Iterator[None]:
         main.__dict__.update(saved)
 
 
-@contextlib.contextmanager
-def _environment(values: dict[str, str]) -> Iterator[None]:
-    """Sets environment variables for the duration of the block (what the spawned workers inherit)."""
-    saved = {k: os.environ.get(k) for k in values}
-    os.environ.update(values)
-    try:
-        yield
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
 class Pool:
     """Worker processes, one queue each."""
 
@@ -178,7 +164,7 @@ class Pool:
         env = {"MUJOCO_GL": backend}
         if "LP_NUM_THREADS" not in os.environ:
             env["LP_NUM_THREADS"] = str(max(1, (os.cpu_count() or 1) // self.n))
-        with _environment(env), _main_module_hidden():
+        with environment(env), _main_module_hidden():
             for p in self.procs:
                 p.start()
 
