@@ -12,7 +12,6 @@ step returned.
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -163,13 +162,11 @@ def _run(
     if ys is not None:
         ys[0] = y
     applied = np.empty((K, 6)) if dist.shapes_input else None
-    bound_ratio = np.empty(K)
-    per_step: dict[str, np.ndarray] = {}
-    fields: list[str] = []
+    steps: list[Any] = []  # what each step returned; turned into arrays after the loop
+    bound_ratio: list[float] = []
     timing = {"controller_us": np.empty(K), "plant_us": np.empty(K), "log_us": np.empty(K)}
     plant_series: dict[str, list[np.ndarray]] = {k: [np.asarray(v)] for k, v in plant.initial_signals().items()}
     report_every = max(1, K // 100)
-    has_bank = False
     wall0 = time.perf_counter()
     for k in range(K):
         t0 = time.perf_counter()
@@ -186,16 +183,11 @@ def _run(
             applied[k] = dist.last_applied
         for name, value in plant.signals().items():
             plant_series.setdefault(name, []).append(np.asarray(value))
-        if k == 0:
-            fields, has_bank = _allocate(s, K, per_step)
-        if isinstance(s, np.ndarray):
-            per_step["u"][k] = s
-        else:
-            for name in fields:
-                per_step[name][k] = getattr(s, name)
-            if has_bank:
-                err = s.theta_models - parameter_truth(dist, k, s.theta_models.shape[1])
-                bound_ratio[k] = math.sqrt(float(np.max(np.einsum("ij,ij->i", err, err)))) / s.phi
+        if getattr(s, "theta_models", None) is not None and getattr(s, "phi", None) is not None:
+            err = s.theta_models - parameter_truth(dist, k, s.theta_models.shape[1])
+            bound_ratio.append(float(np.sqrt(np.max(np.einsum("ij,ij->i", err, err)))) / s.phi)
+            s.theta_models = None  # measured; not kept for the N x p estimates of every step
+        steps.append(s)
         timing["controller_us"][k] = (t1 - t0) * 1e6
         timing["plant_us"][k] = (t2 - t1) * 1e6
         timing["log_us"][k] = (time.perf_counter() - t2) * 1e6  # disturbance, signals, log rows
@@ -210,10 +202,10 @@ def _run(
     arrays["clearance"] = np.array([segment_clearance(xi[0:3], xi[6:9], centers, radii) for xi in xs]).reshape(
         K + 1, n_obs
     )
-    arrays.update(per_step)
+    arrays.update(_step_arrays(steps))
     arrays.update(timing)
-    if has_bank:
-        arrays["bound_ratio"] = bound_ratio
+    if bound_ratio:
+        arrays["bound_ratio"] = np.asarray(bound_ratio)
     for name, values in plant_series.items():
         arrays[name] = np.stack(values)
     arrays.update(plant.run_signals(arrays))
@@ -248,20 +240,18 @@ def parameter_truth(dist: Disturbances, k: int, n_param: int) -> FloatArray:
     return np.concatenate((dist.theta(k), dist.wind, dist.wind))
 
 
-def _allocate(s: Any, K: int, per_step: dict[str, np.ndarray]) -> tuple[list[str], bool]:
-    """Log arrays for the fields the controller's first step returned."""
-    if isinstance(s, np.ndarray):
-        per_step["u"] = np.empty((K, 6))
-        return ["u"], False
-    fields = []
+def _step_arrays(steps: list[Any]) -> dict[str, np.ndarray]:
+    """The per-step log arrays of the fields the controller's steps returned (see STEP_FIELDS)."""
+    if not steps:
+        return {}
+    if isinstance(steps[0], np.ndarray):
+        return {"u": np.array(steps, dtype=float)}
+    out: dict[str, np.ndarray] = {}
     for name, dtype in STEP_FIELDS.items():
-        value = getattr(s, name, None)
-        if value is None:
+        if getattr(steps[0], name, None) is None:
             continue
-        per_step[name] = np.empty((K, *np.shape(value)), dtype=dtype)
-        fields.append(name)
-    has_bank = getattr(s, "theta_models", None) is not None and getattr(s, "phi", None) is not None
-    return fields, has_bank
+        out[name] = np.array([getattr(s, name) for s in steps], dtype=dtype)
+    return out
 
 
 def _controller_totals(ctl: Any) -> dict[str, np.ndarray]:
