@@ -13,7 +13,7 @@ It is handed to :func:`mj_transport.experiment.simulate` as a factory ``(config,
 from there meets the same plants, disturbances, metrics and contact checks as the paper's stack.
 
 Run it: ``python examples/plain_cbf.py [--plant mujoco] [--guess 0.0]``. The same factory goes
-into a campaign with ``mj_transport.campaign`` (see ``examples/plain_cbf_campaign.py``).
+into a campaign by its import path (see ``examples/plain_cbf_campaign.py``).
 """
 
 from __future__ import annotations

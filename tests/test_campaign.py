@@ -379,3 +379,34 @@ def test_a_search_source_gets_each_batch_told_before_it_is_asked_again(tmp_path:
     assert [r["index"] for r in res.records] == list(range(8))
     assert res.records[7]["u"]["plant.drag"] == [0.5] * 6
     assert res.records[7]["values"]["plant.drag"] == pytest.approx([0.2 + 0.5 * 1.6] * 6)
+
+
+# --- your own controller through a campaign ------------------------------------------------------
+
+
+def test_a_custom_controller_runs_through_the_campaign(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``CampaignOptions.controller`` puts a factory (by import path) through the same draws and referee."""
+    monkeypatch.syspath_prepend(str(ROOT / "examples"))  # spawned workers start with this process's sys.path
+    spec = load_spec(_spec(tmp_path, SMALL.format(runs=1)))
+    mine = run_campaign(
+        spec,
+        CampaignOptions(workers=1, out=tmp_path / "mine", keep_logs="all", controller="plain_cbf:PlainCbf"),
+    )
+    paper = run_campaign(spec, CampaignOptions(workers=1, out=tmp_path / "paper", keep_logs="all"))
+    assert len(mine.records) == len(paper.records) == 2
+    for rec, ref in zip(mine.records, paper.records, strict=True):
+        assert rec["outcome"] != "error", rec.get("message")
+        assert rec["index"] == ref["index"] and rec["values"] == ref["values"]  # the same draws
+    logs = sorted((tmp_path / "mine").rglob("log.npz"))
+    assert logs
+    import numpy as np
+
+    with np.load(logs[0]) as a:
+        assert "u" in a.files and "j_star" not in a.files  # the plain controller ran, not the paper's
+
+
+def test_a_bad_controller_path_is_one_line_and_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = _spec(tmp_path, SMALL.format(runs=1))
+    assert main(["campaign", str(path), "--out", str(tmp_path / "o"), "--controller", "no_such_module:F"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--controller" in err[0]

@@ -50,6 +50,11 @@ def add_campaign_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--max-runs", type=int, help="runs per cell at most, with --until-halfwidth")
     p.add_argument("--video-worst", type=int, default=0, help="render the K runs of least clearance (0)")
     p.add_argument("--keep-logs", choices=KEEP_LOGS, default="failures", help="recordings to keep (failures)")
+    p.add_argument(
+        "--controller",
+        metavar="MODULE:ATTR",
+        help="a controller factory (config, x0, dt) to run instead of the paper's stack (importable by the workers)",
+    )
     p.set_defaults(func=cmd_campaign)
     return p
 
@@ -92,9 +97,27 @@ class _Bar:
         self.bar.close()
 
 
+def _check_controller(path: str) -> None:
+    """Raises ScenarioError unless ``path`` names an importable callable ``module:attribute``."""
+    from mj_transport.errors import ScenarioError
+    from mj_transport.plants.registry import resolve
+
+    allowed = "expected MODULE:ATTR naming an importable controller factory (config, x0, dt)"
+    if ":" not in path:
+        raise ScenarioError("--controller", path, allowed)
+    try:
+        factory = resolve(path)
+    except (ImportError, AttributeError) as exc:
+        raise ScenarioError("--controller", path, f"{allowed} ({exc})") from None
+    if not callable(factory):
+        raise ScenarioError("--controller", path, allowed)
+
+
 def cmd_campaign(args: argparse.Namespace) -> int:
     """``mj-transport campaign``."""
     spec = load_spec(args.spec)
+    if args.controller is not None:
+        _check_controller(args.controller)
     progress = _Bar(spec.name) if sys.stderr.isatty() else _Lines(spec.name)
     options = CampaignOptions(
         runs=args.runs,
@@ -108,6 +131,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         until_halfwidth=args.until_halfwidth,
         max_runs=args.max_runs,
         video_worst=args.video_worst,
+        controller=args.controller,
         keep_logs=args.keep_logs,
         progress=progress,
     )

@@ -65,6 +65,8 @@ class CampaignOptions:
         source: where the draws come from (None: independent draws).
         batch: draws asked of the source at a time, each batch finished (and told) before the
             next is asked (None: all at once; a search sets its population size).
+        controller: ``"module:attribute"`` of a controller factory to put through the campaign
+            instead of the paper's stack (importable by the workers), or None.
     """
 
     runs: int | None = None
@@ -82,6 +84,7 @@ class CampaignOptions:
     progress: Progress | None = field(default=None, repr=False)
     source: ScenarioSource | None = field(default=None, repr=False)
     batch: int | None = None
+    controller: str | None = None
 
 
 @dataclass
@@ -140,6 +143,7 @@ def jobs_for(
     cells: Sequence[int] | None = None,
     timeout: float | None = None,
     keep: str = "failures",
+    controller: str | None = None,
 ) -> list[Job]:
     """The jobs of a draw: one per grid cell (or the given cells)."""
     all_cells = spec.cells
@@ -164,6 +168,7 @@ def jobs_for(
                 keep=keep,
                 u=draw.u,
                 obstacles=draw.obstacles,
+                controller=controller,
             )
         )
     return out
@@ -213,7 +218,7 @@ def _run_only(spec: CampaignSpec, o: CampaignOptions, out: Path, t0: float) -> C
             )
         else:
             draw = source.draw(run)
-        jobs += jobs_for(spec, draw, [cell], o.run_timeout, "all")
+        jobs += jobs_for(spec, draw, [cell], o.run_timeout, "all", o.controller)
     only = out / "only"
     only.mkdir(parents=True, exist_ok=True)
     (only / "runs.jsonl").unlink(missing_ok=True)
@@ -301,7 +306,11 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
                 exhausted = not draws
                 asked += len(draws)
                 for d in draws:
-                    yield from (j for j in jobs_for(spec, d, None, o.run_timeout, o.keep_logs) if j.index not in done)
+                    yield from (
+                        j
+                        for j in jobs_for(spec, d, None, o.run_timeout, o.keep_logs, o.controller)
+                        if j.index not in done
+                    )
                 if o.batch is not None:
                     return
 

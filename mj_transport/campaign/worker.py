@@ -84,6 +84,8 @@ class Job:
             returns its scenario.toml.
         u: the draw's unit-cube point per key (copied into the record, for a search).
         obstacles: the drawn obstacle field (copied into the record), or None.
+        controller: ``"module:attribute"`` of a controller factory ``(config, x0, dt)`` to run
+            instead of the paper's stack (see :func:`mj_transport.experiment.simulate`), or None.
     """
 
     index: int
@@ -99,6 +101,7 @@ class Job:
     keep: str = "failures"
     u: dict[str, list[float]] = field(default_factory=dict)
     obstacles: list[dict[str, Any]] | None = None
+    controller: str | None = None
 
 
 class RunTimeoutError(Exception):
@@ -130,11 +133,12 @@ def _time_limit(seconds: float | None) -> Iterator[None]:
         signal.signal(signal.SIGALRM, previous)
 
 
-def _simulate_one(scenario: Any) -> Run:
-    """The one call into the experiment code."""
+def _simulate_one(scenario: Any, controller: str | None = None) -> Run:
+    """The one call into the experiment code (``controller``: a factory's ``"module:attribute"``)."""
     from mj_transport.experiment import simulate
+    from mj_transport.plants.registry import resolve
 
-    return simulate(scenario)
+    return simulate(scenario, controller=None if controller is None else resolve(controller))
 
 
 def _min(values: Any, default: float | None = None) -> float | None:
@@ -284,7 +288,7 @@ def run_job(job: Job) -> dict[str, Any]:
     try:
         with _time_limit(job.timeout):
             scenario = parse_scenario(job.raw, job.source)
-            run = _simulate_one(scenario)
+            run = _simulate_one(scenario, job.controller)
     except RunTimeoutError as exc:
         return failed_record(job, "timeout", str(exc), time.perf_counter() - wall0)
     except PlantDivergedError as exc:
