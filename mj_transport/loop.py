@@ -75,7 +75,9 @@ class Controller(Protocol):
     ``step(x)`` returns the input, either as an array of shape (6,) [m/s^2] or as an object with
     an attribute ``u`` and any of the other fields of :class:`controllers.ControlStep` (``u_ref``,
     ``j_star``, ``theta_hat``, ``phi``, ``h``, slacks, QP outcomes, ...), each of which is logged
-    when present. The paper's :class:`controllers.TransportController` is the default.
+    when present. The paper's :class:`controllers.TransportController` is the default. The loop
+    keeps the returned objects until the run ends and logs their fields then, so a step must not
+    modify the arrays of an earlier step's output afterwards (a bare array is copied).
     """
 
     def step(self, x: FloatArray) -> Any:
@@ -187,7 +189,7 @@ def _run(
             err = s.theta_models - parameter_truth(dist, k, s.theta_models.shape[1])
             bound_ratio.append(float(np.sqrt(np.max(np.einsum("ij,ij->i", err, err)))) / s.phi)
             s.theta_models = None  # measured; not kept for the N x p estimates of every step
-        steps.append(s)
+        steps.append(s.copy() if isinstance(s, np.ndarray) else s)  # a bare array may be a reused buffer
         timing["controller_us"][k] = (t1 - t0) * 1e6
         timing["plant_us"][k] = (t2 - t1) * 1e6
         timing["log_us"][k] = (time.perf_counter() - t2) * 1e6  # disturbance, signals, log rows
