@@ -73,9 +73,9 @@ class DeadlockParams:
     magnitude: float = 1.0
     duration: float = 0.2
     seed: int = 0
-    escape_cell: float = 0.3
-    escape_clearance: float = 0.1
-    escape_lookahead: float = 2.0
+    escape_cell: float = EscapeParams.cell  # the planner's own defaults, written once there
+    escape_clearance: float = EscapeParams.clearance
+    escape_lookahead: float = EscapeParams.lookahead
 
     def __post_init__(self) -> None:
         if self.policy not in POLICIES:

@@ -36,9 +36,13 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from mj_transport.scenario import PlantConfig
 
 __all__ = ["Disturbances", "Gust", "SensorNoise"]
 
@@ -136,17 +140,17 @@ class Disturbances:
         self.reset()
 
     @classmethod
-    def from_plant_config(cls, plant: object, dt: float, steps: int) -> Disturbances:
+    def from_plant_config(cls, plant: PlantConfig, dt: float, steps: int) -> Disturbances:
         """The disturbances of a :class:`~mj_transport.scenario.PlantConfig`."""
         return cls(
-            drag=plant.drag,  # type: ignore[attr-defined]
-            drag_schedule=plant.drag_schedule,  # type: ignore[attr-defined]
-            wind=plant.wind,  # type: ignore[attr-defined]
-            gust=plant.gust,  # type: ignore[attr-defined]
-            sensor_noise=plant.sensor_noise,  # type: ignore[attr-defined]
-            actuator_tau=plant.actuator_tau,  # type: ignore[attr-defined]
-            input_delay=plant.input_delay,  # type: ignore[attr-defined]
-            seed=plant.seed,  # type: ignore[attr-defined]
+            drag=plant.drag,
+            drag_schedule=plant.drag_schedule,
+            wind=plant.wind,
+            gust=plant.gust,
+            sensor_noise=plant.sensor_noise,
+            actuator_tau=plant.actuator_tau,
+            input_delay=plant.input_delay,
+            seed=plant.seed,
             dt=dt,
             steps=steps,
         )

@@ -249,23 +249,26 @@ def _files(job: Job, run: Run | None, outcome: str) -> dict[str, bytes] | None:
         return {p.name: p.read_bytes() for p in sorted(Path(folder).iterdir()) if p.is_file()}
 
 
-def failed_record(job: Job, outcome: str, message: str, wall: float = 0.0) -> dict[str, Any]:
-    """The record of a run that gave no results (it raised, hung or its worker died)."""
-    rec: dict[str, Any] = {
-        "index": job.index,
-        "run": job.run,
-        "cell": job.cell,
-        "seed": job.seed,
-        "redraws": job.redraws,
-        "outcome": outcome,
-        "message": message,
-        "sim_time_s": 0.0,
+def _ids(job: Job) -> dict[str, Any]:
+    """The record's first keys: which run of which cell, with its seed and rejected draws."""
+    return {"index": job.index, "run": job.run, "cell": job.cell, "seed": job.seed, "redraws": job.redraws}
+
+
+def _provenance(job: Job, wall: float) -> dict[str, Any]:
+    """The record's last keys: wall time and what was drawn (for replay and a search)."""
+    return {
         "wall_time_s": wall,
         "n_obstacles": job.n_obstacles,
         "values": job.values,
         "obstacles": job.obstacles,
         "u": job.u,
     }
+
+
+def failed_record(job: Job, outcome: str, message: str, wall: float = 0.0) -> dict[str, Any]:
+    """The record of a run that gave no results (it raised, hung or its worker died)."""
+    rec: dict[str, Any] = {**_ids(job), "outcome": outcome, "message": message, "sim_time_s": 0.0}
+    rec.update(_provenance(job, wall))
     files = _files(job, None, outcome)
     if files:
         rec["files"] = files
@@ -298,21 +301,13 @@ def run_job(job: Job) -> dict[str, Any]:
     wall = time.perf_counter() - wall0
     arrays = run.log.arrays
     rec: dict[str, Any] = {
-        "index": job.index,
-        "run": job.run,
-        "cell": job.cell,
-        "seed": job.seed,
-        "redraws": job.redraws,
+        **_ids(job),
         "outcome": classify(run.metrics),
         "message": "",
         **_row(run.metrics),
         **attribute(arrays),
         "sim_time_s": float(arrays["t"][-1]),
-        "wall_time_s": wall,
-        "n_obstacles": job.n_obstacles,
-        "values": job.values,
-        "obstacles": job.obstacles,
-        "u": job.u,
+        **_provenance(job, wall),
     }
     files = _files(job, run, rec["outcome"])
     if files:
