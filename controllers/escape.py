@@ -54,8 +54,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
 
 __all__ = ["EscapeParams", "EscapePlanner", "Route", "segment_sphere_clearance"]
 
@@ -221,6 +219,9 @@ class EscapePlanner:
         cols.append(join)
         wts.append(np.linalg.norm(grid[join] - self.goal, axis=1))
         r, c, w = np.concatenate(rows), np.concatenate(cols), np.concatenate(wts)
+        from scipy.sparse import csr_matrix  # here: csgraph costs 0.09 s of start-up to runs that never plan
+        from scipy.sparse.csgraph import dijkstra
+
         graph = csr_matrix((w, (r, c)), shape=(n + 1, n + 1))
         dist, pred = dijkstra(graph, directed=False, indices=goal_node, return_predecessors=True)
         self._grid, self._free, self._dist, self._pred, self._goal_node = grid, free, dist, pred, goal_node

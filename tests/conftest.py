@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
+from typing import Any
 
 import pytest
 
@@ -46,3 +48,12 @@ def paper_quadrotor() -> tuple[RunLog, dict]:
     """The paper scenario on thrust-level quadrotors, switching on."""
     run = simulate(load_scenario("paper", {"plant.kind": "quadrotor"}))
     return run, compute_metrics(run)
+
+
+@pytest.fixture(scope="session")
+def ray_cluster() -> Iterator[Any]:
+    """One local 2-CPU Ray cluster for every Ray test (campaigns and falsification), shut down at the end."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()

@@ -299,15 +299,6 @@ def test_an_unsafe_campaign_reports_it_and_its_failures_replay_with_check(
 # --- Ray ----------------------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="session")
-def ray_cluster():  # type: ignore[no-untyped-def]
-    """One local 2-CPU Ray cluster for every Ray test, shut down at the end."""
-    ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    yield ray
-    ray.shutdown()
-
-
 def test_ray_gives_the_local_results(ray_cluster, small_campaign: Path) -> None:  # type: ignore[no-untyped-def]
     out = small_campaign / "ray"
     res = run_campaign(small_campaign / "spec.toml", CampaignOptions(backend="ray", out=out))

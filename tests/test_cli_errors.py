@@ -130,3 +130,28 @@ def test_pointmass_run_does_not_import_mujoco() -> None:
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert proc.stdout.strip() == "False"
+
+
+def test_a_run_without_video_or_plots_imports_only_what_it_uses(tmp_path: Path) -> None:
+    """Start-up (issue 9): plots, rendering, dm_control, campaigns, falsification and the escape
+    planner's graph search are imported only by the commands that use them."""
+    heavy = (
+        "matplotlib",
+        "imageio",
+        "dm_control",
+        "tqdm",
+        "optuna",
+        "ray",
+        "scipy.sparse.csgraph",
+        "mj_transport.render",
+        "mj_transport.plots",
+        "mj_transport.campaign.runner",
+        "mj_transport.falsify.runner",
+    )
+    code = (
+        "import sys; from mj_transport.cli import main;"
+        f"code = main(['run', 'paper', '--no-video', '--no-plots', '--duration', '0.02', '--out', {str(tmp_path)!r}]);"
+        f"print(code, [m for m in {heavy!r} if m in sys.modules])"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert proc.stdout.splitlines()[-1] == "0 []", proc.stdout

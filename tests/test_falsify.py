@@ -105,3 +105,20 @@ def test_nominal_coordinates_invert_each_distribution() -> None:
     assert _cdf(parse_distribution("k", {"uniform": [2.0, 6.0]}, None), 9.0) is None  # outside the support
     top = parse_distribution("k", {"loguniform": [4.0, 20.0]}, None)
     assert top.ppf(_cdf(top, 20.0)) == 20.0  # a shrunk u_max is the nominal 20 itself, not 19.99999...
+
+
+def test_a_search_on_ray_is_the_search_on_the_local_pool(ray_cluster, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """The same seed on the Ray backend evaluates the same draws, with the same scores (records are
+    written as runs finish, so they are compared by index)."""
+    spec = _spec(tmp_path, KNOWN)
+    common = {"method": "cem", "budget": 4, "batch": 2, "workers": 2, "video": False, "worst": 0, "shrink": False}
+    runs = {}
+    for backend in ("local", "ray"):
+        out = tmp_path / backend
+        run_falsify(spec, FalsifyOptions(backend=backend, out=out, baseline=False, **common))  # type: ignore[arg-type]
+        records = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+        runs[backend] = sorted(records, key=lambda rec: rec["index"])
+    assert len(runs["ray"]) == 4
+    fields = ("index", "values", "score", "outcome")
+    for a, b in zip(runs["local"], runs["ray"], strict=True):
+        assert [a[f] for f in fields] == [b[f] for f in fields]

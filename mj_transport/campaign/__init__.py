@@ -8,9 +8,30 @@ with :class:`CampaignOptions` (the runner the ``mj-transport campaign`` command 
 
 from __future__ import annotations
 
-from mj_transport.campaign.runner import CampaignOptions, CampaignResult, run_campaign
-from mj_transport.campaign.source import Draw, IndependentSource, ScenarioSource
-from mj_transport.campaign.spec import CampaignSpec, bundled_campaigns, load_spec, parse_spec
+from typing import TYPE_CHECKING
+
+from mj_transport._lazy import lazy_exports
+
+if TYPE_CHECKING:
+    from mj_transport.campaign.runner import CampaignOptions, CampaignResult, run_campaign
+    from mj_transport.campaign.source import Draw, IndependentSource, ScenarioSource
+    from mj_transport.campaign.spec import CampaignSpec, bundled_campaigns, load_spec, parse_spec
+
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {
+        "CampaignOptions": "runner",
+        "CampaignResult": "runner",
+        "run_campaign": "runner",
+        "Draw": "source",
+        "IndependentSource": "source",
+        "ScenarioSource": "source",
+        "CampaignSpec": "spec",
+        "bundled_campaigns": "spec",
+        "load_spec": "spec",
+        "parse_spec": "spec",
+    },
+)
 
 __all__ = [
     "CampaignOptions",

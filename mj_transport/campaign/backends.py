@@ -22,14 +22,14 @@ from collections.abc import Iterable, Iterator
 from multiprocessing.connection import Connection, wait
 from typing import Any, Protocol
 
+from mj_transport.campaign.choices import BACKENDS
 from mj_transport.campaign.worker import WORKER_ENV, Job, failed_record, run_job
 from mj_transport.processes import environment
 
-__all__ = ["BACKENDS", "Backend", "LocalBackend", "RayBackend", "make_backend"]
+__all__ = ["Backend", "LocalBackend", "RayBackend", "make_backend"]
 
 log = logging.getLogger(__name__)
 
-BACKENDS = ("local", "ray")
 GRACE_S = 30.0  # [s] beyond the run time limit before a silent worker is killed
 POLL_S = 0.5  # [s]
 

@@ -13,8 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from mj_transport.campaign.backends import BACKENDS
-from mj_transport.campaign.runner import KEEP_LOGS, CampaignOptions, run_campaign
+from mj_transport.campaign.choices import BACKENDS, KEEP_LOGS
 from mj_transport.campaign.spec import bundled_campaigns, load_spec
 
 __all__ = ["add_campaign_parser", "cmd_campaign", "list_campaigns"]
@@ -115,6 +114,8 @@ def _check_controller(path: str) -> None:
 
 def cmd_campaign(args: argparse.Namespace) -> int:
     """``mj-transport campaign``."""
+    from mj_transport.campaign.runner import CampaignOptions, run_campaign
+
     spec = load_spec(args.spec)
     if args.controller is not None:
         _check_controller(args.controller)

@@ -18,7 +18,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mj_transport.campaign.backends import BACKENDS, make_backend
+from mj_transport.campaign.backends import make_backend
+from mj_transport.campaign.choices import BACKENDS, KEEP_LOGS
 from mj_transport.campaign.outputs import (
     COLUMNS,
     RunsFile,
@@ -35,11 +36,10 @@ from mj_transport.campaign.stats import max_halfwidth, summarize
 from mj_transport.campaign.worker import Job
 from mj_transport.errors import ScenarioError
 
-__all__ = ["KEEP_LOGS", "CampaignOptions", "CampaignResult", "jobs_for", "replay_raw", "run_campaign"]
+__all__ = ["CampaignOptions", "CampaignResult", "jobs_for", "replay_raw", "run_campaign"]
 
 log = logging.getLogger(__name__)
 
-KEEP_LOGS = ("failures", "all", "none")
 Progress = Callable[[int, int, int], None]  # (done, total, failing so far)
 
 

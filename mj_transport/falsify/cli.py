@@ -7,10 +7,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from mj_transport.campaign.backends import BACKENDS
+from mj_transport.campaign.choices import BACKENDS
 from mj_transport.campaign.spec import bundled_campaigns, load_spec
-from mj_transport.falsify.evaluate import SCORES
-from mj_transport.falsify.methods import METHODS
+from mj_transport.falsify.choices import METHODS, SCORES
 
 __all__ = ["add_falsify_parser", "cmd_falsify"]
 

@@ -33,11 +33,10 @@ from mj_transport.campaign.source import SEED_KEY, Draw, make_draw, unit_dimensi
 from mj_transport.campaign.spec import CampaignSpec
 from mj_transport.campaign.stats import summarize
 from mj_transport.errors import ScenarioError
+from mj_transport.falsify.choices import SCORES
 from mj_transport.falsify.space import Dim, Space
 
-__all__ = ["SCORES", "CampaignEvaluator", "record_score", "space_of"]
-
-SCORES = {"h": "min_h", "clearance": "min_clearance"}
+__all__ = ["CampaignEvaluator", "record_score", "space_of"]
 
 
 def space_of(spec: CampaignSpec) -> Space:

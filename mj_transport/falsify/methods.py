@@ -22,12 +22,12 @@ from typing import Any, Protocol
 import numpy as np
 from scipy import special
 
+from mj_transport.falsify.choices import METHODS
 from mj_transport.falsify.proposal import ProductProposal
 from mj_transport.falsify.space import Space
 
-__all__ = ["METHODS", "CrossEntropySearch", "OptunaSearch", "RandomSearch", "SearchMethod", "make_method"]
+__all__ = ["CrossEntropySearch", "OptunaSearch", "RandomSearch", "SearchMethod", "make_method"]
 
-METHODS = ("cem", "cmaes", "tpe", "random")
 CHOICE_FLOOR = 0.05  # no category of a choice falls below this in a cross-entropy search
 Z_RANGE = 6.0  # a normal key is searched within this many standard deviations
 

@@ -34,9 +34,10 @@ from mj_transport.campaign.distributions import Distribution
 from mj_transport.campaign.spec import CampaignSpec, get_dotted, load_spec
 from mj_transport.errors import ScenarioError
 from mj_transport.falsify.boundary import FailureMap, centres, failure_map
+from mj_transport.falsify.choices import METHODS, SCORES
 from mj_transport.falsify.estimate import ISEstimate, MCEstimate, estimate_failure, mc_from_counts
-from mj_transport.falsify.evaluate import SCORES, CampaignEvaluator, space_of
-from mj_transport.falsify.methods import METHODS, Z_RANGE, RandomSearch, make_method
+from mj_transport.falsify.evaluate import CampaignEvaluator, space_of
+from mj_transport.falsify.methods import Z_RANGE, RandomSearch, make_method
 from mj_transport.falsify.search import SearchTrace, run_search
 from mj_transport.falsify.shrink import Move, shrink
 from mj_transport.falsify.space import Space
