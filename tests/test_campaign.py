@@ -100,6 +100,10 @@ def test_mcnemar_exact_matches_the_binomial_tail() -> None:
         ('[grid]\n"controller.switching.enabled" = []', 'grid."controller.switching.enabled"'),
         ("[obstacles]\ncount = [2, 1]\nradius = [0.5, 1.0]\nregion = [[0, 0, 0], [1, 1, 1]]", "obstacles.count"),
         ("runz = 3", "runz"),
+        ('failures = ["ok"]', "failures"),
+        ("failures = []", "failures"),
+        ('failures = "contact"', "failures"),
+        ('failures = ["contact", "contact"]', "failures"),
     ],
 )
 def test_a_spec_error_names_the_key_and_exits_2(tmp_path: Path, capsys, body: str, named: str) -> None:
@@ -294,6 +298,19 @@ def test_an_unsafe_campaign_reports_it_and_its_failures_replay_with_check(
     assert m["contacts"] == rec["contacts"]
     least = min(m.get("geometric_clearance", m["min_clearance"]))
     assert least == rec["min_clearance"]
+
+
+def test_failures_key_decides_what_the_table_counts_and_what_is_kept(tmp_path: Path) -> None:
+    """The same runs (2 s: none arrives) counted with every non-ok outcome, then with safety alone."""
+    counts = {}
+    for name, line in (("all", ""), ("safety", 'failures = ["contact", "clearance"]\n')):
+        text = SMALL.format(runs=1).replace("seed = 7\n", "seed = 7\n" + line)
+        res = run_campaign(_spec(tmp_path, text, f"{name}.toml"), CampaignOptions(workers=2, out=tmp_path / name))
+        assert [r["outcome"] for r in res.records] == ["no_arrival", "no_arrival"]
+        counts[name] = res.summary["overall"]["failure"]["count"]
+        assert (tmp_path / name / "failures").is_dir() == (name == "all")  # failing runs keep their files
+    assert counts == {"all": 2, "safety": 0}
+    assert res.summary["failures"] == ["contact", "clearance"]
 
 
 # --- Ray ----------------------------------------------------------------------------------------

@@ -18,8 +18,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from mj_transport.campaign.choices import FAILURES, OUTCOMES
 from mj_transport.campaign.spec import CampaignSpec
-from mj_transport.campaign.worker import OUTCOMES
 
 __all__ = [
     "COLUMNS",
@@ -192,6 +192,9 @@ def format_table(summary: Mapping[str, Any]) -> str:
     rows = [[label, str(g["n"]), *(_pct(g["outcomes"][o]) for o in shown), _pct(g["failure"])] for label, g in groups]
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
     lines = ["  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)).rstrip() for r in [head, *rows]]
+    fails = summary.get("failures", list(FAILURES))
+    if list(fails) != list(FAILURES):
+        lines.append(f"failure: {' + '.join(fails)} (the campaign's `failures`)")
     clear = summary["overall"]["min_clearance"]
     arr = summary["overall"]["arrival_time"]
     if clear:
@@ -280,7 +283,7 @@ def write_report(
 
     sampled = _numeric_keys(records, [d.key for d in spec.sample])
     if sampled:
-        fail = np.asarray([r["outcome"] != "ok" for r in records], dtype=float)
+        fail = np.asarray([r["outcome"] in spec.failures for r in records], dtype=float)
         unsafe = np.asarray([r["outcome"] in ("contact", "clearance") for r in records], dtype=float)
         n = len(sampled)
         fig, axes = plt.subplots(1, n, figsize=(3.6 * n, 3.2), squeeze=False)

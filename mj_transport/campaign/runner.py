@@ -169,6 +169,7 @@ def jobs_for(
                 u=draw.u,
                 obstacles=draw.obstacles,
                 controller=controller,
+                failures=spec.failures,
             )
         )
     return out
@@ -179,10 +180,10 @@ def replay_raw(spec: CampaignSpec, record: Mapping[str, Any]) -> dict[str, Any]:
     return spec.scenario_raw({}, record.get("values", {}), record.get("obstacles"))
 
 
-def _store(out: Path, rec: dict[str, Any]) -> None:
+def _store(out: Path, rec: dict[str, Any], fails: Sequence[str]) -> None:
     files = rec.pop("files", None)
     if files:
-        folder = "failures" if rec["outcome"] != "ok" else "logs"
+        folder = "failures" if rec["outcome"] in fails else "logs"
         write_files(out / folder / str(rec["index"]), files)
 
 
@@ -239,7 +240,7 @@ def _run_only(spec: CampaignSpec, o: CampaignOptions, out: Path, t0: float) -> C
         runs_file.close()
     records.sort(key=lambda r: r["index"])
     write_results_csv(records, only / "results.csv")
-    summary = summarize(records, spec.cells)
+    summary = summarize(records, spec.cells, spec.failures)
     elapsed = time.perf_counter() - t0
     return CampaignResult(
         only, spec, records, summary, False, elapsed, len(records), sum(r["sim_time_s"] for r in records)
@@ -287,7 +288,7 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
     workers = o.workers or os.cpu_count() or 1
     runs_file = RunsFile(runs_path)
     new: list[dict[str, Any]] = []
-    failing = sum(1 for r in done.values() if r["outcome"] != "ok")
+    failing = sum(1 for r in done.values() if r["outcome"] in spec.failures)
     interrupted = False
     backend = None
     asked = 0
@@ -317,18 +318,18 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
         while True:
             while asked < target and not exhausted:
                 for rec in backend.run(stream(target)):
-                    _store(out, rec)
+                    _store(out, rec, spec.failures)
                     runs_file.append(rec)
                     source.tell([rec])
                     done[rec["index"]] = rec
                     new.append(rec)
-                    failing += rec["outcome"] != "ok"
+                    failing += rec["outcome"] in spec.failures
                     if o.progress is not None:
                         o.progress(len(done), target * n_cells, failing)
             if o.until_halfwidth is None or exhausted:
                 break
             assert o.max_runs is not None
-            width = max_halfwidth(summarize(list(done.values()), cells))
+            width = max_halfwidth(summarize(list(done.values()), cells, spec.failures))
             log.info("%d runs per cell: widest 95 %% halfwidth %.4f", target, width)
             if width <= o.until_halfwidth or target >= o.max_runs:
                 break
@@ -340,7 +341,7 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
             backend.close()
         runs_file.close()
     records = read_runs(runs_path)
-    summary = summarize(records, cells)
+    summary = summarize(records, cells, spec.failures)
     elapsed = time.perf_counter() - t0
     result = CampaignResult(
         out, spec, records, summary, interrupted, elapsed, len(new), float(sum(r["sim_time_s"] for r in new))

@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from mj_transport.campaign.choices import FAILURES
 from mj_transport.campaign.distributions import Distribution, ObstacleField, parse_distribution, parse_obstacle_field
 from mj_transport.errors import ScenarioError
 from mj_transport.scenario import parse_scenario, read_scenario_toml, scenario_keys
@@ -54,7 +55,7 @@ __all__ = [
 ]
 
 CAMPAIGN_DIR = Path(__file__).resolve().parents[1] / "campaigns"
-SPEC_KEYS = ("name", "description", "base", "runs", "seed", "set", "sample", "grid", "obstacles")
+SPEC_KEYS = ("name", "description", "base", "runs", "seed", "failures", "set", "sample", "grid", "obstacles")
 
 
 def set_dotted(raw: dict[str, Any], dotted: str, value: Any) -> None:
@@ -103,6 +104,8 @@ class CampaignSpec:
         raw: the campaign's TOML table.
         source: the campaign file.
         description: free text.
+        failures: the outcomes counted as failures (default: every outcome but ``ok``); a
+            campaign about safety alone lists ``["contact", "clearance"]``.
     """
 
     name: str
@@ -118,6 +121,7 @@ class CampaignSpec:
     raw: dict[str, Any] = field(default_factory=dict)
     source: str = "<campaign>"
     description: str = ""
+    failures: tuple[str, ...] = FAILURES
 
     @property
     def cells(self) -> list[dict[str, Any]]:
@@ -161,6 +165,14 @@ def _int(raw: Mapping[str, Any], key: str, default: int | None, minimum: int) ->
     if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
         raise ScenarioError(key, v, f"expected an integer >= {minimum}")
     return v
+
+
+def _failures(raw: Mapping[str, Any]) -> tuple[str, ...]:
+    v = raw.get("failures", list(FAILURES))
+    allowed = f"expected a non-empty list of distinct outcomes from: {', '.join(FAILURES)}"
+    if not isinstance(v, list) or not v or len(set(map(str, v))) != len(v) or not set(map(str, v)) <= set(FAILURES):
+        raise ScenarioError("failures", v, allowed)
+    return tuple(o for o in FAILURES if o in v)  # in outcome order
 
 
 def parse_spec(raw: Mapping[str, Any], source: str = "<campaign>") -> CampaignSpec:
@@ -226,6 +238,7 @@ def parse_spec(raw: Mapping[str, Any], source: str = "<campaign>") -> CampaignSp
         raw=copy.deepcopy(dict(raw)),
         source=source,
         description=description,
+        failures=_failures(raw),
     )
     _check_values(spec)
     if obstacles is not None and obstacles.on_line:

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from mj_transport.campaign.worker import FAILURES, OUTCOMES, UNSAFE
+from mj_transport.campaign.choices import FAILURES, OUTCOMES, UNSAFE
 
 __all__ = [
     "PERCENTILES",
@@ -107,10 +107,10 @@ def paired_table(
     }
 
 
-def _group(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+def _group(records: Sequence[Mapping[str, Any]], fails: Sequence[str]) -> dict[str, Any]:
     n = len(records)
     counts = {o: sum(1 for r in records if r["outcome"] == o) for o in OUTCOMES}
-    failures = sum(counts[o] for o in FAILURES)
+    failures = sum(counts[o] for o in fails)
     unsafe = [r for r in records if r["outcome"] in UNSAFE]
     return {
         "n": n,
@@ -131,25 +131,28 @@ def _group(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     }
 
 
-def summarize(records: Sequence[Mapping[str, Any]], cells: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+def summarize(
+    records: Sequence[Mapping[str, Any]], cells: Sequence[Mapping[str, Any]], fails: Sequence[str] = FAILURES
+) -> dict[str, Any]:
     """Overall and per-cell statistics, and the paired table of every pair of cells.
 
     Args:
         records: finished records (any order).
         cells: the grid cells (values by key), in cell order.
+        fails: the outcomes counted as failures (the campaign's ``failures`` key).
     """
     by_cell: list[list[Mapping[str, Any]]] = [[] for _ in cells]
     for r in records:
         by_cell[r["cell"]].append(r)
-    out: dict[str, Any] = {"overall": _group(records), "cells": []}
+    out: dict[str, Any] = {"failures": list(fails), "overall": _group(records, fails), "cells": []}
     for c, (cell, recs) in enumerate(zip(cells, by_cell, strict=True)):
-        out["cells"].append({"cell": c, "values": dict(cell), **_group(recs)})
+        out["cells"].append({"cell": c, "values": dict(cell), **_group(recs, fails)})
     out["pairs"] = [
         {
             "a": i,
             "b": j,
             "key": key,
-            **paired_table(by_cell[i], by_cell[j]),
+            **paired_table(by_cell[i], by_cell[j], fails),
             "unsafe": paired_table(by_cell[i], by_cell[j], UNSAFE),
         }
         for i, j, key in neighbour_pairs(cells)

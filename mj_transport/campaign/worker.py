@@ -39,9 +39,12 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from mj_transport.experiment import Run
 
+from mj_transport.campaign.choices import FAILURES, OUTCOMES, UNSAFE
+
 __all__ = [
     "FAILURES",
     "OUTCOMES",
+    "UNSAFE",
     "WORKER_ENV",
     "Job",
     "RunTimeoutError",
@@ -59,9 +62,6 @@ WORKER_ENV = {
     "VECLIB_MAXIMUM_THREADS": "1",
     "NUMEXPR_NUM_THREADS": "1",
 }
-OUTCOMES = ("ok", "contact", "clearance", "deadlock", "no_arrival", "diverged", "qp_failure", "timeout", "error")
-FAILURES = tuple(o for o in OUTCOMES if o != "ok")
-UNSAFE = ("contact", "clearance")
 
 
 @dataclass(frozen=True)
@@ -80,12 +80,13 @@ class Job:
         n_obstacles: number of obstacles of the run.
         timeout: run time limit [s], or None.
         keep: which runs return their recording (metrics.json, log.npz): ``"all"``,
-            ``"failures"`` (those that do not end ``ok``) or ``"none"``; a failing run always
-            returns its scenario.toml.
+            ``"failures"`` (those whose outcome is in ``failures``) or ``"none"``; a failing run
+            always returns its scenario.toml.
         u: the draw's unit-cube point per key (copied into the record, for a search).
         obstacles: the drawn obstacle field (copied into the record), or None.
         controller: ``"module:attribute"`` of a controller factory ``(config, x0, dt)`` to run
             instead of the paper's stack (see :func:`mj_transport.experiment.simulate`), or None.
+        failures: the outcomes that count as failures (the campaign's ``failures`` key).
     """
 
     index: int
@@ -102,6 +103,7 @@ class Job:
     u: dict[str, list[float]] = field(default_factory=dict)
     obstacles: list[dict[str, Any]] | None = None
     controller: str | None = None
+    failures: tuple[str, ...] = FAILURES
 
 
 class RunTimeoutError(Exception):
@@ -236,7 +238,7 @@ def _files(job: Job, run: Run | None, outcome: str) -> dict[str, bytes] | None:
     ``metrics.json``, and ``log.npz`` when the recording is kept); without one (the run raised),
     the scenario table as drawn.
     """
-    failed = outcome != "ok"
+    failed = outcome in job.failures
     recording = job.keep == "all" or (job.keep == "failures" and failed)
     if not (failed or recording):
         return None

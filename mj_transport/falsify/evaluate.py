@@ -147,7 +147,8 @@ class CampaignEvaluator:
         for rec in self.backend.run(jobs):
             files = rec.pop("files", None)
             if files:
-                write_files(self.out / ("failures" if rec["outcome"] != "ok" else "logs") / str(rec["index"]), files)
+                folder = "failures" if rec["outcome"] in self.spec.failures else "logs"
+                write_files(self.out / folder / str(rec["index"]), files)
             rec["score"] = record_score(rec, self.score)
             self._runs.append(rec)
             self.records.append(rec)
@@ -185,5 +186,5 @@ class CampaignEvaluator:
             self.backend.close()
         self.records.sort(key=lambda r: r["index"])
         write_results_csv(self.records, self.out / "results.csv")
-        summary = summarize(self.records, self.spec.cells)
+        summary = summarize(self.records, self.spec.cells, self.spec.failures)
         (self.out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
