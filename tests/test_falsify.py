@@ -122,3 +122,20 @@ def test_a_search_on_ray_is_the_search_on_the_local_pool(ray_cluster, tmp_path: 
     fields = ("index", "values", "score", "outcome")
     for a, b in zip(runs["local"], runs["ray"], strict=True):
         assert [a[f] for f in fields] == [b[f] for f in fields]
+
+
+def test_estimate_through_the_command_brackets_the_known_failure_rate(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """KNOWN fails exactly when its filter is off, one draw in two: the importance-sampling
+    estimate and Monte Carlo of the same cost both bracket p = 0.5, and the command prints both."""
+    out = tmp_path / "e"
+    args = ["falsify", str(_spec(tmp_path, KNOWN)), "--method", "random", "--budget", "2", "--workers", "2"]
+    args += ["--estimate", "--estimate-level", "8", "--estimate-final", "24", "--no-baseline", "--no-video"]
+    assert main([*args, "--no-shrink", "--worst", "0", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "importance sampling: p = " in printed and "Monte Carlo, same cost: " in printed
+    summary = json.loads((out / "falsify.json").read_text())
+    est, mc = summary["estimate"], summary["monte_carlo"]
+    assert est["lo"] <= 0.5 <= est["hi"] and mc["lo"] <= 0.5 <= mc["hi"]
+    assert est["reached"] and est["cost"] == mc["n"]

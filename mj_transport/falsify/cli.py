@@ -71,6 +71,9 @@ class _Lines:
             print(f"falsify {stage}: {done}{of} evaluations", file=sys.stderr, flush=True)
 
 
+FEW_EFFECTIVE_FAILURES = 10  # below this many, a CLT interval of an importance-sampling estimate is not trusted
+
+
 def _first(f: int | None, budget: int) -> str:
     return f"evaluation {f}" if f is not None else f"none in {budget}"
 
@@ -131,6 +134,11 @@ def cmd_falsify(args: argparse.Namespace) -> int:
             f"importance sampling: p = {e.p:.3g} (95 % {e.lo:.3g} .. {e.hi:.3g}), {e.failures} failures in {e.n}, "
             f"ESS {e.ess:.0f}, effective failures {e.ess_failures:.1f}, cost {e.cost}"
         )
+        if e.ess_failures < FEW_EFFECTIVE_FAILURES:
+            print(
+                f"  caution: the estimate rests on fewer than {FEW_EFFECTIVE_FAILURES} effective failures; its "
+                "interval is likely too short (more --estimate-final draws narrow it honestly)"
+            )
         mc = f"{m.failures}/{m.n} = {m.p:.3g} (95 % {m.lo:.3g} .. {m.hi:.3g})"
         print(f"Monte Carlo, same cost: {mc}" + ("  [zero failures: only the bound]" if m.failures == 0 else ""))
     if r.map is not None:
