@@ -61,6 +61,36 @@ def positive_float(name: str) -> Callable[[str], float]:
     return parse
 
 
+def setting(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` of ``--set``: a dotted scenario key and a TOML value (a bare word is a string)."""
+    import tomllib
+
+    key, sep, value = text.partition("=")
+    key = key.strip()
+    if not sep or not key or not value.strip():
+        raise argparse.ArgumentTypeError(
+            f"got {text!r}; expected KEY=VALUE with a dotted scenario key (controller.u_max=5)"
+        )
+    try:
+        return key, tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        return key, value.strip()
+
+
+def add_set_option(p: argparse.ArgumentParser) -> None:
+    """``--set KEY=VALUE``, repeatable: any scenario key, as in a scenario file."""
+    p.add_argument(
+        "--set",
+        dest="settings",
+        type=setting,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override any dotted scenario key with a TOML value, e.g. controller.u_max=5 or "
+        "plant.wind=[0.5,0,0] (repeatable; applied after the options above)",
+    )
+
+
 def add_run_options(p: argparse.ArgumentParser, video: bool = True, switching: bool = True) -> None:
     """The options shared by ``run``, ``check`` and ``compare``."""
     p.add_argument("scenario", help="bundled scenario name or path to a .toml file")
@@ -71,6 +101,7 @@ def add_run_options(p: argparse.ArgumentParser, video: bool = True, switching: b
     p.add_argument("--dt", type=positive_float("--dt"), help="override control_dt [s]")
     p.add_argument("--duration", type=positive_float("--duration"), help="override duration [s]")
     p.add_argument("--out", type=Path, help="output folder (default renders/<scenario>)")
+    add_set_option(p)
     if video:
         add_video_options(p)
 
@@ -98,6 +129,7 @@ def overrides(args: argparse.Namespace) -> dict[str, Any]:
         o["control_dt"] = args.dt
     if args.duration is not None:
         o["duration"] = args.duration
+    o.update(getattr(args, "settings", []))
     return o
 
 
@@ -261,6 +293,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         overrides: dict[str, Any] = {}
         if args.plant is not None:
             overrides["plant.kind"] = args.plant
+        overrides.update(args.settings)
         result = bench(load_scenario(args.scenario, overrides), args.repeat)
         for k, v in result.items():
             print(f"{k:28s} {v:.1f}" if isinstance(v, float) else f"{k:28s} {v}")
@@ -289,6 +322,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--repeat", type=int, default=1, help="number of runs (1)")
     b.add_argument("--json", type=Path, help="write the figures to this JSON file")
     b.add_argument("--sweep", action="store_true", help="1, 4, 20, 60, 100 spheres and 11, 101, 1001 models (a table)")
+    add_set_option(b)
     b.set_defaults(func=cmd_bench)
     cmp = sub.add_parser(
         "compare", help="run a scenario with switching on and off; overlay plots and a side-by-side video"

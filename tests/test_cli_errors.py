@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -155,3 +156,27 @@ def test_a_run_without_video_or_plots_imports_only_what_it_uses(tmp_path: Path) 
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert proc.stdout.splitlines()[-1] == "0 []", proc.stdout
+
+
+def test_set_overrides_any_key_and_lands_in_the_resolved_scenario(tmp_path: Path) -> None:
+    args = ["run", "paper", "--plant", "pointmass", "--duration", "0.05", "--no-video", "--no-plots"]
+    args += ["--set", "controller.u_max=5", "--set", "plant.wind=[0.5, 0, 0]", "--set", "controller.structure=combined"]
+    assert main([*args, "--out", str(tmp_path)]) == 0
+    resolved = tomllib.loads((tmp_path / "scenario.toml").read_text())
+    assert resolved["controller"]["u_max"] == 5.0 and resolved["controller"]["structure"] == "combined"
+    assert resolved["plant"]["wind"] == [0.5, 0.0, 0.0]
+
+
+@pytest.mark.parametrize(
+    ("value", "named"),
+    [("controller.umax=5", "controller.umax"), ("u_max", "--set"), ("controller.u_max=fast", "controller.u_max")],
+)
+def test_a_bad_set_is_one_line_naming_it_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], value: str, named: str
+) -> None:
+    with pytest.raises(SystemExit) as exc:  # argparse rejects a malformed pair itself
+        code = main(["run", "paper", "--set", value, "--out", str(tmp_path)])
+        raise SystemExit(code)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and named in err[0], err
