@@ -12,9 +12,20 @@ the acceleration :math:`u_k` against gravity it needs the world-frame force
 
     F_k = M_k\,(u_k + g\,e_3).
 
-A tilt limit keeps :math:`F_{k,z} \ge F_{min} > 0` and scales the horizontal part so that the
-angle between :math:`F_k` and :math:`e_3` is at most :math:`\beta_{max}` (as a flight controller's
-tilt limit does); it is inactive unless the command asks for more.
+**Thrust-vector prioritisation** (as PX4's position controller does, vertical first): with
+the collective limit :math:`F_{max}` (all rotors at full thrust, :math:`4T_{max}`), the tilt
+limit :math:`\beta_{max}` (PX4's ``MPC_TILTMAX_AIR``, 45° by default) and the floor
+:math:`F_{min} = \epsilon M_k g` that keeps :math:`b_{3d}` in the upper half space,
+
+.. math::
+
+    F_z \leftarrow \min(\max(F_z, F_{min}), F_{max}),\qquad
+    \|F_{xy}\| \le h_{max} = \min\bigl(F_z\tan\beta_{max},\ \sqrt{F_{max}^2 - F_z^2}\bigr),
+
+the horizontal part scaled down (direction kept) when it asks for more. So a command the rotors
+cannot give keeps its vertical part (altitude) and gives up horizontal acceleration, and the
+drone never banks past :math:`\beta_{max}`. Each update says which of the three limits bit
+(``tilt``, ``collective``, ``descent``); none is active unless the command asks for more.
 
 **Desired attitude.** :math:`b_{3d} = F/\|F\|`; with the heading :math:`b_{1c} = (\cos\psi_d,
 \sin\psi_d, 0)`, :math:`b_{2d} = b_{3d}\times b_{1c}/\|b_{3d}\times b_{1c}\|`,
@@ -59,6 +70,13 @@ PX4's mixer; priorities roll/pitch, then collective thrust, then yaw), with
    rotor within its limits: yaw is what gives way.
 
 ``saturated`` flags drones whose unconstrained :math:`A^{-1}[f, M]` left :math:`[0, T_{max}]`.
+
+**Both drones on Python floats.** :class:`AttitudeLoop` runs one attitude update of every drone
+(errors, moments, allocation, desaturation) on Python floats: for two drones and four rotors
+numpy's cost per call (about a microsecond, whatever the size) would dominate. It computes
+exactly what :meth:`GeometricAttitudeController.thrust_and_moments` and
+:meth:`RotorMixer.allocate` compute (tested to 1e-12), with the body rates from the world-frame
+angular velocity, :math:`\Omega = R^T\omega`.
 """
 
 from __future__ import annotations
@@ -70,7 +88,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "LIMITS",
     "AttitudeCommand",
+    "AttitudeLoop",
     "AttitudeParams",
     "GeometricAttitudeController",
     "RotorMixer",
@@ -85,6 +105,11 @@ BoolArray = NDArray[np.bool_]
 
 _E3 = np.array([0.0, 0.0, 1.0])
 _SAT_TOL = 1e-9  # [N] a rotor within this of a limit counts as inside it
+PX4_TILT_MAX_DEG = 45.0
+"""PX4's default tilt limit ``MPC_TILTMAX_AIR`` [deg] (PX4 parameter reference, multicopter
+position control)."""
+LIMITS = ("tilt", "collective", "descent")
+"""The limits of the desired force, in the order of the columns of its flags."""
 
 
 @dataclass(frozen=True)
@@ -96,7 +121,8 @@ class AttitudeParams:
         k_r: attitude gain :math:`k_R` [N m/rad].
         k_omega: angular-rate gain :math:`k_\Omega` [N m s/rad].
         yaw: desired heading psi_d [rad].
-        max_tilt: largest angle between the desired force and the vertical [rad].
+        max_tilt: largest angle between the desired force and the vertical [rad] (PX4's
+            ``MPC_TILTMAX_AIR``, 45°, by default).
         min_vertical: least vertical part of the desired force, as a fraction of the carried
             weight [-] (keeps b3d in the upper half space).
     """
@@ -105,7 +131,7 @@ class AttitudeParams:
     k_r: float = 10.0
     k_omega: float = 1.0
     yaw: float = 0.0
-    max_tilt: float = math.radians(60.0)
+    max_tilt: float = math.radians(PX4_TILT_MAX_DEG)
     min_vertical: float = 0.1
 
     def __post_init__(self) -> None:
@@ -185,7 +211,7 @@ class AttitudeCommand:
     """What one attitude update decided, per drone.
 
     Attributes:
-        force: desired force F after the tilt limit (n, 3) [N].
+        force: desired force F after prioritisation (n, 3) [N].
         R_d: desired attitude (n, 3, 3).
         e_rot: attitude error :math:`e_R` (n, 3) [-].
         thrust: collective thrust f (n,) [N].
@@ -202,14 +228,20 @@ class AttitudeCommand:
 class GeometricAttitudeController:
     r"""Commanded accelerations to collective thrust and body moments (Lee et al. 2010)."""
 
-    def __init__(self, params: AttitudeParams, masses: ArrayLike, gravity: float) -> None:
+    def __init__(
+        self, params: AttitudeParams, masses: ArrayLike, gravity: float, max_collective: float = math.inf
+    ) -> None:
         """Sets it up.
 
         Args:
             params: gains and limits.
             masses: mass each drone carries, :math:`M_k` [kg], shape (n,).
             gravity: magnitude of gravity along -z [m/s^2].
+            max_collective: the largest collective thrust :math:`F_{max}` [N] (all rotors at
+                their limit); infinite: no thrust-vector prioritisation, the tilt limit alone.
         """
+        if not max_collective > 0:
+            raise ValueError("max_collective must be positive [N]")
         self.params = params
         self.masses = np.asarray(masses, dtype=float)
         self.gravity = float(gravity)
@@ -221,18 +253,37 @@ class GeometricAttitudeController:
         self._m_col = self.masses[:, None]
         self._weight = self.masses * self.gravity
         self._k_omega = params.k_omega
+        self.max_collective = float(max_collective)
+        if np.any(self._fz_min >= self.max_collective):
+            raise ValueError("max_collective must exceed the vertical floor min_vertical * M g [N]")
 
     def desired_force(self, u: FloatArray) -> FloatArray:
-        r""":math:`F = M(u + g e_3)` with the tilt limit, ``u`` (n, 3) [m/s^2] -> (n, 3) [N]."""
-        F = self._m_col * u
+        r""":math:`F = M(u + g e_3)` after prioritisation, ``u`` (n, 3) [m/s^2] -> (n, 3) [N]."""
+        return self.limited_force(u)[0]
+
+    def limited_force(self, u: FloatArray) -> tuple[FloatArray, BoolArray]:
+        r""":math:`F = M(u + g e_3)` after thrust-vector prioritisation (module docstring) and which
+        limits bit, ``u`` (n, 3) [m/s^2] -> F (n, 3) [N], flags (n, 3) in the order of
+        :data:`LIMITS`."""
+        F = self._m_col * np.asarray(u, dtype=float)
         F[:, 2] += self._weight
-        np.maximum(F[:, 2], self._fz_min, out=F[:, 2])
+        flags = np.zeros((F.shape[0], 3), dtype=bool)
+        fz = F[:, 2]
+        flags[:, 2] = fz < self._fz_min
+        flags[:, 1] = fz > self.max_collective
+        np.clip(fz, self._fz_min, self.max_collective, out=fz)
         h2 = F[:, 0] * F[:, 0] + F[:, 1] * F[:, 1]
-        h_max = F[:, 2] * self._tan_tilt
-        over = h2 > h_max * h_max
+        h_tilt = fz * self._tan_tilt
+        h_thrust = np.sqrt(np.maximum(self.max_collective**2 - fz * fz, 0.0))
+        tilt_bites = h2 > h_tilt * h_tilt
+        thrust_bites = h2 > h_thrust * h_thrust
+        flags[:, 0] = tilt_bites & (h_tilt <= h_thrust)
+        flags[:, 1] |= thrust_bites & (h_thrust < h_tilt)
+        over = tilt_bites | thrust_bites
         if over.any():
+            h_max = np.minimum(h_tilt, h_thrust)
             F[over, 0:2] *= (h_max[over] / np.sqrt(h2[over]))[:, None]
-        return F
+        return F, flags
 
     def __call__(self, u: FloatArray, R: FloatArray, Omega: FloatArray) -> AttitudeCommand:
         """One attitude update.
@@ -242,17 +293,18 @@ class GeometricAttitudeController:
             R: body-to-world rotations (n, 3, 3).
             Omega: body rates in the body frame (n, 3) [rad/s].
         """
-        F, Rd = self.desired(u)
+        F, Rd, _ = self.desired(u)
         e_R, f, M = self.thrust_and_moments(F, Rd, R, Omega)
         return AttitudeCommand(F, Rd, e_R, f, M)
 
-    def desired(self, u: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Desired force (n, 3) [N] and attitude (n, 3, 3) of commanded accelerations ``u`` (n, 3).
+    def desired(self, u: FloatArray) -> tuple[FloatArray, FloatArray, BoolArray]:
+        """Desired force (n, 3) [N], attitude (n, 3, 3) and the limits that bit (n, 3) (see
+        :meth:`limited_force`) of commanded accelerations ``u`` (n, 3) [m/s^2].
 
         They depend on ``u`` alone: a command held over several attitude updates needs them once.
         """
-        F = self.desired_force(np.array(u, dtype=float))
-        return F, desired_attitude(F, self.params.yaw)
+        F, flags = self.limited_force(u)
+        return F, desired_attitude(F, self.params.yaw), flags
 
     def thrust_and_moments(
         self, F: FloatArray, Rd: FloatArray, R: FloatArray, Omega: FloatArray
@@ -358,3 +410,72 @@ class RotorMixer:
                 lam = min(lam, -t / yi)
         lam = max(lam, 0.0)
         return [min(max(t + lam * yi, 0.0), tmax) for t, yi in zip(T, y, strict=True)]
+
+
+class AttitudeLoop:
+    r"""One attitude update of every drone on Python floats: moments, allocation, desaturation.
+
+    The same numbers as :meth:`GeometricAttitudeController.thrust_and_moments` followed by
+    :meth:`RotorMixer.allocate`, fused and written out per drone (module docstring), with the body
+    rates from the world-frame angular velocity, :math:`\Omega = R^T\omega`.
+    """
+
+    def __init__(self, controller: GeometricAttitudeController, mixer: RotorMixer) -> None:
+        """Sets it up from the controller (gains, inertia) and the mixer (allocation, limits)."""
+        self.controller = controller
+        self.mixer = mixer
+        self.n = len(controller.masses)
+        j1, j2, j3 = (float(v) for v in controller.J)
+        self._j = (j1, j2, j3)
+        self._k_r = float(controller.params.k_r)
+        self._k_w = float(controller.params.k_omega)
+        self._b = [[float(v) for v in row] for row in mixer.B]  # rotor i: (b_f, b_x, b_y, b_z)
+        self._tmax = mixer.max_thrust
+
+    def update(
+        self, F: list[float], Rd: list[float], R: list[float], omega: list[float]
+    ) -> tuple[list[float], list[bool]]:
+        """Rotor thrusts of every drone for its desired force and attitude at its attitude and rates.
+
+        Args:
+            F: desired forces, drone after drone, 3 n values [N].
+            Rd: desired attitudes, row-major 3x3 per drone, 9 n values.
+            R: attitudes (body to world), row-major 3x3 per drone, 9 n values.
+            omega: angular velocities in the world frame, 3 n values [rad/s].
+
+        Returns:
+            Rotor thrusts within ``[0, T_max]``, 4 per drone [N], and a flag per drone: its
+            unconstrained allocation was out of limits (sequential desaturation applied).
+        """
+        j1, j2, j3 = self._j
+        k_r, k_w, tmax = self._k_r, self._k_w, self._tmax
+        lo, hi = -_SAT_TOL, tmax + _SAT_TOL
+        thrusts: list[float] = []
+        saturated: list[bool] = []
+        for k in range(self.n):
+            r11, r12, r13, r21, r22, r23, r31, r32, r33 = R[9 * k : 9 * k + 9]
+            d11, d12, d13, d21, d22, d23, d31, d32, d33 = Rd[9 * k : 9 * k + 9]
+            wx, wy, wz = omega[3 * k : 3 * k + 3]
+            # Body rates W = R^T w; moments M = W x J W - k_R e_R - k_W W.
+            w1 = r11 * wx + r21 * wy + r31 * wz
+            w2 = r12 * wx + r22 * wy + r32 * wz
+            w3 = r13 * wx + r23 * wy + r33 * wz
+            # E = Rd^T R, only the off-diagonal entries e_R needs: e_R = (E32 - E23, E13 - E31, E21 - E12) / 2.
+            e12 = d11 * r12 + d21 * r22 + d31 * r32
+            e13 = d11 * r13 + d21 * r23 + d31 * r33
+            e21 = d12 * r11 + d22 * r21 + d32 * r31
+            e23 = d12 * r13 + d22 * r23 + d32 * r33
+            e31 = d13 * r11 + d23 * r21 + d33 * r31
+            e32 = d13 * r12 + d23 * r22 + d33 * r32
+            f = F[3 * k] * r13 + F[3 * k + 1] * r23 + F[3 * k + 2] * r33  # F . R e3
+            mx = (j3 - j2) * w2 * w3 - k_r * 0.5 * (e32 - e23) - k_w * w1
+            my = (j1 - j3) * w3 * w1 - k_r * 0.5 * (e13 - e31) - k_w * w2
+            mz = (j2 - j1) * w1 * w2 - k_r * 0.5 * (e21 - e12) - k_w * w3
+            T = [bf * f + bx * mx + by * my + bz * mz for bf, bx, by, bz in self._b]
+            if min(T) < lo or max(T) > hi:
+                T = self.mixer._desaturate(f, mx, my, mz)
+                saturated.append(True)
+            else:
+                saturated.append(False)
+            thrusts.extend(T)
+        return thrusts, saturated

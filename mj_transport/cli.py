@@ -190,7 +190,10 @@ def _summary(m: dict[str, Any]) -> str:
     )
     if "switch_count" in m:
         line += f"switches {m['switch_count']}, model {m.get('selected_model')}, "
-    return line + f"theta error {m['theta_error']:.3f}, controller {m['controller_step_us_median']:.0f} us/step"
+    line += f"theta error {m['theta_error']:.3f}, controller {m['controller_step_us_median']:.0f} us/step"
+    if "u_max_requested" in m:
+        line += f"\nu_max lowered from {m['u_max_requested']:g} to {m['u_max']:g} m/s^2: {m['u_max_reason']}"
+    return line
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -89,6 +89,12 @@ def write_scenario(scenario: Scenario, path: Path) -> None:
     import tomli_w
 
     header = "# Resolved scenario written by mj_transport: every default is written out.\n"
+    bound = scenario.input_bound
+    if bound is not None:
+        header += (
+            f"# controller.u_max = {bound.requested:g} is lowered to {bound.bound:g} m/s^2 on plant kind "
+            f"{scenario.plant.kind!r}:\n# {bound.reason}.\n"
+        )
     path.write_text(header + tomli_w.dumps(scenario_to_dict(scenario)))
 
 

@@ -169,6 +169,10 @@ def compute_metrics(run: RunLog) -> dict[str, Any]:
             "realtime_factor": s.duration / run.wall_time if run.wall_time > 0 else None,
         }
     )
+    if s.input_bound is not None:  # the plant lowered controller.u_max to what it can realise
+        m["u_max"] = s.controller.u_max
+        m["u_max_requested"] = s.input_bound.requested
+        m["u_max_reason"] = s.input_bound.reason
     if "x_measured" in has:
         err = a["x_measured"] - a["x"]
         m["sensor_noise_rms"] = {"position": float(np.sqrt(np.mean(err[:, [0, 1, 2, 6, 7, 8]] ** 2)))}
@@ -220,7 +224,11 @@ def _quadrotor_metrics(run: RunLog) -> dict[str, Any]:
     updates that did (both drones); ``accel_tracking_rms`` / ``accel_tracking_max``: RMS over the
     steps of the norm, and largest component, of the applied command ``u`` (after any delay or
     lag) minus the acceleration the rotors gave the carried mass, ``u_realised`` [m/s^2];
-    ``rotor_thrust_max``: the largest rotor thrust [N].
+    ``rotor_thrust_max``: the largest rotor thrust [N]; ``tilt_limit_fraction``,
+    ``collective_limit_fraction``, ``descent_limit_fraction``: the fraction of control steps in
+    which the flight stack's thrust-vector prioritisation cut either drone's desired force at the
+    tilt limit, at the collective thrust limit, or raised it to its vertical floor (a command to
+    fall faster than about 0.9 g).
     """
     a = run.arrays
     u = a["u_applied"] if "u_applied" in a else a["u"]
@@ -233,6 +241,10 @@ def _quadrotor_metrics(run: RunLog) -> dict[str, Any]:
         "accel_tracking_rms": float(np.sqrt(np.mean(np.sum(err * err, axis=1)))) if err.size else 0.0,
         "accel_tracking_max": float(np.abs(err).max()) if err.size else 0.0,
         "rotor_thrust_max": float(a["rotor_thrust"].max()) if a["rotor_thrust"].size else 0.0,
+    } | {
+        f"{name}_limit_fraction": float(np.mean(a[f"{name}_limited"].max(axis=1) > 0.0))
+        for name in ("tilt", "collective", "descent")
+        if f"{name}_limited" in a and a[f"{name}_limited"].size
     }
 
 

@@ -412,7 +412,9 @@ def build_quadrotor_spec(scenario: Scenario, options: QuadrotorOptions) -> mujoc
     along the world axes, as the bias of the actuators ``droneK_fx/fy/fz`` (control zero):
     :math:`f = w - \theta_k \odot v_{com,k}` at every physics step. Actuators: the eight rotors
     ``droneK_rotor1..4`` first, then the six drag actuators. Keyframe ``rest``: the drones level,
-    every rotor at hover thrust :math:`M_k g / 4` (control and motor state).
+    every rotor at hover thrust :math:`M_k g / 4` (control and motor state). Collisions: the
+    explicit pairs of :func:`_collision_pairs` (the rod and each drone's collision box against the
+    obstacles and the floor), as on the MuJoCo plant.
     """
     tr = scenario.transport
     spec = mujoco.MjSpec.from_file(str(SCENE_XML))
@@ -473,6 +475,7 @@ def build_quadrotor_spec(scenario: Scenario, options: QuadrotorOptions) -> mujoc
     ctrl = np.array([hover.get(a.name, 0.0) for a in spec.actuators])
     act = np.array([hover[a.name] for a in spec.actuators if a.name in hover])
     _set_world(spec, scenario, qpos, ctrl, act)
+    _collision_pairs(spec)  # rod and rotor boxes against obstacles and floor only
     return spec
 
 

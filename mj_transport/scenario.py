@@ -191,6 +191,21 @@ class ControllerModel:
 
 
 @dataclass(frozen=True)
+class InputBound:
+    """The plant kind lowered ``controller.u_max`` to what its vehicle can realise.
+
+    Attributes:
+        requested: the ``controller.u_max`` the scenario asked for [m/s^2].
+        bound: the per-axis input bound the plant can realise, now ``controller.u_max`` [m/s^2].
+        reason: why, in words (which limits, which key turns it off).
+    """
+
+    requested: float
+    bound: float
+    reason: str
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A whole scenario.
 
@@ -205,6 +220,8 @@ class Scenario:
         goal_tolerance: arrival radius around each goal [m].
         description: free text.
         controller_model: the masses the controller believes (None: the truth).
+        input_bound: set when the plant kind lowered ``controller.u_max`` to what it can realise
+            (:attr:`~mj_transport.plants.registry.PlantKind.input_bound`); None otherwise.
     """
 
     name: str
@@ -217,6 +234,7 @@ class Scenario:
     goal_tolerance: float = 0.05
     description: str = ""
     controller_model: ControllerModel | None = None
+    input_bound: InputBound | None = None
 
     @property
     def steps(self) -> int:
@@ -588,6 +606,12 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     kind = registry.get(plant.kind)
     if kind.check is not None:
         registry.resolve(kind.check)(scenario)
+    if kind.input_bound is not None:
+        found = registry.resolve(kind.input_bound)(scenario)
+        if found is not None and found[0] < u_max:
+            bound = InputBound(u_max, found[0], found[1])
+            lowered = dataclasses.replace(controller, u_max=bound.bound)
+            scenario = dataclasses.replace(scenario, controller=lowered, input_bound=bound)
     return scenario
 
 
@@ -763,6 +787,8 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
     controller: dict[str, Any] = {}
     for key in CONTROLLER_KEYS:
         controller[key] = c.rod.variant if key == "rod_constraint" else _plain(getattr(c, key))
+    if s.input_bound is not None:  # what the scenario asked for: parsing lowers it again
+        controller["u_max"] = s.input_bound.requested
     for table, (_, skip) in CONTROLLER_TABLES.items():
         params = _plain(getattr(c, table))
         controller[table] = {k: v for k, v in params.items() if k not in skip}

@@ -48,7 +48,14 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers.attitude import AttitudeParams, GeometricAttitudeController, RotorMixer
+from controllers.attitude import (
+    LIMITS,
+    PX4_TILT_MAX_DEG,
+    AttitudeLoop,
+    AttitudeParams,
+    GeometricAttitudeController,
+    RotorMixer,
+)
 from mj_transport.errors import ScenarioError
 from mj_transport.mjcf_model import DRONE_BODIES, ROTORS, build_quadrotor_spec, carried_masses, collision_radius
 from mj_transport.plants import registry
@@ -62,6 +69,7 @@ __all__ = [
     "check_quadrotor",
     "fitting_u_max",
     "hover_thrust",
+    "input_bound",
     "parse_quadrotor_options",
 ]
 
@@ -87,6 +95,9 @@ class QuadrotorOptions:
         hook_offset: hook (rod end) below the centre of mass [m]; 0 puts it at the centre.
         attitude_gains: (k_R [N m/rad], k_Omega [N m s/rad]).
         attitude_rate: rate of the attitude loop [Hz].
+        max_tilt: tilt limit of the desired thrust direction [deg] (PX4's ``MPC_TILTMAX_AIR``).
+        limit_u_max: lower ``controller.u_max`` to what the rotors and the tilt limit can realise
+            (:func:`fitting_u_max`); the scenario's ``input_bound`` records it.
     """
 
     arm_length: float = 0.17
@@ -97,11 +108,18 @@ class QuadrotorOptions:
     hook_offset: float = 0.05
     attitude_gains: tuple[float, float] = (10.0, 1.0)
     attitude_rate: float = 500.0
+    max_tilt: float = PX4_TILT_MAX_DEG
+    limit_u_max: bool = True
 
     @property
     def attitude_params(self) -> AttitudeParams:
         """The attitude controller's parameters."""
-        return AttitudeParams(inertia=self.inertia, k_r=self.attitude_gains[0], k_omega=self.attitude_gains[1])
+        return AttitudeParams(
+            inertia=self.inertia,
+            k_r=self.attitude_gains[0],
+            k_omega=self.attitude_gains[1],
+            max_tilt=math.radians(self.max_tilt),
+        )
 
 
 def parse_quadrotor_options(raw: Mapping[str, Any], path: str) -> QuadrotorOptions:
@@ -135,6 +153,12 @@ def parse_quadrotor_options(raw: Mapping[str, Any], path: str) -> QuadrotorOptio
     if min(gains) <= 0:
         raise ScenarioError(f"{path}.attitude_gains", list(gains), "expected two positive gains [k_R, k_Omega]")
     rate = _float(raw, "attitude_rate", path, d.attitude_rate, positive=True, unit=" [Hz]")
+    tilt = _float(raw, "max_tilt", path, d.max_tilt, positive=True, unit=" [deg]")
+    if tilt >= 90.0:
+        raise ScenarioError(f"{path}.max_tilt", tilt, "expected a tilt limit in (0, 90) [deg], e.g. PX4's 45")
+    limit = raw.get("limit_u_max", d.limit_u_max)
+    if not isinstance(limit, bool):
+        raise ScenarioError(f"{path}.limit_u_max", limit, "expected true or false")
     return QuadrotorOptions(
         arm_length=arm,
         inertia=(inertia[0], inertia[1], inertia[2]),
@@ -144,6 +168,8 @@ def parse_quadrotor_options(raw: Mapping[str, Any], path: str) -> QuadrotorOptio
         hook_offset=hook,
         attitude_gains=(gains[0], gains[1]),
         attitude_rate=rate,
+        max_tilt=tilt,
+        limit_u_max=limit,
     )
 
 
@@ -176,6 +202,21 @@ def fitting_u_max(scenario: Scenario) -> float:
         c = ROTORS * options.max_thrust / m
         bounds.append((math.sqrt(max(3.0 * c * c - 2.0 * g * g, 0.0)) - g) / 3.0)
     return max(min(bounds), 0.0)
+
+
+def input_bound(scenario: Scenario) -> tuple[float, str] | None:
+    """The input bound the quadrotors declare (``PlantKind.input_bound``): :func:`fitting_u_max`
+    rounded down to 0.01 m/s^2, and why; None with ``plant.quadrotor.limit_u_max = false``."""
+    options = _options(scenario)
+    if not options.limit_u_max:
+        return None
+    bound = math.floor(100.0 * fitting_u_max(scenario)) / 100.0
+    mass = max(carried_masses(scenario))
+    reason = (
+        f"what {ROTORS} x {options.max_thrust:g} N per drone and the {options.max_tilt:g} deg tilt limit can "
+        f"realise for {mass:.3g} kg carried (plant.quadrotor.limit_u_max = false keeps the scenario's)"
+    )
+    return bound, reason
 
 
 def check_quadrotor(scenario: Scenario) -> None:
@@ -251,7 +292,10 @@ class QuadrotorPlant(MujocoPlant):
         self.n_att = round(1.0 / (options.attitude_rate * scenario.plant.physics_dt))
         # The flight stack turns accelerations into forces with the masses it believes.
         self.attitude = GeometricAttitudeController(
-            options.attitude_params, scenario.believed_masses(), scenario.plant.gravity
+            options.attitude_params,
+            scenario.believed_masses(),
+            scenario.plant.gravity,
+            max_collective=ROTORS * options.max_thrust,
         )
         names = [f"{b}_rotor{i}" for b in DRONE_BODIES for i in range(1, ROTORS + 1)]
         rotors = [_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in names]
@@ -266,6 +310,7 @@ class QuadrotorPlant(MujocoPlant):
         xy = np.array([m.site_pos[s, 0:2] for s in sites])
         yaw = np.array([m.actuator_gear[i, 5] for i in rotors[:ROTORS]])
         self.mixer = RotorMixer(xy, yaw, options.max_thrust)
+        self.loop = AttitudeLoop(self.attitude, self.mixer)
         gyro = [int(m.sensor_adr[_id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{b}_gyro")]) for b in DRONE_BODIES]
         if gyro[1] != gyro[0] + 3:
             raise ValueError("gyro sensors must be consecutive in the model")
@@ -276,67 +321,82 @@ class QuadrotorPlant(MujocoPlant):
         b1, b2 = (int(b) for b in self._drone_bodies)
         if b2 != b1 + 1:
             raise ValueError("the drone bodies must be consecutive in the model")
-        # Views into MjData, made once (its buffers do not move): attitudes, rotor controls and states.
-        self._R_view = d.xmat[b1 : b1 + 2].reshape(2, 3, 3)
-        self._rotor_ctrl2 = self._rotor_ctrl.reshape(2, ROTORS)
-        self._rotor_act2 = self._rotor_act.reshape(2, ROTORS)
-        self._mass_col = np.asarray(carried_masses(scenario))[:, None]  # the true carried masses
+        # Views into MjData, made once (its buffers do not move): attitudes and angular velocities
+        # (world frame: the rotational part of cvel) of both drones, flat.
+        self._R_flat = d.xmat[b1 : b1 + 2].reshape(18)
+        self._omega_view = d.cvel[b1 : b1 + 2, 0:3]
         self._force_ctrl = d.ctrl[self._act_slice]  # the drag actuators: control = gust force
         self._g = scenario.plant.gravity
-        updates = self.n_sub // self.n_att
-        self._R_log = np.zeros((updates, 2, 3, 3))
-        self._act_log = np.zeros((updates, 2, ROTORS))
-        self._sat_log = np.zeros((updates, 2), dtype=bool)
+        self._carried = carried_masses(scenario)  # the true carried masses [kg]
+        self._updates = self.n_sub // self.n_att
         self._sat = np.zeros(2)
         self._tilt_max = np.zeros(2)
-        self._u_realised = np.zeros((2, 3))
+        self._u_realised = np.zeros(6)
+        self._limited = np.zeros((2, len(LIMITS)))
 
     def step(self, u: FloatArray) -> FloatArray:
         """Holds ``u`` (shape (6,), [m/s^2]) for one control step through the attitude loop.
+
+        Per attitude period of ``n_att`` physics steps: the attitude update (the state after the
+        last ``mj_step1``: positions, velocities), ``mj_step2``, then ``n_att - 1`` whole
+        ``mj_step`` and an ``mj_step1``: the calls of ``n_att`` split steps in their order.
+        Contacts are read after every call that ran collision detection, so every physics step's
+        contacts are seen. Sensors feed nothing back (the attitude loop reads ``xmat`` and
+        ``cvel``), so they are computed in the last physics step only, as on the MuJoCo plant.
 
         Raises:
             PlantDivergedError: ``u`` is not finite, MuJoCo warned, or the state is not finite.
         """
         m, d = self.model, self.data
         u = self._begin_step(u)
-        u3 = u.reshape(2, 3)
         if self._gust is not None:
             self._force_ctrl[:] = self._gust[min(self._step_index, len(self._gust) - 1)]
-        step1, step2 = mujoco.mj_step1, mujoco.mj_step2
-        n_att = self.n_att
-        i = 0
-        F, Rd = self.attitude.desired(u3)  # the command is held over the step
-        for j in range(self.n_sub):
-            if j % n_att == 0:
-                self._attitude_update(F, Rd, i)
-                i += 1
+        F, Rd, limited = self.attitude.desired(u.reshape(2, 3))  # the command is held over the step
+        self._limited = limited.astype(float)
+        f_list, rd_list = F.ravel().tolist(), Rd.ravel().tolist()
+        step1, step2, mj_step = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_step
+        update, opt = self.loop.update, m.opt
+        rotor_ctrl, rotor_act, R_flat, omega = self._rotor_ctrl, self._rotor_act, self._R_flat, self._omega_view
+        n_mid, last = self.n_att - 1, self._updates - 1
+        cos_min1 = cos_min2 = 1.0
+        sat1 = sat2 = 0
+        t1x = t1y = t1z = t2x = t2y = t2z = 0.0  # sums over the updates of R e3 * sum(rotor thrust)
+        opt.disableflags = self._flags_no_sensors
+        for i in range(self._updates):
+            R = R_flat.tolist()
+            thrusts, saturated = update(f_list, rd_list, R, omega.ravel().tolist())
+            act = rotor_act.tolist()
+            rotor_ctrl[:] = thrusts
+            s1, s2 = act[0] + act[1] + act[2] + act[3], act[4] + act[5] + act[6] + act[7]
+            t1x += R[2] * s1
+            t1y += R[5] * s1
+            t1z += R[8] * s1
+            t2x += R[11] * s2
+            t2y += R[14] * s2
+            t2z += R[17] * s2
+            cos_min1 = min(cos_min1, R[8])
+            cos_min2 = min(cos_min2, R[17])
+            sat1 += saturated[0]
+            sat2 += saturated[1]
+            if i == last:  # the last physics step computes the sensors: state, rod forces
+                opt.disableflags = self._flags if n_mid == 0 else self._flags_no_sensors
             step2(m, d)
+            for j in range(n_mid):
+                if i == last and j == n_mid - 1:
+                    opt.disableflags = self._flags
+                mj_step(m, d)
+                if d.ncon:
+                    self._record_contacts()
             step1(m, d)
             if d.ncon:
                 self._record_contacts()
-        self._summarise_updates()
+        opt.disableflags = self._flags
+        n = float(self._updates)
+        self._sat[:] = (sat1 / n, sat2 / n)
+        self._tilt_max[:] = (math.acos(max(min(cos_min1, 1.0), -1.0)), math.acos(max(min(cos_min2, 1.0), -1.0)))
+        M1, M2, g = n * self._carried[0], n * self._carried[1], self._g
+        self._u_realised[:] = (t1x / M1, t1y / M1, t1z / M1 - g, t2x / M2, t2y / M2, t2z / M2 - g)
         return self._end_step(u)
-
-    def _attitude_update(self, F: FloatArray, Rd: FloatArray, i: int) -> None:
-        """Attitude update ``i`` of the step for both drones (desired force F and attitude Rd of the
-        held command): state in, rotor controls out; attitude, motor states and saturation kept
-        for the step's signals."""
-        R = self._R_view
-        _, f, moment = self.attitude.thrust_and_moments(F, Rd, R, self._gyro_view)
-        thrusts, saturated = self.mixer.allocate(f, moment)
-        self._rotor_ctrl2[:] = thrusts
-        self._R_log[i] = R
-        self._act_log[i] = self._rotor_act2
-        self._sat_log[i] = saturated
-
-    def _summarise_updates(self) -> None:
-        """Tilt, saturation and realised acceleration of the step from its attitude updates."""
-        R = self._R_log
-        self._sat = self._sat_log.mean(axis=0)
-        self._tilt_max = np.arccos(np.clip(R[:, :, 2, 2].min(axis=0), -1.0, 1.0))
-        thrust = np.einsum("unj,un->nj", R[:, :, :, 2], self._act_log.sum(axis=2))  # sum over updates
-        self._u_realised = thrust / (len(R) * self._mass_col)
-        self._u_realised[:, 2] -= self._g
 
     def signals(self) -> dict[str, FloatArray]:
         """The MuJoCo plant's signals (see :meth:`MujocoPlant.signals`) and the quadrotors' (module docstring)."""
@@ -344,13 +404,15 @@ class QuadrotorPlant(MujocoPlant):
         d = self.data
         quat = d.xquat[self._drone_bodies]
         out["drone_quat"] = quat.ravel().copy()
-        out["body_rates"] = self._gyro_view.ravel().copy()
+        out["body_rates"] = self._gyro_view.ravel().copy()  # the gyros: computed in the last physics step
         out["tilt"] = np.arccos(np.clip(d.xmat[self._drone_bodies][:, 8], -1.0, 1.0))
         out["tilt_max"] = self._tilt_max.copy()
         out["rotor_thrust"] = self._rotor_act.copy()
         out["rotor_command"] = self._rotor_ctrl.copy()
         out["rotor_saturation"] = self._sat.copy()
-        out["u_realised"] = self._u_realised.ravel().copy()
+        out["u_realised"] = self._u_realised.copy()
+        for j, name in enumerate(LIMITS):
+            out[f"{name}_limited"] = self._limited[:, j].copy()
         return out
 
     def rod_axial_load(self) -> FloatArray:

@@ -39,6 +39,10 @@ class PlantKind:
         physics_step: the plant integrates at ``plant.physics_dt``, which must divide ``control_dt``.
         carries_rod: the controller's model (24) uses the carried masses
             :math:`M_k = m_k + m_\\mathrm{rod}/2` (the rod is simulated); otherwise :math:`m_k`.
+        input_bound: ``input_bound(scenario) -> (bound [m/s^2], reason) | None``: the largest
+            per-axis input bound the plant can realise, or None for none; where it is below
+            ``controller.u_max`` the parser lowers ``controller.u_max`` to it and records both in
+            ``scenario.input_bound`` (metrics, summary and the saved scenario say so); or its path.
     """
 
     name: str
@@ -50,6 +54,7 @@ class PlantKind:
     keys: tuple[str, ...] = ()
     physics_step: bool = False
     carries_rod: bool = False
+    input_bound: str | Callable[[Scenario], tuple[float, str] | None] | None = None
 
     def model_masses(self, drone_mass: tuple[float, float], rod_mass: float) -> tuple[float, float]:
         """The masses model (24) uses on this kind of plant [kg]."""
@@ -120,8 +125,11 @@ register(
             "hook_offset",
             "attitude_gains",
             "attitude_rate",
+            "max_tilt",
+            "limit_u_max",
         ),
         physics_step=True,
         carries_rod=True,
+        input_bound="mj_transport.plants.quadrotor:input_bound",
     )
 )
