@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 from controllers.attitude import (
+    LIMITS,
+    AttitudeLoop,
     AttitudeParams,
     GeometricAttitudeController,
     RotorMixer,
@@ -118,6 +120,55 @@ def test_desired_force_compensates_gravity_and_limits_tilt() -> None:
     assert math.atan2(np.hypot(F[1, 0], F[1, 1]), F[1, 2]) == pytest.approx(math.radians(45))
     down = ctl.desired_force(np.array([[0.0, 0.0, -30.0], [0.0, 0.0, 0.0]]))
     assert down[0, 2] == pytest.approx(0.1 * 1.5 * 9.81)  # b3d stays in the upper half space
+
+
+def test_thrust_vector_prioritisation_keeps_the_vertical_part_first() -> None:
+    assert LIMITS == ("tilt", "collective", "descent")
+    assert math.degrees(AttitudeParams().max_tilt) == pytest.approx(45.0)  # PX4's MPC_TILTMAX_AIR
+    M, g, fmax = 1.5, 9.81, 32.0
+    ctl = GeometricAttitudeController(AttitudeParams(), [M] * 5, g, max_collective=fmax)
+    u = np.array([[5.0, 0.0, 10.0], [20.0, 0.0, 5.0], [0.0, 8.0, 10.0], [0.0, 0.0, 15.0], [3.0, 4.0, -12.0]])
+    F, flags = ctl.limited_force(u)
+    want = M * (u + [0.0, 0.0, g])
+    # 1. inside every limit: the command's force
+    np.testing.assert_allclose(F[0], want[0])
+    assert not flags[0].any()
+    # 2. leaning past 45 deg within the thrust: vertical kept, horizontal cut to the tilt limit
+    assert F[1, 2] == pytest.approx(want[1, 2]) and F[1, 0] == pytest.approx(want[1, 2])
+    assert flags[1].tolist() == [True, False, False]
+    # 3. inside the tilt but more than 4 T_max in all: vertical kept, horizontal to the rest
+    assert F[2, 2] == pytest.approx(want[2, 2]) and np.linalg.norm(F[2]) == pytest.approx(fmax)
+    assert F[2, 0] == 0.0 and F[2, 1] > 0.0
+    assert flags[2].tolist() == [False, True, False]
+    # 4. climbing faster than the rotors allow: all of 4 T_max straight up
+    np.testing.assert_allclose(F[3], [0.0, 0.0, fmax])
+    assert flags[3].tolist() == [False, True, False]
+    # 5. falling faster than 0.9 g: the vertical floor, the horizontal within the tilt limit of it
+    assert F[4, 2] == pytest.approx(0.1 * M * g)
+    assert np.hypot(F[4, 0], F[4, 1]) == pytest.approx(0.1 * M * g)  # tan 45 = 1
+    assert F[4, 0] / F[4, 1] == pytest.approx(3.0 / 4.0)  # direction kept
+    assert flags[4].tolist() == [True, False, True]
+    with pytest.raises(ValueError, match="max_collective"):
+        GeometricAttitudeController(AttitudeParams(), [M], g, max_collective=0.1)
+
+
+def test_the_float_loop_is_the_vectorised_controller_and_mixer() -> None:
+    rng = np.random.default_rng(3)
+    ctl = GeometricAttitudeController(AttitudeParams.from_bandwidth((0.02, 0.025, 0.03)), [1.5, 1.7], 9.81, 32.0)
+    mixer = RotorMixer(XY, YAW, TMAX)
+    loop = AttitudeLoop(ctl, mixer)
+    saturated = 0
+    for _ in range(300):
+        F, Rd, _ = ctl.desired(rng.normal(size=(2, 3)) * rng.uniform(0.0, 12.0))
+        R = np.stack([Rd[k] @ _rot(rng.normal(size=3), rng.uniform(0.0, 0.2)) for k in range(2)])
+        omega = rng.normal(size=(2, 3)) * rng.uniform(0.0, 1.0)  # world frame
+        _, f, M = ctl.thrust_and_moments(F, Rd, R, np.einsum("nji,nj->ni", R, omega))
+        T, sat = mixer.allocate(f, M)
+        T2, sat2 = loop.update(F.ravel().tolist(), Rd.ravel().tolist(), R.ravel().tolist(), omega.ravel().tolist())
+        np.testing.assert_allclose(np.reshape(T2, (2, 4)), T, atol=1e-12)
+        assert sat2 == sat.tolist()
+        saturated += int(sat.sum())
+    assert 50 < saturated < 550  # both branches ran
 
 
 def test_allocation_round_trips_within_limits() -> None:

@@ -184,42 +184,85 @@ def test_paper_scenario_on_quadrotors_arrives_and_reports_the_inner_loop(paper_q
         "geometric_clearance",
     ):
         assert key in m
-    # u_max = 20 m/s^2 per axis asks more than 4 x 8 N can give 1.5 kg: saturation is counted
-    assert 0.0 < m["saturation_fraction"] < 1.0
+    # attitude transients still saturate the rotors on some steps: counted
+    assert 0.0 < m["saturation_fraction"] < 0.5
     a = run.arrays
     assert a["drone_quat"].shape == (run.scenario.steps, 8)
     np.testing.assert_allclose(np.linalg.norm(a["drone_quat"].reshape(-1, 4), axis=1), 1.0, atol=1e-9)
     assert (a["rotor_thrust"] >= 0).all() and (a["rotor_thrust"] <= 8.0 + 1e-9).all()
+    # the body rates the attitude loop computes from cvel are the gyros' (logged at the step's end)
+    plant = QuadrotorPlant(run.scenario)
+    plant.reset()
+    for _ in range(20):
+        plant.step(np.array([2.0, -1.0, 1.0, 2.0, -1.0, 1.0]))
+    R = plant.data.xmat[plant._drone_bodies].reshape(2, 3, 3)
+    omega = plant.data.cvel[plant._drone_bodies, 0:3]
+    np.testing.assert_allclose(np.einsum("nji,nj->ni", R, omega).ravel(), plant.signals()["body_rates"], atol=1e-12)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured: with the paper's u_max = 20 m/s^2 the inner loop's tracking error (RMS about 5.6 m/s^2, "
-    "rotors saturated in about a quarter of the steps) lets the rod graze obstacle 1 (about 2 cm penetration)",
-)
-def test_paper_scenario_on_quadrotors_has_no_contact(paper_quadrotor: tuple[RunLog, dict]) -> None:
-    assert paper_quadrotor[1]["contacts"] == 0
+def test_paper_scenario_on_quadrotors_flies_within_the_vehicle_bound(paper_quadrotor: tuple[RunLog, dict]) -> None:
+    run, m = paper_quadrotor
+    s = run.scenario
+    # the paper asks for 20 m/s^2 per axis; the quadrotors declare what they can realise
+    assert s.input_bound is not None and s.input_bound.requested == 20.0
+    assert s.controller.u_max == pytest.approx(fitting_u_max(s), abs=0.01) and s.controller.u_max <= fitting_u_max(s)
+    assert m["u_max"] == s.controller.u_max and m["u_max_requested"] == 20.0 and "tilt limit" in m["u_max_reason"]
+    assert np.abs(run.arrays["u"]).max() <= s.controller.u_max + 1e-9
+    assert m["contacts"] == 0 and min(m["geometric_clearance"]) > 0.0
+    assert m["tilt_max_deg"] < 50.0  # the 45 deg limit holds the desired thrust; the attitude overshoots a little
+    # inside the bound the desired force never needs cutting
+    assert m["tilt_limit_fraction"] == 0.0 and m["collective_limit_fraction"] == 0.0
+    assert m["descent_limit_fraction"] == 0.0
 
 
 def test_fitting_u_max() -> None:
     s = _scenario()
-    # 8 N per rotor, 1.5 kg: the collective bound is 8.15 m/s^2, the 60 deg tilt limit 5.40 m/s^2
-    assert fitting_u_max(s) == pytest.approx(9.81 * math.sqrt(3) / (math.sqrt(2) + math.sqrt(3)))
-    low = _scenario(**{"plant.quadrotor.max_thrust": 6.0})
+    # 8 N per rotor, 1.5 kg: the collective bound is 8.15 m/s^2, the 45 deg tilt limit 4.06 m/s^2
+    assert fitting_u_max(s) == pytest.approx(9.81 / (math.sqrt(2) + 1))
+    wide = _scenario(**{"plant.quadrotor.max_tilt": 60.0})
+    assert fitting_u_max(wide) == pytest.approx(9.81 * math.sqrt(3) / (math.sqrt(2) + math.sqrt(3)))
+    low = _scenario(**{"plant.quadrotor.max_thrust": 6.0, "plant.quadrotor.max_tilt": 60.0})  # thrust binds
     c = 4 * 6.0 / 1.5
     a = (math.sqrt(3 * c * c - 2 * 9.81**2) - 9.81) / 3
     assert fitting_u_max(low) == pytest.approx(a)
     assert 1.5 * math.sqrt(2 * a * a + (a + 9.81) ** 2) == pytest.approx(4 * 6.0)  # the worst corner uses all thrust
 
 
-def test_paper_scenario_with_the_fitting_u_max_arrives_with_no_contact() -> None:
+def test_the_input_bound_is_recorded_and_round_trips(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from mj_transport.experiment import write_scenario
+    from mj_transport.scenario import parse_scenario, scenario_to_dict
+
     s = _scenario()
-    u_max = math.floor(fitting_u_max(s))  # 5 m/s^2 for the default quadrotors
-    run = simulate(_scenario(**{"controller.u_max": float(u_max)}))
+    assert s.input_bound is not None and s.controller.u_max == 4.06
+    d = scenario_to_dict(s)
+    assert d["controller"]["u_max"] == 20.0  # the file keeps what was asked for ...
+    assert parse_scenario(d) == s  # ... and parsing lowers it again
+    write_scenario(s, tmp_path / "s.toml")
+    assert "controller.u_max = 20 is lowered to 4.06 m/s^2" in (tmp_path / "s.toml").read_text()
+    kept = _scenario(**{"plant.quadrotor.limit_u_max": False})
+    assert kept.input_bound is None and kept.controller.u_max == 20.0
+    below = _scenario(**{"controller.u_max": 3.0})
+    assert below.input_bound is None and below.controller.u_max == 3.0  # a bound inside is left alone
+    assert load_scenario("paper_quadrotor").input_bound is None
+
+
+def test_without_the_bound_the_prioritisation_bites_and_is_counted() -> None:
+    s = _scenario(**{"plant.quadrotor.limit_u_max": False, "duration": 4.0})
+    run = simulate(s)
     m = compute_metrics(run)
-    assert m["arrival_time"] is not None
-    assert m["contacts"] == 0 and min(m["geometric_clearance"]) > 0.0
-    assert m["saturation_fraction"] < 0.5  # attitude transients still saturate some steps
+    assert "u_max_requested" not in m and s.controller.u_max == 20.0
+    assert m["tilt_limit_fraction"] > 0.0 and m["descent_limit_fraction"] > 0.0
+    a = run.arrays
+    # the logged flags are the commands': the tilt limit bit exactly where M (u + g e3) leans past
+    # 45 deg with its vertical part inside [floor, 4 T_max]
+    u = a["u"].reshape(-1, 2, 3)
+    F = np.asarray(s.believed_masses())[None, :, None] * u
+    F[:, :, 2] += np.asarray(s.believed_masses()) * 9.81
+    inside = ~(a["descent_limited"].astype(bool) | a["collective_limited"].astype(bool))
+    leans = np.hypot(F[:, :, 0], F[:, :, 1]) > F[:, :, 2] * math.tan(math.radians(45.0))
+    assert inside.mean() > 0.5
+    np.testing.assert_array_equal(a["tilt_limited"].astype(bool)[inside], leans[inside])
+    np.testing.assert_array_equal(a["descent_limited"].astype(bool), F[:, :, 2] < 0.1 * 1.5 * 9.81)
 
 
 def test_quadrotor_plot(paper_quadrotor: tuple[RunLog, dict], tmp_path) -> None:  # type: ignore[no-untyped-def]
@@ -227,12 +270,16 @@ def test_quadrotor_plot(paper_quadrotor: tuple[RunLog, dict], tmp_path) -> None:
     assert path.stat().st_size > 10_000
 
 
-def test_rotor_limit_near_hover_fails_honestly() -> None:
+@pytest.mark.parametrize("limit", [True, False])
+def test_rotor_limit_near_hover_fails_honestly(limit: bool) -> None:
     need = max(hover_thrust(_scenario()))
-    s = _scenario(**{"plant.quadrotor.max_thrust": 1.1 * need, "duration": 8.0})
+    s = _scenario(**{"plant.quadrotor.max_thrust": 1.1 * need, "plant.quadrotor.limit_u_max": limit, "duration": 8.0})
+    assert (s.controller.u_max < 1.0) if limit else (s.controller.u_max == 20.0)  # 0.9 m/s^2 fits 1.1x hover
     run = simulate(s)  # no exception
     m = compute_metrics(run)
-    assert m["saturation_fraction"] > 0.5
+    # counted: the rotors saturate (within the bound, the moments find no headroom) or, asked for
+    # 20 m/s^2, the collective limit cuts the desired force on most steps
+    assert (m["saturation_fraction"] if limit else m["collective_limit_fraction"]) > 0.5
     assert m["arrival_time"] is None or m["contacts"] > 0
     assert m["rotor_thrust_max"] <= 1.1 * need + 1e-9
 
@@ -266,6 +313,9 @@ def test_options_defaults_and_gains_from_the_bandwidth() -> None:
         ("attitude_gains", [10.0, 0.0], "positive"),
         ("attitude_rate", 300.0, "whole number of physics steps"),
         ("attitude_rate", 5000.0, "whole number of physics steps"),
+        ("max_tilt", 90.0, "in \\(0, 90\\)"),
+        ("max_tilt", 0.0, "positive"),
+        ("limit_u_max", "yes", "true or false"),
         ("propellers", 4, "unknown key"),
     ],
 )
