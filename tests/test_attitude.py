@@ -129,7 +129,7 @@ def test_thrust_vector_prioritisation_keeps_the_vertical_part_first() -> None:
     ctl = GeometricAttitudeController(AttitudeParams(), [M] * 5, g, max_collective=fmax)
     u = np.array([[5.0, 0.0, 10.0], [20.0, 0.0, 5.0], [0.0, 8.0, 10.0], [0.0, 0.0, 15.0], [3.0, 4.0, -12.0]])
     F, flags = ctl.limited_force(u)
-    want = M * (u + [0.0, 0.0, g])
+    want = M * (u + np.array([0.0, 0.0, g]))
     # 1. inside every limit: the command's force
     np.testing.assert_allclose(F[0], want[0])
     assert not flags[0].any()
