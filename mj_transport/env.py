@@ -7,6 +7,13 @@ of :func:`mj_transport.mjcf_model.scene_xml`, the task :class:`TransportTask` ow
 owns the loop with ``n_sub_steps = control_dt / physics_dt``. dm_control raises ``PhysicsError`` on
 MuJoCo warnings.
 
+For plant kind ``quadrotor`` the physics is the quadrotor scene
+(:func:`~mj_transport.mjcf_model.build_quadrotor_spec`) and :class:`QuadrotorPhysics` runs the
+flight stack of the quadrotor plant inside its step (the geometric attitude loop of
+:mod:`controllers.attitude` every ``plant.quadrotor.attitude_rate``, rotor allocation, motor lag
+in MuJoCo): the action is still the six accelerations, bounded by the (possibly lowered, see
+``plant.quadrotor.limit_u_max``) ``controller.u_max``.
+
 Actions: the six accelerations ``u = [u1, u2]`` of model (24) [m/s^2], bounded by
 ``controller.u_max``. Observations (an ``OrderedDict``): ``state`` (12,) ``[x1, v1, x2, v2]``,
 ``positions`` (2, 3) [m], ``velocities`` (2, 3) [m/s], ``goal_error`` (2,) distance of each drone
@@ -19,6 +26,7 @@ from __future__ import annotations
 import collections
 from typing import Any
 
+import mujoco
 import numpy as np
 from dm_control import mujoco as dm_mujoco
 from dm_control.rl import control
@@ -26,11 +34,11 @@ from dm_control.suite import base
 from dm_env import specs
 from numpy.typing import NDArray
 
-from mj_transport.mjcf_model import DRONE_BODIES, ForceMap, scene_xml
+from mj_transport.mjcf_model import DRONE_BODIES, ROTORS, ForceMap, build_quadrotor_spec, scene_xml
 from mj_transport.plants.mujoco_plant import rod_axial_load
 from mj_transport.scenario import Scenario, load_scenario, segment_clearance
 
-__all__ = ["TransportPhysics", "TransportTask", "load"]
+__all__ = ["QuadrotorPhysics", "TransportPhysics", "TransportTask", "load"]
 
 FloatArray = NDArray[np.float64]
 
@@ -54,6 +62,55 @@ class TransportPhysics(dm_mujoco.Physics):
             np.asarray(cfrc[DRONE_BODIES[1]][3:6]),
             np.asarray(self.data.actuator_force[:6]),
         )
+
+
+class QuadrotorPhysics(TransportPhysics):
+    """Physics of the quadrotor scene with the quadrotor plant's flight stack in its step.
+
+    :meth:`set_command` holds the accelerations; :meth:`step` runs the attitude update of both
+    drones every ``n_att`` physics steps (the split step ``mj_step2``, ``mj_step1`` as dm_control's
+    own, so the update reads the current attitude and angular velocity).
+    """
+
+    def setup(self, scenario: Scenario) -> None:
+        """Builds the flight stack of ``scenario`` for this model (call once, after loading)."""
+        from mj_transport.plants.quadrotor import _options, attitude_loop
+
+        options = _options(scenario)
+        m, d = self.model.ptr, self.data.ptr
+        self._loop, self._rotors = attitude_loop(m, scenario, options)
+        self._n_att = round(1.0 / (options.attitude_rate * scenario.plant.physics_dt))
+        b1 = int(m.body(DRONE_BODIES[0]).id)
+        self._R = d.xmat[b1 : b1 + 2].reshape(18)
+        self._omega = d.cvel[b1 : b1 + 2, 0:3]
+        self._phase = 0
+        self.set_command(np.zeros(6))
+
+    def set_command(self, u: FloatArray) -> None:
+        """Holds the accelerations ``u`` (6,) [m/s^2]: desired force and attitude of both drones."""
+        F, Rd, _ = self._loop.controller.desired(np.asarray(u, dtype=float).reshape(2, 3))
+        self._F, self._Rd = F.ravel().tolist(), Rd.ravel().tolist()
+
+    def step(self, nstep: int = 1) -> None:
+        """``nstep`` physics steps, the attitude loop at its rate."""
+        m, d = self.model.ptr, self.data.ptr
+        ctrl = d.ctrl[self._rotors]
+        with self.check_invalid_state():
+            for _ in range(nstep):
+                if self._phase % self._n_att == 0:
+                    ctrl[:] = self._loop.update(self._F, self._Rd, self._R.tolist(), self._omega.ravel().tolist())[0]
+                self._phase += 1
+                mujoco.mj_step2(m, d)
+                mujoco.mj_step1(m, d)
+
+    def rod_axial_load(self) -> FloatArray:
+        """Axial rod force at each end [N], tension positive: the drag actuators' force plus each
+        drone's rotor thrust along its body z axis (as the quadrotor plant)."""
+        d = self.data.ptr
+        b = [int(self.model.ptr.body(n).id) for n in DRONE_BODIES]
+        thrust = d.xmat[b][:, [2, 5, 8]] * d.actuator_force[self._rotors].reshape(2, ROTORS).sum(axis=1)[:, None]
+        drag = d.actuator_force[self._rotors.stop : self._rotors.stop + 6]
+        return rod_axial_load(self.state12(), d.cfrc_int[b[0], 3:6], d.cfrc_int[b[1], 3:6], drag + thrust.ravel())
 
 
 class TransportTask(base.Task):
@@ -83,6 +140,9 @@ class TransportTask(base.Task):
         physics.data.qpos[:] = key.qpos
         physics.data.qvel[:] = key.qvel
         physics.data.ctrl[:] = key.ctrl
+        physics.data.act[:] = key.act  # the quadrotors' motors at hover thrust (no states otherwise)
+        if isinstance(physics, QuadrotorPhysics):
+            physics.set_command(np.zeros(6))
         if self.init_noise > 0.0:
             physics.data.qvel[0:6] += self.init_noise * self.random.standard_normal(6)
         super().initialize_episode(physics)
@@ -94,8 +154,12 @@ class TransportTask(base.Task):
         )
 
     def before_step(self, action: FloatArray, physics: TransportPhysics) -> None:
-        """Accelerations to actuator forces (zero-order hold over the sub-steps)."""
-        physics.data.ctrl[:6] = self.force_map(np.asarray(action, dtype=float))
+        """Accelerations to actuator forces (zero-order hold over the sub-steps); on quadrotors, the
+        command the flight stack holds over them."""
+        if isinstance(physics, QuadrotorPhysics):
+            physics.set_command(np.asarray(action, dtype=float))
+        else:
+            physics.data.ctrl[:6] = self.force_map(np.asarray(action, dtype=float))
 
     def get_observation(self, physics: TransportPhysics) -> collections.OrderedDict[str, FloatArray]:
         """The observations listed in the module docstring."""
@@ -128,7 +192,16 @@ def load(scenario: Scenario | str, init_noise: float = 0.0, random: Any = None) 
     """
     if isinstance(scenario, str):
         scenario = load_scenario(scenario, {"plant.kind": "mujoco"})
-    physics = TransportPhysics.from_xml_string(scene_xml(scenario))
+    physics: TransportPhysics
+    if scenario.plant.kind == "quadrotor":
+        from mj_transport.plants.quadrotor import _options
+
+        spec = build_quadrotor_spec(scenario, _options(scenario))
+        spec.compile()
+        physics = QuadrotorPhysics.from_xml_string(str(spec.to_xml()))
+        physics.setup(scenario)
+    else:
+        physics = TransportPhysics.from_xml_string(scene_xml(scenario))
     task = TransportTask(scenario, init_noise=init_noise, random=random)
     n_sub = round(scenario.control_dt / scenario.plant.physics_dt)
     return control.Environment(physics, task, time_limit=scenario.duration, n_sub_steps=n_sub)

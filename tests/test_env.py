@@ -87,3 +87,24 @@ def test_time_limit_ends_the_episode() -> None:
         ts = env.step(np.zeros(6))
         steps += 1
     assert steps == 5
+
+
+def test_quadrotor_kind_flies_the_quadrotor_scene_as_the_plant_does() -> None:
+    from mj_transport.plants.quadrotor import QuadrotorPlant
+
+    s = load_scenario("paper", {"plant.kind": "quadrotor"})
+    env = load(s)
+    assert env.physics.model.nu == 14 and env.physics.model.na == 8  # 8 rotors with motor lag, 6 drag actuators
+    np.testing.assert_allclose(env.action_spec().maximum, s.controller.u_max)  # the lowered bound, 4.06
+    assert s.controller.u_max < 5.0
+    plant = QuadrotorPlant(s)
+    ts = env.reset()
+    np.testing.assert_array_equal(ts.observation["state"], plant.reset())
+    u = np.array([2.0, 0.5, 1.0, 2.0, 0.5, 1.0])
+    for _ in range(30):
+        ts = env.step(u)
+        x = plant.step(u)
+    np.testing.assert_array_equal(ts.observation["state"], x)  # same flight stack, same physics
+    np.testing.assert_allclose(ts.observation["rod_axial_load"], plant.rod_axial_load(), atol=1e-9)
+    R = env.physics.named.data.xmat["drone1"].reshape(3, 3)
+    assert R[2, 2] < 0.999  # the drones tilt to push sideways

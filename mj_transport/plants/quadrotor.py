@@ -66,6 +66,7 @@ __all__ = [
     "QUADROTOR_KEYS",
     "QuadrotorOptions",
     "QuadrotorPlant",
+    "attitude_loop",
     "check_quadrotor",
     "fitting_u_max",
     "hover_thrust",
@@ -252,6 +253,34 @@ def check_quadrotor(scenario: Scenario) -> None:
         )
 
 
+def attitude_loop(model: mujoco.MjModel, scenario: Scenario, options: QuadrotorOptions) -> tuple[AttitudeLoop, slice]:
+    """The flight stack of both drones for a compiled quadrotor scene, and its rotor actuators.
+
+    The attitude controller turns accelerations into forces with the masses the controller
+    believes; the mixer is read from the model itself (rotor sites in the body frame, signed yaw
+    gears); the collective limit is all four rotors at ``max_thrust``.
+
+    Raises:
+        ValueError: the rotor actuators ``droneK_rotor1..4`` are not consecutive in the model.
+    """
+    m = model
+    names = [f"{b}_rotor{i}" for b in DRONE_BODIES for i in range(1, ROTORS + 1)]
+    rotors = [_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in names]
+    if rotors != list(range(rotors[0], rotors[0] + 2 * ROTORS)):
+        raise ValueError(f"rotor actuators {names} must be consecutive in the model")
+    controller = GeometricAttitudeController(
+        options.attitude_params,
+        scenario.believed_masses(),
+        scenario.plant.gravity,
+        max_collective=ROTORS * options.max_thrust,
+    )
+    sites = [int(m.actuator_trnid[i, 0]) for i in rotors[:ROTORS]]
+    xy = np.array([m.site_pos[s, 0:2] for s in sites])
+    yaw = np.array([m.actuator_gear[i, 5] for i in rotors[:ROTORS]])
+    mixer = RotorMixer(xy, yaw, options.max_thrust)
+    return AttitudeLoop(controller, mixer), slice(rotors[0], rotors[0] + 2 * ROTORS)
+
+
 def _options(scenario: Scenario) -> QuadrotorOptions:
     options = scenario.plant.options
     return options if isinstance(options, QuadrotorOptions) else QuadrotorOptions()
@@ -290,27 +319,12 @@ class QuadrotorPlant(MujocoPlant):
         m, d = self.model, self.data
         self.collision_radius = collision_radius(m)
         self.n_att = round(1.0 / (options.attitude_rate * scenario.plant.physics_dt))
-        # The flight stack turns accelerations into forces with the masses it believes.
-        self.attitude = GeometricAttitudeController(
-            options.attitude_params,
-            scenario.believed_masses(),
-            scenario.plant.gravity,
-            max_collective=ROTORS * options.max_thrust,
-        )
-        names = [f"{b}_rotor{i}" for b in DRONE_BODIES for i in range(1, ROTORS + 1)]
-        rotors = [_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in names]
-        if rotors != list(range(rotors[0], rotors[0] + 2 * ROTORS)):
-            raise ValueError(f"rotor actuators {names} must be consecutive in the model")
-        rotor_slice = slice(rotors[0], rotors[0] + 2 * ROTORS)
-        act_adr = [int(m.actuator_actadr[i]) for i in rotors]
+        self.loop, self._rotor_slice = attitude_loop(m, scenario, options)
+        self.attitude, self.mixer = self.loop.controller, self.loop.mixer
+        rotor_slice = self._rotor_slice
+        act_adr = [int(m.actuator_actadr[i]) for i in range(rotor_slice.start, rotor_slice.stop)]
         if act_adr != list(range(act_adr[0], act_adr[0] + 2 * ROTORS)):
             raise ValueError("rotor actuator states must be consecutive in the model")
-        # The mixer from the model itself: rotor sites in the body frame and signed yaw gears.
-        sites = [int(m.actuator_trnid[i, 0]) for i in rotors[:ROTORS]]
-        xy = np.array([m.site_pos[s, 0:2] for s in sites])
-        yaw = np.array([m.actuator_gear[i, 5] for i in rotors[:ROTORS]])
-        self.mixer = RotorMixer(xy, yaw, options.max_thrust)
-        self.loop = AttitudeLoop(self.attitude, self.mixer)
         gyro = [int(m.sensor_adr[_id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{b}_gyro")]) for b in DRONE_BODIES]
         if gyro[1] != gyro[0] + 3:
             raise ValueError("gyro sensors must be consecutive in the model")
