@@ -426,11 +426,51 @@ class AttitudeLoop:
         self.mixer = mixer
         self.n = len(controller.masses)
         j1, j2, j3 = (float(v) for v in controller.J)
-        self._j = (j1, j2, j3)
-        self._k_r = float(controller.params.k_r)
+        self._gyro = (j3 - j2, j1 - j3, j2 - j1)  # Omega x J Omega = (g1 W2 W3, g2 W3 W1, g3 W1 W2)
+        self._half_k_r = 0.5 * float(controller.params.k_r)
         self._k_w = float(controller.params.k_omega)
-        self._b = [[float(v) for v in row] for row in mixer.B]  # rotor i: (b_f, b_x, b_y, b_z)
+        self._b = tuple(float(v) for v in mixer.B.ravel())  # rotor i: B[i] = (b_f, b_x, b_y, b_z)
         self._tmax = mixer.max_thrust
+        self._masses = [float(v) for v in controller.masses]
+        self._g = controller.gravity
+        self._fz_min = [float(v) for v in controller._fz_min]
+        self._f_max = controller.max_collective
+        self._tan_tilt = controller._tan_tilt
+        yaw = controller.params.yaw
+        self._heading = (math.cos(yaw), math.sin(yaw))
+
+    def desired(self, u: list[float]) -> tuple[list[float], list[float], list[bool]]:
+        """:meth:`GeometricAttitudeController.desired` on floats: desired forces (3 n) [N], attitudes
+        (9 n, row-major) and the limit flags (3 n, in the order of :data:`LIMITS`) of commanded
+        accelerations ``u`` (3 n) [m/s^2]."""
+        c, s = self._heading
+        tan_b, f_max, g = self._tan_tilt, self._f_max, self._g
+        F: list[float] = []
+        Rd: list[float] = []
+        flags: list[bool] = []
+        for k in range(self.n):
+            mk, fz_min = self._masses[k], self._fz_min[k]
+            fx, fy, fz = mk * u[3 * k], mk * u[3 * k + 1], mk * (u[3 * k + 2] + g)
+            descent, collective = fz < fz_min, fz > f_max
+            fz = min(max(fz, fz_min), f_max)
+            h2 = fx * fx + fy * fy
+            h_tilt = fz * tan_b
+            h_thrust = math.sqrt(max(f_max * f_max - fz * fz, 0.0))
+            tilt_bites, thrust_bites = h2 > h_tilt * h_tilt, h2 > h_thrust * h_thrust
+            if tilt_bites or thrust_bites:
+                scale = min(h_tilt, h_thrust) / math.sqrt(h2)
+                fx, fy = fx * scale, fy * scale
+            flags += (tilt_bites and h_tilt <= h_thrust, collective or (thrust_bites and h_thrust < h_tilt), descent)
+            F += (fx, fy, fz)
+            # b3 = F / |F|, b2 = b3 x b1c / |.| with b1c = (c, s, 0), b1 = b2 x b3.
+            n3 = math.sqrt(fx * fx + fy * fy + fz * fz)
+            b3x, b3y, b3z = fx / n3, fy / n3, fz / n3
+            b2x, b2y, b2z = -s * b3z, c * b3z, s * b3x - c * b3y
+            n2 = math.sqrt(b2x * b2x + b2y * b2y + b2z * b2z)
+            b2x, b2y, b2z = b2x / n2, b2y / n2, b2z / n2
+            b1x, b1y, b1z = b2y * b3z - b2z * b3y, b2z * b3x - b2x * b3z, b2x * b3y - b2y * b3x
+            Rd += (b1x, b2x, b3x, b1y, b2y, b3y, b1z, b2z, b3z)
+        return F, Rd, flags
 
     def update(
         self, F: list[float], Rd: list[float], R: list[float], omega: list[float]
@@ -447,8 +487,9 @@ class AttitudeLoop:
             Rotor thrusts within ``[0, T_max]``, 4 per drone [N], and a flag per drone: its
             unconstrained allocation was out of limits (sequential desaturation applied).
         """
-        j1, j2, j3 = self._j
-        k_r, k_w, tmax = self._k_r, self._k_w, self._tmax
+        g1, g2, g3 = self._gyro
+        hk, k_w, tmax = self._half_k_r, self._k_w, self._tmax
+        f0, x0, y0, z0, f1, x1, y1, z1, f2, x2, y2, z2, f3, x3, y3, z3 = self._b
         lo, hi = -_SAT_TOL, tmax + _SAT_TOL
         thrusts: list[float] = []
         saturated: list[bool] = []
@@ -456,26 +497,27 @@ class AttitudeLoop:
             r11, r12, r13, r21, r22, r23, r31, r32, r33 = R[9 * k : 9 * k + 9]
             d11, d12, d13, d21, d22, d23, d31, d32, d33 = Rd[9 * k : 9 * k + 9]
             wx, wy, wz = omega[3 * k : 3 * k + 3]
-            # Body rates W = R^T w; moments M = W x J W - k_R e_R - k_W W.
+            # Body rates W = R^T w.
             w1 = r11 * wx + r21 * wy + r31 * wz
             w2 = r12 * wx + r22 * wy + r32 * wz
             w3 = r13 * wx + r23 * wy + r33 * wz
-            # E = Rd^T R, only the off-diagonal entries e_R needs: e_R = (E32 - E23, E13 - E31, E21 - E12) / 2.
-            e12 = d11 * r12 + d21 * r22 + d31 * r32
-            e13 = d11 * r13 + d21 * r23 + d31 * r33
-            e21 = d12 * r11 + d22 * r21 + d32 * r31
-            e23 = d12 * r13 + d22 * r23 + d32 * r33
-            e31 = d13 * r11 + d23 * r21 + d33 * r31
-            e32 = d13 * r12 + d23 * r22 + d33 * r32
+            # e_R = (E32 - E23, E13 - E31, E21 - E12) / 2 with E = Rd^T R, E_ij = (column i of Rd) . (column j of R);
+            # M = W x J W - k_R e_R - k_W W.
+            mx = g1 * w2 * w3 - k_w * w1
+            mx -= hk * (d13 * r12 + d23 * r22 + d33 * r32 - d12 * r13 - d22 * r23 - d32 * r33)
+            my = g2 * w3 * w1 - k_w * w2
+            my -= hk * (d11 * r13 + d21 * r23 + d31 * r33 - d13 * r11 - d23 * r21 - d33 * r31)
+            mz = g3 * w1 * w2 - k_w * w3
+            mz -= hk * (d12 * r11 + d22 * r21 + d32 * r31 - d11 * r12 - d21 * r22 - d31 * r32)
             f = F[3 * k] * r13 + F[3 * k + 1] * r23 + F[3 * k + 2] * r33  # F . R e3
-            mx = (j3 - j2) * w2 * w3 - k_r * 0.5 * (e32 - e23) - k_w * w1
-            my = (j1 - j3) * w3 * w1 - k_r * 0.5 * (e13 - e31) - k_w * w2
-            mz = (j2 - j1) * w1 * w2 - k_r * 0.5 * (e21 - e12) - k_w * w3
-            T = [bf * f + bx * mx + by * my + bz * mz for bf, bx, by, bz in self._b]
-            if min(T) < lo or max(T) > hi:
-                T = self.mixer._desaturate(f, mx, my, mz)
+            t0 = f0 * f + x0 * mx + y0 * my + z0 * mz
+            t1 = f1 * f + x1 * mx + y1 * my + z1 * mz
+            t2 = f2 * f + x2 * mx + y2 * my + z2 * mz
+            t3 = f3 * f + x3 * mx + y3 * my + z3 * mz
+            if min(t0, t1, t2, t3) < lo or max(t0, t1, t2, t3) > hi:
+                thrusts += self.mixer._desaturate(f, mx, my, mz)
                 saturated.append(True)
             else:
+                thrusts += (t0, t1, t2, t3)
                 saturated.append(False)
-            thrusts.extend(T)
         return thrusts, saturated

@@ -250,3 +250,19 @@ def test_moments_are_lees_law() -> None:
     np.testing.assert_allclose(cmd.e_rot, e_R, atol=1e-14)
     np.testing.assert_allclose(cmd.moment, -7.0 * e_R - 0.8 * W + np.cross(W, J * W), atol=1e-14)
     np.testing.assert_allclose(cmd.thrust, np.einsum("ni,ni->n", cmd.force, R[:, :, 2]), atol=1e-14)
+
+
+def test_the_float_desired_force_and_attitude_are_the_vectorised_ones() -> None:
+    rng = np.random.default_rng(4)
+    ctl = GeometricAttitudeController(AttitudeParams(yaw=0.3), [1.5, 1.7], 9.81, 32.0)
+    loop = AttitudeLoop(ctl, RotorMixer(XY, YAW, TMAX))
+    bitten = np.zeros(3, dtype=int)
+    for _ in range(400):
+        u = rng.normal(size=(2, 3)) * rng.uniform(0.0, 25.0)
+        F, Rd, flags = ctl.desired(u)
+        F2, Rd2, flags2 = loop.desired(u.ravel().tolist())
+        np.testing.assert_allclose(F2, F.ravel(), rtol=1e-14, atol=1e-12)
+        np.testing.assert_allclose(Rd2, Rd.ravel(), atol=1e-14)
+        assert flags2 == flags.ravel().tolist()
+        bitten += flags.any(axis=0)
+    assert (bitten > 10).all()  # every limit was exercised

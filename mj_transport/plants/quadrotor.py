@@ -59,7 +59,7 @@ from controllers.attitude import (
 from mj_transport.errors import ScenarioError
 from mj_transport.mjcf_model import DRONE_BODIES, ROTORS, build_quadrotor_spec, carried_masses, collision_radius
 from mj_transport.plants import registry
-from mj_transport.plants.mujoco_plant import MujocoPlant, _id, rod_axial_load
+from mj_transport.plants.mujoco_plant import MujocoPlant, _id
 from mj_transport.scenario import Scenario, _check_keys, _float, _vector
 
 __all__ = [
@@ -339,6 +339,7 @@ class QuadrotorPlant(MujocoPlant):
         # (world frame: the rotational part of cvel) of both drones, flat.
         self._R_flat = d.xmat[b1 : b1 + 2].reshape(18)
         self._omega_view = d.cvel[b1 : b1 + 2, 0:3]
+        self._quat_flat = d.xquat[b1 : b1 + 2].reshape(8)
         self._force_ctrl = d.ctrl[self._act_slice]  # the drag actuators: control = gust force
         self._g = scenario.plant.gravity
         self._carried = carried_masses(scenario)  # the true carried masses [kg]
@@ -346,7 +347,7 @@ class QuadrotorPlant(MujocoPlant):
         self._sat = np.zeros(2)
         self._tilt_max = np.zeros(2)
         self._u_realised = np.zeros(6)
-        self._limited = np.zeros((2, len(LIMITS)))
+        self._limited = [False] * (2 * len(LIMITS))  # drone after drone, in the order of LIMITS
 
     def step(self, u: FloatArray) -> FloatArray:
         """Holds ``u`` (shape (6,), [m/s^2]) for one control step through the attitude loop.
@@ -365,9 +366,7 @@ class QuadrotorPlant(MujocoPlant):
         u = self._begin_step(u)
         if self._gust is not None:
             self._force_ctrl[:] = self._gust[min(self._step_index, len(self._gust) - 1)]
-        F, Rd, limited = self.attitude.desired(u.reshape(2, 3))  # the command is held over the step
-        self._limited = limited.astype(float)
-        f_list, rd_list = F.ravel().tolist(), Rd.ravel().tolist()
+        f_list, rd_list, self._limited = self.loop.desired(u.tolist())  # the command is held over the step
         step1, step2, mj_step = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_step
         update, opt = self.loop.update, m.opt
         rotor_ctrl, rotor_act, R_flat, omega = self._rotor_ctrl, self._rotor_act, self._R_flat, self._omega_view
@@ -415,28 +414,35 @@ class QuadrotorPlant(MujocoPlant):
     def signals(self) -> dict[str, FloatArray]:
         """The MuJoCo plant's signals (see :meth:`MujocoPlant.signals`) and the quadrotors' (module docstring)."""
         out = super().signals()
-        d = self.data
-        quat = d.xquat[self._drone_bodies]
-        out["drone_quat"] = quat.ravel().copy()
+        out["drone_quat"] = self._quat_flat.copy()
         out["body_rates"] = self._gyro_view.ravel().copy()  # the gyros: computed in the last physics step
-        out["tilt"] = np.arccos(np.clip(d.xmat[self._drone_bodies][:, 8], -1.0, 1.0))
+        c1, c2 = self._R_flat[8], self._R_flat[17]
+        out["tilt"] = np.array([math.acos(max(min(c1, 1.0), -1.0)), math.acos(max(min(c2, 1.0), -1.0))])
         out["tilt_max"] = self._tilt_max.copy()
         out["rotor_thrust"] = self._rotor_act.copy()
         out["rotor_command"] = self._rotor_ctrl.copy()
         out["rotor_saturation"] = self._sat.copy()
         out["u_realised"] = self._u_realised.copy()
         for j, name in enumerate(LIMITS):
-            out[f"{name}_limited"] = self._limited[:, j].copy()
+            out[f"{name}_limited"] = np.array(self._limited[j :: len(LIMITS)], dtype=float)
         return out
 
     def rod_axial_load(self) -> FloatArray:
         """Axial force of the rod at each end in the last physics step [N], tension positive, (2,).
 
         :func:`~mj_transport.plants.mujoco_plant.rod_axial_load` with each drone's actuator force
-        the drag actuators' plus its rotors' thrust along the body z axis (world frame).
+        the drag actuators' plus its rotors' thrust along the body z axis (world frame), written out on floats.
         """
-        R = self.data.xmat[self._drone_bodies]
-        thrust = R[:, [2, 5, 8]] * self._rotor_force.reshape(2, ROTORS).sum(axis=1)[:, None]
-        return rod_axial_load(
-            self._state_view, self._cfrc_drones[0], self._cfrc_drones[1], self._act_force + thrust.ravel()
-        )
+        x = self._state_view.tolist()
+        R = self._R_flat.tolist()
+        T = self._rotor_force.tolist()
+        fa = self._act_force.tolist()
+        c1, c2 = self._cfrc_drones[0].tolist(), self._cfrc_drones[1].tolist()
+        s1, s2 = T[0] + T[1] + T[2] + T[3], T[4] + T[5] + T[6] + T[7]
+        a = (x[6] - x[0], x[7] - x[1], x[8] - x[2])
+        f1 = (fa[0] + R[2] * s1, fa[1] + R[5] * s1, fa[2] + R[8] * s1)  # drone 1's actuator force
+        f2 = (fa[3] + R[11] * s2, fa[4] + R[14] * s2, fa[5] + R[17] * s2)
+        t1 = a[0] * (c1[0] - f1[0]) + a[1] * (c1[1] - f1[1]) + a[2] * (c1[2] - f1[2])
+        t2 = -(a[0] * (c2[0] - f2[0]) + a[1] * (c2[1] - f2[1]) + a[2] * (c2[2] - f2[2]))
+        n = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+        return np.array([t1 / n, t2 / n])
