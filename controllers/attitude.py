@@ -386,30 +386,37 @@ class RotorMixer:
         return T, saturated
 
     def _desaturate(self, f: float, mx: float, my: float, mz: float) -> list[float]:
-        """Sequential desaturation of one drone (module docstring, steps 1-3), on Python floats:
-        for four rotors numpy's cost per call would dominate."""
+        """Sequential desaturation of one drone (module docstring, steps 1-3), on Python floats
+        written out for the four rotors: numpy's cost per call would dominate."""
         tmax = self.max_thrust
+        (bx0, by0), (bx1, by1), (bx2, by2), (bx3, by3) = self._b_rp_rows
         # 1. roll/pitch, scaled down when no collective thrust can fit them.
-        p = [bx * mx + by * my for bx, by in self._b_rp_rows]
-        spread = max(p) - min(p)
+        p0, p1, p2, p3 = bx0 * mx + by0 * my, bx1 * mx + by1 * my, bx2 * mx + by2 * my, bx3 * mx + by3 * my
+        spread = max(p0, p1, p2, p3) - min(p0, p1, p2, p3)
         if spread > tmax:
             scale = tmax / spread
-            p = [v * scale for v in p]
+            p0, p1, p2, p3 = p0 * scale, p1 * scale, p2 * scale, p3 * scale
         # 2. collective thrust, shifted just enough to bring every rotor into its limits.
         base = self._b_f0 * f
-        T = [base + v for v in p]
-        shift = max(-min(T), 0.0) - max(max(T) - tmax, 0.0)
-        T = [t + shift for t in T]
+        t0, t1, t2, t3 = base + p0, base + p1, base + p2, base + p3
+        shift = max(-min(t0, t1, t2, t3), 0.0) - max(max(t0, t1, t2, t3) - tmax, 0.0)
+        t0, t1, t2, t3 = t0 + shift, t1 + shift, t2 + shift, t3 + shift
         # 3. yaw, with the largest fraction that fits: each rotor's headroom along its yaw share.
-        y = [b * mz for b in self._b_z_list]
+        bz0, bz1, bz2, bz3 = self._b_z_list
+        y0, y1, y2, y3 = bz0 * mz, bz1 * mz, bz2 * mz, bz3 * mz
         lam = 1.0
-        for t, yi in zip(T, y, strict=True):
+        for t, yi in ((t0, y0), (t1, y1), (t2, y2), (t3, y3)):
             if yi > 0.0:
                 lam = min(lam, (tmax - t) / yi)
             elif yi < 0.0:
                 lam = min(lam, -t / yi)
         lam = max(lam, 0.0)
-        return [min(max(t + lam * yi, 0.0), tmax) for t, yi in zip(T, y, strict=True)]
+        return [
+            min(max(t0 + lam * y0, 0.0), tmax),
+            min(max(t1 + lam * y1, 0.0), tmax),
+            min(max(t2 + lam * y2, 0.0), tmax),
+            min(max(t3 + lam * y3, 0.0), tmax),
+        ]
 
 
 class AttitudeLoop:
