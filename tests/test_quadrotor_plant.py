@@ -351,3 +351,27 @@ def test_wind_and_drag_act_on_the_drones_as_on_the_mujoco_plant() -> None:
     np.testing.assert_allclose(x[[3, 9]], v, rtol=1e-3)
     np.testing.assert_allclose(x[[4, 5, 10, 11]], 0.0, atol=1e-6)
     assert plant.signals()["tilt"].max() < 1e-6  # the attitude loop holds the drones level
+
+
+def test_every_physics_step_in_contact_is_counted() -> None:
+    # The collision scenario (no safety filter, an obstacle on the straight path) on quadrotors: the
+    # plant's count of physics steps in contact equals a count taken after every single physics
+    # step of the same flight (dm_control physics, bit for bit the plant's states, same pairs).
+    from mj_transport.env import load as load_env
+
+    s = load_scenario("collision", {**QUAD, "duration": 3.0})
+    run = simulate(s)
+    m = compute_metrics(run)
+    assert m["contacts"] > 20
+    env = load_env(s)
+    env.reset()
+    physics = env.physics
+    obstacles = {int(physics.model.ptr.geom(f"obstacle_{i}").id) for i in range(len(s.obstacles))}
+    counted = 0
+    for u in run.arrays["u"]:
+        physics.set_command(u)
+        for _ in range(10):
+            physics.step(1)
+            d = physics.data.ptr
+            counted += any(int(g) in obstacles for g in d.contact.geom[: d.ncon].ravel())
+    assert counted == int(run.arrays["contact_steps"].sum())

@@ -14,10 +14,19 @@ every :math:`n_a = 1/(f_a\,\Delta t_p)` physics steps (``plant.quadrotor.attitud
     F_k = M_k (u_k + g e_3) \;\to\; (f_k, M_k^{body}) \;\to\; T_k \in [0, T_{max}]^4
     \;\to\; \text{ctrl of rotors } 1..4,
 
-read from the drones' attitude (``xmat``) and body rates (the ``droneK_gyro`` sensors: the
-drones have no free joint). The rotors' first-order lag is MuJoCo's (filter dynamics of the
-actuators), the true drag and the wind act on each drone's centre of mass at every physics step
-as actuator bias, with no Python per physics step beyond the attitude loop and a contact check.
+read from the drones' attitude (``xmat``) and angular velocity (the rotational part of ``cvel``,
+world frame; the drones have no free joint), with the desired force after thrust-vector
+prioritisation (vertical first, tilt limit ``plant.quadrotor.max_tilt``, collective limit
+:math:`4T_{max}`; :mod:`controllers.attitude`). The rotors' first-order lag is MuJoCo's (filter
+dynamics of the actuators), the true drag and the wind act on each drone's centre of mass at
+every physics step as actuator bias, with no Python per physics step beyond the attitude loop
+(on Python floats, :class:`~controllers.attitude.AttitudeLoop`) and a contact check; sensors are
+computed in the last physics step of a control step only.
+
+**Input bound.** The kind declares the per-axis acceleration box its rotors and tilt limit can
+realise (:func:`input_bound`, from :func:`fitting_u_max`); with ``plant.quadrotor.limit_u_max``
+(the default) the scenario parser lowers ``controller.u_max`` to it and records both figures in
+``scenario.input_bound``.
 
 Disturbances (:mod:`mj_transport.disturbances`) act as on the MuJoCo plant: the command passes
 delay and lag before the attitude loop; the drag schedule rewrites the bias of the drag actuators;
@@ -33,7 +42,10 @@ updates of the step), ``rotor_thrust`` (8,) [N] (the actuators' state: the thrus
 motors deliver, end of step), ``rotor_command`` (8,) [N], ``rotor_saturation`` (2,) (fraction of
 the step's attitude updates whose allocation saturated), ``u_realised`` (6,) [m/s^2] (the
 acceleration the rotors give the carried mass, :math:`R_k e_3 \sum_i T_{k,i} / M_k - g e_3`,
-averaged over the step's attitude updates: what the inner loop made of the command ``u``).
+averaged over the step's attitude updates: what the inner loop made of the command ``u``),
+``tilt_limited``, ``collective_limited``, ``descent_limited`` (2,) (1 where the prioritisation
+cut that drone's desired force at the tilt limit, at the collective limit, or raised it to its
+vertical floor, for the step's held command).
 """
 
 from __future__ import annotations
