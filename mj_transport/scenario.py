@@ -40,6 +40,7 @@ from mj_transport.plants import registry
 
 __all__ = [
     "ControllerModel",
+    "InputBound",
     "Obstacle",
     "PlantConfig",
     "Scenario",
