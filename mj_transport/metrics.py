@@ -173,6 +173,8 @@ def compute_metrics(run: RunLog) -> dict[str, Any]:
         m["u_max"] = s.controller.u_max
         m["u_max_requested"] = s.input_bound.requested
         m["u_max_reason"] = s.input_bound.reason
+        # how often the lowered bound bit: steps with some input component on it
+        m["u_max_bound_fraction"] = float(np.mean(np.abs(a["u"]).max(axis=1) >= s.controller.u_max - 1e-9))
     if "x_measured" in has:
         err = a["x_measured"] - a["x"]
         m["sensor_noise_rms"] = {"position": float(np.sqrt(np.mean(err[:, [0, 1, 2, 6, 7, 8]] ** 2)))}

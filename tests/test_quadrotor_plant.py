@@ -207,6 +207,8 @@ def test_paper_scenario_on_quadrotors_flies_within_the_vehicle_bound(paper_quadr
     assert s.input_bound is not None and s.input_bound.requested == 20.0
     assert s.controller.u_max == pytest.approx(fitting_u_max(s), abs=0.01) and s.controller.u_max <= fitting_u_max(s)
     assert m["u_max"] == s.controller.u_max and m["u_max_requested"] == 20.0 and "tilt limit" in m["u_max_reason"]
+    on_bound = np.abs(run.arrays["u"]).max(axis=1) >= s.controller.u_max - 1e-9
+    assert m["u_max_bound_fraction"] == pytest.approx(on_bound.mean()) and 0.0 < m["u_max_bound_fraction"] < 1.0
     assert np.abs(run.arrays["u"]).max() <= s.controller.u_max + 1e-9
     assert m["contacts"] == 0 and min(m["geometric_clearance"]) > 0.0
     assert m["tilt_max_deg"] < 50.0  # the 45 deg limit holds the desired thrust; the attitude overshoots a little
