@@ -176,18 +176,43 @@ class ObstacleBarriers:
 
     def rows_scalar(self, x: FloatArray) -> BarrierRows:
         """:meth:`rows` in scalar arithmetic on Python floats, obstacle by obstacle."""
+        return self._scalar_table(x, None, 0.0)[0]
+
+    def constraints_at(
+        self, x: FloatArray, theta_hat: FloatArray, phi: float
+    ) -> tuple[BarrierRows, FloatArray, FloatArray]:
+        r""":meth:`rows` at x and their rows (36) ``(G, b)`` of :meth:`constraints`, in one pass.
+
+        Below :data:`VECTOR_MIN` obstacles and without the force columns, :math:`L_Yh_1\hat\theta`
+        and :math:`\|L_Yh_1\|` are summed in the scalar loop of :meth:`rows_scalar` (equal to
+        :meth:`constraints` of :meth:`rows` to rounding; a test checks 1e-12 on random states);
+        otherwise it is that composition.
+
+        Returns:
+            ``(rows, G, b)``, ``G`` of shape (n, 6), ``b`` of shape (n,).
+        """
+        if self.count >= VECTOR_MIN or self._force_weights is not None:
+            rows = self.rows(x)
+            G, b = self.constraints(rows, theta_hat, phi)
+            return rows, G, b
+        rows, t = self._scalar_table(x, theta_hat.tolist(), phi)
+        return rows, -rows.Lg, t[:, 16]
+
+    def _scalar_table(self, x: FloatArray, theta: list[float] | None, phi: float) -> tuple[BarrierRows, FloatArray]:
+        """The scalar loop: the rows and, with ``theta``, b of (36) in column 16 of the table."""
         x1x, x1y, x1z, v1x, v1y, v1z, x2x, x2y, x2z, v2x, v2y, v2z = x.tolist()
         ax, ay, az = x1x - x2x, x1y - x2y, x1z - x2z  # x12
         bx, by, bz = v1x - v2x, v1y - v2y, v1z - v2z  # v12
         q = ax * ax + ay * ay + az * az
         gamma = self.params.gamma
+        alpha = self.params.alpha
         with_rate = self.params.include_eps_rate
         qdot = 2.0 * (ax * bx + ay * by + az * bz)
         v2_x12 = v2x * ax + v2y * ay + v2z * az
         # Drag-regressor weights of L_Y h1: -v_k / m_k per component.
         y1x, y1y, y1z = -v1x * self._inv_m[0], -v1y * self._inv_m[0], -v1z * self._inv_m[0]
         y2x, y2y, y2z = -v2x * self._inv_m[1], -v2y * self._inv_m[1], -v2z * self._inv_m[1]
-        table = []  # per obstacle: eps, h, h1, Lf, Lg (6), LY (6)
+        table: list[tuple[float, ...]] = []  # per obstacle: eps, h, h1, Lf, Lg (6), LY (6) [, b]
         for (cx, cy, cz), r in zip(self._centers, self._radii, strict=True):
             wx, wy, wz = cx - x2x, cy - x2y, cz - x2z  # o - x2
             s_ = wx * ax + wy * ay + wz * az
@@ -229,8 +254,13 @@ class ObstacleBarriers:
                     g2z * y2z,
                 )
             )
-        t = np.array(table).reshape(self.count, 16)
-        return BarrierRows(t[:, 0], t[:, 1], t[:, 2], t[:, 3], t[:, 4:10], t[:, 10:16])
+            if theta is not None:  # b = L_f h1 + L_Y h1 theta - ||L_Y h1|| phi + alpha h1 of (36)
+                ly = table[-1][10:16]
+                ly_theta = sum([c * t for c, t in zip(ly, theta, strict=True)])
+                ly_norm = math.sqrt(sum([c * c for c in ly]))
+                table[-1] += (lf + ly_theta - ly_norm * phi + alpha * (hdot + gamma * h),)
+        t = np.array(table).reshape(self.count, 16 if theta is None else 17)
+        return BarrierRows(t[:, 0], t[:, 1], t[:, 2], t[:, 3], t[:, 4:10], t[:, 10:16]), t
 
     def constraints(self, rows: BarrierRows, theta_hat: FloatArray, phi: float) -> tuple[FloatArray, FloatArray]:
         r"""Rows (36) as :math:`G u \le b`: :math:`G = -L_gh_1`,

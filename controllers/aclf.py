@@ -131,6 +131,11 @@ class QuadraticClf:
 
     def rows(self, x: FloatArray) -> ClfRows:
         """V and its Lie derivatives along (24) at x (scalar arithmetic, as in the ACBF rows)."""
+        V, LfV, LgV, LYV = self._terms(x)
+        return ClfRows(V, LfV, np.array(LgV), np.array(LYV))
+
+    def _terms(self, x: FloatArray) -> tuple[float, float, list[float], list[float]]:
+        """V, L_fV, L_gV and L_YV as Python floats."""
         xs = x.tolist()
         p11, p12, p22 = self.p11, self.p12, self.p22
         V = LfV = 0.0
@@ -148,7 +153,7 @@ class QuadraticClf:
                 LYV[3 * k + a] = -2.0 * gv * v * self._inv_m_list[3 * k + a]
         if self._force:  # force columns: L_gV / m_k
             LYV += [g * im for g, im in zip(LgV, self._inv_m_list, strict=True)]
-        return ClfRows(V, LfV, np.array(LgV), np.array(LYV))
+        return V, LfV, LgV, LYV
 
     def constraint(self, x: FloatArray, theta_hat: FloatArray, phi: float) -> tuple[FloatArray, float]:
         r"""Row (28) as :math:`a^T u \le b`: :math:`a = L_gV`,
@@ -157,7 +162,7 @@ class QuadraticClf:
         Returns:
             ``(a, b)`` with ``a`` shape (6,).
         """
-        r = self.rows(x)
-        LYV = r.LYV
-        b = -self.params.c3 * r.V - r.LfV - float(LYV @ theta_hat) - math.sqrt(float(LYV @ LYV)) * phi
-        return r.LgV, b
+        V, LfV, LgV, LYV = self._terms(x)
+        ly_theta = sum([c * t for c, t in zip(LYV, theta_hat.tolist(), strict=True)])
+        b = -self.params.c3 * V - LfV - ly_theta - math.sqrt(sum([c * c for c in LYV])) * phi
+        return np.array(LgV), b

@@ -120,6 +120,7 @@ class DeadlockMonitor:
         """
         self.params = params
         self.goal = np.asarray(goal, dtype=float).reshape(2, 3)
+        self._goal_list = self.goal.reshape(6).tolist()
         self.rng = np.random.default_rng(params.seed)
         self.window_steps = max(1, math.ceil(params.window / dt - 1e-9))
         self.duration_steps = max(1, math.ceil(params.duration / dt - 1e-9))
@@ -159,7 +160,7 @@ class DeadlockMonitor:
             h: clearance to every (inflated) obstacle, shape (n,) [m].
             active: the ACBF rows active at the last step, shape (n,).
         """
-        return bool(np.any(h < self.params.barrier_tol) or np.any(active))
+        return bool((h < self.params.barrier_tol).any() or active.any())
 
     def perturbation(self, x: FloatArray, barrier_near: bool) -> FloatArray:
         """The perturbation to add to the nominal input at x, shape (6,) (zeros when none).
@@ -180,11 +181,12 @@ class DeadlockMonitor:
             self.active = True
             return self._push
         p = self.params
-        v1, v2 = x[3:6], x[9:12]
-        slow = max(float(v1 @ v1), float(v2 @ v2)) < p.speed_tol**2
+        x1x, x1y, x1z, v1x, v1y, v1z, x2x, x2y, x2z, v2x, v2y, v2z = x.tolist()
+        slow = max(v1x * v1x + v1y * v1y + v1z * v1z, v2x * v2x + v2y * v2y + v2z * v2z) < p.speed_tol**2
         if slow:
-            e1, e2 = x[0:3] - self.goal[0], x[6:9] - self.goal[1]
-            far = max(float(e1 @ e1), float(e2 @ e2)) > p.goal_tol**2
+            g1x, g1y, g1z, g2x, g2y, g2z = self._goal_list
+            e1x, e1y, e1z, e2x, e2y, e2z = x1x - g1x, x1y - g1y, x1z - g1z, x2x - g2x, x2y - g2y, x2z - g2z
+            far = max(e1x * e1x + e1y * e1y + e1z * e1z, e2x * e2x + e2y * e2y + e2z * e2z) > p.goal_tol**2
             self._rest = self._rest + 1 if far and barrier_near else 0
         else:
             self._rest = 0

@@ -173,23 +173,42 @@ class IdentificationBank:
         self.params = params
         self.A0 = params.a0 * np.eye(N_STATE)
         self.P = lyapunov(self.A0, np.eye(N_STATE))  # P A0 + A0^T P = -I
-        self.omega0 = np.array(x0, dtype=float)  # Omega_0(0) = x0
         if model.n_param != params.n_param:
             raise ValueError(f"model has {model.n_param} parameters, estimation settings {params.n_param}")
         self.n_param = params.n_param
-        self.omega_t = np.zeros((N_STATE, self.n_param))  # Omega^T(0) = 0
         self.theta_hat = initial_estimates(params)  # (N, p)
         # A0 = a0 I gives P = I / (-2 a0); Y has one entry per velocity row, so Y Y^T and hence
-        # M(x) are diagonal. The filters use that structure instead of 12x12 products.
+        # M(x) are diagonal, and Omega^T keeps one entry per column, in the velocity row of its
+        # input channel (module docstring). The filters are kept as those numbers, Python floats:
+        # Omega_0 (12), the drag column entries w (6) and the force column entries z (6, with the
+        # force); omega0 and omega_t build the arrays on demand.
         self._p = -1.0 / (2.0 * params.a0)
         self._vel_rows = VEL_INDEX
+        self._vel = VEL_INDEX.tolist()
         self._cols = np.arange(N_PARAM)
         self._force_cols = np.arange(N_PARAM, self.n_param)  # empty without the force
+        self._force = self.n_param > N_PARAM
+        self._chan = np.arange(self.n_param) % N_PARAM  # input channel i(c) of column c
         self._inv_m = model.inv_mass_per_param
+        self._inv_m_list = self._inv_m.tolist()
         self._inv_m_sq = self._inv_m * self._inv_m
         self._mu_p = params.mu * self._p
         self._m_base = np.full(N_STATE, params.a0)
-        self._f_index = np.r_[3:6, 3:6, 9:12, 9:12]  # x[f_index] puts v_k in the position rows
+        self.restart(np.asarray(x0, dtype=float), self.theta_hat)
+
+    @property
+    def omega0(self) -> FloatArray:
+        r""":math:`\Omega_0`, shape (12,) (a fresh array)."""
+        return np.array(self._o0)
+
+    @property
+    def omega_t(self) -> FloatArray:
+        r""":math:`\Omega^T`, shape (12, p) (a fresh array: one entry per column, module docstring)."""
+        out = np.zeros((N_STATE, self.n_param))
+        out[self._vel_rows, self._cols] = self._w
+        if self._force:
+            out[self._vel_rows, self._force_cols] = self._z
+        return out
 
     def gram_spectrum(self) -> tuple[float, float, float]:
         r"""Least and largest eigenvalue of :math:`\Omega\Omega^T` and :math:`\|\Omega\|_F^2`.
@@ -200,26 +219,45 @@ class IdentificationBank:
         checks this against ``eigvalsh`` over a run). With the force, column 6 + i shares row i
         (entry :math:`z_i`): the non-zero eigenvalues are :math:`w_i^2 + z_i^2` and six are zero.
         """
-        w = self.omega_t[self._vel_rows, self._cols].tolist()
-        sq = [v * v for v in w]
-        if self.n_param == N_PARAM:
+        sq = [v * v for v in self._w]
+        if not self._force:
             return min(sq), max(sq), sum(sq)
-        z = self.omega_t[self._vel_rows, self._force_cols].tolist()
-        s = [a + b * b for a, b in zip(sq, z, strict=True)]
+        s = [a + b * b for a, b in zip(sq, self._z, strict=True)]
         return 0.0, max(s), sum(s)
 
     def axis_entries(self) -> FloatArray:
         r"""The entries of :math:`\Omega^T` in each velocity row, its drag then its force column, (6, p/6)."""
-        w = self.omega_t[self._vel_rows, self._cols]
-        if self.n_param == N_PARAM:
-            return w[:, None]
-        return np.stack((w, self.omega_t[self._vel_rows, self._force_cols]), axis=1)
+        if not self._force:
+            return np.array(self._w)[:, None]
+        return np.array((self._w, self._z)).T
 
     def errors(self, x: FloatArray) -> FloatArray:
         r"""Identification errors (5) :math:`\omega_j = x - \Omega_0 - \Omega^T\hat\theta_j`, (N, 12).
 
-        ``theta`` of :meth:`filter_error` and the estimates have p components."""
+        The plain matrix product; the controller's step uses :meth:`squared_errors`, which a test
+        checks against this. ``theta`` of :meth:`filter_error` and the estimates have p components."""
         return (x - self.omega0)[None, :] - self.theta_hat @ self.omega_t.T
+
+    def squared_errors(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        r""":math:`\|\omega_j\|^2` of every model, shape (N,), and the velocity part of
+        :math:`\omega_j`, shape (N, 6), from the structure of :math:`\Omega^T`.
+
+        :math:`\Omega^T` has no entry in a position row, so the position part of every
+        :math:`\omega_j` is that of :math:`d = x - \Omega_0`; velocity row i holds
+        :math:`d_{v,i} - w_i\hat\theta_{j,i}` (:math:`- z_i\hat\theta_{j,6+i}` with the force).
+        Hence :math:`\|\omega_j\|^2 = \|d_{pos}\|^2 + \|\omega_{j,v}\|^2`: N x 6 numbers instead
+        of the N x 12 product of :meth:`errors` (equal to it to rounding; a test checks 1e-12).
+        """
+        o = self._o0
+        xs = x.tolist()
+        d = [a - b for a, b in zip(xs, o, strict=True)]
+        pos_sq = d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + d[6] * d[6] + d[7] * d[7] + d[8] * d[8]
+        dv = np.array((d[3], d[4], d[5], d[9], d[10], d[11]))
+        if self._force:
+            ev = dv - self.theta_hat @ self._omega_v
+        else:
+            ev = dv - self.theta_hat * self._w_arr
+        return np.einsum("ij,ij->i", ev, ev) + pos_sq, ev
 
     def filter_error(self, x: FloatArray, theta: FloatArray) -> FloatArray:
         r"""Filter error (6) :math:`\tilde\omega = x - \Omega_0 - \Omega^T\theta`, shape (12,)."""
@@ -241,24 +279,42 @@ class IdentificationBank:
             x: state at the start of the step, shape (12,).
             u: input applied over the step, shape (6,).
             dt: control step [s].
-            errors: :math:`\omega_j` at ``x`` from :meth:`errors`, shape (N, 12).
+            errors: :math:`\omega_j` at ``x``, shape (N, 12) from :meth:`errors`, or its velocity
+                part, shape (N, 6), from :meth:`squared_errors` (the update law reads no more).
         """
-        omega_t = self.omega_t
+        ev = errors if errors.shape[1] == 6 else errors[:, self._vel_rows]
         gain = dt
         if self.params.rho > 0.0:
-            gain = dt / (1.0 + self.params.rho * float(np.einsum("ij,ij->", omega_t, omega_t)))
-        # theta_hat_j += dt * Omega omega_j / (1 + rho ||Omega||_F^2)
-        self.theta_hat = self.theta_hat + gain * (errors @ omega_t)
-        m = self.M_diagonal(x)
-        drift = x[self._f_index]  # f(x) + g(x) u = [v1, u1, v2, u2]
-        drift[self._vel_rows] = u
-        self.omega0 = self.omega0 + dt * (m * (self.omega0 - x) + drift)
-        new = omega_t * (1.0 + dt * m)[:, None]
-        # Y(x) holds -v_i / m_i in (velocity row i, column i) and zeros elsewhere.
-        new[self._vel_rows, self._cols] -= dt * (x[self._vel_rows] * self._inv_m)
-        if self.n_param > N_PARAM:  # and 1 / m_i in (velocity row i, column 6 + i)
-            new[self._vel_rows, self._force_cols] += dt * self._inv_m
-        self.omega_t = new
+            gain = dt / (1.0 + self.params.rho * self.gram_spectrum()[2])
+        # theta_hat_j += dt * Omega omega_j / (1 + rho ||Omega||_F^2); column c of Omega^T has its
+        # one entry in velocity row i(c), so (Omega omega_j)_c = omega_j,i(c) times that entry.
+        if self._force:
+            self.theta_hat = self.theta_hat + gain * (ev[:, self._chan] * self._wz_arr)
+        else:
+            self.theta_hat = self.theta_hat + gain * (ev * self._w_arr)
+        # The filters entry by entry (M diagonal): Omega_0 += dt (M (Omega_0 - x) + f + g u);
+        # Omega^T += dt (M Omega^T + Y), Y holding -v_i / m_i in (row i, column i) and, with the
+        # force, 1 / m_i in (row i, column 6 + i).
+        xs = x.tolist()
+        us = u.tolist()
+        o = self._o0
+        a0 = self.params.a0
+        mu_p = self._mu_p
+        drift = xs[3:6] + xs[3:6] + xs[9:12] + xs[9:12]  # f(x) = [v1, ., v2, .], velocity rows replaced below
+        new_o = [oi + dt * (a0 * (oi - xi) + vi) for oi, xi, vi in zip(o, xs, drift, strict=True)]
+        w, z = self._w, self._z
+        for i, r in enumerate(self._vel):
+            im = self._inv_m_list[i]
+            v = xs[r] * im
+            m = a0 - mu_p * v * v
+            if self._force:
+                m = m - mu_p * (im * im)
+            new_o[r] = o[r] + dt * (m * (o[r] - xs[r]) + us[i])
+            w[i] = w[i] * (1.0 + dt * m) - dt * v
+            if self._force:
+                z[i] = z[i] * (1.0 + dt * m) + dt * im
+        self._o0 = new_o
+        self._arrays()
 
     def restart(self, x: FloatArray, theta_hat: FloatArray) -> None:
         r"""Restarts the filters and the estimates at the current state, as at t = 0.
@@ -267,6 +323,15 @@ class IdentificationBank:
         (N, p), all inside S. From here on (9) and Lemma 1 hold exactly as from t = 0 if the
         truth is constant from here on (used by the re-seeding of :mod:`controllers.switching`).
         """
-        self.omega0 = np.array(x, dtype=float)
-        self.omega_t = np.zeros((N_STATE, self.n_param))
+        self._o0: list[float] = np.asarray(x, dtype=float).tolist()
+        self._w: list[float] = [0.0] * N_PARAM
+        self._z: list[float] = [0.0] * N_PARAM if self._force else []
         self.theta_hat = np.array(theta_hat, dtype=float)
+        self._arrays()
+
+    def _arrays(self) -> None:
+        """The entries of Omega^T as the arrays the bank's products take."""
+        self._w_arr = np.array(self._w)
+        if self._force:
+            self._wz_arr = np.array(self._w + self._z)
+            self._omega_v = np.concatenate((np.diag(self._w_arr), np.diag(self._z)))  # (p, 6)

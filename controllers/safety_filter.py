@@ -170,13 +170,18 @@ class AclfQp(_FixedCost):
     def solve(self, a: FloatArray, b: float) -> QpOutcome:
         """Minimum-norm input with :math:`a^Tu \\le b` relaxed by the slack, in the box."""
         start = time.perf_counter()
-        a_unit, b_unit = unit_row(a, b)
+        # The unit row and the closed form in Python floats (six numbers; numpy's cost is per call).
+        a_list = a.tolist()
+        s = 1.0 / max(math.sqrt(sum([c * c for c in a_list])), ROW_FLOOR)
+        b_unit = b * s
         # Closed form without the box: u = 0 if b >= 0, else the projection b a (multiplier -h b).
         if self.closed_form and (b_unit >= 0.0 or -self.h_weight * b_unit <= self.slack_penalty):
-            u = a_unit * min(b_unit, 0.0)
-            if float(np.abs(u).max()) <= self.u_max:
+            c = min(b_unit, 0.0)
+            u_list = [ai * s * c for ai in a_list]
+            if max(map(abs, u_list)) <= self.u_max:
+                u = np.array(u_list)
                 return QpOutcome(u, self._zero_slack, _closed_form(u, self._zero_slack, self._zero_duals, start))
-        self.A[0, 0:6] = a_unit
+        self.A[0, 0:6] = a * s
         self.upper[0] = b_unit
         res = self.qp.solve(self.q, self.A, self.lower, self.upper, self._fallback, self._P_once())
         return QpOutcome(res.x[0:6], res.x[6:7], res)
@@ -251,16 +256,28 @@ class SafetyFilterQp(_FixedCost):
             G: ACBF rows, shape (n, 6).
             b: ACBF right-hand sides, shape (n,).
         """
-        rod_unit, rod_b_unit = unit_row(rod_a, rod_b)
-        G, b = unit_rows(G, b)
         start = time.perf_counter()
+        # The unit rod row and the closed form in Python floats (six numbers; numpy's cost is per
+        # call); the ACBF rows are checked unscaled (a positive row scale keeps the sign).
+        rod_list = rod_a.tolist()
+        s = 1.0 / max(math.sqrt(sum([c * c for c in rod_list])), ROW_FLOOR)
+        rod_b_unit = rod_b * s
         # Closed form without the box and the ACBF rows: project u_ref on the rod row.
-        d0 = float(rod_unit @ u_ref) - rod_b_unit
-        if self.closed_form and self.h_weight * abs(d0) <= self.slack_penalty:
-            u = u_ref - d0 * rod_unit
-            if float(np.abs(u).max()) <= self.u_max and bool(np.all(G @ u <= b)):
-                self._held = u
-                return QpOutcome(u, self._zero_slack, _closed_form(u, self._zero_slack, self._zero_duals, start))
+        if self.closed_form:
+            rod_unit_list = [c * s for c in rod_list]
+            ref = u_ref.tolist()
+            d0 = sum([r * v for r, v in zip(rod_unit_list, ref, strict=True)]) - rod_b_unit
+            if self.h_weight * abs(d0) <= self.slack_penalty:
+                u_list = [v - d0 * r for v, r in zip(ref, rod_unit_list, strict=True)]
+                if max(map(abs, u_list)) <= self.u_max:
+                    u = np.array(u_list)
+                    if not self.n_obs or bool((G @ u <= b).all()):
+                        self._held = u
+                        return QpOutcome(
+                            u, self._zero_slack, _closed_form(u, self._zero_slack, self._zero_duals, start)
+                        )
+        rod_unit = rod_a * s
+        G, b = unit_rows(G, b)
         # OSQP's numbers are written only when OSQP is needed.
         self.q[0:6] = -self.h_weight * u_ref
         self.A[0:2, 0:6] = rod_unit

@@ -112,7 +112,10 @@ class PerformanceIndex:
 
     def evaluate(self, errors: FloatArray) -> FloatArray:
         r""":math:`J_j` at the current step from :math:`\omega_j` (N, 12); does not advance."""
-        sq = np.einsum("ij,ij->i", errors, errors)
+        return self.evaluate_squared(np.einsum("ij,ij->i", errors, errors))
+
+    def evaluate_squared(self, sq: FloatArray) -> FloatArray:
+        r""":math:`J_j` from :math:`\|\omega_j\|^2`, shape (N,) (kept for :meth:`advance`); does not advance."""
         self._last_sq = sq
         return self.params.alpha * sq + self.params.beta * self.integral
 

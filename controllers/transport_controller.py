@@ -237,16 +237,16 @@ class TransportController:
         clock = time.perf_counter
         t0 = clock()
         x = np.asarray(x, dtype=float)
-        errors = self.bank.errors(x)
-        J = self.index.evaluate(errors)
+        sq, errors = self.bank.squared_errors(x)  # ||omega_j||^2 and the velocity part of omega_j
+        J = self.index.evaluate_squared(sq)
         switched = self.switch.update(J)
         j = self.switch.current
         restarted = self._reseed and self.jumps.update(float(self.index.mean_square()[j]))
         if restarted:
             j_before, j = j, self._restart(x, j)
             switched = switched or j != j_before
-            errors = self.bank.errors(x)
-            J = self.index.evaluate(errors)
+            sq, errors = self.bank.squared_errors(x)
+            J = self.index.evaluate_squared(sq)
         theta_models = self.bank.theta_hat  # replaced, never written in place, by bank.advance
         theta_hat = theta_models[j].copy()
         phi = self.bound.phi
@@ -254,8 +254,12 @@ class TransportController:
 
         st = self.config.settings
         u_max = st.u_max
-        rows = self.barriers.rows(x)
         n_obs = self.barriers.count
+        G = bh = None
+        if st.safety_filter:  # the rows (36) with the barrier values, in one pass
+            rows, G, bh = self.barriers.constraints_at(x, theta_hat, phi)
+        else:
+            rows = self.barriers.rows(x)
         # Deadlock: only at rest next to a barrier (h close, or a row active at the last step).
         push = self.deadlock.perturbation(x, self.deadlock.barrier_near(rows.h, self._active))
         perturbed = self.deadlock.active
@@ -263,7 +267,7 @@ class TransportController:
         clf = self.clf if target is None else QuadraticClf(self.model, st.aclf, target)
         a, b = clf.constraint(x, theta_hat, phi)
         if self.combined_qp is not None:
-            G, bh = self.barriers.constraints(rows, theta_hat, phi)
+            assert G is not None and bh is not None
             rod_a, rod_b = self.rod.row(x, theta_hat)
             t2 = clock()
             both = self.combined_qp.solve(a, b, rod_a, rod_b, G, bh, push)
@@ -283,8 +287,7 @@ class TransportController:
             u_ref = np.minimum(np.maximum(nominal.u + push, -u_max), u_max) if perturbed else nominal.u
             aclf_found, aclf_us = nominal.result.found, nominal.result.solve_time_us
             aclf_slack = float(max(nominal.slack[0], 0.0))
-            if st.safety_filter:
-                G, bh = self.barriers.constraints(rows, theta_hat, phi)
+            if G is not None and bh is not None:
                 rod_a, rod_b = self.rod.row(x, theta_hat)
                 t4 = clock()
                 safe = self.safety_qp.solve(u_ref, rod_a, rod_b, G, bh)
