@@ -212,6 +212,7 @@ class ObstacleBarriers:
         # Drag-regressor weights of L_Y h1: -v_k / m_k per component.
         y1x, y1y, y1z = -v1x * self._inv_m[0], -v1y * self._inv_m[0], -v1z * self._inv_m[0]
         y2x, y2y, y2z = -v2x * self._inv_m[1], -v2y * self._inv_m[1], -v2z * self._inv_m[1]
+        t1x, t1y, t1z, t2x, t2y, t2z = theta if theta is not None else (0.0,) * 6
         table: list[tuple[float, ...]] = []  # per obstacle: eps, h, h1, Lf, Lg (6), LY (6) [, b]
         for (cx, cy, cz), r in zip(self._centers, self._radii, strict=True):
             wx, wy, wz = cx - x2x, cy - x2y, cz - x2z  # o - x2
@@ -234,31 +235,14 @@ class ObstacleBarriers:
                 lf += eps_dot * (nx * bx + ny * by + nz * bz + (px * ex + py * ey + pz * ez) / dist)
             g1x, g1y, g1z = eps * nx, eps * ny, eps * nz  # L_g h1, drone 1 part
             g2x, g2y, g2z = nx - g1x, ny - g1y, nz - g1z  # drone 2 part, (1 - eps) n
-            table.append(
-                (
-                    eps,
-                    h,
-                    hdot + gamma * h,
-                    lf,
-                    g1x,
-                    g1y,
-                    g1z,
-                    g2x,
-                    g2y,
-                    g2z,
-                    g1x * y1x,
-                    g1y * y1y,
-                    g1z * y1z,
-                    g2x * y2x,
-                    g2y * y2y,
-                    g2z * y2z,
-                )
-            )
+            l1x, l1y, l1z, l2x, l2y, l2z = g1x * y1x, g1y * y1y, g1z * y1z, g2x * y2x, g2y * y2y, g2z * y2z  # L_Y h1
+            h1 = hdot + gamma * h
+            row = (eps, h, h1, lf, g1x, g1y, g1z, g2x, g2y, g2z, l1x, l1y, l1z, l2x, l2y, l2z)
             if theta is not None:  # b = L_f h1 + L_Y h1 theta - ||L_Y h1|| phi + alpha h1 of (36)
-                ly = table[-1][10:16]
-                ly_theta = sum([c * t for c, t in zip(ly, theta, strict=True)])
-                ly_norm = math.sqrt(sum([c * c for c in ly]))
-                table[-1] += (lf + ly_theta - ly_norm * phi + alpha * (hdot + gamma * h),)
+                ly_theta = l1x * t1x + l1y * t1y + l1z * t1z + l2x * t2x + l2y * t2y + l2z * t2z
+                ly_norm = math.sqrt(l1x * l1x + l1y * l1y + l1z * l1z + l2x * l2x + l2y * l2y + l2z * l2z)
+                row += (lf + ly_theta - ly_norm * phi + alpha * h1,)
+            table.append(row)
         t = np.array(table).reshape(self.count, 16 if theta is None else 17)
         return BarrierRows(t[:, 0], t[:, 1], t[:, 2], t[:, 3], t[:, 4:10], t[:, 10:16]), t
 

@@ -163,6 +163,9 @@ class QuadraticClf:
             ``(a, b)`` with ``a`` shape (6,).
         """
         V, LfV, LgV, LYV = self._terms(x)
-        ly_theta = sum([c * t for c, t in zip(LYV, theta_hat.tolist(), strict=True)])
-        b = -self.params.c3 * V - LfV - ly_theta - math.sqrt(sum([c * c for c in LYV])) * phi
+        ly_theta = ly_sq = 0.0
+        for c, t in zip(LYV, theta_hat.tolist(), strict=True):
+            ly_theta += c * t
+            ly_sq += c * c
+        b = -self.params.c3 * V - LfV - ly_theta - math.sqrt(ly_sq) * phi
         return np.array(LgV), b

@@ -172,12 +172,13 @@ class AclfQp(_FixedCost):
         start = time.perf_counter()
         # The unit row and the closed form in Python floats (six numbers; numpy's cost is per call).
         a_list = a.tolist()
-        s = 1.0 / max(math.sqrt(sum([c * c for c in a_list])), ROW_FLOOR)
+        c1, c2, c3, c4, c5, c6 = a_list
+        s = 1.0 / max(math.sqrt(c1 * c1 + c2 * c2 + c3 * c3 + c4 * c4 + c5 * c5 + c6 * c6), ROW_FLOOR)
         b_unit = b * s
         # Closed form without the box: u = 0 if b >= 0, else the projection b a (multiplier -h b).
         if self.closed_form and (b_unit >= 0.0 or -self.h_weight * b_unit <= self.slack_penalty):
             c = min(b_unit, 0.0)
-            u_list = [ai * s * c for ai in a_list]
+            u_list = [c1 * s * c, c2 * s * c, c3 * s * c, c4 * s * c, c5 * s * c, c6 * s * c]
             if max(map(abs, u_list)) <= self.u_max:
                 u = np.array(u_list)
                 return QpOutcome(u, self._zero_slack, _closed_form(u, self._zero_slack, self._zero_duals, start))
@@ -260,15 +261,16 @@ class SafetyFilterQp(_FixedCost):
         # The unit rod row and the closed form in Python floats (six numbers; numpy's cost is per
         # call); the ACBF rows are checked unscaled (a positive row scale keeps the sign).
         rod_list = rod_a.tolist()
-        s = 1.0 / max(math.sqrt(sum([c * c for c in rod_list])), ROW_FLOOR)
+        c1, c2, c3, c4, c5, c6 = rod_list
+        s = 1.0 / max(math.sqrt(c1 * c1 + c2 * c2 + c3 * c3 + c4 * c4 + c5 * c5 + c6 * c6), ROW_FLOOR)
         rod_b_unit = rod_b * s
         # Closed form without the box and the ACBF rows: project u_ref on the rod row.
         if self.closed_form:
-            rod_unit_list = [c * s for c in rod_list]
-            ref = u_ref.tolist()
-            d0 = sum([r * v for r, v in zip(rod_unit_list, ref, strict=True)]) - rod_b_unit
+            r1, r2, r3, r4, r5, r6 = c1 * s, c2 * s, c3 * s, c4 * s, c5 * s, c6 * s
+            v1, v2, v3, v4, v5, v6 = u_ref.tolist()
+            d0 = r1 * v1 + r2 * v2 + r3 * v3 + r4 * v4 + r5 * v5 + r6 * v6 - rod_b_unit
             if self.h_weight * abs(d0) <= self.slack_penalty:
-                u_list = [v - d0 * r for v, r in zip(ref, rod_unit_list, strict=True)]
+                u_list = [v1 - d0 * r1, v2 - d0 * r2, v3 - d0 * r3, v4 - d0 * r4, v5 - d0 * r5, v6 - d0 * r6]
                 if max(map(abs, u_list)) <= self.u_max:
                     u = np.array(u_list)
                     if not self.n_obs or bool((G @ u <= b).all()):
