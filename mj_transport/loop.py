@@ -12,6 +12,7 @@ step returned.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -167,16 +168,23 @@ def _run(
     steps: list[Any] = []  # what each step returned; turned into arrays after the loop
     bound_ratio: list[float] = []
     timing = {"controller_us": np.empty(K), "plant_us": np.empty(K), "log_us": np.empty(K)}
-    plant_series: dict[str, list[np.ndarray]] = {k: [np.asarray(v)] for k, v in plant.initial_signals().items()}
+    controller_us, plant_us, log_us = timing["controller_us"], timing["plant_us"], timing["log_us"]
+    # The plant's signals go straight into arrays allocated when a name is first seen (K + 1 rows
+    # for those it also has at the start, K rows otherwise); a plant may hand out views of its
+    # buffers, since each value is copied into its row at once.
+    plant_series = _Series(K)
+    for name, value in plant.initial_signals().items():
+        plant_series.add(name, value, per_state=True)
     report_every = max(1, K // 100)
-    wall0 = time.perf_counter()
+    clock = time.perf_counter
+    wall0 = clock()
     for k in range(K):
-        t0 = time.perf_counter()
+        t0 = clock()
         s = ctl.step(y)
-        t1 = time.perf_counter()
+        t1 = clock()
         u = s if isinstance(s, np.ndarray) else s.u
         x = plant.step(u)
-        t2 = time.perf_counter()
+        t2 = clock()
         xs[k + 1] = x
         y = dist.measure(x, k + 1)
         if ys is not None:
@@ -184,18 +192,18 @@ def _run(
         if applied is not None:
             applied[k] = dist.last_applied
         for name, value in plant.signals().items():
-            plant_series.setdefault(name, []).append(np.asarray(value))
+            plant_series.add(name, value)
         if getattr(s, "theta_models", None) is not None and getattr(s, "phi", None) is not None:
             err = s.theta_models - parameter_truth(dist, k, s.theta_models.shape[1])
-            bound_ratio.append(float(np.sqrt(np.max(np.einsum("ij,ij->i", err, err)))) / s.phi)
+            bound_ratio.append(math.sqrt(float(np.einsum("ij,ij->i", err, err).max())) / s.phi)
             s.theta_models = None  # measured; not kept for the N x p estimates of every step
         steps.append(s.copy() if isinstance(s, np.ndarray) else s)  # a bare array may be a reused buffer
-        timing["controller_us"][k] = (t1 - t0) * 1e6
-        timing["plant_us"][k] = (t2 - t1) * 1e6
-        timing["log_us"][k] = (time.perf_counter() - t2) * 1e6  # disturbance, signals, log rows
+        controller_us[k] = (t1 - t0) * 1e6
+        plant_us[k] = (t2 - t1) * 1e6
+        log_us[k] = (clock() - t2) * 1e6  # disturbance, signals, log rows
         if progress is not None and (k % report_every == 0 or k == K - 1):
             progress(k + 1, K)
-    wall = time.perf_counter() - wall0
+    wall = clock() - wall0
 
     arrays: dict[str, np.ndarray] = {"t": np.arange(K + 1) * dt, "x": xs}
     if ys is not None:
@@ -208,8 +216,7 @@ def _run(
     arrays.update(timing)
     if bound_ratio:
         arrays["bound_ratio"] = np.asarray(bound_ratio)
-    for name, values in plant_series.items():
-        arrays[name] = np.stack(values)
+    arrays.update(plant_series.arrays())
     arrays.update(plant.run_signals(arrays))
     arrays["theta_true"] = dist.theta_steps.copy()
     if dist.gusty or np.any(dist.wind):
@@ -228,6 +235,30 @@ def _run(
         arrays[name] = value
     log.info("ran %s on %s: %d steps in %.2f s", scenario.name, scenario.plant.kind, K, wall)
     return RunLog(scenario, arrays, plant.collision_radius, wall)
+
+
+class _Series:
+    """Per-step (or per-state) signals written into preallocated rows, one array per name."""
+
+    def __init__(self, steps: int) -> None:
+        self.steps = steps
+        self._data: dict[str, np.ndarray] = {}
+        self._count: dict[str, int] = {}
+
+    def add(self, name: str, value: Any, per_state: bool = False) -> None:
+        """Copies ``value`` into the next row of ``name`` (its array made on first sight)."""
+        data = self._data.get(name)
+        if data is None:
+            v = np.asarray(value)
+            data = self._data[name] = np.empty((self.steps + int(per_state), *v.shape), dtype=v.dtype)
+            self._count[name] = 0
+        i = self._count[name]
+        data[i] = value
+        self._count[name] = i + 1
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The rows written, per name."""
+        return {name: data[: self._count[name]] for name, data in self._data.items()}
 
 
 def parameter_truth(dist: Disturbances, k: int, n_param: int) -> FloatArray:

@@ -87,10 +87,16 @@ def rod_axial_load(state: FloatArray, f_int1: FloatArray, f_int2: FloatArray, f_
         f_int2: the same for ``drone2``, shape (3,) [N].
         f_act: ``actuator_force`` of the six drone actuators, shape (6,) [N].
     """
-    axis = state[6:9] - state[0:3]
-    t1 = float(axis @ (f_int1 - f_act[0:3]))
-    t2 = -float(axis @ (f_int2 - f_act[3:6]))
-    return np.array([t1, t2]) / float(np.sqrt(axis @ axis))
+    # Python floats: a handful of 3-vectors, where numpy's cost is per call.
+    x1x, x1y, x1z, _, _, _, x2x, x2y, x2z = state[0:9].tolist()
+    ax, ay, az = x2x - x1x, x2y - x1y, x2z - x1z
+    g1x, g1y, g1z = f_int1.tolist()
+    g2x, g2y, g2z = f_int2.tolist()
+    a1x, a1y, a1z, a2x, a2y, a2z = f_act[0:6].tolist()
+    t1 = ax * (g1x - a1x) + ay * (g1y - a1y) + az * (g1z - a1z)
+    t2 = -(ax * (g2x - a2x) + ay * (g2y - a2y) + az * (g2z - a2z))
+    norm = math.sqrt(ax * ax + ay * ay + az * az)
+    return np.array((t1 / norm, t2 / norm))
 
 
 class MujocoPlant:
