@@ -80,7 +80,7 @@ class AcbfParams:
             raise ValueError("margin must be non-negative and slack_penalty positive")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class BarrierRows:
     """Barrier values and Lie derivatives for every obstacle at one state.
 

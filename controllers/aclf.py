@@ -89,7 +89,7 @@ def clf_rate_margin(params: AclfParams) -> float:
     return 2.0 * p12 / p22 - params.c3
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class ClfRows:
     """Value and Lie derivatives of V at one state.
 
@@ -139,18 +139,19 @@ class QuadraticClf:
         xs = x.tolist()
         p11, p12, p22 = self.p11, self.p12, self.p22
         V = LfV = 0.0
-        LgV = [0.0] * 6
-        LYV = [0.0] * 6
-        for k, base in enumerate((0, 6)):
-            for a in range(3):
-                e = xs[base + a] - self._goal_list[3 * k + a]
-                v = xs[base + 3 + a]
-                ge = p11 * e + p12 * v  # half the gradient in e
-                gv = p12 * e + p22 * v  # half the gradient in v
-                V += e * ge + v * gv
-                LfV += 2.0 * ge * v
-                LgV[3 * k + a] = 2.0 * gv
-                LYV[3 * k + a] = -2.0 * gv * v * self._inv_m_list[3 * k + a]
+        LgV = []
+        LYV = []
+        # axis by axis: drone 1 x y z, then drone 2 (position, velocity, goal, 1 / m)
+        for pos, v, goal, im in zip(
+            xs[0:3] + xs[6:9], xs[3:6] + xs[9:12], self._goal_list, self._inv_m_list, strict=True
+        ):
+            e = pos - goal
+            ge = p11 * e + p12 * v  # half the gradient in e
+            gv = p12 * e + p22 * v  # half the gradient in v
+            V += e * ge + v * gv
+            LfV += 2.0 * ge * v
+            LgV.append(2.0 * gv)
+            LYV.append(-2.0 * gv * v * im)
         if self._force:  # force columns: L_gV / m_k
             LYV += [g * im for g, im in zip(LgV, self._inv_m_list, strict=True)]
         return V, LfV, LgV, LYV

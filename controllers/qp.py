@@ -58,7 +58,7 @@ class QpSettings:
     row_floor: float = ROW_FLOOR
 
 
-@dataclass
+@dataclass(slots=True)
 class QpResult:
     """Outcome of one solve.
 

@@ -100,7 +100,7 @@ def _read_only_zeros(n: int) -> FloatArray:
     return z
 
 
-@dataclass
+@dataclass(slots=True)
 class QpOutcome:
     """Input chosen by a QP and what it took.
 

@@ -205,7 +205,7 @@ class LogicSwitch:
         if self._candidate is not None and J[self._candidate] <= threshold:
             self._candidate_steps += 1
         else:
-            best = int(np.argmin(J))
+            best = int(J.argmin())
             if J[best] <= threshold and best != c:
                 self._candidate, self._candidate_steps = best, 0
             else:

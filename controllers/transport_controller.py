@@ -113,7 +113,7 @@ class ControllerConfig:
     settings: ControllerSettings = field(default_factory=ControllerSettings)
 
 
-@dataclass
+@dataclass(slots=True)
 class ControlStep:
     """What one controller step decided, for the log.
 
