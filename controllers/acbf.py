@@ -213,7 +213,7 @@ class ObstacleBarriers:
         y1x, y1y, y1z = -v1x * self._inv_m[0], -v1y * self._inv_m[0], -v1z * self._inv_m[0]
         y2x, y2y, y2z = -v2x * self._inv_m[1], -v2y * self._inv_m[1], -v2z * self._inv_m[1]
         t1x, t1y, t1z, t2x, t2y, t2z = theta if theta is not None else (0.0,) * 6
-        table: list[tuple[float, ...]] = []  # per obstacle: eps, h, h1, Lf, Lg (6), LY (6) [, b]
+        table: list[float] = []  # per obstacle: eps, h, h1, Lf, Lg (6), LY (6) [, b], one flat list
         for (cx, cy, cz), r in zip(self._centers, self._radii, strict=True):
             wx, wy, wz = cx - x2x, cy - x2y, cz - x2z  # o - x2
             s_ = wx * ax + wy * ay + wz * az
@@ -242,8 +242,8 @@ class ObstacleBarriers:
                 ly_theta = l1x * t1x + l1y * t1y + l1z * t1z + l2x * t2x + l2y * t2y + l2z * t2z
                 ly_norm = math.sqrt(l1x * l1x + l1y * l1y + l1z * l1z + l2x * l2x + l2y * l2y + l2z * l2z)
                 row += (lf + ly_theta - ly_norm * phi + alpha * h1,)
-            table.append(row)
-        t = np.array(table).reshape(self.count, 16 if theta is None else 17)
+            table += row
+        t = np.array(table, dtype=float).reshape(self.count, 16 if theta is None else 17)
         return BarrierRows(t[:, 0], t[:, 1], t[:, 2], t[:, 3], t[:, 4:10], t[:, 10:16]), t
 
     def constraints(self, rows: BarrierRows, theta_hat: FloatArray, phi: float) -> tuple[FloatArray, FloatArray]:

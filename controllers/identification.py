@@ -194,6 +194,7 @@ class IdentificationBank:
         self._inv_m_sq = self._inv_m * self._inv_m
         self._mu_p = params.mu * self._p
         self._m_base = np.full(N_STATE, params.a0)
+        self._ones6 = np.ones(N_PARAM)  # row sums of squares as one matrix-vector product
         self.restart(np.asarray(x0, dtype=float), self.theta_hat)
 
     @property
@@ -257,7 +258,7 @@ class IdentificationBank:
             ev = dv - self.theta_hat @ self._omega_v
         else:
             ev = dv - self.theta_hat * self._w_arr
-        return np.einsum("ij,ij->i", ev, ev) + pos_sq, ev
+        return (ev * ev) @ self._ones6 + pos_sq, ev
 
     def filter_error(self, x: FloatArray, theta: FloatArray) -> FloatArray:
         r"""Filter error (6) :math:`\tilde\omega = x - \Omega_0 - \Omega^T\theta`, shape (12,)."""
