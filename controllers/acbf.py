@@ -237,7 +237,7 @@ class ObstacleBarriers:
             g2x, g2y, g2z = nx - g1x, ny - g1y, nz - g1z  # drone 2 part, (1 - eps) n
             l1x, l1y, l1z, l2x, l2y, l2z = g1x * y1x, g1y * y1y, g1z * y1z, g2x * y2x, g2y * y2y, g2z * y2z  # L_Y h1
             h1 = hdot + gamma * h
-            row = (eps, h, h1, lf, g1x, g1y, g1z, g2x, g2y, g2z, l1x, l1y, l1z, l2x, l2y, l2z)
+            row: tuple[float, ...] = (eps, h, h1, lf, g1x, g1y, g1z, g2x, g2y, g2z, l1x, l1y, l1z, l2x, l2y, l2z)
             if theta is not None:  # b = L_f h1 + L_Y h1 theta - ||L_Y h1|| phi + alpha h1 of (36)
                 ly_theta = l1x * t1x + l1y * t1y + l1z * t1z + l2x * t2x + l2y * t2y + l2z * t2z
                 ly_norm = math.sqrt(l1x * l1x + l1y * l1y + l1z * l1z + l2x * l2x + l2y * l2y + l2z * l2z)

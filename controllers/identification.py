@@ -194,6 +194,9 @@ class IdentificationBank:
         self._inv_m_sq = self._inv_m * self._inv_m
         self._mu_p = params.mu * self._p
         self._m_base = np.full(N_STATE, params.a0)
+        self._o0: list[float] = []  # set by restart, as are the next two
+        self._w: list[float] = []
+        self._z: list[float] = []
         self._ones6 = np.ones(N_PARAM)  # row sums of squares as one matrix-vector product
         self.restart(np.asarray(x0, dtype=float), self.theta_hat)
 
@@ -324,9 +327,9 @@ class IdentificationBank:
         (N, p), all inside S. From here on (9) and Lemma 1 hold exactly as from t = 0 if the
         truth is constant from here on (used by the re-seeding of :mod:`controllers.switching`).
         """
-        self._o0: list[float] = np.asarray(x, dtype=float).tolist()
-        self._w: list[float] = [0.0] * N_PARAM
-        self._z: list[float] = [0.0] * N_PARAM if self._force else []
+        self._o0 = np.asarray(x, dtype=float).tolist()
+        self._w = [0.0] * N_PARAM
+        self._z = [0.0] * N_PARAM if self._force else []
         self.theta_hat = np.array(theta_hat, dtype=float)
         self._arrays()
 
