@@ -29,6 +29,7 @@ Policies (``policy``):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -162,7 +163,7 @@ class DeadlockMonitor:
         """
         return bool((h < self.params.barrier_tol).any() or active.any())
 
-    def perturbation(self, x: FloatArray, barrier_near: bool) -> FloatArray:
+    def perturbation(self, x: FloatArray, barrier_near: bool | Callable[[], bool]) -> FloatArray:
         """The perturbation to add to the nominal input at x, shape (6,) (zeros when none).
 
         With the ``escape`` policy a declared deadlock starts (or, while one is followed,
@@ -170,7 +171,9 @@ class DeadlockMonitor:
 
         Args:
             x: state, shape (12,).
-            barrier_near: :meth:`barrier_near` at x; time at rest counts only while it holds.
+            barrier_near: :meth:`barrier_near` at x, or a function returning it (called only when the
+                transport is at rest off its goal, the one case that reads it); time at rest counts
+                only while it holds.
         """
         self.active = False
         self.stalled = False
@@ -187,7 +190,8 @@ class DeadlockMonitor:
             g1x, g1y, g1z, g2x, g2y, g2z = self._goal_list
             e1x, e1y, e1z, e2x, e2y, e2z = x1x - g1x, x1y - g1y, x1z - g1z, x2x - g2x, x2y - g2y, x2z - g2z
             far = max(e1x * e1x + e1y * e1y + e1z * e1z, e2x * e2x + e2y * e2y + e2z * e2z) > p.goal_tol**2
-            self._rest = self._rest + 1 if far and barrier_near else 0
+            near = far and (barrier_near() if callable(barrier_near) else barrier_near)
+            self._rest = self._rest + 1 if near else 0
         else:
             self._rest = 0
         self.stalled = self._rest > 0

@@ -85,12 +85,11 @@ def unit_row(a: FloatArray, b: float) -> tuple[FloatArray, float]:
     return a * s, b * s
 
 
-def _closed_form(u: FloatArray, zero_slack: FloatArray, zero_duals: FloatArray, start: float) -> QpResult:
-    """The result record of a closed-form solution (slacks zero, no active inequality).
+def _closed_form(x: FloatArray, zero_duals: FloatArray, start: float) -> QpResult:
+    """The result record of a closed-form solution ``x`` (slacks zero, no active inequality).
 
-    ``zero_slack`` and ``zero_duals`` are the caller's read-only zero arrays (no allocation per step).
+    ``zero_duals`` is the caller's read-only zero array (no allocation per step).
     """
-    x = np.concatenate((u, zero_slack))
     return QpResult(True, x, CLOSED_FORM, 0, (time.perf_counter() - start) * 1e6, zero_duals)
 
 
@@ -165,6 +164,7 @@ class AclfQp(_FixedCost):
         self.h_weight, self.slack_penalty, self.u_max, self.m = h_weight, slack_penalty, u_max, 8
         self.closed_form = closed_form
         self._zero_slack = _read_only_zeros(1)
+        self._zero_slack_list = [0.0]
         self._zero_duals = _read_only_zeros(self.m)
 
     def solve(self, a: FloatArray, b: float) -> QpOutcome:
@@ -180,8 +180,8 @@ class AclfQp(_FixedCost):
             c = min(b_unit, 0.0)
             u_list = [c1 * s * c, c2 * s * c, c3 * s * c, c4 * s * c, c5 * s * c, c6 * s * c]
             if max(map(abs, u_list)) <= self.u_max:
-                u = np.array(u_list)
-                return QpOutcome(u, self._zero_slack, _closed_form(u, self._zero_slack, self._zero_duals, start))
+                x = np.array(u_list + self._zero_slack_list)  # [u, slack]
+                return QpOutcome(x[0:6], self._zero_slack, _closed_form(x, self._zero_duals, start))
         self.A[0, 0:6] = a * s
         self.upper[0] = b_unit
         res = self.qp.solve(self.q, self.A, self.lower, self.upper, self._fallback, self._P_once())
@@ -241,6 +241,7 @@ class SafetyFilterQp(_FixedCost):
         self.slack_penalty = slack_penalty
         self.closed_form = closed_form
         self._zero_slack = _read_only_zeros(1 + n_obstacles)
+        self._zero_slack_list = [0.0] * (1 + n_obstacles)
         self._zero_duals = _read_only_zeros(m)
         self._r0 = r0
         self.obstacle_rows = np.arange(r0, r0 + n_obstacles)  # ACBF rows (40) in the QP
@@ -272,12 +273,11 @@ class SafetyFilterQp(_FixedCost):
             if self.h_weight * abs(d0) <= self.slack_penalty:
                 u_list = [v1 - d0 * r1, v2 - d0 * r2, v3 - d0 * r3, v4 - d0 * r4, v5 - d0 * r5, v6 - d0 * r6]
                 if max(map(abs, u_list)) <= self.u_max:
-                    u = np.array(u_list)
+                    x = np.array(u_list + self._zero_slack_list)  # [u, slacks]
+                    u = x[0:6]
                     if not self.n_obs or bool((G @ u <= b).all()):
                         self._held = u
-                        return QpOutcome(
-                            u, self._zero_slack, _closed_form(u, self._zero_slack, self._zero_duals, start)
-                        )
+                        return QpOutcome(u, self._zero_slack, _closed_form(x, self._zero_duals, start))
         rod_unit = rod_a * s
         G, b = unit_rows(G, b)
         # OSQP's numbers are written only when OSQP is needed.

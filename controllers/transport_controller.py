@@ -261,7 +261,8 @@ class TransportController:
         else:
             rows = self.barriers.rows(x)
         # Deadlock: only at rest next to a barrier (h close, or a row active at the last step).
-        push = self.deadlock.perturbation(x, self.deadlock.barrier_near(rows.h, self._active))
+        active_before = self._active
+        push = self.deadlock.perturbation(x, lambda: self.deadlock.barrier_near(rows.h, active_before))
         perturbed = self.deadlock.active
         target = self.deadlock.target(x)
         clf = self.clf if target is None else QuadraticClf(self.model, st.aclf, target)
