@@ -195,7 +195,8 @@ def _run(
             plant_series.add(name, value)
         if getattr(s, "theta_models", None) is not None and getattr(s, "phi", None) is not None:
             err = s.theta_models - parameter_truth(dist, k, s.theta_models.shape[1])
-            bound_ratio.append(math.sqrt(float(np.einsum("ij,ij->i", err, err).max())) / s.phi)
+            sq = err * err
+            bound_ratio.append(math.sqrt(float((sq @ np.ones(sq.shape[1])).max())) / s.phi)
             s.theta_models = None  # measured; not kept for the N x p estimates of every step
         steps.append(s.copy() if isinstance(s, np.ndarray) else s)  # a bare array may be a reused buffer
         controller_us[k] = (t1 - t0) * 1e6
