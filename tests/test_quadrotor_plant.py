@@ -293,6 +293,22 @@ def test_max_thrust_below_hover_is_rejected_with_the_figure_needed() -> None:
         _scenario(**{"plant.quadrotor.max_thrust": 3.5})
 
 
+def test_thrust_just_above_hover_leaves_no_bound_and_is_rejected_with_the_figure_needed() -> None:
+    """Between hover and the thrust that leaves 0.01 m/s^2 the lowered box would be empty: a
+    clear error naming max_thrust (not the controller's ValueError), and the figure it names works."""
+    need = max(hover_thrust(_scenario()))
+    with pytest.raises(ScenarioError, match=r"plant\.quadrotor\.max_thrust") as exc:
+        _scenario(**{"plant.quadrotor.max_thrust": need + 1e-3})
+    figure = float(str(exc.value).split("at least ")[1].split(" N")[0])
+    assert need < figure < need + 0.01
+    assert _scenario(**{"plant.quadrotor.max_thrust": figure}).controller.u_max == pytest.approx(0.01)
+    assert _scenario(**{"plant.quadrotor.max_thrust": need + 1e-3, "plant.quadrotor.limit_u_max": False})
+    with pytest.raises(ScenarioError, match=r"plant\.quadrotor\.max_tilt") as exc:  # the tilt limit closes it too
+        _scenario(**{"plant.quadrotor.max_tilt": 0.01})
+    tilt = float(str(exc.value).split("at least ")[1].split(" deg")[0])
+    assert _scenario(**{"plant.quadrotor.max_tilt": tilt}).controller.u_max == pytest.approx(0.01)
+
+
 def test_options_defaults_and_gains_from_the_bandwidth() -> None:
     o = parse_quadrotor_options({}, "plant.quadrotor")
     assert o == QuadrotorOptions()

@@ -225,6 +225,25 @@ def input_bound(scenario: Scenario) -> tuple[float, str] | None:
         return None
     bound = math.floor(100.0 * fitting_u_max(scenario)) / 100.0
     mass = max(carried_masses(scenario))
+    if bound <= 0.0:  # no box is left to command: name the limit that closes it
+        g, a = scenario.plant.gravity, 0.01
+        tan_b = math.tan(options.attitude_params.max_tilt)
+        if g * tan_b / (math.sqrt(2.0) + tan_b) < a:  # the tilt limit (fitting_u_max, bound 2)
+            need_tilt = math.degrees(math.atan(math.sqrt(2.0) * a / (g - a)))
+            raise ScenarioError(
+                "plant.quadrotor.max_tilt",
+                options.max_tilt,
+                f"leaves no input bound above 0 m/s^2; expected at least {math.ceil(need_tilt * 1000) / 1000:.3f} deg "
+                "(0.01 m/s^2), or plant.quadrotor.limit_u_max = false",
+            )
+        needed = mass * math.sqrt(((g + 3.0 * a) ** 2 + 2.0 * g * g) / 3.0) / ROTORS  # bound 1 at a = 0.01
+        needed = math.ceil(needed * 1000.0) / 1000.0  # rounded up: the figure printed suffices
+        raise ScenarioError(
+            "plant.quadrotor.max_thrust",
+            options.max_thrust,
+            f"leaves no input bound above 0 m/s^2 for {mass:.3g} kg carried; expected at least {needed:.3f} N per "
+            "rotor (0.01 m/s^2), or plant.quadrotor.limit_u_max = false",
+        )
     reason = (
         f"what {ROTORS} x {options.max_thrust:g} N per drone and the {options.max_tilt:g} deg tilt limit can "
         f"realise for {mass:.3g} kg carried (plant.quadrotor.limit_u_max = false keeps the scenario's)"
