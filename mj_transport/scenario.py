@@ -9,6 +9,7 @@ list of keys.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import logging
 import math
@@ -48,6 +49,7 @@ __all__ = [
     "bundled_scenarios",
     "load_scenario",
     "parse_scenario",
+    "resolve_base",
     "scenario_keys",
     "scenario_to_dict",
     "segment_clearance",
@@ -720,25 +722,80 @@ def _set_path(raw: dict[str, Any], dotted: str, value: Any) -> None:
     node[parts[-1]] = value
 
 
-def read_scenario_toml(name_or_path: str) -> tuple[dict[str, Any], str]:
-    """Reads a bundled scenario by name, or a ``.toml`` file by path, without validating it."""
+def _scenario_path(name_or_path: str, field: str = "SCENARIO", folder: Path | None = None) -> Path:
+    """A bundled scenario's file, or a ``.toml`` path (relative to ``folder`` when given)."""
     path = Path(name_or_path)
     if path.suffix != ".toml":
         if name_or_path in bundled_scenarios():
-            path = SCENARIO_DIR / f"{name_or_path}.toml"
-        else:
-            raise ScenarioError(
-                "SCENARIO",
-                name_or_path,
-                f"expected a bundled name ({', '.join(bundled_scenarios())}) or a path to a .toml file",
-            )
+            return SCENARIO_DIR / f"{name_or_path}.toml"
+        raise ScenarioError(
+            field,
+            name_or_path,
+            f"expected a bundled name ({', '.join(bundled_scenarios())}) or a path to a .toml file",
+        )
+    if folder is not None and not path.is_absolute():
+        path = folder / path
     if not path.is_file():
-        raise ScenarioError("SCENARIO", str(path), "no such file")
+        raise ScenarioError(field, str(path), "no such file")
+    return path
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
     try:
         with path.open("rb") as fh:
-            return tomllib.load(fh), str(path)
+            return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(str(path), "malformed TOML", str(exc)) from exc
+
+
+def _merged(base: Mapping[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
+    """``top`` over ``base``: tables merge key by key, anything else (arrays of tables included) replaces."""
+    out = copy.deepcopy(dict(base))
+    for key, value in top.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merged(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def resolve_base(raw: Mapping[str, Any], path: Path, _chain: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """A scenario table with its ``base`` (a bundled name or a ``.toml`` path relative to ``path``'s
+    folder) merged under it, recursively; without ``base``, a copy of ``raw``.
+
+    The file's own tables override the base's key by key; arrays, such as ``[[obstacles]]``,
+    replace the base's whole. ``name`` is the file's (its stem unless given); ``description`` says
+    what it is based on unless given.
+
+    Raises:
+        ScenarioError: ``base`` is not a string, names nothing, or the bases form a cycle.
+    """
+    if "base" not in raw:
+        return dict(raw)
+    base = raw["base"]
+    if not isinstance(base, str) or not base:
+        raise ScenarioError("base", base, "expected a bundled scenario name or a path to a .toml file")
+    chain = (*_chain, path.resolve())
+    base_path = _scenario_path(base, "base", path.parent)
+    if base_path.resolve() in chain:
+        names = " -> ".join(p.name for p in (*chain, base_path))
+        raise ScenarioError("base", base, f"expected no cycle of bases, got {names}")
+    base_raw = resolve_base(_read_toml(base_path), base_path, chain)
+    top = {k: v for k, v in raw.items() if k != "base"}
+    merged = _merged(base_raw, top)
+    merged["name"] = top.get("name", path.stem)
+    if "description" not in top:
+        merged["description"] = f"based on {base}" + (
+            f": {base_raw['description']}" if base_raw.get("description") else ""
+        )
+    return merged
+
+
+def read_scenario_toml(name_or_path: str) -> tuple[dict[str, Any], str]:
+    """Reads a bundled scenario by name, or a ``.toml`` file by path, with its ``base`` merged
+    under it (:func:`resolve_base`), without validating it."""
+    path = _scenario_path(name_or_path)
+    return resolve_base(_read_toml(path), path), str(path)
 
 
 def load_scenario(name_or_path: str, overrides: Mapping[str, Any] | None = None) -> Scenario:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -70,3 +71,42 @@ def test_bad_poses_name_the_field(pose: dict, field: str) -> None:
     with pytest.raises(ScenarioError) as err:
         load_scenario("paper", {"transport.start": pose})
     assert err.value.field == field
+
+
+def _write(folder: Path, name: str, text: str) -> Path:
+    path = folder / name
+    path.write_text(text)
+    return path
+
+
+def test_a_scenario_on_a_base_takes_the_rest_from_it(tmp_path: Path) -> None:
+    """Tables merge key by key, arrays replace, bases chain, names are the file's own."""
+    _write(tmp_path, "mid.toml", 'base = "paper"\nduration = 5.0\n[plant]\nkind = "pointmass"\n')
+    top = _write(
+        tmp_path,
+        "top.toml",
+        'base = "mid.toml"\n[controller]\nu_max = 8.0\n[[obstacles]]\ncenter = [0.0, 0.0, 0.0]\nradius = 0.5\n',
+    )
+    s, paper = load_scenario(str(top)), load_scenario("paper")
+    assert (s.name, s.duration, s.plant.kind, s.controller.u_max) == ("top", 5.0, "pointmass", 8.0)
+    assert len(s.obstacles) == 1 and s.obstacles[0].radius == 0.5
+    assert s.transport == paper.transport and s.plant.drag == paper.plant.drag  # from the base
+    assert s.controller.estimation == paper.controller.estimation  # a table merged, not replaced
+    assert "based on mid.toml" in s.description
+
+
+@pytest.mark.parametrize(
+    ("files", "message"),
+    [
+        ({"a.toml": 'base = "b.toml"\n', "b.toml": 'base = "a.toml"\n'}, "cycle"),
+        ({"a.toml": "base = 3\n"}, "bundled scenario name"),
+        ({"a.toml": 'base = "nosuch.toml"\n'}, "no such file"),
+        ({"a.toml": 'base = "nosuch"\n'}, "bundled name"),
+    ],
+)
+def test_a_bad_base_names_the_field(tmp_path: Path, files: dict[str, str], message: str) -> None:
+    for name, text in files.items():
+        _write(tmp_path, name, text)
+    with pytest.raises(ScenarioError, match=message) as exc:
+        load_scenario(str(tmp_path / "a.toml"))
+    assert exc.value.field == "base"
