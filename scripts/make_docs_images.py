@@ -2,7 +2,8 @@
 
 Usage: ``.venv/bin/python scripts/make_docs_images.py``. Runs ``paper`` on MuJoCo (no video),
 writes its plots, copies four of them to ``docs/``, and renders ``docs/paper_frame.png`` and
-``docs/paper.gif``.
+``docs/paper.gif``; then ``paper`` on quadrotors: ``docs/quadrotor_frame.png`` (passing O1) and
+its inner-loop plot ``docs/quadrotor.png``.
 """
 
 from __future__ import annotations
@@ -32,6 +33,12 @@ def main() -> None:
             shutil.copy(path, DOCS / path.name)
     render_still(run, 6.0, DOCS / "paper_frame.png", VideoOptions(quality="high"))
     render_gif(run, DOCS / "paper.gif", VideoOptions(width=320, height=240, fps=10), every=0.5, t_end=16.0)
+
+    quad = simulate(load_scenario("paper", {"plant.kind": "quadrotor"}))
+    for path in write_plots(quad, compute_metrics(quad), out / "quadrotor"):
+        if path.name == "quadrotor.png":
+            shutil.copy(path, DOCS / "quadrotor.png")
+    render_still(quad, 3.4, DOCS / "quadrotor_frame.png", VideoOptions(quality="high"))
 
 
 if __name__ == "__main__":
