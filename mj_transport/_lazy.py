@@ -14,12 +14,15 @@ from typing import Any
 __all__ = ["lazy_exports"]
 
 
-def lazy_exports(package: str, exports: Mapping[str, str]) -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
+def lazy_exports(
+    package: str, exports: Mapping[str, str], namespace: Mapping[str, Any] | None = None
+) -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
     """The ``__getattr__`` and ``__dir__`` of a package whose names load on first access.
 
     Args:
         package: the package's ``__name__``.
         exports: public name -> the submodule (relative to the package) that defines it.
+        namespace: the package's ``globals()``, whose names ``dir()`` lists beside the lazy ones.
 
     Returns:
         ``(__getattr__, __dir__)`` to assign in the package's ``__init__``.
@@ -32,6 +35,6 @@ def lazy_exports(package: str, exports: Mapping[str, str]) -> tuple[Callable[[st
         return getattr(importlib.import_module(f"{package}.{module}"), name)
 
     def dir_() -> list[str]:
-        return sorted(exports)
+        return sorted(set(exports) | set(namespace or {}))
 
     return getattr_, dir_

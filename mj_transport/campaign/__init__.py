@@ -31,6 +31,7 @@ __getattr__, __dir__ = lazy_exports(
         "load_spec": "spec",
         "parse_spec": "spec",
     },
+    globals(),
 )
 
 __all__ = [

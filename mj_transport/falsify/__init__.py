@@ -45,6 +45,7 @@ __getattr__, __dir__ = lazy_exports(
         "Dim": "space",
         "Space": "space",
     },
+    globals(),
 )
 
 __all__ = [
