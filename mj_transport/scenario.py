@@ -49,6 +49,7 @@ __all__ = [
     "bundled_scenarios",
     "load_scenario",
     "parse_scenario",
+    "read_toml",
     "resolve_base",
     "scenario_keys",
     "scenario_to_dict",
@@ -740,7 +741,8 @@ def _scenario_path(name_or_path: str, field: str = "SCENARIO", folder: Path | No
     return path
 
 
-def _read_toml(path: Path) -> dict[str, Any]:
+def read_toml(path: Path) -> dict[str, Any]:
+    """A TOML file's table; malformed TOML is a ScenarioError naming the file."""
     try:
         with path.open("rb") as fh:
             return tomllib.load(fh)
@@ -780,7 +782,7 @@ def resolve_base(raw: Mapping[str, Any], path: Path, _chain: tuple[Path, ...] = 
     if base_path.resolve() in chain:
         names = " -> ".join(p.name for p in (*chain, base_path))
         raise ScenarioError("base", base, f"expected no cycle of bases, got {names}")
-    base_raw = resolve_base(_read_toml(base_path), base_path, chain)
+    base_raw = resolve_base(read_toml(base_path), base_path, chain)
     top = {k: v for k, v in raw.items() if k != "base"}
     merged = _merged(base_raw, top)
     merged["name"] = top.get("name", path.stem)
@@ -795,7 +797,7 @@ def read_scenario_toml(name_or_path: str) -> tuple[dict[str, Any], str]:
     """Reads a bundled scenario by name, or a ``.toml`` file by path, with its ``base`` merged
     under it (:func:`resolve_base`), without validating it."""
     path = _scenario_path(name_or_path)
-    return resolve_base(_read_toml(path), path), str(path)
+    return resolve_base(read_toml(path), path), str(path)
 
 
 def load_scenario(name_or_path: str, overrides: Mapping[str, Any] | None = None) -> Scenario:

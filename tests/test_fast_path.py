@@ -9,6 +9,8 @@ acceptance 4)."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -36,16 +38,20 @@ from controllers.model import VEL_INDEX
 from controllers.qp import QpResult
 from controllers.safety_filter import CLOSED_FORM, QpOutcome, unit_row, unit_rows
 from mj_transport.loop import simulate
-from mj_transport.scenario import load_scenario
+from mj_transport.scenario import Scenario, load_scenario
+
+
+def _recorded(overrides: dict[str, Any]) -> tuple[Scenario, np.ndarray, ControllerConfig]:
+    """``paper`` on the point mass with ``overrides``: its scenario, recorded states and controller config."""
+    sc = load_scenario("paper", {"plant.kind": "pointmass", **overrides})
+    return sc, np.asarray(simulate(sc)["x"]), sc.controller_config(sc.believed_masses(), 0.0)
 
 
 def test_closed_form_shortcut_equals_the_clip_slack_and_dual_path(monkeypatch: pytest.MonkeyPatch) -> None:
     """A closed-form safety-filter solution taken as is gives the step the clip, slack floor and dual
     test would: two controllers, one with the shortcut switched off, stay equal bit for bit on
     recorded states with random perturbations (closed-form and OSQP steps both occur)."""
-    sc = load_scenario("paper", {"plant.kind": "pointmass", "duration": 8.0})
-    xs = np.asarray(simulate(sc)["x"])
-    config = sc.controller_config(sc.believed_masses(), 0.0)
+    sc, xs, config = _recorded({"duration": 8.0})
     fast = TransportController(config, xs[0], sc.control_dt)
     plain = TransportController(config, xs[0], sc.control_dt)
     rng = np.random.default_rng(11)
@@ -187,9 +193,7 @@ def test_fast_step_equals_the_plain_reference_step(variant: str) -> None:
     """Issue 9, acceptance 4: the controller step (structured bank, fused rows, closed forms on Python
     floats) and the same step built from the plain references agree to 1e-9 on recorded states with
     random perturbations, field by field, both QP paths taken."""
-    sc = load_scenario("paper", {"plant.kind": "pointmass", "duration": 4.0, **VARIANTS[variant]})
-    xs = np.asarray(simulate(sc)["x"])
-    config = sc.controller_config(sc.believed_masses(), 0.0)
+    sc, xs, config = _recorded({"duration": 4.0, **VARIANTS[variant]})
     fast = TransportController(config, xs[0], sc.control_dt)
     plain = plain_controller(config, xs[0], sc.control_dt)
     rng = np.random.default_rng(3)

@@ -18,7 +18,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from mj_transport.campaign.choices import FAILURES, OUTCOMES
+from mj_transport.campaign.choices import FAILURES, OUTCOMES, UNSAFE
 from mj_transport.campaign.spec import CampaignSpec
 
 __all__ = [
@@ -266,6 +266,13 @@ def write_report(
     import matplotlib.pyplot as plt
 
     plots: list[Path] = []
+
+    def save(fig: Any, name: str) -> None:
+        fig.tight_layout()
+        plots.append(out / name)
+        fig.savefig(plots[-1], dpi=110)
+        plt.close(fig)
+
     clear = np.asarray([r["min_clearance"] for r in records if r.get("min_clearance") is not None], dtype=float)
     arrival = np.asarray([r["arrival_time"] for r in records if r.get("arrival_time") is not None], dtype=float)
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
@@ -276,30 +283,25 @@ def write_report(
     if arrival.size:
         axes[1].hist(arrival, bins=30, color="tab:green")
     axes[1].set(xlabel="arrival time [s]", ylabel="runs", title=f"arrival ({arrival.size} of {len(records)})")
-    fig.tight_layout()
-    plots.append(out / "distributions.png")
-    fig.savefig(plots[-1], dpi=110)
-    plt.close(fig)
+    save(fig, "distributions.png")
 
     sampled = _numeric_keys(records, [d.key for d in spec.sample])
     if sampled:
         fail = np.asarray([r["outcome"] in spec.failures for r in records], dtype=float)
-        unsafe = np.asarray([r["outcome"] in ("contact", "clearance") for r in records], dtype=float)
+        unsafe = np.asarray([r["outcome"] in UNSAFE for r in records], dtype=float)
+        fail_label = "failure (not ok)" if spec.failures == FAILURES else f"failure ({', '.join(spec.failures)})"
         n = len(sampled)
         fig, axes = plt.subplots(1, n, figsize=(3.6 * n, 3.2), squeeze=False)
         for ax, (key, x) in zip(axes[0], sampled.items(), strict=True):
             edges = np.unique(np.quantile(x, np.linspace(0, 1, 9)))
             idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
             mids = [(edges[i] + edges[i + 1]) / 2 for i in range(len(edges) - 1)]
-            for flag, label in ((fail, "failure (not ok)"), (unsafe, "unsafe (contact, clearance)")):
+            for flag, label in ((fail, fail_label), (unsafe, f"unsafe ({', '.join(UNSAFE)})")):
                 rates = [flag[idx == i].mean() if np.any(idx == i) else math.nan for i in range(len(edges) - 1)]
                 ax.plot(mids, rates, "o-", label=label)
             ax.set(xlabel=key, ylabel="rate", ylim=(-0.02, 1.02))
             ax.legend(fontsize=7)
-        fig.tight_layout()
-        plots.append(out / "failure_vs_keys.png")
-        fig.savefig(plots[-1], dpi=110)
-        plt.close(fig)
+        save(fig, "failure_vs_keys.png")
 
     cells = summary["cells"]
     if len(cells) > 1:
@@ -316,10 +318,7 @@ def write_report(
         ax.set(ylabel="fraction of runs", title="outcomes per cell")
         if drawn:
             ax.legend(fontsize=8)
-        fig.tight_layout()
-        plots.append(out / "cells.png")
-        fig.savefig(plots[-1], dpi=110)
-        plt.close(fig)
+        save(fig, "cells.png")
 
     ov = summary["overall"]
     lines = [

@@ -31,7 +31,6 @@ import dataclasses
 import hashlib
 import itertools
 import json
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,7 +41,7 @@ import numpy as np
 from mj_transport.campaign.choices import FAILURES
 from mj_transport.campaign.distributions import Distribution, ObstacleField, parse_distribution, parse_obstacle_field
 from mj_transport.errors import ScenarioError
-from mj_transport.scenario import parse_scenario, read_scenario_toml, scenario_keys
+from mj_transport.scenario import parse_scenario, read_scenario_toml, read_toml, scenario_keys
 
 __all__ = [
     "CAMPAIGN_DIR",
@@ -287,9 +286,4 @@ def load_spec(name_or_path: str | Path) -> CampaignSpec:
         path = CAMPAIGN_DIR / f"{text}.toml"
     if not path.is_file():
         raise ScenarioError("SPEC", str(path), "no such file")
-    try:
-        with path.open("rb") as fh:
-            raw = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(str(path), "malformed TOML", str(exc)) from exc
-    return parse_spec(raw, str(path))
+    return parse_spec(read_toml(path), str(path))
