@@ -14,7 +14,6 @@ contact checks and campaigns as the paper's stack (``examples/`` has one).
 from __future__ import annotations
 
 import json
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from mj_transport.loop import ControllerFactory, RunLog
-from mj_transport.scenario import Scenario, parse_scenario, scenario_to_dict
+from mj_transport.scenario import Scenario, parse_scenario, read_toml, scenario_to_dict
 
 __all__ = ["Run", "simulate", "violations", "write_scenario"]
 
@@ -77,8 +76,7 @@ class Run:
         for name in (METRICS_FILE, LOG_FILE, SCENARIO_FILE):
             if not (out / name).is_file():
                 raise FileNotFoundError(f"{out / name}: not a saved run (expected {name})")
-        with (out / SCENARIO_FILE).open("rb") as fh:
-            scenario = parse_scenario(tomllib.load(fh), str(out / SCENARIO_FILE))
+        scenario = parse_scenario(read_toml(out / SCENARIO_FILE), str(out / SCENARIO_FILE))
         log = RunLog.load(out / LOG_FILE, scenario)
         metrics = json.loads((out / METRICS_FILE).read_text())
         return cls(scenario, log, metrics)
