@@ -6,7 +6,8 @@ A :class:`QpProblem` is a fixed-size QP
 
     \\min_z \\tfrac12 z^T P z + q^T z \\quad\\text{s.t.}\\quad l \\le A z \\le u
 
-whose sparsity pattern is fixed at construction (``A_mask``, ``P_mask``). Each call to
+whose sparsity pattern is fixed at construction (``A_mask``, ``P_mask``), set up through OSQP's
+compiled extension (:func:`osqp_extension`). Each call to
 :meth:`QpProblem.solve` takes new numbers, scales every constraint row to unit norm, updates
 OSQP, solves with warm start and returns a :class:`QpResult`: never a bare ``None``, never
 an exception for a failed solve.
@@ -15,17 +16,18 @@ an exception for a failed solve.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from importlib import machinery, util
+from pathlib import Path
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-if TYPE_CHECKING:
-    import scipy.sparse as sp
-
-__all__ = ["ROW_FLOOR", "QpError", "QpProblem", "QpResult", "QpSettings"]
+__all__ = ["ROW_FLOOR", "QpError", "QpProblem", "QpResult", "QpSettings", "osqp_extension"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -35,6 +37,74 @@ ROW_FLOOR = 1e-9  # [-] a row is divided by max(its norm, ROW_FLOOR)
 
 class QpError(RuntimeError):
     """OSQP could not be set up (a programming error, not an infeasible instance)."""
+
+
+_EXTENSION = "osqp.ext_builtin"  # OSQP's compiled solver (its "builtin" algebra)
+
+
+def osqp_extension() -> ModuleType:
+    """OSQP's compiled extension, loaded without running the ``osqp`` package's ``__init__``.
+
+    The package's Python wrapper imports ``scipy.sparse`` and ``jinja2`` (for code generation):
+    0.12-0.15 s of start-up on the 2-core machine, for a solver this module sets up and calls
+    through the extension alone. The extension is loaded from the package's directory and
+    registered under its own name, so a later ``import osqp`` finds and uses the same module.
+    Where the package's layout differs (a future release), it is imported the ordinary way.
+    """
+    loaded = sys.modules.get(_EXTENSION)
+    if loaded is not None:
+        return loaded
+    package = util.find_spec("osqp")
+    places = [] if package is None or package.submodule_search_locations is None else package.submodule_search_locations
+    for place in places:
+        for suffix in machinery.EXTENSION_SUFFIXES:
+            path = Path(place) / f"ext_builtin{suffix}"
+            spec = util.spec_from_file_location(_EXTENSION, path) if path.is_file() else None
+            if spec is not None and spec.loader is not None:
+                module = util.module_from_spec(spec)
+                sys.modules[_EXTENSION] = module
+                try:
+                    spec.loader.exec_module(module)
+                except ImportError:  # pragma: no cover - a layout this loader does not know
+                    del sys.modules[_EXTENSION]
+                    break
+                return module
+    import osqp.ext_builtin  # pragma: no cover - the ordinary import, wrapper included
+
+    return osqp.ext_builtin  # pragma: no cover
+
+
+@dataclass(frozen=True)
+class _CscData:
+    """The attributes OSQP's ``CSC`` reads (those of a ``scipy.sparse.csc_matrix``)."""
+
+    shape: tuple[int, int]
+    nnz: int
+    data: FloatArray
+    indices: NDArray[np.integer[Any]]
+    indptr: NDArray[np.integer[Any]]
+
+
+def _csc_order(mask: NDArray[np.bool_]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Row and column of every entry of ``mask``, in compressed-sparse-column order."""
+    cols, rows = np.nonzero(mask.T)  # row-major over the transpose: column by column, rows ascending
+    return rows.astype(np.intp), cols.astype(np.intp)
+
+
+def _csc(ext: ModuleType, mask: NDArray[np.bool_]) -> Any:
+    """OSQP's CSC matrix with ones on the entries of ``mask`` (the pattern it is set up with)."""
+    rows, cols = _csc_order(mask)
+    m, n = mask.shape
+    matrix = _CscData(
+        shape=(m, n),
+        nnz=len(rows),
+        data=np.ones(len(rows)),
+        indices=rows.astype(np.int64 if ext.OSQP_USE_LONG else np.int32),
+        indptr=np.concatenate(([0], np.cumsum(np.bincount(cols, minlength=n)))).astype(
+            np.int64 if ext.OSQP_USE_LONG else np.int32
+        ),
+    )
+    return ext.CSC(matrix)
 
 
 @dataclass(frozen=True)
@@ -95,55 +165,35 @@ class QpProblem:
                 norm 1e-4 near the goal) stall it. Pass False only when the caller hands rows of
                 norm about one already (:func:`controllers.safety_filter.unit_rows`).
         """
-        # osqp (and the scipy.sparse it needs, ~0.13 s) is imported when a QP is first set up, so
-        # importing the package (render workers, the CLI's other commands) does not pay for it.
-        import osqp
-        import scipy.sparse as sp
-
-        self._solved = {int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)}
-        self._inf = float(osqp.constant("OSQP_INFTY"))
+        ext = osqp_extension()
+        solved = (ext.osqp_status_type.OSQP_SOLVED, ext.osqp_status_type.OSQP_SOLVED_INACCURATE)
+        self._solved = {int(v) for v in solved}
+        self._inf = float(ext.OSQP_INFTY)
         self.n = P_mask.shape[0]
         self.m = A_mask.shape[0]
         self.settings = settings
         self.normalize_rows = normalize_rows
-        P_upper = np.triu(P_mask)
-        self._P_pattern = sp.csc_matrix(P_upper.astype(float))
-        self._A_pattern = sp.csc_matrix(A_mask.astype(float))
+        P_pattern = _csc(ext, np.triu(P_mask))
+        A_pattern = _csc(ext, A_mask)
         # CSC stores column by column: these index the dense matrices in that order.
-        self._P_idx = self._csc_indices(self._P_pattern)
-        A_rows, A_cols = self._csc_indices(self._A_pattern)
+        self._P_idx = _csc_order(np.triu(P_mask))
+        A_rows, A_cols = _csc_order(A_mask)
         self._A_flat = A_rows * self.n + A_cols  # CSC order into the row-major dense A
-        self._solver = osqp.OSQP()
+        options = ext.OSQPSettings()
+        ext.osqp_set_default_settings(options)
+        options.eps_abs = settings.eps_abs
+        options.eps_rel = settings.eps_rel
+        options.max_iter = settings.max_iter
+        options.polishing = settings.polishing
+        options.check_termination = settings.check_termination
+        options.warm_starting = True
+        options.verbose = False
         try:
-            self._solver.setup(
-                P=self._P_pattern,
-                q=np.zeros(self.n),
-                A=self._A_pattern,
-                l=-np.ones(self.m),
-                u=np.ones(self.m),
-                eps_abs=settings.eps_abs,
-                eps_rel=settings.eps_rel,
-                max_iter=settings.max_iter,
-                polishing=settings.polishing,
-                check_termination=settings.check_termination,
-                warm_starting=True,
-                verbose=False,
+            self._solver = ext.OSQPSolver(
+                P_pattern, np.zeros(self.n), A_pattern, -np.ones(self.m), np.ones(self.m), self.m, self.n, options
             )
         except (ValueError, TypeError) as exc:  # pragma: no cover - structure is fixed in code
             raise QpError(f"OSQP setup failed: {exc}") from exc
-        # The public wrapper's solve() copies every info field into a namespace and its update()
-        # refreshes a derivative cache: about 40 us per call through Python. The extension
-        # object it wraps offers the same update and solve calls without that; fall back to the
-        # public API if a future osqp release renames it.
-        self._ext = getattr(self._solver, "_solver", None)
-        if not all(hasattr(self._ext, a) for a in ("update_data_vec", "update_data_mat", "solve", "solution", "info")):
-            self._ext = None
-
-    @staticmethod
-    def _csc_indices(mat: sp.csc_matrix) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        rows = mat.indices.astype(np.intp)
-        cols = np.repeat(np.arange(mat.shape[1]), np.diff(mat.indptr)).astype(np.intp)
-        return rows, cols
 
     def solve(
         self,
@@ -179,21 +229,13 @@ class QpProblem:
         lo = np.maximum(lower, -self._inf)
         hi = np.minimum(upper, self._inf)
         Px = None if P is None else np.ascontiguousarray(P[self._P_idx])
-        if self._ext is not None:
-            self._ext.update_data_vec(q=q, l=lo, u=hi)
-            self._ext.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
-            self._ext.solve()
-            info = self._ext.info
-            status_val, status, iters = int(info.status_val), str(info.status), int(info.iter)
-            x, y = self._ext.solution.x, self._ext.solution.y
-        else:  # pragma: no cover - public API path
-            kwargs: dict[str, FloatArray] = {"q": q, "l": lo, "u": hi, "Ax": Ax}
-            if Px is not None:
-                kwargs["Px"] = Px
-            self._solver.update(**kwargs)
-            res = self._solver.solve(raise_error=False)
-            status_val, status, iters = int(res.info.status_val), str(res.info.status), int(res.info.iter)
-            x, y = res.x, res.y
+        solver = self._solver
+        solver.update_data_vec(q=q, l=lo, u=hi)
+        solver.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
+        solver.solve()
+        info = solver.info
+        status_val, status, iters = int(info.status_val), str(info.status), int(info.iter)
+        x, y = solver.solution.x, solver.solution.y
         found = status_val in self._solved and x is not None and math.isfinite(float(x.sum()))
         elapsed = (time.perf_counter() - start) * 1e6
         if not found:

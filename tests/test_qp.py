@@ -227,3 +227,60 @@ def test_safety_filter_relaxes_the_rod_row_and_each_barrier_by_its_own_slack() -
     out = qp.solve(np.zeros(6), rod_a, -50.0, G, np.array([30.0, 30.0]))
     assert out.u[0] == pytest.approx(-20.0, abs=1e-3) and out.u[3] == pytest.approx(20.0, abs=1e-3)
     assert out.slack[0] == pytest.approx(10.0 / np.sqrt(2.0), abs=1e-3) and np.all(out.slack[1:] < SLACK_TOL)
+
+
+def test_csc_pattern_is_scipys_column_order() -> None:
+    """The pattern OSQP is set up with has scipy's CSC indices and pointers, on random masks."""
+    import scipy.sparse as sp
+
+    from controllers.qp import _csc_order
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        mask = rng.random((int(rng.integers(1, 9)), int(rng.integers(1, 9)))) < 0.4
+        ref = sp.csc_matrix(mask.astype(float))
+        rows, cols = _csc_order(mask)
+        assert np.array_equal(rows, ref.indices)
+        assert np.array_equal(np.concatenate(([0], np.cumsum(np.bincount(cols, minlength=mask.shape[1])))), ref.indptr)
+
+
+def test_solutions_equal_osqps_public_wrapper_bit_for_bit() -> None:
+    """The solver set up through OSQP's extension alone gives what ``osqp.OSQP`` (the package's
+    wrapper, scipy.sparse matrices) gives with the same pattern, settings and updates: the same
+    x, duals and iterations on a warm-started sequence of random QPs."""
+    import osqp
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(5)
+    n, m = 4, 6
+    P_mask, A_mask = np.eye(n, dtype=bool), rng.random((m, n)) < 0.7
+    A_mask[:, 0] = True
+    ours = QpProblem(P_mask, A_mask, S, normalize_rows=False)
+    ref = osqp.OSQP()
+    ref.setup(
+        P=sp.csc_matrix(np.triu(P_mask).astype(float)),
+        q=np.zeros(n),
+        A=sp.csc_matrix(A_mask.astype(float)),
+        l=-np.ones(m),
+        u=np.ones(m),
+        eps_abs=S.eps_abs,
+        eps_rel=S.eps_rel,
+        max_iter=S.max_iter,
+        polishing=S.polishing,
+        check_termination=S.check_termination,
+        warm_starting=True,
+        verbose=False,
+    )
+    order = sp.csc_matrix(A_mask.astype(float))
+    cols = np.repeat(np.arange(n), np.diff(order.indptr))
+    for k in range(20):
+        P = np.diag(rng.uniform(0.5, 2.0, n))
+        q, A = rng.normal(size=n), rng.normal(size=(m, n)) * A_mask
+        hi = rng.uniform(0.1, 2.0, m)
+        lo = np.where(rng.random(m) < 0.5, -np.inf, -hi)
+        got = ours.solve(q, A, lo, hi, np.zeros(n), P=P)
+        ref.update(q=q, l=np.maximum(lo, -1e30), u=hi, Px=np.diag(P).copy(), Ax=A[order.indices, cols])
+        want = ref.solve(raise_error=False)
+        assert got.found, k
+        assert got.iterations == want.info.iter
+        assert np.array_equal(got.x, want.x) and np.array_equal(got.duals, want.y)

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
-__all__ = ["BACKENDS", "FAILURES", "KEEP_LOGS", "OUTCOMES", "UNSAFE"]
+from pathlib import Path
+
+__all__ = ["BACKENDS", "CAMPAIGN_DIR", "FAILURES", "KEEP_LOGS", "OUTCOMES", "UNSAFE", "bundled_campaigns"]
+
+CAMPAIGN_DIR = Path(__file__).resolve().parents[1] / "campaigns"
+"""Where the bundled campaign files live."""
 
 BACKENDS = ("local", "ray")
 KEEP_LOGS = ("failures", "all", "none")
@@ -11,3 +16,8 @@ OUTCOMES = ("ok", "contact", "clearance", "deadlock", "no_arrival", "diverged", 
 FAILURES = tuple(o for o in OUTCOMES if o != "ok")
 """The outcomes a campaign counts as failures unless its ``failures`` key says otherwise."""
 UNSAFE = ("contact", "clearance")
+
+
+def bundled_campaigns() -> list[str]:
+    """Names of the campaigns shipped with the package."""
+    return sorted(p.stem for p in CAMPAIGN_DIR.glob("*.toml"))

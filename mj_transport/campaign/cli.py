@@ -13,8 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from mj_transport.campaign.choices import BACKENDS, KEEP_LOGS
-from mj_transport.campaign.spec import bundled_campaigns, load_spec
+from mj_transport.campaign.choices import BACKENDS, KEEP_LOGS, bundled_campaigns
 
 __all__ = ["add_campaign_parser", "cmd_campaign", "list_campaigns"]
 
@@ -115,6 +114,7 @@ def _check_controller(path: str) -> None:
 def cmd_campaign(args: argparse.Namespace) -> int:
     """``mj-transport campaign``."""
     from mj_transport.campaign.runner import CampaignOptions, run_campaign
+    from mj_transport.campaign.spec import load_spec
 
     spec = load_spec(args.spec)
     if args.controller is not None:
@@ -165,6 +165,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
 def list_campaigns() -> list[str]:
     """One line per bundled campaign, for ``mj-transport list``."""
+    from mj_transport.campaign.spec import load_spec
     from mj_transport.errors import ScenarioError
 
     lines = []

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from mj_transport.campaign.choices import FAILURES
+from mj_transport.campaign.choices import CAMPAIGN_DIR, FAILURES, bundled_campaigns
 from mj_transport.campaign.distributions import Distribution, ObstacleField, parse_distribution, parse_obstacle_field
 from mj_transport.errors import ScenarioError
 from mj_transport.scenario import parse_scenario, read_scenario_toml, read_toml, scenario_keys
@@ -53,7 +53,6 @@ __all__ = [
     "set_dotted",
 ]
 
-CAMPAIGN_DIR = Path(__file__).resolve().parents[1] / "campaigns"
 SPEC_KEYS = ("name", "description", "base", "runs", "seed", "failures", "set", "sample", "grid", "obstacles")
 
 
@@ -261,11 +260,6 @@ def _check_values(spec: CampaignSpec) -> None:
                         raise ScenarioError(f'{table}."{key}"', keys[key], str(exc)) from exc
             # Other problems (a base obstacle on the start, a drag outside S) may be what the
             # sampled keys fix; the draws will tell.
-
-
-def bundled_campaigns() -> list[str]:
-    """Names of the campaigns shipped with the package."""
-    return sorted(p.stem for p in CAMPAIGN_DIR.glob("*.toml"))
 
 
 def load_spec(name_or_path: str | Path) -> CampaignSpec:

@@ -7,8 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from mj_transport.campaign.choices import BACKENDS
-from mj_transport.campaign.spec import bundled_campaigns, load_spec
+from mj_transport.campaign.choices import BACKENDS, bundled_campaigns
 from mj_transport.falsify.choices import METHODS, SCORES
 
 __all__ = ["add_falsify_parser", "cmd_falsify"]
@@ -80,6 +79,7 @@ def _first(f: int | None, budget: int) -> str:
 
 def cmd_falsify(args: argparse.Namespace) -> int:
     """``mj-transport falsify``."""
+    from mj_transport.campaign.spec import load_spec
     from mj_transport.falsify.runner import FalsifyOptions, run_falsify
 
     spec = load_spec(args.spec)
