@@ -176,7 +176,9 @@ class IdentificationBank:
         if model.n_param != params.n_param:
             raise ValueError(f"model has {model.n_param} parameters, estimation settings {params.n_param}")
         self.n_param = params.n_param
-        self.theta_hat = initial_estimates(params)  # (N, p)
+        # The estimates, model by model along the last axis: (p, N), so every product over the
+        # bank runs along N in one pass (a (N, p) layout loops over N rows of p numbers).
+        self._theta_t = np.ascontiguousarray(initial_estimates(params).T)
         # A0 = a0 I gives P = I / (-2 a0); Y has one entry per velocity row, so Y Y^T and hence
         # M(x) are diagonal, and Omega^T keeps one entry per column, in the velocity row of its
         # input channel (module docstring). The filters are kept as those numbers, Python floats:
@@ -197,8 +199,16 @@ class IdentificationBank:
         self._o0: list[float] = []  # set by restart, as are the next two
         self._w: list[float] = []
         self._z: list[float] = []
-        self._ones6 = np.ones(N_PARAM)  # row sums of squares as one matrix-vector product
         self.restart(np.asarray(x0, dtype=float), self.theta_hat)
+
+    @property
+    def theta_hat(self) -> FloatArray:
+        r"""The estimates :math:`\hat\theta_j`, shape (N, p) (a view of the bank's (p, N) array).
+
+        :meth:`advance` replaces that array, never writes into it, so a view read before an
+        advance keeps the estimates of its step.
+        """
+        return self._theta_t.T
 
     @property
     def omega0(self) -> FloatArray:
@@ -244,24 +254,32 @@ class IdentificationBank:
 
     def squared_errors(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         r""":math:`\|\omega_j\|^2` of every model, shape (N,), and the velocity part of
-        :math:`\omega_j`, shape (N, 6), from the structure of :math:`\Omega^T`.
+        :math:`\omega_j`, model by model along the last axis, shape (6, N), from the structure of
+        :math:`\Omega^T`.
 
         :math:`\Omega^T` has no entry in a position row, so the position part of every
         :math:`\omega_j` is that of :math:`d = x - \Omega_0`; velocity row i holds
         :math:`d_{v,i} - w_i\hat\theta_{j,i}` (:math:`- z_i\hat\theta_{j,6+i}` with the force).
         Hence :math:`\|\omega_j\|^2 = \|d_{pos}\|^2 + \|\omega_{j,v}\|^2`: N x 6 numbers instead
-        of the N x 12 product of :meth:`errors` (equal to it to rounding; a test checks 1e-12).
+        of the N x 12 product of :meth:`errors` (equal to it to rounding; a test checks 1e-12),
+        the six squares summed in axis order.
         """
         o = self._o0
         xs = x.tolist()
         d = [a - b for a, b in zip(xs, o, strict=True)]
         pos_sq = d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + d[6] * d[6] + d[7] * d[7] + d[8] * d[8]
-        dv = np.array((d[3], d[4], d[5], d[9], d[10], d[11]))
+        dv = np.array((d[3], d[4], d[5], d[9], d[10], d[11])).reshape(N_PARAM, 1)
+        theta = self._theta_t
+        # Fresh temporaries are written in place: the same operations, fewer (N, 6) allocations.
         if self._force:
-            ev = dv - self.theta_hat @ self._omega_v
+            ev = theta[:N_PARAM] * self._w_col
+            ev += theta[N_PARAM:] * self._z_col
         else:
-            ev = dv - self.theta_hat * self._w_arr
-        return (ev * ev) @ self._ones6 + pos_sq, ev
+            ev = theta * self._w_col
+        np.subtract(dv, ev, out=ev)
+        sq = (ev * ev).sum(axis=0)
+        sq += pos_sq
+        return sq, ev
 
     def filter_error(self, x: FloatArray, theta: FloatArray) -> FloatArray:
         r"""Filter error (6) :math:`\tilde\omega = x - \Omega_0 - \Omega^T\theta`, shape (12,)."""
@@ -283,19 +301,20 @@ class IdentificationBank:
             x: state at the start of the step, shape (12,).
             u: input applied over the step, shape (6,).
             dt: control step [s].
-            errors: :math:`\omega_j` at ``x``, shape (N, 12) from :meth:`errors`, or its velocity
-                part, shape (N, 6), from :meth:`squared_errors` (the update law reads no more).
+            errors: the velocity part of :math:`\omega_j` at ``x``, model by model along the last
+                axis, shape (6, N), as :meth:`squared_errors` returns it (the update law reads no
+                more; from :meth:`errors`, that is ``errors(x)[:, VEL_INDEX].T``).
         """
-        ev = errors if errors.shape[1] == 6 else errors[:, self._vel_rows]
+        ev = errors
         gain = dt
         if self.params.rho > 0.0:
             gain = dt / (1.0 + self.params.rho * self.gram_spectrum()[2])
         # theta_hat_j += dt * Omega omega_j / (1 + rho ||Omega||_F^2); column c of Omega^T has its
         # one entry in velocity row i(c), so (Omega omega_j)_c = omega_j,i(c) times that entry.
-        if self._force:
-            self.theta_hat = self.theta_hat + gain * (ev[:, self._chan] * self._wz_arr)
-        else:
-            self.theta_hat = self.theta_hat + gain * (ev * self._w_arr)
+        step = ev[self._chan] * self._wz_col if self._force else ev * self._w_col
+        step *= gain
+        step += self._theta_t  # a new array: views of the old estimates keep their step's values
+        self._theta_t = step
         # The filters entry by entry (M diagonal): Omega_0 += dt (M (Omega_0 - x) + f + g u);
         # Omega^T += dt (M Omega^T + Y), Y holding -v_i / m_i in (row i, column i) and, with the
         # force, 1 / m_i in (row i, column 6 + i).
@@ -330,12 +349,12 @@ class IdentificationBank:
         self._o0 = np.asarray(x, dtype=float).tolist()
         self._w = [0.0] * N_PARAM
         self._z = [0.0] * N_PARAM if self._force else []
-        self.theta_hat = np.array(theta_hat, dtype=float)
+        self._theta_t = np.array(np.asarray(theta_hat, dtype=float).T, order="C")
         self._arrays()
 
     def _arrays(self) -> None:
-        """The entries of Omega^T as the arrays the bank's products take."""
-        self._w_arr = np.array(self._w)
+        """The entries of Omega^T as the columns the bank's products take, shape (6, 1) or (p, 1)."""
+        self._w_col = np.array(self._w)[:, None]
         if self._force:
-            self._wz_arr = np.array(self._w + self._z)
-            self._omega_v = np.concatenate((np.diag(self._w_arr), np.diag(self._z)))  # (p, 6)
+            self._z_col = np.array(self._z)[:, None]
+            self._wz_col = np.array(self._w + self._z)[:, None]

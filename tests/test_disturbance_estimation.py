@@ -33,6 +33,7 @@ from controllers import (
     max_estimation_error,
 )
 from controllers.acbf import VECTOR_MIN
+from controllers.model import VEL_INDEX
 from mj_transport.errors import ScenarioError
 from mj_transport.experiment import simulate
 from mj_transport.plants.pointmass import PointMassPlant
@@ -151,7 +152,7 @@ def test_extended_filter_matrix_and_spectrum() -> None:
         Y = model.Y(x)
         M = bank.A0 - bank.params.mu * Y @ Y.T @ bank.P
         assert np.allclose(M, np.diag(bank.M_diagonal(x)))
-        bank.advance(x, rng.normal(size=6), 0.01, bank.errors(x))
+        bank.advance(x, rng.normal(size=6), 0.01, bank.errors(x)[:, VEL_INDEX].T)
     gram = bank.omega_t.T @ bank.omega_t
     lam = np.linalg.eigvalsh(gram)
     lo, hi, fro = bank.gram_spectrum()

@@ -220,7 +220,7 @@ def test_fast_step_equals_the_plain_reference_step(variant: str) -> None:
 
 @pytest.mark.parametrize(("disturbance", "rho"), [(False, 0.0), (True, 0.0), (False, 0.4), (True, 0.4)])
 def test_structured_bank_equals_the_matrix_form(disturbance: bool, rho: float) -> None:
-    """The bank's filters on Python floats and its (N, 6) errors equal the dense matrix form of
+    """The bank's filters on Python floats and its (6, N) errors equal the dense matrix form of
     (3)-(5), (10) over random states and inputs (1e-12 relative): the structure of Omega^T is
     exact, not an approximation."""
     rng = np.random.default_rng(4)
@@ -233,7 +233,7 @@ def test_structured_bank_equals_the_matrix_form(disturbance: bool, rho: float) -
         sq, ev = bank.squared_errors(x)
         sq_plain, e_plain = plain.squared_errors(x)
         np.testing.assert_allclose(sq, sq_plain, rtol=1e-12)
-        np.testing.assert_allclose(ev, e_plain[:, VEL_INDEX], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(ev, e_plain[:, VEL_INDEX].T, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(bank.errors(x), e_plain, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(bank.gram_spectrum(), plain.gram_spectrum(), rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(bank.axis_entries(), plain.axis_entries(), rtol=1e-12)

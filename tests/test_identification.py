@@ -18,6 +18,7 @@ from controllers import (
     max_estimation_error,
 )
 from controllers.identification import lyapunov
+from controllers.model import VEL_INDEX
 from mj_transport.plants.pointmass import PointMassPlant
 from mj_transport.scenario import load_scenario
 
@@ -201,7 +202,7 @@ def test_update_law_contracts_the_error_as_lemma_1_says() -> None:
     for _ in range(200):
         u = rng.normal(size=6)
         errors = bank.errors(x)
-        bank.advance(x, u, 0.01, errors)
+        bank.advance(x, u, 0.01, errors[:, VEL_INDEX].T)
         x = x + 0.01 * model.xdot(x, theta, u)
     e0 = np.linalg.norm(initial_estimates(bank.params) - theta, axis=1)
     e1 = np.linalg.norm(bank.theta_hat - theta, axis=1)
