@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from controllers import (
     ROD_CONSTRAINTS,
@@ -54,7 +54,10 @@ __all__ = [
     "scenario_keys",
     "scenario_to_dict",
     "segment_clearance",
+    "segment_clearances",
 ]
+
+FloatArray = NDArray[np.float64]
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 
@@ -293,15 +296,39 @@ def segment_clearance(p1: ArrayLike, p2: ArrayLike, center: ArrayLike, radius: A
         radius: radius, or radii of shape (n,) [m].
 
     Returns:
-        A float for one sphere, an array of shape (n,) for n spheres.
+        A float for one sphere, an array of shape (n,) for n spheres (:func:`segment_clearances`
+        of the one segment).
     """
-    a, b = np.asarray(p1, dtype=float), np.asarray(p2, dtype=float)
     c = np.asarray(center, dtype=float)
-    d = a - b
-    q = float(d @ d)
-    eps = np.clip((c - b) @ d / q, 0.0, 1.0) if q > 0.0 else np.zeros(c.shape[:-1])
-    dist = np.linalg.norm(b + np.asarray(eps)[..., None] * d - c, axis=-1) - np.asarray(radius, dtype=float)
-    return float(dist) if dist.ndim == 0 else dist
+    out = segment_clearances(np.reshape(p1, (1, 3)), np.reshape(p2, (1, 3)), c.reshape(-1, 3), radius)[0]
+    return float(out[0]) if c.ndim == 1 else out
+
+
+def segment_clearances(p1: ArrayLike, p2: ArrayLike, centers: ArrayLike, radii: ArrayLike) -> FloatArray:
+    r"""Distance from each segment :math:`p_{1,k}p_{2,k}` to the surface of each sphere [m], (K, n).
+
+    With :math:`d = p_1 - p_2`, the closest point of the segment to the centre :math:`o` is
+    :math:`p_2 + \epsilon d`, :math:`\epsilon = \mathrm{clip}((o - p_2)^Td / \|d\|^2, 0, 1)`
+    (:math:`\epsilon = 0` for a segment of zero length), and the clearance is
+    :math:`\|p_2 + \epsilon d - o\| - r`: negative inside.
+
+    Args:
+        p1: one end of each segment, shape (K, 3) [m].
+        p2: the other end, shape (K, 3) [m].
+        centers: sphere centres, shape (n, 3) [m].
+        radii: radii, shape (n,) (or one for all) [m].
+    """
+    a = np.asarray(p1, dtype=float).reshape(-1, 3)
+    b = np.asarray(p2, dtype=float).reshape(-1, 3)
+    c = np.asarray(centers, dtype=float).reshape(1, -1, 3)
+    r = np.asarray(radii, dtype=float)
+    d = (a - b)[:, None, :]  # (K, 1, 3)
+    w = c - b[:, None, :]  # o - p2, (K, n, 3)
+    q = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]  # (K, 1)
+    s_ = w[..., 0] * d[..., 0] + w[..., 1] * d[..., 1] + w[..., 2] * d[..., 2]
+    eps = np.where(q > 0.0, np.clip(s_ / np.where(q > 0.0, q, 1.0), 0.0, 1.0), 0.0)
+    e = eps[..., None] * d - w  # p2 + eps d - o
+    return np.sqrt(e[..., 0] * e[..., 0] + e[..., 1] * e[..., 1] + e[..., 2] * e[..., 2]) - r
 
 
 def _check_free(s: Scenario, inflate: float) -> None:

@@ -110,3 +110,27 @@ def test_a_bad_base_names_the_field(tmp_path: Path, files: dict[str, str], messa
     with pytest.raises(ScenarioError, match=message) as exc:
         load_scenario(str(tmp_path / "a.toml"))
     assert exc.value.field == "base"
+
+
+def test_segment_clearance_known_distances_and_the_batch_equals_each_state() -> None:
+    """Segment (0,0,0)-(2,0,0): a sphere beside its middle, one past an end, one it passes
+    through, and a segment of zero length; then K random segments at once equal one by one and
+    the least distance over 20001 points of each segment (to 1e-6)."""
+    from mj_transport.scenario import segment_clearance, segment_clearances
+
+    p1, p2 = np.array([0.0, 0.0, 0.0]), np.array([2.0, 0.0, 0.0])
+    centers = np.array([[1.0, 1.0, 0.0], [3.0, 0.0, 0.0], [0.5, 0.1, 0.0]])
+    radii = np.array([0.5, 0.25, 0.3])
+    np.testing.assert_allclose(segment_clearance(p1, p2, centers, radii), [0.5, 0.75, -0.2], atol=1e-15)
+    assert segment_clearance(p1, p2, centers[0], 0.5) == pytest.approx(0.5)
+    assert segment_clearance(p1, p1, [0.0, 3.0, 4.0], 1.0) == pytest.approx(4.0)  # zero length: a point
+    rng = np.random.default_rng(2)
+    a, b = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    c, r = rng.normal(size=(7, 3)), rng.random(7)
+    batch = segment_clearances(a, b, c, r)
+    assert batch.shape == (50, 7)
+    for k in range(50):
+        np.testing.assert_array_equal(batch[k], segment_clearance(a[k], b[k], c, r))
+        pts = b[k] + np.linspace(0.0, 1.0, 20001)[:, None] * (a[k] - b[k])
+        brute = np.linalg.norm(pts[:, None, :] - c[None], axis=2).min(axis=0) - r
+        np.testing.assert_allclose(batch[k], brute, atol=1e-6)

@@ -132,7 +132,8 @@ class MujocoPlant:
         self.disturbances = Disturbances.from_plant_config(scenario.plant, scenario.control_dt, scenario.steps)
         m = self.model
 
-        self._flags = int(m.opt.disableflags)
+        self._opt = m.opt  # a view of the model's options, made once (each m.opt makes a new one)
+        self._flags = int(self._opt.disableflags)
         self._flags_no_sensors = self._flags | int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
         self._key = _id(m, mujoco.mjtObj.mjOBJ_KEY, "rest")
         adr = [int(m.sensor_adr[_id(m, mujoco.mjtObj.mjOBJ_SENSOR, s)]) for s in _STATE_SENSORS]
@@ -205,7 +206,7 @@ class MujocoPlant:
         if self._gust is not None:
             self._ctrl_view += self._gust[min(self._step_index, len(self._gust) - 1)]
         step1, step2, step = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_step
-        opt = m.opt
+        opt = self._opt
         # The split steps (step2, step1) x n regrouped as step2, (step1 + step2) x (n - 1), step1:
         # mj_step is step1 then step2, so the same calls run in the same order with half the
         # Python round trips. Contacts are computed in step1 and left alone by step2, so after
