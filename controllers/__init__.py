@@ -7,6 +7,8 @@ One module per paper object: :mod:`~controllers.model` (1)/(24),
 :mod:`~controllers.safety_filter` (37)-(40), :mod:`~controllers.combined_qp` (the combined
 CLF-CBF-QP baseline), :mod:`~controllers.qp` (OSQP),
 :mod:`~controllers.deadlock`, and :mod:`~controllers.transport_controller` (Fig. 2).
+:mod:`~controllers.kernels` compiles the step's hot loops with numba when asked
+(``ControllerSettings.kernels``); numba is imported only then.
 """
 
 from controllers.acbf import AcbfParams, BarrierRows, ObstacleBarriers
@@ -15,6 +17,7 @@ from controllers.combined_qp import CombinedQp
 from controllers.deadlock import DeadlockMonitor, DeadlockParams
 from controllers.error_bound import AxisErrorBound, ErrorBound, max_estimation_error
 from controllers.identification import EstimationParams, IdentificationBank, initial_estimates
+from controllers.kernels import KERNELS, Kernels
 from controllers.model import TransportModel
 from controllers.qp import QpProblem, QpResult, QpSettings
 from controllers.rod import ROD_CONSTRAINTS, RodConstraint, RodParams
@@ -29,6 +32,7 @@ from controllers.transport_controller import (
 )
 
 __all__ = [
+    "KERNELS",
     "ROD_CONSTRAINTS",
     "STRUCTURES",
     "AcbfParams",
@@ -46,6 +50,7 @@ __all__ = [
     "EstimationParams",
     "IdentificationBank",
     "JumpDetector",
+    "Kernels",
     "LogicSwitch",
     "ObstacleBarriers",
     "PerformanceIndex",

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from controllers.kernels import Kernels
 from controllers.model import TransportModel
 
 __all__ = ["VECTOR_MIN", "AcbfParams", "BarrierRows", "ObstacleBarriers"]
@@ -104,7 +105,14 @@ class BarrierRows:
 class ObstacleBarriers:
     """Closest points, h, h1 and the rows (36) for a set of spherical obstacles."""
 
-    def __init__(self, model: TransportModel, params: AcbfParams, centers: FloatArray, radii: FloatArray) -> None:
+    def __init__(
+        self,
+        model: TransportModel,
+        params: AcbfParams,
+        centers: FloatArray,
+        radii: FloatArray,
+        kernels: Kernels | None = None,
+    ) -> None:
         """Sets it up.
 
         Args:
@@ -112,6 +120,8 @@ class ObstacleBarriers:
             params: ACBF settings.
             centers: obstacle centres, shape (n, 3) [m].
             radii: obstacle radii as the controller must keep clear of them (inflated), (n,) [m].
+            kernels: compiled kernels (:mod:`controllers.kernels`): :meth:`constraints_at` runs the
+                scalar loop compiled, for any number of obstacles, without the force columns.
         """
         self.model = model
         self.params = params
@@ -123,6 +133,7 @@ class ObstacleBarriers:
         self._inv_m = (1.0 / model.masses[0], 1.0 / model.masses[1])
         self._centers_t = np.ascontiguousarray(self.centers.T)  # (3, n)
         self._force_weights = np.asarray(model.inv_mass_per_param) if model.disturbance else None
+        self._kernel = None if kernels is None or model.disturbance else kernels.barrier_table
 
     def rows(self, x: FloatArray) -> BarrierRows:
         """Barrier values and Lie derivatives at x (see the module docstring).
@@ -186,11 +197,18 @@ class ObstacleBarriers:
         Below :data:`VECTOR_MIN` obstacles and without the force columns, :math:`L_Yh_1\hat\theta`
         and :math:`\|L_Yh_1\|` are summed in the scalar loop of :meth:`rows_scalar` (equal to
         :meth:`constraints` of :meth:`rows` to rounding; a test checks 1e-12 on random states);
-        otherwise it is that composition.
+        otherwise it is that composition. With compiled kernels and without the force columns,
+        the scalar loop compiled, for any number of obstacles (the same bits as the loop).
 
         Returns:
             ``(rows, G, b)``, ``G`` of shape (n, 6), ``b`` of shape (n,).
         """
+        if self._kernel is not None:
+            p, (im1, im2) = self.params, self._inv_m
+            t = self._kernel(
+                x, self.centers, self.radii, im1, im2, p.gamma, p.alpha, p.include_eps_rate, theta_hat, phi
+            )
+            return BarrierRows(t[:, 0], t[:, 1], t[:, 2], t[:, 3], t[:, 4:10], t[:, 10:16]), -t[:, 4:10], t[:, 16]
         if self.count >= VECTOR_MIN or self._force_weights is not None:
             rows = self.rows(x)
             G, b = self.constraints(rows, theta_hat, phi)

@@ -48,6 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from controllers.kernels import Kernels
 from controllers.model import TransportModel
 
 __all__ = ["AclfParams", "ClfRows", "QuadraticClf", "clf_rate_margin"]
@@ -109,13 +110,16 @@ class ClfRows:
 class QuadraticClf:
     """The quadratic CLF V above for fixed goals."""
 
-    def __init__(self, model: TransportModel, params: AclfParams, goal: FloatArray) -> None:
+    def __init__(
+        self, model: TransportModel, params: AclfParams, goal: FloatArray, kernels: Kernels | None = None
+    ) -> None:
         """Sets it up.
 
         Args:
             model: model (24).
             params: CLF settings.
             goal: goal positions of drone 1 and 2, shape (2, 3) [m].
+            kernels: compiled kernels (:mod:`controllers.kernels`): :meth:`constraint` compiled.
         """
         self.model = model
         self.params = params
@@ -124,6 +128,9 @@ class QuadraticClf:
         self._goal_list = self.goal.reshape(6).tolist()
         self._inv_m_list = model.inv_mass_per_param.tolist()
         self._force = model.disturbance
+        self._kernel = None if kernels is None else kernels.clf_row
+        self._goal_flat = self.goal.reshape(6).copy()
+        self._inv_m = np.array(model.inv_mass_per_param[:6], dtype=float)
 
     def value(self, x: FloatArray) -> float:
         """V(x)."""
@@ -163,6 +170,11 @@ class QuadraticClf:
         Returns:
             ``(a, b)`` with ``a`` shape (6,).
         """
+        if self._kernel is not None:
+            a = np.empty(6)
+            p = self.params
+            b = self._kernel(x, self._goal_flat, self._inv_m, self.p11, self.p12, self.p22, p.c3, theta_hat, phi, a)
+            return a, b
         V, LfV, LgV, LYV = self._terms(x)
         ly_theta = ly_sq = 0.0
         for c, t in zip(LYV, theta_hat.tolist(), strict=True):

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from controllers.kernels import Kernels
 from controllers.model import N_PARAM, N_PARAM_DISTURBANCE, N_STATE, VEL_INDEX, TransportModel
 
 __all__ = ["ERROR_BOUNDS", "EstimationParams", "IdentificationBank", "initial_estimates", "lyapunov"]
@@ -168,8 +169,20 @@ class IdentificationBank:
     :meth:`advance` once per control step with the input that was applied.
     """
 
-    def __init__(self, model: TransportModel, params: EstimationParams, x0: FloatArray) -> None:
+    def __init__(
+        self, model: TransportModel, params: EstimationParams, x0: FloatArray, kernels: Kernels | None = None
+    ) -> None:
+        """Sets the filters and the estimates up at the initial state.
+
+        Args:
+            model: model (24).
+            params: estimation settings.
+            x0: initial state, shape (12,).
+            kernels: compiled kernels (:mod:`controllers.kernels`): :meth:`squared_errors` and the
+                update law of :meth:`advance` compiled (the filters stay on Python floats).
+        """
         self.model = model
+        self._kernels = kernels
         self.params = params
         self.A0 = params.a0 * np.eye(N_STATE)
         self.P = lyapunov(self.A0, np.eye(N_STATE))  # P A0 + A0^T P = -I
@@ -264,6 +277,11 @@ class IdentificationBank:
         of the N x 12 product of :meth:`errors` (equal to it to rounding; a test checks 1e-12),
         the six squares summed in axis order.
         """
+        if self._kernels is not None:
+            result: tuple[FloatArray, FloatArray] = self._kernels.bank_errors(
+                x, self._o0_arr, self._w_vec, self._wz[N_PARAM:] if self._force else self._w_vec, self._theta_t
+            )
+            return result
         o = self._o0
         xs = x.tolist()
         d = [a - b for a, b in zip(xs, o, strict=True)]
@@ -311,13 +329,26 @@ class IdentificationBank:
             gain = dt / (1.0 + self.params.rho * self.gram_spectrum()[2])
         # theta_hat_j += dt * Omega omega_j / (1 + rho ||Omega||_F^2); column c of Omega^T has its
         # one entry in velocity row i(c), so (Omega omega_j)_c = omega_j,i(c) times that entry.
-        step = ev[self._chan] * self._wz_col if self._force else ev * self._w_col
-        step *= gain
-        step += self._theta_t  # a new array: views of the old estimates keep their step's values
-        self._theta_t = step
+        if self._kernels is not None:
+            self._theta_t = self._kernels.bank_update(self._theta_t, ev, self._wz, gain)
+        else:
+            step = ev[self._chan] * self._wz_col if self._force else ev * self._w_col
+            step *= gain
+            step += self._theta_t  # a new array: views of the old estimates keep their step's values
+            self._theta_t = step
         # The filters entry by entry (M diagonal): Omega_0 += dt (M (Omega_0 - x) + f + g u);
         # Omega^T += dt (M Omega^T + Y), Y holding -v_i / m_i in (row i, column i) and, with the
         # force, 1 / m_i in (row i, column 6 + i).
+        if self._kernels is not None:
+            o0, w_new, z_new = self._kernels.bank_filters(
+                x, u, dt, self._o0_arr, self._w_vec, self._wz[N_PARAM:] if self._force else self._w_vec,
+                self.params.a0, self._mu_p, self._inv_m, self._force,
+            )  # fmt: skip
+            self._o0, self._w = o0.tolist(), w_new.tolist()
+            if self._force:
+                self._z = z_new.tolist()
+            self._arrays(o0, w_new, z_new)
+            return
         xs = x.tolist()
         us = u.tolist()
         o = self._o0
@@ -352,9 +383,16 @@ class IdentificationBank:
         self._theta_t = np.array(np.asarray(theta_hat, dtype=float).T, order="C")
         self._arrays()
 
-    def _arrays(self) -> None:
-        """The entries of Omega^T as the columns the bank's products take, shape (6, 1) or (p, 1)."""
-        self._w_col = np.array(self._w)[:, None]
+    def _arrays(self, o0: FloatArray | None = None, w: FloatArray | None = None, z: FloatArray | None = None) -> None:
+        """The entries of Omega^T as the arrays the bank's products take (from the lists, or these
+        arrays of the same numbers): the drag entries w (6,) and, with the force, z; both as
+        columns; all p entries in column order (p,); with kernels, Omega_0 (12,)."""
+        self._w_vec = np.array(self._w) if w is None else w
+        self._w_col = self._w_vec[:, None]
+        self._wz = self._w_vec
         if self._force:
-            self._z_col = np.array(self._z)[:, None]
-            self._wz_col = np.array(self._w + self._z)[:, None]
+            self._wz = np.array(self._w + self._z) if z is None else np.concatenate((self._w_vec, z))
+            self._z_col = self._wz[N_PARAM:, None]
+            self._wz_col = self._wz[:, None]
+        if self._kernels is not None:
+            self._o0_arr = np.array(self._o0) if o0 is None else o0

@@ -43,6 +43,7 @@ from controllers.combined_qp import CombinedQp
 from controllers.deadlock import DeadlockMonitor, DeadlockParams
 from controllers.error_bound import AxisErrorBound, ErrorBound
 from controllers.identification import EstimationParams, IdentificationBank, initial_estimates
+from controllers.kernels import KERNELS, Kernels, compiled
 from controllers.model import TransportModel
 from controllers.qp import QpSettings
 from controllers.rod import RodConstraint, RodParams
@@ -67,6 +68,9 @@ class ControllerSettings:
         safety_filter: False applies u_ref unfiltered (no ACBF, no rod row).
         structure: ``"split"`` (the paper: ACLF-QP, then the safety filter) or ``"combined"``
             (one CLF-CBF-QP with a CLF slack; needs the safety filter on).
+        kernels: ``"python"`` or ``"numba"``: the hot loops of the step (barrier rows, CLF row,
+            the bank's errors and update law) compiled by numba (:mod:`controllers.kernels`;
+            the same bits, about 0.6 s of numba start-up per process).
         h_weight: H = h_weight * I_6 in both (27) and (37) [-].
         estimation, switching, aclf, acbf, rod, deadlock, qp: component settings.
     """
@@ -74,6 +78,7 @@ class ControllerSettings:
     u_max: float = 20.0
     safety_filter: bool = True
     structure: str = "split"
+    kernels: str = "python"
     h_weight: float = 1.0
     estimation: EstimationParams = field(default_factory=EstimationParams)
     switching: SwitchingParams = field(default_factory=SwitchingParams)
@@ -88,6 +93,8 @@ class ControllerSettings:
             raise ValueError("u_max and h_weight must be positive")
         if self.structure not in STRUCTURES:
             raise ValueError(f"structure must be one of {STRUCTURES}, got {self.structure!r}")
+        if self.kernels not in KERNELS:
+            raise ValueError(f"kernels must be one of {KERNELS}, got {self.kernels!r}")
         if self.structure == "combined" and not self.safety_filter:
             raise ValueError("structure 'combined' holds the safety rows: it needs safety_filter = true")
 
@@ -195,7 +202,8 @@ class TransportController:
         st = config.settings
         est = st.estimation
         self.model = TransportModel(tuple(config.masses), est.disturbance)  # type: ignore[arg-type]
-        self.bank = IdentificationBank(self.model, est, np.asarray(x0, dtype=float))
+        self.kernels: Kernels | None = compiled() if st.kernels == "numba" else None
+        self.bank = IdentificationBank(self.model, est, np.asarray(x0, dtype=float), self.kernels)
         self.bound: ErrorBound | AxisErrorBound = (
             AxisErrorBound(*est.box(), est.rho) if est.bound == "per_axis" else ErrorBound(*est.box(), est.rho)
         )
@@ -204,13 +212,14 @@ class TransportController:
         self.jumps = JumpDetector(st.switching, dt)
         self._reseed = st.switching.reseed
         goal = np.asarray(config.goal, dtype=float)
-        self.clf = QuadraticClf(self.model, st.aclf, goal)
+        self.clf = QuadraticClf(self.model, st.aclf, goal, self.kernels)
         self.rod = RodConstraint(self.model, st.rod, config.rod_length, dt)
         self.barriers = ObstacleBarriers(
             self.model,
             st.acbf,
             np.asarray(config.obstacle_centers).reshape(-1, 3),
             np.asarray(config.obstacle_radii),
+            self.kernels,
         )
         self.deadlock = DeadlockMonitor(
             st.deadlock,
@@ -265,7 +274,7 @@ class TransportController:
         push = self.deadlock.perturbation(x, lambda: self.deadlock.barrier_near(rows.h, active_before))
         perturbed = self.deadlock.active
         target = self.deadlock.target(x)
-        clf = self.clf if target is None else QuadraticClf(self.model, st.aclf, target)
+        clf = self.clf if target is None else QuadraticClf(self.model, st.aclf, target, self.kernels)
         a, b = clf.constraint(x, theta_hat, phi)
         if self.combined_qp is not None:
             assert G is not None and bh is not None

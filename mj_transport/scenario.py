@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import importlib.util
 import logging
 import math
 import tomllib
@@ -23,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from controllers import (
+    KERNELS,
     ROD_CONSTRAINTS,
     STRUCTURES,
     AcbfParams,
@@ -81,7 +83,7 @@ PLANT_KEYS = (
 )
 GUST_KEYS = ("intensity", "time_constant")
 NOISE_KEYS = ("position", "velocity")
-CONTROLLER_KEYS = ("u_max", "rod_constraint", "safety_filter", "h_weight", "structure")
+CONTROLLER_KEYS = ("u_max", "rod_constraint", "safety_filter", "h_weight", "structure", "kernels")
 CONTROLLER_MODEL_KEYS = ("drone_mass", "rod_mass")
 METRICS_KEYS = ("goal_tolerance",)
 # controller sub-table -> (params dataclass, fields the table does not set)
@@ -575,6 +577,11 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
             structure,
             "the combined QP holds the safety rows: it needs controller.safety_filter = true",
         )
+    kernels = ctl.get("kernels", "python")
+    if kernels not in KERNELS:
+        raise ScenarioError("controller.kernels", kernels, f"expected one of {', '.join(KERNELS)}")
+    if kernels == "numba" and importlib.util.find_spec("numba") is None:
+        raise ScenarioError("controller.kernels", kernels, "numba is not installed here (pip install numba)")
     variant = ctl.get("rod_constraint", "exact")
     if variant not in ROD_CONSTRAINTS:
         raise ScenarioError("controller.rod_constraint", variant, f"expected one of {', '.join(ROD_CONSTRAINTS)}")
@@ -608,6 +615,7 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
         u_max=u_max,
         safety_filter=safety,
         structure=structure,
+        kernels=kernels,
         h_weight=h_weight,
         estimation=estimation,
         switching=tables["switching"],

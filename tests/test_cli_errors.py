@@ -184,3 +184,19 @@ def test_a_bad_set_is_one_line_naming_it_and_exit_2(
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and named in err[0], err
+
+
+def test_numba_kernels_without_numba_are_one_line_naming_the_key(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "numba" else real(name, *a))
+    args = ["run", "paper", "--plant", "pointmass", "--no-video", "--no-plots", "--out", str(tmp_path)]
+    assert main([*args, "--set", "controller.kernels=numba"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("mj-transport: controller.kernels: got 'numba'") and "numba is not installed" in err
+    assert len(err.splitlines()) == 1
+    assert main([*args, "--set", "controller.kernels=fortran"]) == 2
+    assert "expected one of python, numba" in capsys.readouterr().err
