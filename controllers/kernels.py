@@ -8,7 +8,8 @@ Each kernel is the Python-float arithmetic of its module, operation for operatio
 - :func:`bank_errors`: :math:`\|\omega_j\|^2` and the velocity part of :math:`\omega_j` (5) of
   every model, :meth:`controllers.identification.IdentificationBank.squared_errors`;
 - :func:`bank_update`: the Euler step of the update law (10) of every model;
-- :func:`bank_filters`: the Euler step of the filters (3)-(4), entry by entry.
+- :func:`bank_filters`: the Euler step of the filters (3)-(4), entry by entry;
+- :func:`rod_terms`: the parts of the rod row (38).
 
 The math is written out in those modules; here it is only compiled. Without ``fastmath`` LLVM
 keeps IEEE order (no reassociation, no fused multiply-add), so each kernel returns the same bits
@@ -28,7 +29,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["KERNELS", "Kernels", "bank_errors", "bank_filters", "bank_update", "barrier_table", "clf_row", "compiled"]
+__all__ = [
+    "KERNELS",
+    "Kernels",
+    "bank_errors",
+    "bank_filters",
+    "bank_update",
+    "barrier_table",
+    "clf_row",
+    "compiled",
+    "rod_terms",
+]
 
 KERNELS = ("python", "numba")
 
@@ -215,6 +226,32 @@ def bank_filters(
     return new_o, new_w, new_z
 
 
+def rod_terms(
+    x: FloatArray, theta: FloatArray, inv_m1: float, inv_m2: float, a: FloatArray
+) -> tuple[float, float, float, float]:
+    r"""The parts of the rod row (38) of :meth:`controllers.rod.RodConstraint.row`: writes
+    :math:`a = [x_{12}, -x_{12}]` into ``a`` (shape (6,)) and returns
+    :math:`x_{12}^T(d_1 - d_2)` with its sign flipped (``d12``), :math:`x_{12}^Tv_{12}`,
+    :math:`\|v_{12}\|^2` and :math:`\|x_{12}\|^2`; ``theta`` has 6 or 12 components."""
+    ax, ay, az = x[0] - x[6], x[1] - x[7], x[2] - x[8]
+    a[0], a[1], a[2], a[3], a[4], a[5] = ax, ay, az, -ax, -ay, -az
+    v1x, v1y, v1z, v2x, v2y, v2z = x[3], x[4], x[5], x[9], x[10], x[11]
+    d12 = -(
+        ax * (v1x * theta[0] * inv_m1 - v2x * theta[3] * inv_m2)
+        + ay * (v1y * theta[1] * inv_m1 - v2y * theta[4] * inv_m2)
+        + az * (v1z * theta[2] * inv_m1 - v2z * theta[5] * inv_m2)
+    )
+    if theta.shape[0] > 6:
+        d12 += (
+            ax * (theta[6] * inv_m1 - theta[9] * inv_m2)
+            + ay * (theta[7] * inv_m1 - theta[10] * inv_m2)
+            + az * (theta[8] * inv_m1 - theta[11] * inv_m2)
+        )
+    bx, by, bz = v1x - v2x, v1y - v2y, v1z - v2z
+    xv = ax * bx + ay * by + az * bz
+    return d12, xv, bx * bx + by * by + bz * bz, ax * ax + ay * ay + az * az
+
+
 @dataclass(frozen=True)
 class Kernels:
     """The compiled kernels (see the module docstring)."""
@@ -224,6 +261,7 @@ class Kernels:
     bank_errors: Any
     bank_update: Any
     bank_filters: Any
+    rod_terms: Any
 
 
 @cache
@@ -238,4 +276,5 @@ def compiled() -> Kernels:
     def jit(f: Any) -> Any:
         return numba.njit(cache=True, nogil=True)(f)
 
-    return Kernels(jit(barrier_table), jit(clf_row), jit(bank_errors), jit(bank_update), jit(bank_filters))
+    kernels = (barrier_table, clf_row, bank_errors, bank_update, bank_filters, rod_terms)
+    return Kernels(*(jit(f) for f in kernels))

@@ -19,7 +19,7 @@ Figures are medians: on a shared machine they move by 10-20 % from run to run.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -96,20 +96,23 @@ def sweep_scenarios(
     plant: str = "pointmass",
     spheres: Sequence[int] = (1, 4, 20, 60, 100),
     models: Sequence[int] = (11, 101, 1001),
+    overrides: Mapping[str, Any] | None = None,
 ) -> list[tuple[str, Scenario]]:
-    """The scenarios of :func:`sweep`: ``base`` with its obstacles plus extra far spheres (to make
-    ``spheres`` in all; fewer than ``base`` has keeps its first ones), then with ``models`` models.
+    """The scenarios of :func:`sweep`: ``base`` (with ``overrides``, dotted keys) with its obstacles
+    plus extra far spheres (to make ``spheres`` in all; fewer than ``base`` has keeps its first
+    ones), then with ``models`` models.
     """
     import dataclasses
 
-    sc = load_scenario(base, {"plant.kind": plant})
+    common = {"plant.kind": plant, **(overrides or {})}
+    sc = load_scenario(base, common)
     out: list[tuple[str, Scenario]] = []
     for n in spheres:
         own = sc.obstacles[:n]
         obstacles = own + _ring(n - len(own), sc)
         out.append((f"{n} spheres", dataclasses.replace(sc, obstacles=obstacles)))
     for n in models:
-        out.append((f"{n} models", load_scenario(base, {"plant.kind": plant, "controller.estimation.models": n})))
+        out.append((f"{n} models", load_scenario(base, {**common, "controller.estimation.models": n})))
     return out
 
 

@@ -284,7 +284,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from mj_transport.bench import bench, sweep, sweep_scenarios
 
     if args.sweep:
-        rows = sweep(sweep_scenarios(args.scenario, args.plant or "pointmass"), args.repeat)
+        rows = sweep(
+            sweep_scenarios(args.scenario, args.plant or "pointmass", overrides=dict(args.settings)), args.repeat
+        )
         cols = ("controller", "bank", "rows", "aclf_qp", "acbf_qp", "advance", "plant", "log", "loop")
         print(f"{'':12s}" + "".join(f"{c:>12s}" for c in cols) + f"{'ctl p99':>10s}")
         for r in rows:

@@ -38,3 +38,9 @@ def test_sweep_scenarios_have_the_sphere_and_model_counts_and_far_spheres() -> N
     start = np.mean(np.asarray(base.transport.start), axis=0)
     goal = np.mean(np.asarray(base.transport.goal), axis=0)
     assert np.min(segment_clearance(start, goal, centers, radii)) > 2.5
+
+
+def test_sweep_scenarios_carry_the_overrides() -> None:
+    """``bench --sweep --set KEY=VALUE``: every scenario of the sweep has the override."""
+    scs = sweep_scenarios("paper", "pointmass", spheres=(1, 20), models=(11,), overrides={"controller.u_max": 7.0})
+    assert [sc.controller.u_max for _, sc in scs] == [7.0, 7.0, 7.0]
