@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+import tomllib
 
 import numpy as np
 
@@ -24,13 +25,16 @@ def main() -> None:
     p.add_argument("scenario", nargs="?", default="paper")
     p.add_argument("--plant", default="pointmass")
     p.add_argument("--repeat", type=int, default=5)
-    p.add_argument("--set", action="append", default=[], help="scenario override KEY=VALUE (a number)")
+    p.add_argument("--set", action="append", default=[], help="scenario override KEY=VALUE (a TOML value or a word)")
     p.add_argument("--spheres", type=int, help="this many obstacles: the scenario's, then far ones (as --sweep)")
     args = p.parse_args()
     over: dict[str, object] = {"plant.kind": args.plant}
     for kv in args.set:
         k, v = kv.split("=", 1)
-        over[k] = int(v) if v.isdigit() else float(v)
+        try:
+            over[k] = tomllib.loads(f"v = {v}")["v"]
+        except tomllib.TOMLDecodeError:
+            over[k] = v  # a bare word: a string
     sc = load_scenario(args.scenario, over)
     if args.spheres is not None:
         import dataclasses
