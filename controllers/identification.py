@@ -330,25 +330,15 @@ class IdentificationBank:
         # theta_hat_j += dt * Omega omega_j / (1 + rho ||Omega||_F^2); column c of Omega^T has its
         # one entry in velocity row i(c), so (Omega omega_j)_c = omega_j,i(c) times that entry.
         if self._kernels is not None:
-            self._theta_t = self._kernels.bank_update(self._theta_t, ev, self._wz, gain)
-        else:
-            step = ev[self._chan] * self._wz_col if self._force else ev * self._w_col
-            step *= gain
-            step += self._theta_t  # a new array: views of the old estimates keep their step's values
-            self._theta_t = step
+            self._advance_compiled(x, u, dt, ev, gain)
+            return
+        step = ev[self._chan] * self._wz_col if self._force else ev * self._w_col
+        step *= gain
+        step += self._theta_t  # a new array: views of the old estimates keep their step's values
+        self._theta_t = step
         # The filters entry by entry (M diagonal): Omega_0 += dt (M (Omega_0 - x) + f + g u);
         # Omega^T += dt (M Omega^T + Y), Y holding -v_i / m_i in (row i, column i) and, with the
         # force, 1 / m_i in (row i, column 6 + i).
-        if self._kernels is not None:
-            o0, w_new, z_new = self._kernels.bank_filters(
-                x, u, dt, self._o0_arr, self._w_vec, self._wz[N_PARAM:] if self._force else self._w_vec,
-                self.params.a0, self._mu_p, self._inv_m, self._force,
-            )  # fmt: skip
-            self._o0, self._w = o0.tolist(), w_new.tolist()
-            if self._force:
-                self._z = z_new.tolist()
-            self._arrays(o0, w_new, z_new)
-            return
         xs = x.tolist()
         us = u.tolist()
         o = self._o0
@@ -369,6 +359,19 @@ class IdentificationBank:
                 z[i] = z[i] * (1.0 + dt * m) + dt * im
         self._o0 = new_o
         self._arrays()
+
+    def _advance_compiled(self, x: FloatArray, u: FloatArray, dt: float, ev: FloatArray, gain: float) -> None:
+        """:meth:`advance` by the compiled kernel (the same bits, :mod:`controllers.kernels`)."""
+        assert self._kernels is not None
+        z = self._wz[N_PARAM:] if self._force else self._w_vec
+        theta, o0, w, z_new = self._kernels.bank_advance(
+            x, u, dt, self._o0_arr, self._w_vec, z, self._theta_t, ev, gain, self.params.a0, self._mu_p, self._inv_m
+        )
+        self._theta_t = theta
+        self._o0, self._w = o0.tolist(), w.tolist()
+        if self._force:
+            self._z = z_new.tolist()
+        self._arrays(o0, w, z_new)
 
     def restart(self, x: FloatArray, theta_hat: FloatArray) -> None:
         r"""Restarts the filters and the estimates at the current state, as at t = 0.

@@ -7,9 +7,8 @@ Each kernel is the Python-float arithmetic of its module, operation for operatio
 - :func:`clf_row`: the CLF row (28) of :meth:`controllers.aclf.QuadraticClf.constraint`;
 - :func:`bank_errors`: :math:`\|\omega_j\|^2` and the velocity part of :math:`\omega_j` (5) of
   every model, :meth:`controllers.identification.IdentificationBank.squared_errors`;
-- :func:`bank_update`: the Euler step of the update law (10) of every model;
-- :func:`bank_filters`: the Euler step of the filters (3)-(4), entry by entry;
-- :func:`rod_terms`: the parts of the rod row (38).
+- :func:`bank_advance`: the Euler step of the update law (10) of every model and of the filters
+  (3)-(4), entry by entry.
 
 The math is written out in those modules; here it is only compiled. Without ``fastmath`` LLVM
 keeps IEEE order (no reassociation, no fused multiply-add), so each kernel returns the same bits
@@ -32,13 +31,11 @@ from numpy.typing import NDArray
 __all__ = [
     "KERNELS",
     "Kernels",
+    "bank_advance",
     "bank_errors",
-    "bank_filters",
-    "bank_update",
     "barrier_table",
     "clf_row",
     "compiled",
-    "rod_terms",
 ]
 
 KERNELS = ("python", "numba")
@@ -179,38 +176,54 @@ def bank_errors(
     return sq, ev
 
 
-def bank_update(theta_t: FloatArray, ev: FloatArray, wz: FloatArray, gain: float) -> FloatArray:
-    r"""The estimates after the Euler step of (10): :math:`\hat\theta + \mathrm{gain}\,\Omega\omega`,
-    a new (p, N) array (column c of :math:`\Omega^T` has its entry ``wz[c]`` in velocity row c mod 6)."""
-    p, n = theta_t.shape
-    out = np.empty((p, n))
-    for c in range(p):
-        i = c % 6
-        for j in range(n):
-            out[c, j] = ev[i, j] * wz[c] * gain + theta_t[c, j]
-    return out
-
-
-def bank_filters(
+def bank_advance(
     x: FloatArray,
     u: FloatArray,
     dt: float,
     o0: FloatArray,
     w: FloatArray,
     z: FloatArray,
+    theta_t: FloatArray,
+    ev: FloatArray,
+    gain: float,
     a0: float,
     mu_p: float,
     inv_m: FloatArray,
-    force: bool,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    r"""One Euler step of the filters (3)-(4) entry by entry: new :math:`\Omega_0` (12,) and the
-    drag and force entries of :math:`\Omega^T` (6,) each (``z`` is carried unchanged without
-    the force). ``mu_p`` is :math:`\mu p` with :math:`P = pI`."""
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    r"""One step of :meth:`controllers.identification.IdentificationBank.advance`: the update law
+    (10), then the filters (3)-(4) entry by entry (Euler, :math:`M` diagonal).
+
+    Args:
+        x: state at the start of the step (12,).
+        u: input over the step (6,).
+        dt: control step [s].
+        o0: :math:`\Omega_0` (12,).
+        w: drag entries of :math:`\Omega^T` (6,).
+        z: force entries (6,) (carried unchanged without the force).
+        theta_t: estimates (p, N); p = 12 with the force columns.
+        ev: velocity errors (6, N) of :func:`bank_errors`.
+        gain: :math:`\Delta t / (1 + \rho\|\Omega\|_F^2)`.
+        a0: :math:`a_0` of :math:`A_0 = a_0I`.
+        mu_p: :math:`\mu p` with :math:`P = pI`.
+        inv_m: :math:`1/m` per input channel (6,).
+
+    Returns:
+        New estimates (p, N) (column c of :math:`\Omega^T` has its entry in velocity row c mod 6:
+        ``w[c]``, then ``z[c - 6]``), :math:`\Omega_0`, w and z.
+    """
+    p, n = theta_t.shape
+    force = p > 6
+    theta = np.empty((p, n))
+    for c in range(p):
+        i = c % 6
+        entry = w[i] if c < 6 else z[i]
+        for j in range(n):
+            theta[c, j] = ev[i, j] * entry * gain + theta_t[c, j]
     new_o = np.empty(12)
     new_w = np.empty(6)
     new_z = z.copy()
     for r in range(12):
-        drift = x[3 + r] if r < 3 else (x[3 + r] if 6 <= r < 9 else 0.0)  # f(x) = [v1, 0, v2, 0]
+        drift = x[3 + r] if r < 3 or 6 <= r < 9 else 0.0  # f(x) = [v1, 0, v2, 0]
         new_o[r] = o0[r] + dt * (a0 * (o0[r] - x[r]) + drift)
     for i in range(6):
         r = 3 + i if i < 3 else 6 + i
@@ -223,33 +236,7 @@ def bank_filters(
         new_w[i] = w[i] * (1.0 + dt * m) - dt * v
         if force:
             new_z[i] = z[i] * (1.0 + dt * m) + dt * im
-    return new_o, new_w, new_z
-
-
-def rod_terms(
-    x: FloatArray, theta: FloatArray, inv_m1: float, inv_m2: float, a: FloatArray
-) -> tuple[float, float, float, float]:
-    r"""The parts of the rod row (38) of :meth:`controllers.rod.RodConstraint.row`: writes
-    :math:`a = [x_{12}, -x_{12}]` into ``a`` (shape (6,)) and returns
-    :math:`x_{12}^T(d_1 - d_2)` with its sign flipped (``d12``), :math:`x_{12}^Tv_{12}`,
-    :math:`\|v_{12}\|^2` and :math:`\|x_{12}\|^2`; ``theta`` has 6 or 12 components."""
-    ax, ay, az = x[0] - x[6], x[1] - x[7], x[2] - x[8]
-    a[0], a[1], a[2], a[3], a[4], a[5] = ax, ay, az, -ax, -ay, -az
-    v1x, v1y, v1z, v2x, v2y, v2z = x[3], x[4], x[5], x[9], x[10], x[11]
-    d12 = -(
-        ax * (v1x * theta[0] * inv_m1 - v2x * theta[3] * inv_m2)
-        + ay * (v1y * theta[1] * inv_m1 - v2y * theta[4] * inv_m2)
-        + az * (v1z * theta[2] * inv_m1 - v2z * theta[5] * inv_m2)
-    )
-    if theta.shape[0] > 6:
-        d12 += (
-            ax * (theta[6] * inv_m1 - theta[9] * inv_m2)
-            + ay * (theta[7] * inv_m1 - theta[10] * inv_m2)
-            + az * (theta[8] * inv_m1 - theta[11] * inv_m2)
-        )
-    bx, by, bz = v1x - v2x, v1y - v2y, v1z - v2z
-    xv = ax * bx + ay * by + az * bz
-    return d12, xv, bx * bx + by * by + bz * bz, ax * ax + ay * ay + az * az
+    return theta, new_o, new_w, new_z
 
 
 @dataclass(frozen=True)
@@ -259,9 +246,7 @@ class Kernels:
     barrier_table: Any
     clf_row: Any
     bank_errors: Any
-    bank_update: Any
-    bank_filters: Any
-    rod_terms: Any
+    bank_advance: Any
 
 
 @cache
@@ -276,5 +261,5 @@ def compiled() -> Kernels:
     def jit(f: Any) -> Any:
         return numba.njit(cache=True, nogil=True)(f)
 
-    kernels = (barrier_table, clf_row, bank_errors, bank_update, bank_filters, rod_terms)
+    kernels = (barrier_table, clf_row, bank_errors, bank_advance)
     return Kernels(*(jit(f) for f in kernels))

@@ -26,7 +26,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers.kernels import Kernels
 from controllers.model import TransportModel
 
 __all__ = ["ROD_CONSTRAINTS", "RodConstraint", "RodParams"]
@@ -60,9 +59,7 @@ class RodParams:
 class RodConstraint:
     """Builds the rod's equality row for the safety-filter QP."""
 
-    def __init__(
-        self, model: TransportModel, params: RodParams, length: float, dt: float, kernels: Kernels | None = None
-    ) -> None:
+    def __init__(self, model: TransportModel, params: RodParams, length: float, dt: float) -> None:
         """Sets it up.
 
         Args:
@@ -70,7 +67,6 @@ class RodConstraint:
             params: variant and gains.
             length: rod length L [m].
             dt: control step [s], used by ``literal`` and ``velocity``.
-            kernels: compiled kernels (:mod:`controllers.kernels`): the row's sums compiled.
         """
         self.model = model
         self.params = params
@@ -78,7 +74,6 @@ class RodConstraint:
         self.dt = dt
         self._inv_m = (1.0 / model.masses[0], 1.0 / model.masses[1])
         self._force = model.disturbance
-        self._kernel = None if kernels is None else kernels.rod_terms
 
     def row(self, x: FloatArray, theta_hat: FloatArray) -> tuple[FloatArray, float]:
         """The equality :math:`a^Tu = b` at x, for the estimate ``theta_hat`` (shape (p,)).
@@ -86,17 +81,10 @@ class RodConstraint:
         Returns:
             ``(a, b)``, ``a`` of shape (6,).
         """
-        variant = self.params.variant
-        if self._kernel is not None and variant != "literal":
-            a = np.empty(6)
-            d12, xv, vv, qq = self._kernel(x, theta_hat, self._inv_m[0], self._inv_m[1], a)
-            if variant == "velocity":
-                return a * self.dt, -xv - self.dt * d12
-            c = 0.5 * (qq - self.length**2)
-            return a, -vv - d12 - self.params.baumgarte_kd * xv - self.params.baumgarte_kp * c
         x1x, x1y, x1z, v1x, v1y, v1z, x2x, x2y, x2z, v2x, v2y, v2z = x.tolist()
         ax, ay, az = x1x - x2x, x1y - x2y, x1z - x2z  # x12
         a = np.array((ax, ay, az, -ax, -ay, -az))
+        variant = self.params.variant
         if variant == "literal":
             return a * self.dt, 0.0
         t1x, t1y, t1z, t2x, t2y, t2z = theta_hat[0:6].tolist()

@@ -213,7 +213,7 @@ class TransportController:
         self._reseed = st.switching.reseed
         goal = np.asarray(config.goal, dtype=float)
         self.clf = QuadraticClf(self.model, st.aclf, goal, self.kernels)
-        self.rod = RodConstraint(self.model, st.rod, config.rod_length, dt, self.kernels)
+        self.rod = RodConstraint(self.model, st.rod, config.rod_length, dt)
         self.barriers = ObstacleBarriers(
             self.model,
             st.acbf,

@@ -22,8 +22,6 @@ from controllers import (
     IdentificationBank,
     ObstacleBarriers,
     QuadraticClf,
-    RodConstraint,
-    RodParams,
     TransportController,
     TransportModel,
 )
@@ -131,17 +129,3 @@ def test_a_run_with_the_kernels_has_the_python_runs_metrics() -> None:
     assert set(a) == set(b) and timing <= set(a)
     assert {k: v for k, v in a.items() if k not in timing} == {k: v for k, v in b.items() if k not in timing}
     assert a["scenario"] == b["scenario"]
-
-
-@pytest.mark.parametrize("variant", ["exact", "velocity", "literal"])
-@pytest.mark.parametrize("disturbance", [False, True])
-def test_compiled_rod_row_equals_the_python_row_bit_for_bit(variant: str, disturbance: bool) -> None:
-    rng = np.random.default_rng(9)
-    model = TransportModel((1.4, 0.6), disturbance)
-    params = RodParams(variant=variant, baumgarte_kp=7.0, baumgarte_kd=3.0)
-    fast, plain = RodConstraint(model, params, 1.2, 0.01, compiled()), RodConstraint(model, params, 1.2, 0.01)
-    for _ in range(100):
-        x, theta = rng.normal(scale=2.0, size=12), rng.uniform(-1, 2, model.n_param)
-        (a1, b1), (a2, b2) = fast.row(x, theta), plain.row(x, theta)
-        np.testing.assert_array_equal(a1, a2)
-        assert b1 == b2
