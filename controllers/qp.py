@@ -235,9 +235,10 @@ class QpProblem:
         solver.solve()
         info = solver.info
         status_val, status, iters = int(info.status_val), str(info.status), int(info.iter)
-        x, y = solver.solution.x, solver.solution.y
+        solution = solver.solution
+        x, y = solution.x, solution.y  # fresh arrays: the extension copies its buffers out
         found = status_val in self._solved and x is not None and math.isfinite(float(x.sum()))
         elapsed = (time.perf_counter() - start) * 1e6
         if not found:
             return QpResult(False, np.array(fallback, dtype=float), status, iters, elapsed, np.zeros(self.m))
-        return QpResult(True, np.array(x), status, iters, elapsed, y * scale if scale is not None else np.array(y))
+        return QpResult(True, x, status, iters, elapsed, y * scale if scale is not None else y)

@@ -273,6 +273,7 @@ def test_solutions_equal_osqps_public_wrapper_bit_for_bit() -> None:
     )
     order = sp.csc_matrix(A_mask.astype(float))
     cols = np.repeat(np.arange(n), np.diff(order.indptr))
+    kept: list[np.ndarray] = []
     for k in range(20):
         P = np.diag(rng.uniform(0.5, 2.0, n))
         q, A = rng.normal(size=n), rng.normal(size=(m, n)) * A_mask
@@ -284,3 +285,5 @@ def test_solutions_equal_osqps_public_wrapper_bit_for_bit() -> None:
         assert got.found, k
         assert got.iterations == want.info.iter
         assert np.array_equal(got.x, want.x) and np.array_equal(got.duals, want.y)
+        assert not any(np.shares_memory(got.x, old) or np.shares_memory(got.duals, old) for old in kept)
+        kept += [got.x, got.duals]  # results are the caller's to keep: the next solve writes elsewhere

@@ -94,7 +94,7 @@ def provenance(spec: CampaignSpec) -> dict[str, Any]:
         "spec_hash": spec.hash,
         "package_version": _version("mj-transport"),
         "git_commit": _git_commit(),
-        "versions": {name: _version(name) for name in ("mujoco", "osqp", "numpy", "scipy", "ray")},
+        "versions": {name: _version(name) for name in ("mujoco", "osqp", "numpy", "scipy", "numba", "ray")},
     }
 
 
