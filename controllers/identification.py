@@ -178,8 +178,8 @@ class IdentificationBank:
             model: model (24).
             params: estimation settings.
             x0: initial state, shape (12,).
-            kernels: compiled kernels (:mod:`controllers.kernels`): :meth:`squared_errors` and the
-                update law of :meth:`advance` compiled (the filters stay on Python floats).
+            kernels: compiled kernels (:mod:`controllers.kernels`): :meth:`squared_errors` and
+                :meth:`advance` (update law and filters) compiled, the same bits.
         """
         self.model = model
         self._kernels = kernels

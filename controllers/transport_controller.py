@@ -69,8 +69,8 @@ class ControllerSettings:
         structure: ``"split"`` (the paper: ACLF-QP, then the safety filter) or ``"combined"``
             (one CLF-CBF-QP with a CLF slack; needs the safety filter on).
         kernels: ``"python"`` or ``"numba"``: the hot loops of the step (barrier rows, CLF row,
-            the bank's errors and update law) compiled by numba (:mod:`controllers.kernels`;
-            the same bits, about 0.6 s of numba start-up per process).
+            the bank's errors, update law and filters) compiled by numba (:mod:`controllers.kernels`;
+            the same bits, about 0.66 s of numba start-up per process).
         h_weight: H = h_weight * I_6 in both (27) and (37) [-].
         estimation, switching, aclf, acbf, rod, deadlock, qp: component settings.
     """
