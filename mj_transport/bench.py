@@ -45,7 +45,7 @@ def bench(scenario: Scenario, repeat: int = 1) -> dict[str, Any]:
     """Runs ``scenario`` ``repeat`` times; the timings of a control step.
 
     Returns:
-        ``scenario``, ``plant``, ``models``, ``obstacles``, ``steps``, ``repeat``; for each part
+        ``scenario``, ``plant``, ``kernels``, ``models``, ``obstacles``, ``steps``, ``repeat``; for each part
         of :data:`PARTS` and for ``loop``, ``<part>_us_median`` and ``<part>_us_p99`` [us] (parts
         the run did not time are left out); ``wall_time_s_median`` [s] and
         ``realtime_factor`` (simulated seconds per wall second, median run).
@@ -58,6 +58,7 @@ def bench(scenario: Scenario, repeat: int = 1) -> dict[str, Any]:
     result: dict[str, Any] = {
         "scenario": scenario.name,
         "plant": scenario.plant.kind,
+        "kernels": scenario.controller.kernels,
         "models": scenario.controller.estimation.models,
         "obstacles": len(scenario.obstacles),
         "steps": scenario.steps,

@@ -12,7 +12,7 @@ from mj_transport.scenario import load_scenario, segment_clearance
 def test_bench_reports_every_part_of_a_step() -> None:
     sc = load_scenario("paper", {"plant.kind": "pointmass", "duration": 0.3})
     r = bench(sc, repeat=2)
-    assert r["steps"] == 30 and r["repeat"] == 2
+    assert r["steps"] == 30 and r["repeat"] == 2 and r["kernels"] == "python"
     for part in (*PARTS, "loop"):
         assert r[f"{part}_us_median"] > 0.0
         assert r[f"{part}_us_p99"] >= r[f"{part}_us_median"]
