@@ -4,11 +4,18 @@ Runs the command with a 0.01 s duration (one control step) ``--repeat`` times, a
 ``python -c pass``, and prints the medians of wall time and of CPU time (user + system, robust to
 a loaded machine) of each, and their difference. Usage:
 ``python scripts/bench_startup.py [--plant mujoco] [--repeat 7]``.
+
+The package's modules are byte-compiled first (``compileall``, as ``pip install`` does), so a
+run imports them as an installed package would: without it, an environment that sets
+``PYTHONDONTWRITEBYTECODE`` (this project's machine does) compiles every module of
+``mj_transport`` and ``controllers`` again in every run, about 40 ms more.
 """
 
 from __future__ import annotations
 
 import argparse
+import compileall
+import importlib.util
 import os
 import resource
 import statistics
@@ -33,6 +40,11 @@ def main() -> None:
     p.add_argument("--plant", default="mujoco")
     p.add_argument("--repeat", type=int, default=7)
     args = p.parse_args()
+    for package in ("mj_transport", "controllers"):
+        spec = importlib.util.find_spec(package)
+        assert spec is not None and spec.submodule_search_locations is not None, package
+        for place in spec.submodule_search_locations:
+            compileall.compile_dir(place, quiet=1)
     with tempfile.TemporaryDirectory() as out:
         run = [sys.executable, "-m", "mj_transport.cli", "run", args.scenario, "--plant", args.plant]
         run += ["--no-video", "--no-plots", "--duration", "0.01", "--out", out]
