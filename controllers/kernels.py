@@ -14,7 +14,7 @@ The math is written out in those modules; here it is only compiled. Without ``fa
 keeps IEEE order (no reassociation, no fused multiply-add), so each kernel returns the same bits
 as the code it replaces: a test checks equality, not closeness, on random inputs. numba is
 imported by :func:`compiled` only, the first time a controller asks for the kernels; the
-compiled code is cached on disk, so a process pays the import and the cache load (about 0.6 s
+compiled code is cached on disk, so a process pays the import and the cache load (about 0.66 s
 on the 2-core machine) but not the compilation, after the first.
 """
 
