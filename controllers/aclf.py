@@ -129,8 +129,9 @@ class QuadraticClf:
         self._inv_m_list = model.inv_mass_per_param.tolist()
         self._force = model.disturbance
         self._kernel = None if kernels is None else kernels.clf_row
-        self._goal_flat = self.goal.reshape(6).copy()
-        self._inv_m = np.array(model.inv_mass_per_param[:6], dtype=float)
+        if self._kernel is not None:  # built once per goal (a new goal, a new CLF: escape routes)
+            self._goal_flat = self.goal.reshape(6).copy()
+            self._inv_m = model.inv_mass_per_param
 
     def value(self, x: FloatArray) -> float:
         """V(x)."""

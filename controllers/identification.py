@@ -212,6 +212,7 @@ class IdentificationBank:
         self._o0: list[float] = []  # set by restart, as are the next two
         self._w: list[float] = []
         self._z: list[float] = []
+        self._no_z = np.zeros(0)
         self.restart(np.asarray(x0, dtype=float), self.theta_hat)
 
     @property
@@ -279,7 +280,7 @@ class IdentificationBank:
         """
         if self._kernels is not None:
             result: tuple[FloatArray, FloatArray] = self._kernels.bank_errors(
-                x, self._o0_arr, self._w_vec, self._wz[N_PARAM:] if self._force else self._w_vec, self._theta_t
+                x, self._o0_arr, self._w_vec, self._z_vec, self._theta_t
             )
             return result
         o = self._o0
@@ -363,10 +364,10 @@ class IdentificationBank:
     def _advance_compiled(self, x: FloatArray, u: FloatArray, dt: float, ev: FloatArray, gain: float) -> None:
         """:meth:`advance` by the compiled kernel (the same bits, :mod:`controllers.kernels`)."""
         assert self._kernels is not None
-        z = self._wz[N_PARAM:] if self._force else self._w_vec
         theta, o0, w, z_new = self._kernels.bank_advance(
-            x, u, dt, self._o0_arr, self._w_vec, z, self._theta_t, ev, gain, self.params.a0, self._mu_p, self._inv_m
-        )
+            x, u, dt, self._o0_arr, self._w_vec, self._z_vec, self._theta_t, ev, gain, self.params.a0, self._mu_p,
+            self._inv_m,
+        )  # fmt: skip
         self._theta_t = theta
         self._o0, self._w = o0.tolist(), w.tolist()
         if self._force:
@@ -393,9 +394,10 @@ class IdentificationBank:
         self._w_vec = np.array(self._w) if w is None else w
         self._w_col = self._w_vec[:, None]
         self._wz = self._w_vec
+        self._z_vec = self._no_z  # empty without the force columns
         if self._force:
-            self._wz = np.array(self._w + self._z) if z is None else np.concatenate((self._w_vec, z))
-            self._z_col = self._wz[N_PARAM:, None]
-            self._wz_col = self._wz[:, None]
+            self._z_vec = np.array(self._z) if z is None else z
+            self._wz = np.concatenate((self._w_vec, self._z_vec))
+            self._z_col, self._wz_col = self._z_vec[:, None], self._wz[:, None]
         if self._kernels is not None:
             self._o0_arr = np.array(self._o0) if o0 is None else o0

@@ -199,7 +199,7 @@ def bank_advance(
         dt: control step [s].
         o0: :math:`\Omega_0` (12,).
         w: drag entries of :math:`\Omega^T` (6,).
-        z: force entries (6,) (carried unchanged without the force).
+        z: force entries (6,); empty without the force (returned as it is).
         theta_t: estimates (p, N); p = 12 with the force columns.
         ev: velocity errors (6, N) of :func:`bank_errors`.
         gain: :math:`\Delta t / (1 + \rho\|\Omega\|_F^2)`.

@@ -85,25 +85,18 @@ class _CscData:
     indptr: NDArray[np.integer[Any]]
 
 
-def _csc_order(mask: NDArray[np.bool_]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-    """Row and column of every entry of ``mask``, in compressed-sparse-column order."""
+def _csc_layout(mask: NDArray[np.bool_]) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+    """Row and column of every entry of ``mask`` in compressed-sparse-column order, and the
+    column pointers (entries of column j at ``indptr[j]:indptr[j + 1]``)."""
     cols, rows = np.nonzero(mask.T)  # row-major over the transpose: column by column, rows ascending
-    return rows.astype(np.intp), cols.astype(np.intp)
+    indptr = np.concatenate(([0], np.cumsum(np.bincount(cols, minlength=mask.shape[1]))))
+    return rows.astype(np.intp), cols.astype(np.intp), indptr.astype(np.intp)
 
 
-def _csc(ext: ModuleType, mask: NDArray[np.bool_]) -> Any:
-    """OSQP's CSC matrix with ones on the entries of ``mask`` (the pattern it is set up with)."""
-    rows, cols = _csc_order(mask)
-    m, n = mask.shape
-    matrix = _CscData(
-        shape=(m, n),
-        nnz=len(rows),
-        data=np.ones(len(rows)),
-        indices=rows.astype(np.int64 if ext.OSQP_USE_LONG else np.int32),
-        indptr=np.concatenate(([0], np.cumsum(np.bincount(cols, minlength=n)))).astype(
-            np.int64 if ext.OSQP_USE_LONG else np.int32
-        ),
-    )
+def _csc(ext: ModuleType, shape: tuple[int, int], rows: NDArray[np.intp], indptr: NDArray[np.intp]) -> Any:
+    """OSQP's CSC matrix with ones on the entries ``rows``/``indptr`` (the pattern it is set up with)."""
+    index = np.int64 if ext.OSQP_USE_LONG else np.int32
+    matrix = _CscData(shape, len(rows), np.ones(len(rows)), rows.astype(index), indptr.astype(index))
     return ext.CSC(matrix)
 
 
@@ -173,11 +166,12 @@ class QpProblem:
         self.m = A_mask.shape[0]
         self.settings = settings
         self.normalize_rows = normalize_rows
-        P_pattern = _csc(ext, np.triu(P_mask))
-        A_pattern = _csc(ext, A_mask)
+        P_rows, P_cols, P_ptr = _csc_layout(np.triu(P_mask))
+        A_rows, A_cols, A_ptr = _csc_layout(A_mask)
+        P_pattern = _csc(ext, (self.n, self.n), P_rows, P_ptr)
+        A_pattern = _csc(ext, (self.m, self.n), A_rows, A_ptr)
         # CSC stores column by column: these index the dense matrices in that order.
-        self._P_idx = _csc_order(np.triu(P_mask))
-        A_rows, A_cols = _csc_order(A_mask)
+        self._P_idx = (P_rows, P_cols)
         self._A_flat = A_rows * self.n + A_cols  # CSC order into the row-major dense A
         options = ext.OSQPSettings()
         ext.osqp_set_default_settings(options)

@@ -233,15 +233,15 @@ def test_csc_pattern_is_scipys_column_order() -> None:
     """The pattern OSQP is set up with has scipy's CSC indices and pointers, on random masks."""
     import scipy.sparse as sp
 
-    from controllers.qp import _csc_order
+    from controllers.qp import _csc_layout
 
     rng = np.random.default_rng(3)
     for _ in range(50):
         mask = rng.random((int(rng.integers(1, 9)), int(rng.integers(1, 9)))) < 0.4
         ref = sp.csc_matrix(mask.astype(float))
-        rows, cols = _csc_order(mask)
-        assert np.array_equal(rows, ref.indices)
-        assert np.array_equal(np.concatenate(([0], np.cumsum(np.bincount(cols, minlength=mask.shape[1])))), ref.indptr)
+        rows, cols, indptr = _csc_layout(mask)
+        assert np.array_equal(rows, ref.indices) and np.array_equal(indptr, ref.indptr)
+        assert np.array_equal(cols, np.repeat(np.arange(mask.shape[1]), np.diff(ref.indptr)))
 
 
 def test_solutions_equal_osqps_public_wrapper_bit_for_bit() -> None:
