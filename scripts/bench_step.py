@@ -11,11 +11,11 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-import tomllib
 
 import numpy as np
 
 from controllers import TransportController
+from mj_transport.cli import setting
 from mj_transport.loop import simulate
 from mj_transport.scenario import load_scenario
 
@@ -25,16 +25,12 @@ def main() -> None:
     p.add_argument("scenario", nargs="?", default="paper")
     p.add_argument("--plant", default="pointmass")
     p.add_argument("--repeat", type=int, default=5)
-    p.add_argument("--set", action="append", default=[], help="scenario override KEY=VALUE (a TOML value or a word)")
+    p.add_argument(
+        "--set", type=setting, action="append", default=[], help="scenario override KEY=VALUE, as on the command line"
+    )
     p.add_argument("--spheres", type=int, help="this many obstacles: the scenario's, then far ones (as --sweep)")
     args = p.parse_args()
-    over: dict[str, object] = {"plant.kind": args.plant}
-    for kv in args.set:
-        k, v = kv.split("=", 1)
-        try:
-            over[k] = tomllib.loads(f"v = {v}")["v"]
-        except tomllib.TOMLDecodeError:
-            over[k] = v  # a bare word: a string
+    over: dict[str, object] = {"plant.kind": args.plant, **dict(args.set)}
     sc = load_scenario(args.scenario, over)
     if args.spheres is not None:
         import dataclasses
