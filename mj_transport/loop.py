@@ -12,7 +12,6 @@ step returned.
 from __future__ import annotations
 
 import logging
-import math
 import time
 import zipfile
 from collections.abc import Callable
@@ -28,7 +27,15 @@ from mj_transport.disturbances import Disturbances
 from mj_transport.plants import Plant, make_plant
 from mj_transport.scenario import Scenario, segment_clearances
 
-__all__ = ["STEP_FIELDS", "Controller", "ControllerFactory", "RunLog", "parameter_truth", "simulate"]
+__all__ = [
+    "STEP_FIELDS",
+    "Controller",
+    "ControllerFactory",
+    "RunLog",
+    "parameter_truth",
+    "parameter_truths",
+    "simulate",
+]
 
 log = logging.getLogger(__name__)
 
@@ -172,7 +179,7 @@ def _run(
         ys[0] = y
     applied = np.empty((K, 6)) if dist.shapes_input else None
     steps: list[Any] = []  # what each step returned; turned into arrays after the loop
-    bound_ratio: list[float] = []
+    bound = _BoundRatio(dist, K)
     timing = {"controller_us": np.empty(K), "plant_us": np.empty(K), "log_us": np.empty(K)}
     controller_us, plant_us, log_us = timing["controller_us"], timing["plant_us"], timing["log_us"]
     # The plant's signals go straight into arrays allocated when a name is first seen (K + 1 rows
@@ -197,13 +204,10 @@ def _run(
             ys[k + 1] = y
         if applied is not None:
             applied[k] = dist.last_applied
-        for name, value in plant.signals().items():
-            plant_series.add(name, value)
+        plant_series.write(plant.signals())
         if getattr(s, "theta_models", None) is not None and getattr(s, "phi", None) is not None:
-            err = s.theta_models - parameter_truth(dist, k, s.theta_models.shape[1])
-            sq = err * err
-            bound_ratio.append(math.sqrt(float((sq @ np.ones(sq.shape[1])).max())) / s.phi)
-            s.theta_models = None  # measured; not kept for the N x p estimates of every step
+            bound.add(k, s.theta_models, s.phi)
+            s.theta_models = None  # kept by bound until its chunk is measured, not for every step
         steps.append(s.copy() if isinstance(s, np.ndarray) else s)  # a bare array may be a reused buffer
         controller_us[k] = (t1 - t0) * 1e6
         plant_us[k] = (t2 - t1) * 1e6
@@ -219,8 +223,9 @@ def _run(
     arrays["clearance"] = segment_clearances(xs[:, 0:3], xs[:, 6:9], centers, radii)
     arrays.update(_step_arrays(steps))
     arrays.update(timing)
-    if bound_ratio:
-        arrays["bound_ratio"] = np.asarray(bound_ratio)
+    ratio = bound.ratios()
+    if len(ratio):
+        arrays["bound_ratio"] = ratio
     arrays.update(plant_series.arrays())
     arrays.update(plant.run_signals(arrays))
     arrays["theta_true"] = dist.theta_steps.copy()
@@ -247,23 +252,85 @@ class _Series:
 
     def __init__(self, steps: int) -> None:
         self.steps = steps
-        self._data: dict[str, np.ndarray] = {}
-        self._count: dict[str, int] = {}
+        self._rows: dict[str, list[Any]] = {}  # name -> [array, rows written]
 
     def add(self, name: str, value: Any, per_state: bool = False) -> None:
         """Copies ``value`` into the next row of ``name`` (its array made on first sight)."""
-        data = self._data.get(name)
-        if data is None:
+        entry = self._rows.get(name)
+        if entry is None:
             v = np.asarray(value)
-            data = self._data[name] = np.empty((self.steps + int(per_state), *v.shape), dtype=v.dtype)
-            self._count[name] = 0
-        i = self._count[name]
-        data[i] = value
-        self._count[name] = i + 1
+            entry = self._rows[name] = [np.empty((self.steps + int(per_state), *v.shape), dtype=v.dtype), 0]
+        entry[0][entry[1]] = value
+        entry[1] += 1
+
+    def write(self, values: dict[str, Any]) -> None:
+        """:meth:`add` of every per-step value of one step (a value may be a view: it is copied)."""
+        rows = self._rows
+        for name, value in values.items():
+            entry = rows.get(name)
+            if entry is None:
+                self.add(name, value)
+                continue
+            entry[0][entry[1]] = value
+            entry[1] += 1
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The rows written, per name."""
-        return {name: data[: self._count[name]] for name, data in self._data.items()}
+        return {name: data[:count] for name, (data, count) in self._rows.items()}
+
+
+class _BoundRatio:
+    r"""Lemma 1 measured: :math:`\max_j \|\hat\theta_j - \theta(t_k)\| / \phi_k` at every step.
+
+    Each step's estimates (``theta_models``, (N, p)) are copied into a buffer of :attr:`CHUNK`
+    steps, measured together when it is full: a few array operations per chunk rather than per
+    step (per step, the same operations cost 12 us of the 150 us MuJoCo paper step; by chunk,
+    about 2 us). The squares are summed over the p parameters in their order.
+    """
+
+    CHUNK = 64
+
+    def __init__(self, dist: Disturbances, steps: int) -> None:
+        self._dist = dist
+        self._steps = steps
+        self._truth = np.zeros((0, 0))  # the truth of every step, (K, p), made for the first p seen
+        self._buf = np.zeros((0, 0, 0))  # (CHUNK, p, N)
+        self._phi = np.zeros(self.CHUNK)
+        self._step = np.zeros(self.CHUNK, dtype=np.intp)
+        self._held = 0
+        self._out: list[FloatArray] = []
+
+    def add(self, k: int, theta_models: FloatArray, phi: float) -> None:
+        """Copies the estimates (N, p) and the bound phi of step k into the chunk."""
+        est = theta_models.T
+        if self._buf.shape[1:] != est.shape:
+            if self._held:
+                self._measure()
+            self._buf = np.empty((self.CHUNK, *est.shape))
+            self._truth = parameter_truths(self._dist, est.shape[0])
+        self._buf[self._held] = est
+        self._phi[self._held] = phi
+        self._step[self._held] = k
+        self._held += 1
+        if self._held == self.CHUNK:
+            self._measure()
+
+    def ratios(self) -> FloatArray:
+        """The ratio of every step added, shape (steps added,)."""
+        if self._held:
+            self._measure()
+        return np.concatenate(self._out) if self._out else np.zeros(0)
+
+    def _measure(self) -> None:
+        b = self._held
+        err = self._buf[:b]
+        err -= self._truth[self._step[:b], :, None]
+        err *= err
+        sq = err[:, 0].copy()
+        for i in range(1, err.shape[1]):
+            sq += err[:, i]
+        self._out.append(np.sqrt(sq.max(axis=1)) / self._phi[:b])
+        self._held = 0
 
 
 def parameter_truth(dist: Disturbances, k: int, n_param: int) -> FloatArray:
@@ -276,6 +343,15 @@ def parameter_truth(dist: Disturbances, k: int, n_param: int) -> FloatArray:
     if n_param == 6:
         return dist.theta(k)
     return np.concatenate((dist.theta(k), dist.wind, dist.wind))
+
+
+def parameter_truths(dist: Disturbances, n_param: int) -> FloatArray:
+    """:func:`parameter_truth` of every step, shape (K, n_param)."""
+    theta = dist.theta_steps
+    if n_param == 6:
+        return theta
+    force = np.concatenate((dist.wind, dist.wind))
+    return np.hstack((theta, np.broadcast_to(force, (len(theta), force.size))))
 
 
 def _step_arrays(steps: list[Any]) -> dict[str, np.ndarray]:

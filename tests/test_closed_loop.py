@@ -120,3 +120,27 @@ def test_other_rod_variants_run(variant: str) -> None:
     )
     assert m["rod_constraint"] == variant
     assert m["rod_length_max"] > 1.0  # both let the rod stretch (Fig. 11, Remark 4)
+
+
+@pytest.mark.parametrize("n_param", [6, 12])
+def test_bound_ratio_chunks_equal_the_definition(n_param: int) -> None:
+    # Lemma 1's ratio max_j ||theta_j - theta(t_k)|| / phi_k, measured a chunk at a time, row by row
+    # against its definition: across chunk boundaries, with steps skipped, with a drag schedule.
+    from mj_transport.disturbances import Disturbances
+    from mj_transport.loop import _BoundRatio, parameter_truth
+
+    s = load_scenario("paper", {"plant.drag_schedule": [[0.5, [2.0] * 6]], "plant.wind": [0.3, -0.2, 0.1]})
+    dist = Disturbances.from_plant_config(s.plant, s.control_dt, 150)
+    rng = np.random.default_rng(3)
+    bound = _BoundRatio(dist, 150)
+    want = []
+    steps = [k for k in range(150) if k % 7 != 3]
+    for k in steps:
+        theta = rng.normal(1.0, 0.5, (n_param, 21)).T  # (N, p), a view of (p, N) as the bank's
+        phi = float(rng.uniform(0.1, 2.0))
+        bound.add(k, theta, phi)
+        want.append(np.linalg.norm(theta - parameter_truth(dist, k, n_param), axis=1).max() / phi)
+    got = bound.ratios()
+    assert len(steps) > 2 * _BoundRatio.CHUNK and got.shape == (len(steps),)
+    np.testing.assert_allclose(got, want, rtol=1e-14, atol=0)
+    assert np.ptp(dist.theta_steps[:, 0]) > 0  # the truth does change within the run

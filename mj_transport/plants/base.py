@@ -57,7 +57,11 @@ class Plant(Protocol):
         ...
 
     def signals(self) -> dict[str, FloatArray]:
-        """Per-control-step signals of the step just taken (name to array), for the log."""
+        """Per-control-step signals of the step just taken (name to array), for the log.
+
+        Every step gives the same names. The arrays may be views of the plant's own buffers,
+        valid until the next :meth:`step`: the loop copies each into its log row at once.
+        """
         ...
 
     def initial_signals(self) -> dict[str, FloatArray]:

@@ -158,9 +158,10 @@ class MujocoPlant:
         self._is_transport = np.zeros(m.ngeom, dtype=bool)
         self._is_transport[self.transport_geoms] = True
 
-        self._contact_steps = np.zeros(self.n_obs, dtype=np.int64)
+        # The per-step contact signals, as logged (float counts), written in place.
+        self._contact_steps = np.zeros(self.n_obs)
         self._penetration = np.zeros(self.n_obs)
-        self._other_steps = 0
+        self._other_steps = np.zeros(())
         # Views into MjData, made once: MjData's buffers do not move.
         d = self.data
         self._warning_view = d.warning.number
@@ -172,6 +173,7 @@ class MujocoPlant:
         b1, b2 = (int(b) for b in self._drone_bodies)
         self._cfrc_drones = (d.cfrc_int[b1, 3:6], d.cfrc_int[b2, 3:6])
         self._act_force = d.actuator_force[self._act_slice]
+        self._qpos, self._qvel = d.qpos, d.qvel
         self.reset()
 
     # --- Plant protocol ------------------------------------------------------------------------
@@ -233,7 +235,8 @@ class MujocoPlant:
         return self._end_step(u)
 
     def signals(self) -> dict[str, FloatArray]:
-        """Signals of the control step just taken.
+        """Signals of the control step just taken: views of the plant's buffers, valid until the
+        next :meth:`step` (copy what you keep; the loop copies each into its log row at once).
 
         Returns:
             ``qpos`` (nq,), ``qvel`` (nv,) at the end of the step; ``rod_axial_load`` (2,) [N] axial
@@ -243,14 +246,13 @@ class MujocoPlant:
             penetration into obstacle i [m] (0 when none); ``other_contact_steps`` (scalar) physics
             steps with any other contact of the transport (the floor).
         """
-        d = self.data
         return {
-            "qpos": d.qpos.copy(),
-            "qvel": d.qvel.copy(),
+            "qpos": self._qpos,
+            "qvel": self._qvel,
             "rod_axial_load": self.rod_axial_load(),
-            "contact_steps": self._contact_steps.astype(float),
-            "penetration": self._penetration.copy(),
-            "other_contact_steps": np.asarray(float(self._other_steps)),
+            "contact_steps": self._contact_steps,
+            "penetration": self._penetration,
+            "other_contact_steps": self._other_steps,
         }
 
     def initial_signals(self) -> dict[str, FloatArray]:
@@ -311,9 +313,9 @@ class MujocoPlant:
         return self._state_view.copy()
 
     def _reset_step_signals(self) -> None:
-        self._contact_steps[:] = 0
+        self._contact_steps[:] = 0.0
         self._penetration[:] = 0.0
-        self._other_steps = 0
+        self._other_steps[()] = 0.0
         self._dirty = False
 
     def _record_contacts(self) -> None:
