@@ -86,13 +86,14 @@ def geometric_clearance(
     # distmax beyond any distance in the model's world, so the distance is never clipped.
     distmax = 10.0 * float(model.stat.extent) + 2.0 * float(np.max(model.geom_rbound)) + 1e3
     fromto = np.zeros(6)
-    out = np.empty((qpos.shape[0], len(obs)))
-    for k, q in enumerate(qpos):
-        data.qpos[:] = q
-        mujoco.mj_kinematics(model, data)
-        for i, og in enumerate(obs):
-            out[k, i] = min(mujoco.mj_geomDistance(model, data, int(tg), int(og), distmax, fromto) for tg in tr)
-    return out
+    pairs = [(int(tg), int(og)) for og in obs for tg in tr]  # obstacle by obstacle
+    distance, kinematics, qpos_now = mujoco.mj_geomDistance, mujoco.mj_kinematics, data.qpos
+    flat: list[float] = []
+    for q in qpos:
+        qpos_now[:] = q
+        kinematics(model, data)
+        flat.extend([distance(model, data, g1, g2, distmax, fromto) for g1, g2 in pairs])
+    return np.array(flat).reshape(qpos.shape[0], len(obs), len(tr)).min(axis=2)
 
 
 def summarize_contacts(
