@@ -148,7 +148,7 @@ def test_acceleration_step_is_realised_within_the_lag_and_the_attitude_bandwidth
     realised = []
     for _ in range(150):
         plant.step(u)
-        realised.append(plant.signals()["u_realised"])
+        realised.append(plant.signals()["u_realised"].copy())  # a view of the plant's buffer
     r = np.array(realised)
     dt = s.control_dt
     t90 = (np.argmax(r[:, 0] >= 0.9 * 2.0) + 0.5) * dt  # u_realised is the step's mean

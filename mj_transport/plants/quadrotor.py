@@ -360,6 +360,7 @@ class QuadrotorPlant(MujocoPlant):
         if gyro[1] != gyro[0] + 3:
             raise ValueError("gyro sensors must be consecutive in the model")
         self._gyro_view = d.sensordata[gyro[0] : gyro[0] + 6].reshape(2, 3)
+        self._gyro_flat = d.sensordata[gyro[0] : gyro[0] + 6]
         self._rotor_ctrl = d.ctrl[rotor_slice]
         self._rotor_act = d.act[act_adr[0] : act_adr[0] + 2 * ROTORS]
         self._rotor_force = d.actuator_force[rotor_slice]
@@ -443,17 +444,18 @@ class QuadrotorPlant(MujocoPlant):
         return self._end_step(u)
 
     def signals(self) -> dict[str, FloatArray]:
-        """The MuJoCo plant's signals (see :meth:`MujocoPlant.signals`) and the quadrotors' (module docstring)."""
+        """The MuJoCo plant's signals (see :meth:`MujocoPlant.signals`) and the quadrotors' (module
+        docstring); like those, views of the plant's buffers, valid until the next :meth:`step`."""
         out = super().signals()
-        out["drone_quat"] = self._quat_flat.copy()
-        out["body_rates"] = self._gyro_view.ravel().copy()  # the gyros: computed in the last physics step
+        out["drone_quat"] = self._quat_flat
+        out["body_rates"] = self._gyro_flat  # the gyros: computed in the last physics step
         c1, c2 = self._R_flat[8], self._R_flat[17]
         out["tilt"] = np.array([math.acos(max(min(c1, 1.0), -1.0)), math.acos(max(min(c2, 1.0), -1.0))])
-        out["tilt_max"] = self._tilt_max.copy()
-        out["rotor_thrust"] = self._rotor_act.copy()
-        out["rotor_command"] = self._rotor_ctrl.copy()
-        out["rotor_saturation"] = self._sat.copy()
-        out["u_realised"] = self._u_realised.copy()
+        out["tilt_max"] = self._tilt_max
+        out["rotor_thrust"] = self._rotor_act
+        out["rotor_command"] = self._rotor_ctrl
+        out["rotor_saturation"] = self._sat
+        out["u_realised"] = self._u_realised
         for j, name in enumerate(LIMITS):
             out[f"{name}_limited"] = np.array(self._limited[j :: len(LIMITS)], dtype=float)
         return out
