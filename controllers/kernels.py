@@ -15,7 +15,8 @@ keeps IEEE order (no reassociation, no fused multiply-add), so each kernel retur
 as the code it replaces: a test checks equality, not closeness, on random inputs. numba is
 imported by :func:`compiled` only, the first time a controller asks for the kernels; the
 compiled code is cached on disk, so a process pays the import and the cache load (about 0.66 s
-on the 2-core machine) but not the compilation, after the first.
+on the 2-core machine) but not the compilation, after the first. :func:`compiled` calls each
+kernel once, so that cost falls on building the first controller, not on its first step.
 """
 
 from __future__ import annotations
@@ -261,5 +262,23 @@ def compiled() -> Kernels:
     def jit(f: Any) -> Any:
         return numba.njit(cache=True, nogil=True)(f)
 
-    kernels = (barrier_table, clf_row, bank_errors, bank_advance)
-    return Kernels(*(jit(f) for f in kernels))
+    kernels = Kernels(*(jit(f) for f in (barrier_table, clf_row, bank_errors, bank_advance)))
+    _warm(kernels)
+    return kernels
+
+
+def _warm(k: Kernels) -> None:
+    """Calls each kernel once on small inputs of the types the controller passes.
+
+    numba loads (or compiles) a kernel at its first call, and its first call of all starts its
+    runtime: 0.26 s inside the first control step of a run before, which the step's timings and
+    the loop's wall time then carried. Paid here, it is part of building the controller.
+    """
+    x = np.zeros(12)
+    x[6] = 1.0  # drone 2 one metre from drone 1, both at rest
+    k.barrier_table(x, np.full((1, 3), 5.0), np.ones(1), 1.0, 1.0, 1.0, 1.0, False, np.zeros(6), 1.0)
+    k.clf_row(x, np.ones(6), np.ones(6), 1.0, 0.5, 1.0, 1.0, np.zeros(6), 1.0, np.empty(6))
+    _, ev = k.bank_errors(x, np.zeros(12), np.ones(6), np.zeros(0), np.zeros((6, 2)))
+    k.bank_advance(
+        x, np.zeros(6), 0.01, np.zeros(12), np.ones(6), np.zeros(0), np.zeros((6, 2)), ev, 0.01, 1.0, 1.0, np.ones(6)
+    )

@@ -1,7 +1,7 @@
 """Timing of the closed loop, read from recorded runs: where a control step's time goes.
 
-:func:`bench` runs a scenario ``repeat`` times and returns the median and 99th percentile of
-every timed part of a step, pooled over the runs (the loop and the controller time themselves
+:func:`bench` runs a scenario ``repeat`` times and returns the median, mean and 99th percentile
+of every timed part of a step, pooled over the runs (the loop and the controller time themselves
 with ``time.perf_counter``; nothing here reaches into the controller):
 
 * ``bank``: identification errors, performance index, switching;
@@ -46,8 +46,10 @@ def bench(scenario: Scenario, repeat: int = 1) -> dict[str, Any]:
 
     Returns:
         ``scenario``, ``plant``, ``kernels``, ``models``, ``obstacles``, ``steps``, ``repeat``; for each part
-        of :data:`PARTS` and for ``loop``, ``<part>_us_median`` and ``<part>_us_p99`` [us] (parts
-        the run did not time are left out); ``wall_time_s_median`` [s] and
+        of :data:`PARTS` and for ``loop``, ``<part>_us_median``, ``<part>_us_mean`` and
+        ``<part>_us_p99`` [us] (parts the run did not time are left out; the mean is what a run's
+        wall time adds up, work done every few steps included, such as the loop's chunked
+        measurement of Lemma 1's ratio); ``wall_time_s_median`` [s] and
         ``realtime_factor`` (simulated seconds per wall second, median run).
     """
     from mj_transport.loop import simulate
@@ -71,6 +73,7 @@ def bench(scenario: Scenario, repeat: int = 1) -> dict[str, Any]:
     pooled["loop"] = np.sum([pooled[p] for p in ("controller", "plant", "log") if p in pooled], axis=0)
     for part, values in pooled.items():
         result[f"{part}_us_median"] = float(np.median(values))
+        result[f"{part}_us_mean"] = float(np.mean(values))
         result[f"{part}_us_p99"] = float(np.percentile(values, 99))
     wall = float(np.median([r.wall_time for r in runs]))
     result["wall_time_s_median"] = wall

@@ -280,7 +280,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    """``mj-transport bench``: medians and p99 of each part of a control step (see mj_transport.bench)."""
+    """``mj-transport bench``: median, mean and p99 of each part of a control step (see mj_transport.bench)."""
     from mj_transport.bench import bench, sweep, sweep_scenarios
 
     if args.sweep:
@@ -321,7 +321,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_check)
     ls = sub.add_parser("list", help="the bundled scenarios")
     ls.set_defaults(func=cmd_list)
-    b = sub.add_parser("bench", help="time the controller step and the loop step (medians)")
+    b = sub.add_parser("bench", help="time the controller step and the loop step (medians, means, p99)")
     b.add_argument("scenario", nargs="?", default="paper")
     b.add_argument("--plant", help=f"plant ({' | '.join(registry.names())})")
     b.add_argument("--repeat", type=int, default=1, help="number of runs (1)")

@@ -14,10 +14,11 @@ def test_bench_reports_every_part_of_a_step() -> None:
     r = bench(sc, repeat=2)
     assert r["steps"] == 30 and r["repeat"] == 2 and r["kernels"] == "python"
     for part in (*PARTS, "loop"):
-        assert r[f"{part}_us_median"] > 0.0
+        assert r[f"{part}_us_median"] > 0.0 and r[f"{part}_us_mean"] > 0.0
         assert r[f"{part}_us_p99"] >= r[f"{part}_us_median"]
-    # the loop step holds the controller, the plant and the logging
+    # the loop step holds the controller, the plant and the logging: step by step, so on average
     assert r["loop_us_median"] >= r["controller_us_median"]
+    assert r["loop_us_mean"] == pytest.approx(r["controller_us_mean"] + r["plant_us_mean"] + r["log_us_mean"])
     # the timed parts of the controller step fit inside it
     parts = sum(r[f"{p}_us_median"] for p in ("bank", "rows", "aclf_qp", "acbf_qp", "advance"))
     assert parts <= r["controller_us_median"] * 1.5
