@@ -207,7 +207,7 @@ def _run(
         plant_series.write(plant.signals())
         if getattr(s, "theta_models", None) is not None and getattr(s, "phi", None) is not None:
             bound.add(k, s.theta_models, s.phi)
-            s.theta_models = None  # kept by bound until its chunk is measured, not for every step
+            s.theta_models = None  # copied into the chunk; the N x p estimates of every step are not kept
         steps.append(s.copy() if isinstance(s, np.ndarray) else s)  # a bare array may be a reused buffer
         controller_us[k] = (t1 - t0) * 1e6
         plant_us[k] = (t2 - t1) * 1e6
