@@ -336,7 +336,7 @@ def _collision_pairs(spec: mujoco.MjSpec) -> None:
     world = [g for g in spec.geoms if g.name not in TRANSPORT_COLLISION_GEOMS and (g.contype or g.conaffinity)]
     for a in transport:
         for b in world:
-            mix = 0.5 if a.solmix + b.solmix == 0 else float(a.solmix / (a.solmix + b.solmix))
+            mix = _solmix_weight(a, b)
             fr = np.maximum(np.asarray(a.friction), np.asarray(b.friction))
             spec.add_pair(
                 name=f"{a.name}__{b.name}",
@@ -352,6 +352,16 @@ def _collision_pairs(spec: mujoco.MjSpec) -> None:
     for g in transport + world:
         g.contype = 0
         g.conaffinity = 0
+
+
+def _solmix_weight(a: mujoco.MjsGeom, b: mujoco.MjsGeom) -> float:
+    """Weight of geom ``a`` in a pair's ``solref``/``solimp``: ``solmix_a / (solmix_a + solmix_b)``.
+
+    MuJoCo 4.2 dropped the geom attribute ``solmix``; without it (or with both zero) the two geoms
+    weigh the same, which is also what the default ``solmix = 1`` of earlier versions gives.
+    """
+    sa, sb = getattr(a, "solmix", 1.0), getattr(b, "solmix", 1.0)
+    return 0.5 if sa + sb == 0 else float(sa / (sa + sb))
 
 
 def quadrotor_spec(options: QuadrotorOptions, mass: float) -> mujoco.MjSpec:
