@@ -16,7 +16,12 @@ from controllers.aclf import AclfParams, QuadraticClf, clf_rate_margin
 from controllers.combined_qp import CombinedQp
 from controllers.deadlock import DeadlockMonitor, DeadlockParams
 from controllers.error_bound import AxisErrorBound, ErrorBound, max_estimation_error
-from controllers.identification import EstimationParams, IdentificationBank, initial_estimates
+from controllers.identification import (
+    EstimationParams,
+    IdentificationBank,
+    IdentificationDivergedError,
+    initial_estimates,
+)
 from controllers.kernels import KERNELS, Kernels
 from controllers.model import TransportModel
 from controllers.qp import QpProblem, QpResult, QpSettings
@@ -49,6 +54,7 @@ __all__ = [
     "ErrorBound",
     "EstimationParams",
     "IdentificationBank",
+    "IdentificationDivergedError",
     "JumpDetector",
     "Kernels",
     "LogicSwitch",

@@ -81,6 +81,8 @@ class DeadlockParams:
     def __post_init__(self) -> None:
         if self.policy not in POLICIES:
             raise ValueError(f"policy must be one of {', '.join(POLICIES)}, got {self.policy!r}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed}")
         if min(self.speed_tol, self.goal_tol, self.window, self.magnitude, self.duration, self.barrier_tol) <= 0:
             raise ValueError("deadlock tolerances, window, magnitude and duration must be positive")
         self.escape()  # validates the escape settings

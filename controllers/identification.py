@@ -44,11 +44,56 @@ from numpy.typing import NDArray
 from controllers.kernels import Kernels
 from controllers.model import N_PARAM, N_PARAM_DISTURBANCE, N_STATE, VEL_INDEX, TransportModel
 
-__all__ = ["ERROR_BOUNDS", "EstimationParams", "IdentificationBank", "initial_estimates", "lyapunov"]
+__all__ = [
+    "ERROR_BOUNDS",
+    "EstimationParams",
+    "IdentificationBank",
+    "IdentificationDivergedError",
+    "filter_euler_factors",
+    "initial_estimates",
+    "lyapunov",
+]
 
 ERROR_BOUNDS = ("paper", "per_axis")
 
 FloatArray = NDArray[np.float64]
+
+
+class IdentificationDivergedError(RuntimeError):
+    """The bank's estimates or the bound are no longer finite; the message says why and what to change."""
+
+
+def filter_euler_factors(
+    velocities: FloatArray, inv_mass: FloatArray, params: EstimationParams, dt: float
+) -> FloatArray:
+    r"""The forward-Euler factors of the filters (3)-(4) on the six velocity rows.
+
+    .. math::
+
+        1 + \Delta t\,M_{ii},\qquad M_{ii} = a_0 - \mu p\,\Big(\frac{v_i}{m_i}\Big)^2
+        \;\Big[-\,\frac{\mu p}{m_i^2}\ \text{with the force columns}\Big],\qquad p = -\frac{1}{2a_0}
+
+    The filter error obeys :math:`\tilde\omega_{k+1} = (I + \Delta t M)\tilde\omega_k` and the
+    filters grow with the same factors, so the discrete filters are stable only while every
+    factor lies in :math:`[-1, 1]`: a fast enough transport pushes it below -1, where (3)-(4)
+    diverge although the continuous-time law is stable. (The position rows' factor is
+    :math:`1 + \Delta t a_0`.)
+
+    Args:
+        velocities: drone velocities [v1, v2], shape (..., 6) [m/s].
+        inv_mass: :math:`1/m_i` per velocity component, shape (6,) [1/kg].
+        params: the estimation settings (``a0``, ``mu``, ``disturbance``).
+        dt: control step [s].
+
+    Returns:
+        The factors, shape (..., 6).
+    """
+    mu_p = params.mu / (-2.0 * params.a0)
+    v = np.asarray(velocities, dtype=float) * inv_mass
+    m = params.a0 - mu_p * v * v
+    if params.disturbance:
+        m = m - mu_p * inv_mass * inv_mass
+    return 1.0 + dt * m
 
 
 @dataclass(frozen=True)
@@ -89,6 +134,8 @@ class EstimationParams:
     def __post_init__(self) -> None:
         if self.models < 1:
             raise ValueError(f"models must be at least 1, got {self.models}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed}")
         if len(self.theta_min) != N_PARAM or len(self.theta_max) != N_PARAM:
             raise ValueError("theta_min and theta_max must have 6 components")
         if any(lo > hi for lo, hi in zip(self.theta_min, self.theta_max, strict=True)):
@@ -312,6 +359,25 @@ class IdentificationBank:
         if self.n_param > N_PARAM:  # the force columns add 1/m_i^2 to (Y Y^T)_ii
             m[self._vel_rows] -= self._mu_p * self._inv_m_sq
         return m
+
+    def divergence_message(self, x: FloatArray, dt: float, selected: int) -> str:
+        """Why the estimates of model ``selected`` (0-based) stopped being finite, and what to change
+        (the filters' Euler factors at x, :func:`filter_euler_factors`)."""
+        factors = filter_euler_factors(x[self._vel_rows], self._inv_m, self.params, dt)
+        worst = int(factors.argmin())
+        speed = float(np.abs(x[self._vel_rows]).max())
+        text = (
+            f"identification diverged: the estimate of model {selected + 1} or the bound phi is not "
+            f"finite (largest speed now {speed:.3g} m/s)"
+        )
+        if factors[worst] < -1.0:
+            return (
+                f"{text}; the Euler step of the filters (3)-(4) is unstable: 1 + dt M = {factors[worst]:.3f} "
+                f"on drone {1 + worst // 3}'s {'xyz'[worst % 3]} velocity (stable in [-1, 1]), "
+                "M = a0 - mu (v/m)^2 / (-2 a0); lower control_dt "
+                f"(now {dt:g} s), controller.estimation.mu or the speed (controller.u_max)"
+            )
+        return f"{text}; lower control_dt (now {dt:g} s) or check controller.estimation"
 
     def advance(self, x: FloatArray, u: FloatArray, dt: float, errors: FloatArray) -> None:
         r"""One forward-Euler step of the filters (3)-(4) and of the update law (10).

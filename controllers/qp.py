@@ -10,7 +10,9 @@ whose sparsity pattern is fixed at construction (``A_mask``, ``P_mask``), set up
 compiled extension (:func:`osqp_extension`). Each call to
 :meth:`QpProblem.solve` takes new numbers, scales every constraint row to unit norm, updates
 OSQP, solves with warm start and returns a :class:`QpResult`: never a bare ``None``, never
-an exception for a failed solve.
+an exception for a failed solve. Data with a NaN (or an infinity in the cost or the matrix)
+is not handed to OSQP, which would reject it with a message on standard output: the result is
+then not found, status :data:`NON_FINITE`.
 """
 
 from __future__ import annotations
@@ -27,12 +29,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["ROW_FLOOR", "QpError", "QpProblem", "QpResult", "QpSettings", "osqp_extension"]
+__all__ = ["NON_FINITE", "ROW_FLOOR", "QpError", "QpProblem", "QpResult", "QpSettings", "osqp_extension"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 ROW_FLOOR = 1e-9  # [-] a row is divided by max(its norm, ROW_FLOOR)
+NON_FINITE = "non-finite data"  # QpResult.status when a number handed in is NaN or infinite (beyond OSQP_INFTY)
 
 
 class QpError(RuntimeError):
@@ -119,6 +122,20 @@ class QpSettings:
     polishing: bool = True
     check_termination: int = 5
     row_floor: float = ROW_FLOOR
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.eps_abs) and self.eps_abs >= 0.0):
+            raise ValueError(f"eps_abs must be a finite number >= 0, got {self.eps_abs}")
+        if not (math.isfinite(self.eps_rel) and self.eps_rel >= 0.0):
+            raise ValueError(f"eps_rel must be a finite number >= 0, got {self.eps_rel}")
+        if self.eps_abs == 0.0 and self.eps_rel == 0.0:
+            raise ValueError("eps_abs and eps_rel must not both be 0 (OSQP could never stop)")
+        if self.max_iter < 1:
+            raise ValueError(f"max_iter must be at least 1, got {self.max_iter}")
+        if self.check_termination < 0:
+            raise ValueError(f"check_termination must be >= 0 (0: never check), got {self.check_termination}")
+        if not (math.isfinite(self.row_floor) and self.row_floor > 0.0):
+            raise ValueError(f"row_floor must be a positive number, got {self.row_floor}")
 
 
 @dataclass(slots=True)
@@ -220,9 +237,15 @@ class QpProblem:
             Ax = (A * scale[:, None]).take(self._A_flat)
         else:
             Ax = A.take(self._A_flat)
-        lo = np.maximum(lower, -self._inf)
-        hi = np.minimum(upper, self._inf)
+        # Into OSQP's range [-OSQP_INFTY, OSQP_INFTY], both bounds (a finite bound beyond it, from
+        # diverging estimates, would otherwise pass a lower above the upper bound).
+        inf = self._inf
+        lo = np.minimum(np.maximum(lower, -inf), inf)
+        hi = np.minimum(np.maximum(upper, -inf), inf)
         Px = None if P is None else np.ascontiguousarray(P[self._P_idx])
+        if not math.isfinite(float(q.sum() + lo.sum() + hi.sum() + Ax.sum())):  # OSQP would reject it, noisily
+            elapsed = (time.perf_counter() - start) * 1e6
+            return QpResult(False, np.array(fallback, dtype=float), NON_FINITE, 0, elapsed, np.zeros(self.m))
         solver = self._solver
         solver.update_data_vec(q=q, l=lo, u=hi)
         solver.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)

@@ -31,6 +31,7 @@ The controller sees only the 12-vector state; it knows nothing of the plant behi
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -42,7 +43,12 @@ from controllers.aclf import AclfParams, QuadraticClf
 from controllers.combined_qp import CombinedQp
 from controllers.deadlock import DeadlockMonitor, DeadlockParams
 from controllers.error_bound import AxisErrorBound, ErrorBound
-from controllers.identification import EstimationParams, IdentificationBank, initial_estimates
+from controllers.identification import (
+    EstimationParams,
+    IdentificationBank,
+    IdentificationDivergedError,
+    initial_estimates,
+)
 from controllers.kernels import KERNELS, Kernels, compiled
 from controllers.model import TransportModel
 from controllers.qp import QpSettings
@@ -242,7 +248,13 @@ class TransportController:
             )
 
     def step(self, x: FloatArray) -> ControlStep:
-        """One control step at state x (shape (12,)); advances the adaptation with the result."""
+        """One control step at state x (shape (12,)); advances the adaptation with the result.
+
+        Raises:
+            IdentificationDivergedError: the selected estimate or the bound phi is not finite (the
+                message gives the filters' Euler factor, see
+                :meth:`~controllers.identification.IdentificationBank.euler_factors`).
+        """
         clock = time.perf_counter
         t0 = clock()
         x = np.asarray(x, dtype=float)
@@ -259,6 +271,8 @@ class TransportController:
         theta_models = self.bank.theta_hat  # replaced, never written in place, by bank.advance
         theta_hat = theta_models[j].copy()
         phi = self.bound.phi
+        if not math.isfinite(phi + float(theta_hat.sum())):  # no NaN or inf reaches the QPs or the log
+            raise IdentificationDivergedError(self.bank.divergence_message(x, self.dt, j))
         t1 = clock()
 
         st = self.config.settings

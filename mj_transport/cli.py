@@ -10,6 +10,7 @@ import argparse
 import json
 import logging
 import sys
+import zipfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
@@ -43,7 +44,44 @@ def resolution(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"--resolution: got {text!r}; expected WxH, e.g. 640x480") from None
     if not (16 <= w <= 4096 and 16 <= h <= 4096):
         raise argparse.ArgumentTypeError(f"--resolution: got {text!r}; width and height must be in 16..4096")
+    if w % 2 or h % 2:
+        raise argparse.ArgumentTypeError(f"--resolution: got {text!r}; H.264 needs an even width and height")
     return w, h
+
+
+def positive_int(name: str) -> Callable[[str], int]:
+    """A parser of option ``name`` that accepts integers of at least 1."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}: got {text!r}; expected a positive integer") from None
+        if v < 1:
+            raise argparse.ArgumentTypeError(f"{name}: got {text!r}; expected a positive integer")
+        return v
+
+    return parse
+
+
+def out_folder(path: Path, option: str = "--out") -> Path:
+    """``path`` if it is or can become a folder; a file in the way is a ScenarioError naming ``option``."""
+    for p in (path, *path.parents):
+        if p.exists() and not p.is_dir():
+            raise ScenarioError(option, str(path), f"{p} is a file; give a folder (it is made if missing)")
+    return path
+
+
+def check_camera(scenario: Scenario, camera: str) -> None:
+    """Raises a ScenarioError for ``--camera`` unless the scenario's scene has it (or it is ``free``),
+    before anything is simulated or rendered."""
+    if camera == "free":
+        return
+    from mj_transport.mjcf_model import camera_names
+
+    names = camera_names(scenario)
+    if camera not in names:
+        raise ScenarioError("--camera", camera, f"expected one of {', '.join(names)} or free")
 
 
 def positive_float(name: str) -> Callable[[str], float]:
@@ -111,7 +149,7 @@ def add_video_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-video", action="store_true", help="skip the video")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--resolution", type=resolution, default=(640, 480), help="video size WxH (640x480)")
-    p.add_argument("--fps", type=int, default=30, help="video frame rate (30)")
+    p.add_argument("--fps", type=positive_int("--fps"), default=30, help="video frame rate (30)")
     p.add_argument("--camera", default="follow", help="camera: follow, overview or any camera of the model")
     p.add_argument("--quality", choices=("fast", "high"), default="fast", help="render look (fast)")
 
@@ -168,6 +206,9 @@ def execute(scenario: Scenario, out: Path, args: argparse.Namespace | None) -> R
     """Runs and saves the run (metrics.json, log.npz, scenario.toml), then plots and video if asked."""
     from mj_transport.experiment import simulate, write_products
 
+    out_folder(out)
+    if args is not None and not getattr(args, "no_video", True):
+        check_camera(scenario, args.camera)
     run = simulate(scenario, progress=_progress(f"{scenario.name} [{scenario.plant.kind}]"))
     run.save(out)
     if args is not None:
@@ -181,16 +222,17 @@ def execute(scenario: Scenario, out: Path, args: argparse.Namespace | None) -> R
 
 def _summary(m: dict[str, Any]) -> str:
     arr = m["arrival_time"]
-    least = min(m["min_clearance"], default=float("nan"))
+    least = min(m["min_clearance"], default=None)
     sw = {True: "on", False: "off", None: "-"}[m.get("switching")]
     line = (
         f"{m['scenario']} [{m['plant']}, switching {sw}, rod {m['rod_constraint']}]: "
-        f"arrival {'none' if arr is None else f'{arr:.2f} s'}, min clearance {least:.3f} m, "
+        f"arrival {'none' if arr is None else f'{arr:.2f} s'}, "
+        f"min clearance {'none (no obstacles)' if least is None else f'{least:.3f} m'}, "
         f"contacts {m['contacts']}, rod length [{m['rod_length_min']:.4f}, {m['rod_length_max']:.4f}] m, "
     )
     if "switch_count" in m:
         line += f"switches {m['switch_count']}, model {m.get('selected_model')}, "
-    line += f"theta error {m['theta_error']:.3f}, controller {m['controller_step_us_median']:.0f} us/step"
+    line += f"theta error {_fmt(m['theta_error'])}, controller {m['controller_step_us_median']:.0f} us/step"
     if "u_max_requested" in m:
         line += f"\nu_max lowered from {m['u_max_requested']:g} to {m['u_max']:g} m/s^2: {m['u_max_reason']}"
     return line
@@ -232,7 +274,13 @@ def cmd_render(args: argparse.Namespace) -> int:
         run = Run.load(args.run_dir)
     except FileNotFoundError as exc:
         raise ScenarioError("RUN_DIR", str(args.run_dir), f"{exc}; give a folder written by run") from None
-    out = args.out or args.run_dir
+    except (ValueError, OSError, zipfile.BadZipFile) as exc:  # a torn or foreign metrics.json or log.npz
+        raise ScenarioError(
+            "RUN_DIR", str(args.run_dir), f"its files cannot be read ({type(exc).__name__}: {exc}); run it again"
+        ) from None
+    out = out_folder(args.out or args.run_dir)
+    if not args.no_video:
+        check_camera(run.scenario, args.camera)
     video = None if args.no_video else video_options(args)
     done = write_products(run, out, plots=not args.no_plots, video=video)
     for name in done.get("plots", []):
@@ -248,7 +296,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     video = None if args.no_video else video_options(args)
     name = Path(args.scenario).stem if args.scenario.endswith(".toml") else args.scenario
-    out = args.out or Path("renders") / f"{name}-compare"
+    out = out_folder(args.out or Path("renders") / f"{name}-compare")
+    if video is not None:
+        check_camera(_scenario(args), args.camera)
     result = run_compare(args.scenario, out, overrides(args), plots=not args.no_plots, video=video)
     for key in ("on", "off"):
         r = result["runs"][key]
@@ -301,7 +351,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
         overrides.update(args.settings)
         result = bench(load_scenario(args.scenario, overrides), args.repeat)
         for k, v in result.items():
-            print(f"{k:28s} {v:.1f}" if isinstance(v, float) else f"{k:28s} {v}")
+            print(
+                f"{k:28s} {v:.3g}"
+                if isinstance(v, float) and k.startswith("wall_time")
+                else f"{k:28s} {v:.1f}"
+                if isinstance(v, float)
+                else f"{k:28s} {v}"
+            )
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2))
@@ -324,7 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="time the controller step and the loop step (medians, means, p99)")
     b.add_argument("scenario", nargs="?", default="paper")
     b.add_argument("--plant", help=f"plant ({' | '.join(registry.names())})")
-    b.add_argument("--repeat", type=int, default=1, help="number of runs (1)")
+    b.add_argument("--repeat", type=positive_int("--repeat"), default=1, help="number of runs (1)")
     b.add_argument("--json", type=Path, help="write the figures to this JSON file")
     b.add_argument("--sweep", action="store_true", help="1, 4, 20, 60, 100 spheres and 11, 101, 1001 models (a table)")
     add_set_option(b)
@@ -363,6 +419,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     except MjTransportError as exc:
         print(f"mj-transport: {exc}", file=sys.stderr)
+        return EXIT_VIOLATION
+    except MemoryError:
+        print("mj-transport: out of memory (a run keeps every step in memory: shorten duration)", file=sys.stderr)
         return EXIT_VIOLATION
 
 

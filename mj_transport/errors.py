@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
-__all__ = ["MjTransportError", "ScenarioError"]
+__all__ = ["MjTransportError", "RunDivergedError", "ScenarioError"]
 
 
 class MjTransportError(Exception):
     """Base of the errors that the command line reports as one line."""
+
+
+class RunDivergedError(MjTransportError, RuntimeError):
+    """A run stopped because the plant or the controller produced non-finite numbers; the message
+    says when and what to change (:class:`~mj_transport.plants.PlantDivergedError` is one kind)."""
 
 
 class ScenarioError(MjTransportError, ValueError):
@@ -16,4 +21,14 @@ class ScenarioError(MjTransportError, ValueError):
         self.field = field
         self.value = value
         self.allowed = allowed
-        super().__init__(f"{field}: got {value!r}; {allowed}")
+        super().__init__(f"{field}: got {_plain(value)!r}; {allowed}")
+
+
+def _plain(value: object) -> object:
+    """numpy scalars and arrays as Python numbers and lists, tuples as lists (a readable repr)."""
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    tolist = getattr(value, "tolist", None)  # numpy scalars and arrays, without importing numpy here
+    return tolist() if callable(tolist) else value

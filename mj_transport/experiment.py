@@ -14,6 +14,7 @@ contact checks and campaigns as the paper's stack (``examples/`` has one).
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,7 +25,7 @@ import numpy as np
 from mj_transport.loop import ControllerFactory, RunLog
 from mj_transport.scenario import Scenario, parse_scenario, read_toml, scenario_to_dict
 
-__all__ = ["Run", "simulate", "violations", "write_scenario"]
+__all__ = ["Run", "json_safe", "simulate", "violations", "write_scenario"]
 
 METRICS_FILE, LOG_FILE, SCENARIO_FILE = "metrics.json", "log.npz", "scenario.toml"
 
@@ -63,7 +64,7 @@ class Run:
 
     def write_metrics(self, out: Path | str) -> None:
         """(Re)writes ``metrics.json``."""
-        (Path(out) / METRICS_FILE).write_text(json.dumps(self.metrics, indent=2))
+        (Path(out) / METRICS_FILE).write_text(json.dumps(json_safe(self.metrics), indent=2, allow_nan=False))
 
     @classmethod
     def load(cls, out: Path | str) -> Run:
@@ -80,6 +81,18 @@ class Run:
         log = RunLog.load(out / LOG_FILE, scenario)
         metrics = json.loads((out / METRICS_FILE).read_text())
         return cls(scenario, log, metrics)
+
+
+def json_safe(value: Any) -> Any:
+    """``value`` with every NaN or infinite float replaced by None: JSON has no such numbers, and
+    a reader of ``metrics.json`` gets ``null`` rather than a file its parser rejects."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    return value
 
 
 def write_scenario(scenario: Scenario, path: Path) -> None:
@@ -112,7 +125,7 @@ def simulate(
         The run: scenario, recording and metrics.
 
     Raises:
-        PlantDivergedError: the plant diverged (the message says when).
+        RunDivergedError: the plant or the identification diverged (the message says when).
         ScenarioError: the start or goal lies in an obstacle inflated by the plant's size.
     """
     from mj_transport.loop import simulate as record
@@ -126,11 +139,13 @@ def violations(metrics: dict[str, Any], scenario: Scenario) -> list[str]:
     """What a run violated (contacts, non-positive clearances), with where and when: the verdict of ``check``."""
     found = []
     for i, c in enumerate(metrics["min_clearance"]):
-        if c <= 0.0:
-            found.append(f"obstacle {i}: segment clearance {c:.4f} m at t = {metrics['min_clearance_time'][i]:.2f} s")
+        if not _positive(c):
+            found.append(
+                f"obstacle {i}: segment clearance {_metres(c)} at t = {metrics['min_clearance_time'][i]:.2f} s"
+            )
     for i, c in enumerate(metrics.get("geometric_clearance", [])):
-        if c <= 0.0:
-            found.append(f"obstacle {i}: geometric clearance (MuJoCo) {c:.4f} m")
+        if not _positive(c):
+            found.append(f"obstacle {i}: geometric clearance (MuJoCo) {_metres(c)}")
     for i, n in enumerate(metrics.get("contact_steps_per_obstacle", [])):
         if n > 0:
             first = metrics.get("first_contact_time", [None] * (i + 1))[i]
@@ -141,6 +156,15 @@ def violations(metrics: dict[str, Any], scenario: Scenario) -> list[str]:
                 f"max penetration {pen:.4f} m"
             )
     return found
+
+
+def _positive(c: float | None) -> bool:
+    """A clearance that is a number above 0 (NaN, or None read from ``metrics.json``, is not)."""
+    return c is not None and c > 0.0
+
+
+def _metres(c: float | None) -> str:
+    return "not a number" if c is None or math.isnan(c) else f"{c:.4f} m"
 
 
 def write_products(run: Run, out: Path | str, plots: bool = True, video: Any = None) -> dict[str, Any]:

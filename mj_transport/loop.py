@@ -22,8 +22,9 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers import ControllerConfig, TransportController, initial_estimates
+from controllers import ControllerConfig, IdentificationDivergedError, TransportController, initial_estimates
 from mj_transport.disturbances import Disturbances
+from mj_transport.errors import RunDivergedError
 from mj_transport.plants import Plant, make_plant
 from mj_transport.scenario import Scenario, segment_clearances
 
@@ -150,6 +151,7 @@ def simulate(
 
     Raises:
         PlantDivergedError: the plant diverged (the message says when).
+        RunDivergedError: the controller's identification diverged (the message says when and why).
         ScenarioError: the start or goal lies in an obstacle inflated by the plant's size.
     """
     plant = make_plant(scenario)
@@ -193,7 +195,10 @@ def _run(
     wall0 = clock()
     for k in range(K):
         t0 = clock()
-        s = ctl.step(y)
+        try:
+            s = ctl.step(y)
+        except IdentificationDivergedError as exc:
+            raise RunDivergedError(f"t = {k * dt:.3f} s: {exc}") from exc
         t1 = clock()
         u = s if isinstance(s, np.ndarray) else s.u
         x = plant.step(u)
@@ -329,7 +334,11 @@ class _BoundRatio:
         sq = err[:, 0].copy()
         for i in range(1, err.shape[1]):
             sq += err[:, i]
-        self._out.append(np.sqrt(sq.max(axis=1)) / self._phi[:b])
+        error, phi = np.sqrt(sq.max(axis=1)), self._phi[:b]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = error / phi
+        ratio[(phi == 0.0) & (error == 0.0)] = 0.0  # a point S (phi = 0) and the exact estimate: the bound holds
+        self._out.append(ratio)
         self._held = 0
 
 

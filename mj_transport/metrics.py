@@ -6,6 +6,8 @@ from typing import Any
 
 import numpy as np
 
+from controllers.identification import filter_euler_factors
+from controllers.model import VEL_INDEX
 from controllers.safety_filter import SLACK_TOL
 from mj_transport.loop import RunLog
 
@@ -142,6 +144,8 @@ def compute_metrics(run: RunLog) -> dict[str, Any]:
     if "bound_ratio" in has:
         # Lemma 1 as measured: max over the run and all models of ||theta_j - theta(t)|| / phi.
         m["bound_ratio_max"] = float(a["bound_ratio"].max())
+    if "theta_hat" in has:  # the paper's identification ran: how close its Euler step came to instability
+        m.update(_filter_stability(run))
     if "aclf_slack" in has:
         m["aclf_slack_steps"] = int(np.sum(a["aclf_slack"] > SLACK_TOL))
     if "acbf_slack" in has:
@@ -193,6 +197,22 @@ def compute_metrics(run: RunLog) -> dict[str, Any]:
     if "u_realised" in a:
         m.update(_quadrotor_metrics(run))
     return m
+
+
+def _filter_stability(run: RunLog) -> dict[str, Any]:
+    """``filter_euler_factor_min`` and ``filter_unstable_steps``: the least forward-Euler factor of
+    the filters (3)-(4) over the states the controller measured, and the steps where some factor
+    fell below -1 (:func:`controllers.identification.filter_euler_factors`: there the discrete
+    filters grow, and a run of such steps makes the estimates diverge)."""
+    s, a = run.scenario, run.arrays
+    x = a["x_measured"] if "x_measured" in a else a["x"]
+    m1, m2 = s.believed_masses()
+    inv_mass = np.array([1.0 / m1] * 3 + [1.0 / m2] * 3)
+    factors = filter_euler_factors(x[:-1][:, VEL_INDEX], inv_mass, s.controller.estimation, s.control_dt)
+    return {
+        "filter_euler_factor_min": float(factors.min()) if factors.size else None,
+        "filter_unstable_steps": int(np.sum(np.any(factors < -1.0, axis=1))),
+    }
 
 
 def _deadlock(run: RunLog, arrival: float | None) -> dict[str, Any]:

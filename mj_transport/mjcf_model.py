@@ -51,6 +51,7 @@ __all__ = [
     "build_quadrotor_spec",
     "build_scene_model",
     "build_spec",
+    "camera_names",
     "carried_masses",
     "collision_radius",
     "quadrotor_spec",
@@ -436,6 +437,7 @@ def build_quadrotor_spec(scenario: Scenario, options: QuadrotorOptions) -> mujoc
     rod = spec.body("rod")
     for k, (name, sign) in enumerate(zip(DRONE_BODIES, (-1.0, 1.0), strict=True)):
         quad = quadrotor_spec(options, tr.drone_mass[k])
+        quad.option.gravity = spec.option.gravity  # the same gravity: attach warns on a conflict
         frame = rod.add_frame(pos=[sign * half, 0.0, h])
         body = frame.attach_body(quad.body("quadrotor"), f"{name}_", "")
         body.name = name
@@ -501,6 +503,12 @@ def build_scene_model(scenario: Scenario) -> mujoco.MjModel:
             options = QuadrotorOptions()
         return build_quadrotor_spec(scenario, options).compile()
     return build_model(scenario)
+
+
+def camera_names(scenario: Scenario) -> list[str]:
+    """The named cameras of the scenario's scene (a video's ``camera`` is one of them or ``free``)."""
+    model = build_scene_model(scenario)
+    return [model.camera(i).name for i in range(model.ncam)]
 
 
 def build_model(scenario: Scenario) -> mujoco.MjModel:

@@ -510,7 +510,14 @@ def _params(cls: type, raw: Mapping[str, Any], path: str, skip: tuple[str, ...] 
     try:
         return cls(**kwargs)
     except ValueError as exc:
-        raise ScenarioError(path, dict(raw), str(exc)) from exc
+        # The params classes start their messages with the field they reject ("mu must be ..."):
+        # name its dotted key, with the value it has.
+        text = str(exc)
+        first = text.split(" ", 1)[0]
+        if first in fields:
+            value = raw[first] if first in raw else getattr(defaults, first)
+            raise ScenarioError(f"{path}.{first}", _plain(value), text) from exc
+        raise ScenarioError(path, dict(raw), text) from exc
 
 
 # --- the scenario ------------------------------------------------------------------------------
@@ -599,7 +606,7 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
             raise ScenarioError(
                 field_name,
                 list(drag),
-                f"the true drag must lie in S = [theta_min, theta_max] (Assumption 1): [{list(lo)}, {list(hi)}]",
+                f"the true drag must lie in S = [theta_min, theta_max] (Assumption 1): [{lo.tolist()}, {hi.tolist()}]",
             )
     if estimation.disturbance:
         wind = np.tile(np.asarray(plant.wind, dtype=float), 2)
@@ -609,7 +616,7 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
                 "plant.wind",
                 list(plant.wind),
                 "with controller.estimation.disturbance the wind on each drone must lie in the force box "
-                f"(Assumption 1): [{list(dlo)}, {list(dhi)}] [N]",
+                f"(Assumption 1): [{dlo.tolist()}, {dhi.tolist()}] [N]",
             )
     controller = ControllerSettings(
         u_max=u_max,
@@ -783,6 +790,8 @@ def read_toml(path: Path) -> dict[str, Any]:
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(str(path), "malformed TOML", str(exc)) from exc
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(str(path), "bytes that are not UTF-8", f"a TOML file must be UTF-8 text ({exc})") from exc
 
 
 def _merged(base: Mapping[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:

@@ -59,13 +59,20 @@ CASES = {
         replace('rod_constraint = "exact"', 'rod_constraint = "stiff"'),
         "controller.rod_constraint",
     ),
-    "zero models": (replace("models = 101", "models = 0"), "controller.estimation"),
+    "zero models": (replace("models = 101", "models = 0"), "controller.estimation.models"),
     "theta_min above theta_max": (
         replace("theta_min = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]", "theta_min = [0.0, 0.0, 3.0, 0.0, 0.0, 0.0]"),
-        "controller.estimation",
+        "controller.estimation.theta_min",
     ),
     "physics_dt not dividing": (replace("physics_dt = 0.001", "physics_dt = 0.003"), "plant.physics_dt"),
     "malformed toml": (replace("duration = 30.0", "duration = = 30.0"), "malformed TOML"),
+    "negative estimation seed": (replace("seed = 0", "seed = -5"), "controller.estimation.seed"),
+    "zero qp iterations": (PAPER + "\n[controller.qp]\nmax_iter = 0\n", "controller.qp.max_iter: got 0"),
+    "negative qp tolerance": (PAPER + "\n[controller.qp]\neps_abs = -1.0\n", "controller.qp.eps_abs: got -1.0"),
+    "quadrotor without gravity": (
+        replace('kind = "mujoco"', 'kind = "quadrotor"').replace("physics_dt = 0.001", "gravity = 0.0"),
+        "plant.gravity",
+    ),
 }
 
 
@@ -100,6 +107,9 @@ def test_unknown_bundled_name_lists_the_valid_ones(capsys: pytest.CaptureFixture
         (["run", "paper", "--plant", "gazebo", "--no-video"], "plant.kind"),
         (["run", "paper", "--rod-constraint", "stiff", "--no-video"], "controller.rod_constraint"),
         (["run", "paper", "--resolution", "640by480"], "--resolution"),
+        (["run", "paper", "--resolution", "161x121"], "even width"),
+        (["run", "paper", "--fps", "0"], "--fps"),
+        (["bench", "--repeat", "0"], "--repeat"),
     ],
 )
 def test_bad_command_line_values(argv: list[str], field: str, capsys: pytest.CaptureFixture[str]) -> None:
@@ -200,3 +210,48 @@ def test_numba_kernels_without_numba_are_one_line_naming_the_key(
     assert len(err.splitlines()) == 1
     assert main([*args, "--set", "controller.kernels=fortran"]) == 2
     assert "expected one of python, numba" in capsys.readouterr().err
+
+
+def test_drag_outside_s_prints_plain_numbers(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    text = replace("drag = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]", "drag = [3.0, 1.0, 1.0, 1.0, 1.0, 1.0]")
+    assert main(["run", write(tmp_path, text), "--no-video", "--no-plots", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "np.float64" not in err and "[[0.0, 0.0, 0.0, 0.0, 0.0, 0.0], [2.0, 2.0" in err
+
+
+def test_a_file_that_is_not_utf8_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "binary.toml"
+    bad.write_bytes(b"\xff\xfe garbage")
+    assert main(["run", str(bad), "--no-video"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "UTF-8" in err
+
+
+@pytest.mark.parametrize("command", ["run", "check"])
+def test_out_through_a_file_is_one_line_before_running(
+    command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "afile").write_text("")
+    args = [command, "paper", "--plant", "pointmass", "--out", str(tmp_path / "afile" / "sub")]
+    assert main(args if command == "check" else [*args, "--no-video"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--out" in err and "is a file" in err
+
+
+def test_an_unknown_camera_is_refused_before_the_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    args = ["run", "paper", "--plant", "pointmass", "--camera", "nosuch", "--out", str(tmp_path / "o")]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--camera" in err and "follow" in err and "overview" in err
+    assert not (tmp_path / "o").exists()  # refused before anything was simulated
+
+
+def test_render_of_a_torn_run_folder_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "r"
+    assert main(["run", "paper", "--plant", "pointmass", "--duration", "0.05", "--no-video", "--no-plots",
+                 "--out", str(out)]) == 0  # fmt: skip
+    (out / "metrics.json").write_text("{\n")
+    capsys.readouterr()
+    assert main(["render", str(out), "--no-video"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "RUN_DIR" in err and "cannot be read" in err

@@ -145,3 +145,28 @@ def test_the_example_controller_runs_through_simulate() -> None:
     goal = np.asarray(run.scenario.transport.goal)
     start_err = np.linalg.norm(run["x"][0, 0:3] - goal[0])
     assert np.linalg.norm(run["x"][-1, 0:3] - goal[0]) < start_err - 1.0  # it made progress toward the goal
+
+
+def test_a_point_s_gives_a_finite_bound_ratio_and_valid_json(tmp_path: Path) -> None:
+    """theta_min = theta_max = the truth: phi = 0 and every estimate exact, so Lemma 1's ratio is 0
+    (0/0 defined as the bound holding), and metrics.json is strict JSON."""
+    point = {"plant.kind": "pointmass", "duration": 0.3}
+    point |= {"controller.estimation.theta_min": [1.0] * 6, "controller.estimation.theta_max": [1.0] * 6}
+    run = simulate(load_scenario("paper", point))
+    assert run.metrics["bound_ratio_max"] == 0.0 and run.metrics["phi_final"] == 0.0
+    run.save(tmp_path)
+    json.loads((tmp_path / "metrics.json").read_text(), parse_constant=lambda c: pytest.fail(f"JSON has {c}"))
+
+
+def test_metrics_json_has_null_for_non_finite_numbers_and_check_flags_a_nan_clearance() -> None:
+    from mj_transport.experiment import json_safe, violations
+
+    assert json_safe({"a": float("nan"), "b": [1.0, float("inf")], "c": (2, "x")}) == {
+        "a": None,
+        "b": [1.0, None],
+        "c": [2, "x"],
+    }
+    s = load_scenario("paper", {"plant.kind": "pointmass"})
+    metrics = {"min_clearance": [0.4, float("nan"), None, 0.2], "min_clearance_time": [1.0, 2.0, 3.0, 4.0]}
+    found = violations(metrics, s)
+    assert len(found) == 2 and all("not a number" in f for f in found)

@@ -325,3 +325,39 @@ def test_switching_params_are_checked(kwargs: dict, message: str) -> None:
 def test_switching_params_accept_the_edges() -> None:
     p = SwitchingParams(alpha=0.5, beta=0.5, t_min=0.0, xi=0.0)
     assert LogicSwitch(p, dt=0.01).steps_min == 1
+
+
+@pytest.mark.parametrize("disturbance", [False, True])
+def test_filter_euler_factors_are_one_plus_dt_times_the_general_M(disturbance: bool) -> None:
+    """The factors the metrics and the divergence message report are those of the filters'
+    forward-Euler step, 1 + dt M_ii with M = A0 - mu Y Y^T P written out in full."""
+    from controllers.identification import filter_euler_factors
+
+    model = TransportModel((1.3, 0.7), disturbance=disturbance)
+    params = EstimationParams(mu=2.0, a0=-1.5, disturbance=disturbance)
+    bank = IdentificationBank(model, params, np.zeros(12))
+    rng = np.random.default_rng(3)
+    xs = rng.normal(scale=8.0, size=(5, 12))
+    dt = 0.01
+    got = filter_euler_factors(xs[:, VEL_INDEX], model.inv_mass_per_param, params, dt)
+    for x, row in zip(xs, got, strict=True):
+        Y = model.Y(x)
+        M = bank.A0 - params.mu * Y @ Y.T @ bank.P
+        np.testing.assert_allclose(row, 1.0 + dt * np.diag(M)[VEL_INDEX], rtol=1e-12)
+    assert got.min() < -1.0  # speeds of 8 m/s-ish at this mu: some rows are past the stability limit
+
+
+def test_a_transport_too_fast_for_the_euler_filters_stops_with_the_reason() -> None:
+    """Past the filters' stability limit (factor below -1) the estimates blow up; the run stops
+    with the factor named instead of feeding NaN to the QPs and the log."""
+    from mj_transport.errors import RunDivergedError
+    from mj_transport.loop import simulate
+
+    far = {"plant.kind": "pointmass", "duration": 6.0, "obstacles": []}
+    far |= {"transport.start": [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], "transport.goal": [[60.0, 0, 0], [60.0, 1.0, 0]]}
+    with pytest.raises(RunDivergedError, match=r"1 \+ dt M = -1\.\d+ on drone \d's [xyz] velocity") as exc:
+        simulate(load_scenario("paper", far))
+    assert "lower control_dt" in str(exc.value) and str(exc.value).startswith("t = ")
+    # at half the step the same transport is inside the limit and arrives
+    log = simulate(load_scenario("paper", {**far, "control_dt": 0.002, "duration": 3.0}))
+    assert np.isfinite(log["theta_hat"]).all()

@@ -8,7 +8,8 @@ that overruns its time limit is ``timeout``, and a diverged plant is ``diverged`
 Outcomes, first match wins:
 
 * ``error`` -- the run raised; ``timeout`` -- it passed the run time limit;
-* ``diverged`` -- the plant diverged (:class:`~mj_transport.plants.PlantDivergedError`);
+* ``diverged`` -- the plant or the controller's identification diverged
+  (:class:`~mj_transport.errors.RunDivergedError`);
 * ``contact`` -- MuJoCo reported a contact of the transport with an obstacle;
 * ``clearance`` -- the least clearance (MuJoCo's geometric one where there is one, else the
   segment's) went negative, or the barrier h did, without contact;
@@ -284,7 +285,7 @@ def run_job(job: Job) -> dict[str, Any]:
     (``arrival_time, min_clearance, min_h, contacts, ...``), the attribution, ``sim_time_s``,
     ``wall_time_s``, ``n_obstacles`` and ``values``.
     """
-    from mj_transport.plants import PlantDivergedError
+    from mj_transport.errors import RunDivergedError
     from mj_transport.scenario import parse_scenario
 
     for k, v in WORKER_ENV.items():
@@ -296,7 +297,7 @@ def run_job(job: Job) -> dict[str, Any]:
             run = _simulate_one(scenario, job.controller)
     except RunTimeoutError as exc:
         return failed_record(job, "timeout", str(exc), time.perf_counter() - wall0)
-    except PlantDivergedError as exc:
+    except RunDivergedError as exc:
         return failed_record(job, "diverged", str(exc), time.perf_counter() - wall0)
     except Exception as exc:  # a process boundary: one run's failure is its outcome, not the campaign's
         return failed_record(job, "error", f"{type(exc).__name__}: {exc}", time.perf_counter() - wall0)

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from mj_transport.errors import MjTransportError
+from mj_transport.errors import RunDivergedError
 
 if TYPE_CHECKING:
     from mj_transport.disturbances import Disturbances
@@ -27,7 +27,7 @@ __all__ = ["Plant", "PlantDivergedError"]
 FloatArray = NDArray[np.float64]
 
 
-class PlantDivergedError(MjTransportError, RuntimeError):
+class PlantDivergedError(RunDivergedError):
     """The simulation produced a warning or a non-finite state; the message says when and what."""
 
 

@@ -220,6 +220,7 @@ def fitting_u_max(scenario: Scenario) -> float:
 def input_bound(scenario: Scenario) -> tuple[float, str] | None:
     """The input bound the quadrotors declare (``PlantKind.input_bound``): :func:`fitting_u_max`
     rounded down to 0.01 m/s^2, and why; None with ``plant.quadrotor.limit_u_max = false``."""
+    _require_gravity(scenario)
     options = _options(scenario)
     if not options.limit_u_max:
         return None
@@ -251,6 +252,18 @@ def input_bound(scenario: Scenario) -> tuple[float, str] | None:
     return bound, reason
 
 
+def _require_gravity(scenario: Scenario) -> None:
+    """A quadrotor's thrust only points up its body axis: its attitude follows the force
+    :math:`M_k (u_k + g e_z)`, which needs gravity to hover, descend and lean."""
+    if not scenario.plant.gravity > 0.0:
+        raise ScenarioError(
+            "plant.gravity",
+            scenario.plant.gravity,
+            "the quadrotor plant needs gravity > 0 (its attitude follows the thrust M (u + g e_z)); "
+            "use plant.kind = mujoco or pointmass for a transport without gravity",
+        )
+
+
 def check_quadrotor(scenario: Scenario) -> None:
     """Cross-field checks of a quadrotor scenario (options in ``scenario.plant.options``).
 
@@ -258,6 +271,7 @@ def check_quadrotor(scenario: Scenario) -> None:
         ScenarioError: the rotors cannot hover a drone with half the rod, or the attitude loop's
             period is not a whole number of physics steps dividing the control step.
     """
+    _require_gravity(scenario)
     options = _options(scenario)
     path = "plant.quadrotor"
     need = max(hover_thrust(scenario))
