@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any, NoReturn
 import numpy as np
 
 from mj_transport.errors import MjTransportError, ScenarioError
+from mj_transport.io import output_folder
 from mj_transport.plants import registry
 from mj_transport.scenario import Scenario, bundled_scenarios, load_scenario
 
@@ -62,14 +63,6 @@ def positive_int(name: str) -> Callable[[str], int]:
         return v
 
     return parse
-
-
-def out_folder(path: Path, option: str = "--out") -> Path:
-    """``path`` if it is or can become a folder; a file in the way is a ScenarioError naming ``option``."""
-    for p in (path, *path.parents):
-        if p.exists() and not p.is_dir():
-            raise ScenarioError(option, str(path), f"{p} is a file; give a folder (it is made if missing)")
-    return path
 
 
 def check_camera(scenario: Scenario, camera: str) -> None:
@@ -206,7 +199,7 @@ def execute(scenario: Scenario, out: Path, args: argparse.Namespace | None) -> R
     """Runs and saves the run (metrics.json, log.npz, scenario.toml), then plots and video if asked."""
     from mj_transport.experiment import simulate, write_products
 
-    out_folder(out)
+    output_folder(out)
     if args is not None and not getattr(args, "no_video", True):
         check_camera(scenario, args.camera)
     run = simulate(scenario, progress=_progress(f"{scenario.name} [{scenario.plant.kind}]"))
@@ -278,7 +271,7 @@ def cmd_render(args: argparse.Namespace) -> int:
         raise ScenarioError(
             "RUN_DIR", str(args.run_dir), f"its files cannot be read ({type(exc).__name__}: {exc}); run it again"
         ) from None
-    out = out_folder(args.out or args.run_dir)
+    out = output_folder(args.out or args.run_dir)
     if not args.no_video:
         check_camera(run.scenario, args.camera)
     video = None if args.no_video else video_options(args)
@@ -296,7 +289,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     video = None if args.no_video else video_options(args)
     name = Path(args.scenario).stem if args.scenario.endswith(".toml") else args.scenario
-    out = out_folder(args.out or Path("renders") / f"{name}-compare")
+    out = output_folder(args.out or Path("renders") / f"{name}-compare")
     if video is not None:
         check_camera(_scenario(args), args.camera)
     result = run_compare(args.scenario, out, overrides(args), plots=not args.no_plots, video=video)

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from mj_transport.io import json_safe
 from mj_transport.loop import ControllerFactory, RunLog
 from mj_transport.scenario import Scenario, parse_scenario, read_toml, scenario_to_dict
 
@@ -81,18 +82,6 @@ class Run:
         log = RunLog.load(out / LOG_FILE, scenario)
         metrics = json.loads((out / METRICS_FILE).read_text())
         return cls(scenario, log, metrics)
-
-
-def json_safe(value: Any) -> Any:
-    """``value`` with every NaN or infinite float replaced by None: JSON has no such numbers, and
-    a reader of ``metrics.json`` gets ``null`` rather than a file its parser rejects."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [json_safe(v) for v in value]
-    return value
 
 
 def write_scenario(scenario: Scenario, path: Path) -> None:

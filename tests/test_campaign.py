@@ -104,10 +104,17 @@ def test_mcnemar_exact_matches_the_binomial_tail() -> None:
         ("failures = []", "failures"),
         ('failures = "contact"', "failures"),
         ('failures = ["contact", "contact"]', "failures"),
+        ('[sample]\n"controller.rod_constraint" = { choice = ["exact", "velocty"] }', 'rod_constraint".choice'),
+        ('[set]\n"controller.deadlock.policy" = "escpe"', 'set."controller.deadlock.policy"'),
+        ('[grid]\n"controller.deadlock.window" = [1.0, -1.0]', 'grid."controller.deadlock.window"'),
+        ('[set]\n"plant.gust.intensity" = 2.0\n[grid]\n"plant.gust" = [{ time_constant = 0.5 }]', 'grid."plant.gust"'),
+        ('[grid]\n"transport.rod_length" = [2.0]', "grid cell transport.rod_length = 2.0"),
+        ('name = ".."', "name"),
     ],
 )
 def test_a_spec_error_names_the_key_and_exits_2(tmp_path: Path, capsys, body: str, named: str) -> None:
-    path = _spec(tmp_path, f'name = "bad"\nbase = "paper"\nruns = 2\n{body}\n')
+    head = "" if body.startswith("name") else 'name = "bad"\n'
+    path = _spec(tmp_path, f'{head}base = "paper"\nruns = 2\n{body}\n')
     assert main(["campaign", str(path), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and named in err
@@ -418,3 +425,57 @@ def test_a_bad_controller_path_is_one_line_and_exit_2(tmp_path: Path, capsys: py
     assert main(["campaign", str(path), "--out", str(tmp_path / "o"), "--controller", "no_such_module:F"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--controller" in err[0]
+
+
+@pytest.mark.parametrize(
+    ("argv", "named"),
+    [
+        (["--run-timeout", "nan"], "--run-timeout"),
+        (["--run-timeout", "inf"], "--run-timeout"),
+        (["--max-runs", "4"], "--max-runs"),
+        (["--address", "127.0.0.1:6379"], "--address"),
+    ],
+)
+def test_a_bad_campaign_option_is_one_line_before_any_run(tmp_path: Path, capsys, argv: list[str], named: str) -> None:
+    spec = _spec(tmp_path, SMALL.format(runs=1))
+    assert main(["campaign", str(spec), "--out", str(tmp_path / "out"), *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and named in err and not (tmp_path / "out").exists()
+
+
+def test_resume_and_only_refuse_another_controller_or_spec_and_the_redraws_count_once(
+    small_campaign: Path, tmp_path: Path
+) -> None:
+    from mj_transport.campaign.stats import summarize
+
+    done = small_campaign / "w2"
+    spec = small_campaign / "spec.toml"
+    with pytest.raises(Exception, match="--controller"):
+        run_campaign(spec, CampaignOptions(out=done, resume=True, controller="controllers:TransportController"))
+    other = _spec(tmp_path, SMALL.format(runs=3).replace("seed = 7", "seed = 8"), "other.toml")
+    with pytest.raises(Exception, match="another spec"):
+        run_campaign(other, CampaignOptions(out=done, only=[1]))
+    with pytest.raises(Exception, match="no such records"):
+        run_campaign(spec, CampaignOptions(out=done, only=[999]))
+    records = [json.loads(line) for line in (done / "runs.jsonl").read_text().splitlines()]
+    for r in records:  # as if run k had needed k + 1 redraws: its two cells share that draw
+        r["redraws"] = r["run"] + 1
+    per_run = {r["run"]: r["redraws"] for r in records}
+    assert sum(per_run.values()) == 6 and len(records) == 6
+    overall = summarize(records, load_spec(spec).cells)["overall"]
+    assert overall["invalid_draws"] == sum(per_run.values())  # not once per cell
+
+
+def test_the_resume_hint_repeats_every_option_that_decides_the_runs() -> None:
+    import argparse
+
+    from mj_transport.campaign.cli import _resume_command
+
+    args = argparse.Namespace(
+        spec="robustness", runs=40, workers=2, backend="ray", address=None, run_timeout=30.0,
+        until_halfwidth=None, max_runs=None, video_worst=0, keep_logs="failures", controller="m:C",
+    )  # fmt: skip
+    cmd = _resume_command(args, Path("out"))
+    assert cmd[:6] == ["mj-transport", "campaign", "robustness", "--out", "out", "--resume"]
+    for pair in (["--runs", "40"], ["--backend", "ray"], ["--run-timeout", "30.0"], ["--controller", "m:C"]):
+        assert any(cmd[i : i + 2] == pair for i in range(len(cmd))), (pair, cmd)

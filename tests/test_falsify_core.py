@@ -189,3 +189,15 @@ def test_the_map_marks_a_known_boundary() -> None:
     total = m.ua[None, :] + m.ub[:, None]
     assert np.all(m.fail_rate[total > 1.0 + 1e-9] == 1.0) and np.all(m.fail_rate[total < 1.0 - 1e-9] == 0.0)
     assert np.allclose(m.min_score, 1.0 - m.ua[None, :] - m.ub[:, None])
+
+
+def test_an_estimate_without_failures_bounds_p_instead_of_a_zero_width_interval() -> None:
+    """No failure in the final stage: the weighted variance is 0, so the interval comes from the
+    zero-failure bound over the mixture divided by the defensive share (W <= 1 / defensive)."""
+
+    def never(U: np.ndarray) -> list[float]:
+        return [1.0 + float(u[0]) for u in U]
+
+    e = estimate_failure(SPACE, never, seed=0, n_level=50, n_final=200, defensive=0.1)
+    assert e.failures == 0 and e.p == 0.0 and e.lo == 0.0
+    assert e.hi == pytest.approx((1.0 - 0.05 ** (1.0 / 200)) / 0.1)

@@ -157,10 +157,31 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         f"wrote {result.out}/"
     )
     if result.interrupted:
-        again = f"mj-transport campaign {shlex.quote(args.spec)} --out {shlex.quote(str(result.out))} --resume"
+        again = " ".join(shlex.quote(a) for a in _resume_command(args, result.out))
         print(f"interrupted after {len(result.records)} runs; resume with: {again}", file=sys.stderr)
         return EXIT_INTERRUPTED
     return 0
+
+
+def _resume_command(args: argparse.Namespace, out: Path) -> list[str]:
+    """The command that finishes an interrupted campaign: its spec, folder and every option that
+    decides what is run, and how (runs, backend, workers, time limit, controller, logs, ...)."""
+    cmd = ["mj-transport", "campaign", str(args.spec), "--out", str(out), "--resume"]
+    for flag, value in (
+        ("--runs", args.runs),
+        ("--workers", args.workers),
+        ("--backend", None if args.backend == "local" else args.backend),
+        ("--address", args.address),
+        ("--run-timeout", args.run_timeout),
+        ("--until-halfwidth", args.until_halfwidth),
+        ("--max-runs", args.max_runs),
+        ("--video-worst", args.video_worst or None),
+        ("--keep-logs", None if args.keep_logs == "failures" else args.keep_logs),
+        ("--controller", args.controller),
+    ):
+        if value is not None:
+            cmd += [flag, str(value)]
+    return cmd
 
 
 def list_campaigns() -> list[str]:

@@ -20,6 +20,7 @@ import numpy as np
 
 from mj_transport.campaign.choices import FAILURES, OUTCOMES, UNSAFE
 from mj_transport.campaign.spec import CampaignSpec
+from mj_transport.io import json_safe
 
 __all__ = [
     "COLUMNS",
@@ -127,7 +128,7 @@ class RunsFile:
 
     def append(self, record: Mapping[str, Any]) -> None:
         """Writes one record as one line."""
-        self._fh.write(json.dumps(record, sort_keys=True) + "\n")
+        self._fh.write(json.dumps(json_safe(record), sort_keys=True, allow_nan=False) + "\n")
         self._fh.flush()
 
     def close(self) -> None:

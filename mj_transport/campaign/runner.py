@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -35,6 +36,7 @@ from mj_transport.campaign.spec import CampaignSpec, load_spec
 from mj_transport.campaign.stats import max_halfwidth, summarize
 from mj_transport.campaign.worker import Job
 from mj_transport.errors import ScenarioError
+from mj_transport.io import output_folder
 
 __all__ = ["CampaignOptions", "CampaignResult", "jobs_for", "replay_raw", "run_campaign"]
 
@@ -126,13 +128,19 @@ def _check_options(o: CampaignOptions) -> None:
         raise ScenarioError("--runs", o.runs, "expected a positive integer")
     if o.workers is not None and o.workers < 1:
         raise ScenarioError("--workers", o.workers, "expected a positive integer")
-    if o.run_timeout is not None and o.run_timeout <= 0:
-        raise ScenarioError("--run-timeout", o.run_timeout, "expected a positive number of seconds")
+    if o.run_timeout is not None and not (math.isfinite(o.run_timeout) and o.run_timeout > 0):
+        raise ScenarioError("--run-timeout", o.run_timeout, "expected a finite positive number of seconds")
     if o.until_halfwidth is not None:
         if not 0 < o.until_halfwidth < 0.5:
             raise ScenarioError("--until-halfwidth", o.until_halfwidth, "expected a number in (0, 0.5)")
         if o.max_runs is None or o.max_runs < 1:
             raise ScenarioError("--max-runs", o.max_runs, "expected a positive integer with --until-halfwidth")
+        if o.runs is not None and o.max_runs < o.runs:
+            raise ScenarioError("--max-runs", o.max_runs, f"expected at least --runs ({o.runs}), where sampling starts")
+    elif o.max_runs is not None:
+        raise ScenarioError("--max-runs", o.max_runs, "expected only with --until-halfwidth (it caps the added runs)")
+    if o.address is not None and o.backend != "ray":
+        raise ScenarioError("--address", o.address, "expected only with --backend ray")
     if o.only is not None and (o.resume or o.until_halfwidth is not None):
         raise ScenarioError("--only", list(o.only), "expected without --resume and --until-halfwidth")
 
@@ -197,13 +205,40 @@ def _comparable(rec: Mapping[str, Any]) -> dict[str, Any]:
     return {k: rec.get(k) for k in COLUMNS if k != "wall_time_s"} | {"values": rec.get("values")}
 
 
+def _same_campaign(spec: CampaignSpec, o: CampaignOptions, meta_path: Path, option: str) -> None:
+    """Refuses to add to (or replay) a campaign made from another spec or with another controller
+    (and, to resume it, another run time limit): its records would mix two experiments."""
+    if not meta_path.is_file():
+        return
+    meta = json.loads(meta_path.read_text())
+    if meta["provenance"]["spec_hash"] != spec.hash:
+        raise ScenarioError(
+            option, str(meta_path.parent), "the campaign there was made from another spec (hash differs)"
+        )
+    before = meta.get("options", {})
+    checked = (("controller", "--controller"),) + ((("run_timeout", "--run-timeout"),) if option == "--resume" else ())
+    for key, flag in checked:
+        if key in before and before[key] != getattr(o, key):
+            raise ScenarioError(
+                option,
+                str(meta_path.parent),
+                f"the campaign there ran with {flag} {before[key]!r}, not {getattr(o, key)!r}; give the same",
+            )
+
+
 def _run_only(spec: CampaignSpec, o: CampaignOptions, out: Path, t0: float) -> CampaignResult:
     assert o.only is not None
     n_cells = len(spec.cells)
+    _same_campaign(spec, o, out / "campaign.json", "--only")
     earlier = {r["index"]: r for r in read_runs(out / "runs.jsonl")}
     source = IndependentSource(spec)
     jobs = []
-    for index in o.only:
+    missing = [i for i in o.only if earlier and i not in earlier]
+    if missing:
+        raise ScenarioError(
+            "--only", missing, f"no such records in {out}/runs.jsonl (indices 0..{max(earlier)} are there)"
+        )
+    for index in dict.fromkeys(o.only):  # each index once, in the order given
         if index < 0:
             raise ScenarioError("--only", index, "expected non-negative record indices")
         run, cell = divmod(index, n_cells)
@@ -266,7 +301,7 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
     _check_options(o)
     if not isinstance(spec, CampaignSpec):
         spec = load_spec(spec)
-    out = o.out or Path("renders") / "campaigns" / spec.name
+    out = output_folder(o.out or Path("renders") / "campaigns" / spec.name)
     o.out = out
     if o.only is not None:
         return _run_only(spec, o, out, t0)
@@ -274,10 +309,8 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
     done = {r["index"]: r for r in read_runs(runs_path)}
     if done and not o.resume:
         raise ScenarioError("--out", str(out), "holds a campaign already; add --resume, or choose another --out")
-    if o.resume and meta_path.is_file():
-        before = json.loads(meta_path.read_text())["provenance"]["spec_hash"]
-        if before != spec.hash:
-            raise ScenarioError("--resume", str(out), "the campaign there was made from another spec (hash differs)")
+    if o.resume:
+        _same_campaign(spec, o, meta_path, "--resume")
     out.mkdir(parents=True, exist_ok=True)
     meta_path.write_text(json.dumps(_meta(spec, o), indent=2, default=str))
 

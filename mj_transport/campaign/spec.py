@@ -31,7 +31,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -183,7 +183,7 @@ def parse_spec(raw: Mapping[str, Any], source: str = "<campaign>") -> CampaignSp
         if key not in SPEC_KEYS:
             raise ScenarioError(key, raw[key], f"unknown key; allowed here: {', '.join(SPEC_KEYS)}")
     name = raw.get("name", Path(source).stem)
-    if not isinstance(name, str) or not name or "/" in name:
+    if not isinstance(name, str) or not name or "/" in name or name in (".", ".."):
         raise ScenarioError("name", name, "expected a non-empty string without '/'")
     description = raw.get("description", "")
     if not isinstance(description, str):
@@ -205,11 +205,13 @@ def parse_spec(raw: Mapping[str, Any], source: str = "<campaign>") -> CampaignSp
     sample_raw = _keys_table(raw, "sample", known)
     grid_raw = _keys_table(raw, "grid", known)
     for key in sample_raw:
-        if key in fixed or key in grid_raw:
-            raise ScenarioError(f'sample."{key}"', sample_raw[key], "the key is also in [set] or [grid]; keep one")
+        other = _overlapping(key, [*fixed, *grid_raw])
+        if other is not None:
+            raise ScenarioError(f'sample."{key}"', sample_raw[key], _overlap_text(key, other, "[set] or [grid]"))
     for key in grid_raw:
-        if key in fixed:
-            raise ScenarioError(f'grid."{key}"', grid_raw[key], "the key is also in [set]; keep one")
+        other = _overlapping(key, fixed)
+        if other is not None:
+            raise ScenarioError(f'grid."{key}"', grid_raw[key], _overlap_text(key, other, "[set]"))
     base_with_set = copy.deepcopy(base_raw)
     for key, value in fixed.items():
         set_dotted(base_with_set, key, value)
@@ -248,18 +250,54 @@ def parse_spec(raw: Mapping[str, Any], source: str = "<campaign>") -> CampaignSp
     return spec
 
 
+def _overlapping(key: str, others: Iterable[str]) -> str | None:
+    """The first of ``others`` that is ``key``, a table holding it or a key inside it."""
+    for other in others:
+        if other == key or key.startswith(other + ".") or other.startswith(key + "."):
+            return other
+    return None
+
+
+def _overlap_text(key: str, other: str, where: str) -> str:
+    if other == key:
+        return f"the key is also in {where}; keep one"
+    return f'it overlaps "{other}" in {where} (one sets a table holding the other); keep one'
+
+
+def _names(field: str, key: str) -> bool:
+    """A scenario error on ``field`` is about campaign key ``key`` (the key, inside it, or its table)."""
+    return field == key or field.startswith((key + ".", key + "[")) or key.startswith(field + ".")
+
+
 def _check_values(spec: CampaignSpec) -> None:
-    """Each cell with the fixed keys must pass the scenario parser on the keys the campaign sets."""
+    """Each cell with the fixed keys, and each value of a sampled ``choice``, must pass the
+    scenario parser on the keys the campaign sets (a bad choice would otherwise only be redrawn,
+    silently biasing the draws)."""
     for cell in spec.cells:
         try:
             parse_scenario(spec.scenario_raw(cell, {}, None), spec.base_source)
         except ScenarioError as exc:
             for table, keys in (("set", spec.fixed), ("grid", cell)):
                 for key in keys:
-                    if exc.field == key or exc.field.startswith((key + ".", key + "[")):
+                    if _names(exc.field, key):
                         raise ScenarioError(f'{table}."{key}"', keys[key], str(exc)) from exc
             # Other problems (a base obstacle on the start, a drag outside S) may be what the
-            # sampled keys fix; the draws will tell.
+            # sampled keys or the obstacle field fix; the draws will tell. With neither, no run can start.
+            if not spec.sample and spec.obstacles is None:
+                where = (
+                    "[set]"
+                    if not cell
+                    else "[set] with grid cell " + ", ".join(f"{k} = {v!r}" for k, v in cell.items())
+                )
+                raise ScenarioError(where, "the base scenario", str(exc)) from exc
+    cell = spec.cells[0]
+    for dist in spec.sample:
+        for value in dist.choices or ():
+            try:
+                parse_scenario(spec.scenario_raw(cell, {dist.key: value}, None), spec.base_source)
+            except ScenarioError as exc:
+                if _names(exc.field, dist.key):
+                    raise ScenarioError(f'sample."{dist.key}".choice', value, str(exc)) from exc
 
 
 def load_spec(name_or_path: str | Path) -> CampaignSpec:

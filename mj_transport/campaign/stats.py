@@ -117,7 +117,8 @@ def _group(records: Sequence[Mapping[str, Any]], fails: Sequence[str]) -> dict[s
         "outcomes": {o: rate(counts[o], n) for o in OUTCOMES},
         "failure": rate(failures, n),
         "unsafe": rate(len(unsafe), n),
-        "invalid_draws": int(sum(r.get("redraws", 0) for r in records)),
+        # a draw is shared by the cells of its run: its redraws count once
+        "invalid_draws": int(sum({r.get("run", i): r.get("redraws", 0) for i, r in enumerate(records)}.values())),
         "min_clearance": percentiles([r.get("min_clearance") for r in records]),
         "min_h": percentiles([r.get("min_h") for r in records]),
         "arrival_time": percentiles([r.get("arrival_time") for r in records]),

@@ -173,10 +173,16 @@ def estimate_failure(
     ess = float(np.sum(W) ** 2 / np.sum(W**2))
     wf = W * f
     ess_f = float(np.sum(wf) ** 2 / np.sum(wf**2)) if wf.any() else 0.0
+    lo, hi = max(0.0, p - Z95 * std), p + Z95 * std
+    if not f.any():
+        # No failure seen: the weighted variance is 0 and says nothing. The defensive share bounds
+        # every weight, W <= 1 / defensive, so p = E_mix[W f] <= P_mix(fail) / defensive, and the
+        # zero-failure bound of P_mix over the valid draws gives a sound 95 % upper bound.
+        lo, hi = 0.0, min(1.0, zero_failure_bound(int(v.sum())) / defensive)
     return ISEstimate(
         p=p,
-        lo=max(0.0, p - Z95 * std),
-        hi=p + Z95 * std,
+        lo=lo,
+        hi=hi,
         std=std,
         n=n_final,
         failures=int(f.sum()),

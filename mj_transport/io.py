@@ -1,0 +1,36 @@
+"""Small helpers for what the project writes: strict JSON values and output folders."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+from mj_transport.errors import ScenarioError
+
+__all__ = ["json_safe", "output_folder"]
+
+
+def json_safe(value: Any) -> Any:
+    """``value`` with every NaN or infinite float replaced by None, tuples by lists: JSON has no
+    such numbers, and a reader of ``metrics.json`` or ``runs.jsonl`` gets ``null`` rather than a
+    file its parser rejects."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    return value
+
+
+def output_folder(path: Path, option: str = "--out") -> Path:
+    """``path`` if it is, or can become, a folder.
+
+    Raises:
+        ScenarioError: naming ``option``, when ``path`` or a folder above it is a file.
+    """
+    for p in (path, *path.parents):
+        if p.exists() and not p.is_dir():
+            raise ScenarioError(option, str(path), f"{p} is a file; give a folder (it is made if missing)")
+    return path
