@@ -398,11 +398,12 @@ def _write_outputs(result: CampaignResult, o: CampaignOptions) -> None:
     (out / "table.txt").write_text(format_table(result.summary) + "\n")
     write_report(out, spec, records, result.summary, result.elapsed_s, result.new_runs, result.sim_time_s)
     if o.video_worst and not result.interrupted:
-        render_worst(result, o.video_worst)
+        render_worst(result, o.video_worst, o.controller)
 
 
-def render_worst(result: CampaignResult, k: int) -> list[Path]:
-    """Re-runs the ``k`` runs of least clearance in this process and renders each to ``videos/<index>.mp4``."""
+def render_worst(result: CampaignResult, k: int, controller: str | None = None) -> list[Path]:
+    """Re-runs the ``k`` runs of least clearance in this process, with the campaign's controller
+    (``--controller``, a factory's ``"module:attribute"``), and renders each to ``videos/<index>.mp4``."""
     from mj_transport.render import render_video
     from mj_transport.scenario import parse_scenario
 
@@ -412,7 +413,7 @@ def render_worst(result: CampaignResult, k: int) -> list[Path]:
         scenario = parse_scenario(replay_raw(result.spec, rec), result.spec.base_source)
         from mj_transport.campaign.worker import _simulate_one
 
-        run = _simulate_one(scenario)
+        run = _simulate_one(scenario, controller)
         path = result.out / "videos" / f"{rec['index']}.mp4"
         render_video(run.log, path)
         paths.append(path)
