@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from mj_transport.io import json_safe
+from mj_transport.io import PLOT_FILES, QUADROTOR_PLOT, VIDEO_FILE, json_safe
 from mj_transport.loop import ControllerFactory, RunLog
 from mj_transport.scenario import Scenario, parse_scenario, read_toml, scenario_to_dict
 
@@ -52,11 +52,17 @@ class Run:
     def save(self, out: Path | str, log: bool = True) -> Path:
         """Writes ``metrics.json``, ``scenario.toml`` and (unless ``log`` is False) ``log.npz``.
 
+        A folder that held an earlier run loses that run's video and plots first, so that what
+        it holds is this run's alone (they are written again from this run when asked for).
+
         Returns:
             The folder.
         """
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
+        if (out / METRICS_FILE).is_file():
+            for name in (VIDEO_FILE, QUADROTOR_PLOT, *PLOT_FILES):
+                (out / name).unlink(missing_ok=True)
         write_scenario(self.scenario, out / SCENARIO_FILE)
         if log:
             self.log.save(out / LOG_FILE)
@@ -178,5 +184,5 @@ def write_products(run: Run, out: Path | str, plots: bool = True, video: Any = N
     if video is not None:
         from mj_transport.render import render_video
 
-        done["video"] = render_video(run.log, out / "video.mp4", video)
+        done["video"] = render_video(run.log, out / VIDEO_FILE, video)
     return done

@@ -8,7 +8,21 @@ from typing import Any
 
 from mj_transport.errors import ScenarioError
 
-__all__ = ["json_safe", "output_folder"]
+__all__ = ["PLOT_FILES", "QUADROTOR_PLOT", "VIDEO_FILE", "json_safe", "output_folder"]
+
+PLOT_FILES = (
+    "trajectory_3d.png",
+    "goal_distance.png",
+    "clearance.png",
+    "switching.png",
+    "estimates.png",
+    "rod.png",
+    "qp_activity.png",
+)
+"""The plots of a run folder (:func:`mj_transport.plots.write_plots`)."""
+QUADROTOR_PLOT = "quadrotor.png"
+"""Written besides :data:`PLOT_FILES` for runs whose log holds the quadrotor plant's signals."""
+VIDEO_FILE = "video.mp4"
 
 
 def json_safe(value: Any) -> Any:

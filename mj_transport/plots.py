@@ -20,23 +20,13 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from mj_transport.io import PLOT_FILES, QUADROTOR_PLOT
 from mj_transport.loop import RunLog
 
 __all__ = ["PLOT_FILES", "QUADROTOR_PLOT", "plot_quadrotor", "write_overlay_plots", "write_plots"]
 
 log = logging.getLogger(__name__)
 
-PLOT_FILES = (
-    "trajectory_3d.png",
-    "goal_distance.png",
-    "clearance.png",
-    "switching.png",
-    "estimates.png",
-    "rod.png",
-    "qp_activity.png",
-)
-QUADROTOR_PLOT = "quadrotor.png"
-"""Written besides :data:`PLOT_FILES` for runs whose log holds the quadrotor plant's signals."""
 OVERLAY_FILES = (
     "overlay_trajectory_3d.png",
     "overlay_goal_distance.png",

@@ -479,3 +479,14 @@ def test_the_resume_hint_repeats_every_option_that_decides_the_runs() -> None:
     assert cmd[:6] == ["mj-transport", "campaign", "robustness", "--out", "out", "--resume"]
     for pair in (["--runs", "40"], ["--backend", "ray"], ["--run-timeout", "30.0"], ["--controller", "m:C"]):
         assert any(cmd[i : i + 2] == pair for i in range(len(cmd))), (pair, cmd)
+
+
+def test_a_sampled_vector_key_the_base_file_leaves_out_takes_its_size_from_the_default(tmp_path: Path) -> None:
+    """paper.toml sets no plant.wind: the draws still have the default's three components."""
+    spec = load_spec(
+        _spec(tmp_path, 'name = "w"\nbase = "paper"\nruns = 2\n[sample]\n"plant.wind" = { uniform = [-0.5, 0.5] }\n')
+    )
+    (dist,) = spec.sample
+    assert dist.size == 3
+    draw = IndependentSource(spec).draw(0)
+    assert len(draw.values["plant.wind"]) == 3 and draw.redraws == 0

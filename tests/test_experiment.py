@@ -170,3 +170,15 @@ def test_metrics_json_has_null_for_non_finite_numbers_and_check_flags_a_nan_clea
     metrics = {"min_clearance": [0.4, float("nan"), None, 0.2], "min_clearance_time": [1.0, 2.0, 3.0, 4.0]}
     found = violations(metrics, s)
     assert len(found) == 2 and all("not a number" in f for f in found)
+
+
+def test_a_run_into_a_used_folder_leaves_none_of_the_earlier_runs_products(tmp_path: Path) -> None:
+    from mj_transport.cli import main
+
+    args = ["run", "paper", "--plant", "pointmass", "--duration", "0.05", "--out", str(tmp_path)]
+    assert main([*args, "--no-video", "--no-plots"]) == 0
+    (tmp_path / "video.mp4").write_bytes(b"an earlier run's video")
+    (tmp_path / "rod.png").write_bytes(b"an earlier run's plot")
+    (tmp_path / "notes.txt").write_text("the user's own file")
+    assert main([*args, "--no-video", "--no-plots"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["log.npz", "metrics.json", "notes.txt", "scenario.toml"]

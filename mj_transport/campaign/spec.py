@@ -41,7 +41,7 @@ import numpy as np
 from mj_transport.campaign.choices import CAMPAIGN_DIR, FAILURES, bundled_campaigns
 from mj_transport.campaign.distributions import Distribution, ObstacleField, parse_distribution, parse_obstacle_field
 from mj_transport.errors import ScenarioError
-from mj_transport.scenario import parse_scenario, read_scenario_toml, read_toml, scenario_keys
+from mj_transport.scenario import parse_scenario, read_scenario_toml, read_toml, scenario_keys, scenario_to_dict
 
 __all__ = [
     "CAMPAIGN_DIR",
@@ -215,9 +215,21 @@ def parse_spec(raw: Mapping[str, Any], source: str = "<campaign>") -> CampaignSp
     base_with_set = copy.deepcopy(base_raw)
     for key, value in fixed.items():
         set_dotted(base_with_set, key, value)
-    sample = tuple(
-        parse_distribution(key, d, get_dotted(base_with_set, key), "sample") for key, d in sample_raw.items()
-    )
+    resolved: list[dict[str, Any]] = []  # the base with [set], every default written out, made when needed
+
+    def base_value(key: str) -> Any:
+        """The value a sampled key replaces (its vector size is the draws'): the file's, else the default."""
+        value = get_dotted(base_with_set, key)
+        if value is None:
+            if not resolved:
+                try:
+                    resolved.append(scenario_to_dict(parse_scenario(base_with_set, base_source)))
+                except ScenarioError:  # the base needs the sampled keys to be valid: no defaults to read
+                    resolved.append({})
+            value = get_dotted(resolved[0], key)
+        return value
+
+    sample = tuple(parse_distribution(key, d, base_value(key), "sample") for key, d in sample_raw.items())
     grid = []
     for key, values in grid_raw.items():
         if not isinstance(values, list) or not values:
