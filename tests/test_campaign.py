@@ -490,3 +490,13 @@ def test_a_sampled_vector_key_the_base_file_leaves_out_takes_its_size_from_the_d
     assert dist.size == 3
     draw = IndependentSource(spec).draw(0)
     assert len(draw.values["plant.wind"]) == 3 and draw.redraws == 0
+
+
+def test_the_seed_column_is_the_seed_the_run_used_when_the_grid_fixes_it(tmp_path: Path) -> None:
+    text = 'name = "s"\nbase = "paper"\nruns = 1\n[set]\n"plant.kind" = "pointmass"\n[grid]\n"plant.seed" = [11, 12]\n'
+    spec = load_spec(_spec(tmp_path, text))
+    jobs = jobs_for(spec, IndependentSource(spec).draw(0))
+    assert [j.seed for j in jobs] == [11, 12] == [j.raw["plant"]["seed"] for j in jobs]
+    free = load_spec(_spec(tmp_path, SMALL.format(runs=1), "free.toml"))
+    draw = IndependentSource(free).draw(0)
+    assert {j.seed for j in jobs_for(free, draw)} == {draw.seed}  # not fixed: the run's own seed

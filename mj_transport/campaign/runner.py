@@ -161,12 +161,15 @@ def jobs_for(
         values = {**cell, **draw.values}
         raw = spec.scenario_raw(cell, draw.values, draw.obstacles)
         n_obs = len(raw.get("obstacles", []))
+        # The seed the run's disturbances use: the draw's, unless [set] or [grid] fixes plant.seed.
+        fixed_seed = raw.get("plant", {}).get("seed") if isinstance(raw.get("plant"), dict) else None
+        seed = fixed_seed if isinstance(fixed_seed, int) and not isinstance(fixed_seed, bool) else draw.seed
         out.append(
             Job(
                 index=draw.run * len(all_cells) + c,
                 run=draw.run,
                 cell=c,
-                seed=draw.seed,
+                seed=seed,
                 redraws=draw.redraws,
                 raw=raw,
                 source=spec.base_source,
