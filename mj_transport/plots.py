@@ -35,6 +35,13 @@ OVERLAY_FILES = (
 )
 
 DPI = 120
+
+
+def _time_axis(ax: Any, t: np.ndarray) -> None:
+    """The x range of a time axis: the run's times (a one-step run has one time: left to autoscale)."""
+    if len(t) and t[-1] > t[0]:
+        ax.set_xlim(t[0], t[-1])
+
 DRONE_COLORS = ("tab:blue", "tab:orange")
 OBSTACLE_COLORS = ("tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
 RUN_COLORS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown")
@@ -159,7 +166,7 @@ def plot_goal_distance(run: RunLog, path: Path, arrival: float | None) -> Path:
         ax.axvline(arrival, color="tab:green", lw=1.0, ls="-.", label=f"arrival {arrival:.2f} s")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("distance to goal [m]")
-    ax.set_xlim(t[0], t[-1])
+    _time_axis(ax, t)
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
     ax.legend()
@@ -181,7 +188,7 @@ def plot_clearance(run: RunLog, path: Path) -> Path:
     ax.axhline(m, color="k", lw=0.8, ls="--", label=f"safety bound {m:.3f} m")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("rod-to-surface clearance [m]")
-    ax.set_xlim(t[0], t[-1])
+    _time_axis(ax, t)
     if c.size:
         top = float(c.max())
         ax.set_ylim(min(float(c.min()), 0.0) - 0.03 * top, top * 1.05)
@@ -226,7 +233,7 @@ def plot_switching(run: RunLog, path: Path) -> Path:
     ax2.set_ylabel("model index $j^*$ [-]")
     ax2.set_xlabel("time [s]")
     ax2.set_ylim(0, run["theta_initial"].shape[0] + 1)
-    ax2.set_xlim(ts[0], ts[-1])
+    _time_axis(ax2, ts)
     ax2.grid(alpha=0.3)
     ax2.legend(loc="lower right")
     return _save(fig, path)
@@ -266,7 +273,7 @@ def plot_estimates(run: RunLog, path: Path) -> Path:
     ax2.plot(ts, run["phi"], color="k", lw=1.0, label=r"error bound $\phi$")
     ax2.set_ylabel(r"$\phi$ [-]")
     ax2.set_xlabel("time [s]")
-    ax2.set_xlim(ts[0], ts[-1])
+    _time_axis(ax2, ts)
     ax2.grid(alpha=0.3)
     ax2.legend(loc="upper right")
     return _save(fig, path)
@@ -301,7 +308,7 @@ def plot_rod(run: RunLog, path: Path) -> Path:
         axes[1].grid(alpha=0.3)
         axes[1].legend(loc="upper right")
     axes[-1].set_xlabel("time [s]")
-    axes[-1].set_xlim(t[0], t[-1])
+    _time_axis(axes[-1], t)
     return _save(fig, path)
 
 
@@ -341,7 +348,7 @@ def plot_qp_activity(run: RunLog, path: Path) -> Path:
     ax[3].set_ylim(0, umax * 1.1)
     ax[3].legend(fontsize=7, loc="upper right")
     ax[3].set_xlabel("time [s]")
-    ax[3].set_xlim(ts[0], ts[-1])
+    _time_axis(ax[3], ts)
     for a in ax:
         a.grid(alpha=0.3)
     return _save(fig, path)
@@ -411,7 +418,7 @@ def plot_quadrotor(run: RunLog, path: Path) -> Path:
     ax[3].legend(fontsize=7, loc="upper right")
     ax[3].set_xlabel("time [s]")
     if len(ts):
-        ax[3].set_xlim(ts[0], ts[-1])
+        _time_axis(ax[3], ts)
     for axis in ax:
         axis.grid(alpha=0.3)
     return _save(fig, path)
