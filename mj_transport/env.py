@@ -15,7 +15,12 @@ in MuJoCo): the action is still the six accelerations, bounded by the (possibly 
 ``plant.quadrotor.limit_u_max``) ``controller.u_max``.
 
 Actions: the six accelerations ``u = [u1, u2]`` of model (24) [m/s^2], bounded by
-``controller.u_max``. Observations (an ``OrderedDict``): ``state`` (12,) ``[x1, v1, x2, v2]``,
+``controller.u_max`` (clipped into that box; a wrong shape or a NaN is a ``ValueError``). Of the
+plant's disturbances the environment models the wind and the static drag; a scenario with gusts,
+sensor noise, input delay or lag, or a drag schedule is refused (:func:`load` raises a
+``ScenarioError`` naming the key): those run through :func:`mj_transport.experiment.simulate`.
+
+Observations (an ``OrderedDict``): ``state`` (12,) ``[x1, v1, x2, v2]``,
 ``positions`` (2, 3) [m], ``velocities`` (2, 3) [m/s], ``goal_error`` (2,) distance of each drone
 to its goal [m], ``clearance`` (n_obs,) segment clearance to each obstacle surface [m],
 ``rod_axial_load`` (2,) [N] (tension positive). Reward: minus the mean goal distance [m].
@@ -34,6 +39,7 @@ from dm_control.suite import base
 from dm_env import specs
 from numpy.typing import NDArray
 
+from mj_transport.errors import ScenarioError
 from mj_transport.mjcf_model import DRONE_BODIES, ROTORS, ForceMap, build_quadrotor_spec, scene_xml
 from mj_transport.plants.mujoco_plant import rod_axial_load
 from mj_transport.scenario import Scenario, load_scenario, segment_clearance
@@ -155,11 +161,20 @@ class TransportTask(base.Task):
 
     def before_step(self, action: FloatArray, physics: TransportPhysics) -> None:
         """Accelerations to actuator forces (zero-order hold over the sub-steps); on quadrotors, the
-        command the flight stack holds over them."""
+        command the flight stack holds over them. The action is clipped into the action spec's
+        box, ``[-u_max, u_max]``, as the paper's controller clips its own input.
+
+        Raises:
+            ValueError: the action is not six finite numbers.
+        """
+        u = np.asarray(action, dtype=float)
+        if u.shape != (6,) or not np.isfinite(u).all():
+            raise ValueError(f"action: got {action!r}; expected six finite accelerations [m/s^2], shape (6,)")
+        u = np.clip(u, -self._u_max, self._u_max)
         if isinstance(physics, QuadrotorPhysics):
-            physics.set_command(np.asarray(action, dtype=float))
+            physics.set_command(u)
         else:
-            physics.data.ctrl[:6] = self.force_map(np.asarray(action, dtype=float))
+            physics.data.ctrl[:6] = self.force_map(u)
 
     def get_observation(self, physics: TransportPhysics) -> collections.OrderedDict[str, FloatArray]:
         """The observations listed in the module docstring."""
@@ -182,6 +197,33 @@ class TransportTask(base.Task):
         return -float(np.mean(np.linalg.norm(pos - self._goal, axis=1)))
 
 
+def _check_modelled(scenario: Scenario) -> None:
+    """Refuses the disturbances the environment does not reproduce (it models the wind and the
+    static drag, through the actuators' bias, and nothing else of ``plant``): a silently
+    undisturbed episode would be mistaken for a disturbed one.
+
+    Raises:
+        ScenarioError: naming the first such key.
+    """
+    pl = scenario.plant
+    unmodelled = (
+        ("plant.gust.intensity", pl.gust.intensity, pl.gust.intensity > 0.0),
+        ("plant.sensor_noise.position", pl.sensor_noise.position, pl.sensor_noise.position > 0.0),
+        ("plant.sensor_noise.velocity", pl.sensor_noise.velocity, pl.sensor_noise.velocity > 0.0),
+        ("plant.input_delay", pl.input_delay, pl.input_delay > 0.0),
+        ("plant.actuator_tau", pl.actuator_tau, pl.actuator_tau > 0.0),
+        ("plant.drag_schedule", [[t, list(th)] for t, th in pl.drag_schedule], bool(pl.drag_schedule)),
+    )
+    for key, value, present in unmodelled:
+        if present:
+            raise ScenarioError(
+                key,
+                value,
+                "the dm_control environment models the wind and the static drag only; run this "
+                "disturbance with mj_transport.experiment.simulate (or set it to 0 here)",
+            )
+
+
 def load(scenario: Scenario | str, init_noise: float = 0.0, random: Any = None) -> control.Environment:
     """The dm_control environment of a scenario (a bundled name, a ``.toml`` path or a Scenario).
 
@@ -192,6 +234,7 @@ def load(scenario: Scenario | str, init_noise: float = 0.0, random: Any = None) 
     """
     if isinstance(scenario, str):
         scenario = load_scenario(scenario, {"plant.kind": "mujoco"})
+    _check_modelled(scenario)
     physics: TransportPhysics
     if scenario.plant.kind == "quadrotor":
         from mj_transport.plants.quadrotor import _options

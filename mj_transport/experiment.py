@@ -52,8 +52,9 @@ class Run:
     def save(self, out: Path | str, log: bool = True) -> Path:
         """Writes ``metrics.json``, ``scenario.toml`` and (unless ``log`` is False) ``log.npz``.
 
-        A folder that held an earlier run loses that run's video and plots first, so that what
-        it holds is this run's alone (they are written again from this run when asked for).
+        A folder that held an earlier run loses that run's video, plots and (with ``log`` False)
+        log first, so that what it holds is this run's alone (they are written again from this
+        run when asked for).
 
         Returns:
             The folder.
@@ -61,7 +62,7 @@ class Run:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         if (out / METRICS_FILE).is_file():
-            for name in (VIDEO_FILE, QUADROTOR_PLOT, *PLOT_FILES):
+            for name in (VIDEO_FILE, QUADROTOR_PLOT, *PLOT_FILES, *(() if log else (LOG_FILE,))):
                 (out / name).unlink(missing_ok=True)
         write_scenario(self.scenario, out / SCENARIO_FILE)
         if log:

@@ -22,7 +22,13 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers import ControllerConfig, IdentificationDivergedError, TransportController, initial_estimates
+from controllers import (
+    ControllerConfig,
+    ControlStep,
+    IdentificationDivergedError,
+    TransportController,
+    initial_estimates,
+)
 from mj_transport.disturbances import Disturbances
 from mj_transport.errors import RunDivergedError
 from mj_transport.plants import Plant, make_plant
@@ -92,8 +98,9 @@ class Controller(Protocol):
     an attribute ``u`` and any of the other fields of :class:`controllers.ControlStep` (``u_ref``,
     ``j_star``, ``theta_hat``, ``phi``, ``h``, slacks, QP outcomes, ...), each of which is logged
     when present. The paper's :class:`controllers.TransportController` is the default. The loop
-    keeps the returned objects until the run ends and logs their fields then, so a step must not
-    modify the arrays of an earlier step's output afterwards (a bare array is copied).
+    keeps the returned objects until the run ends and logs their fields then, so a step must
+    return a new object (with new arrays) every step and not modify an earlier step's output
+    afterwards (a bare array is copied); a logged field must be given at every step or never.
     """
 
     def step(self, x: FloatArray) -> Any:
@@ -200,6 +207,8 @@ def _run(
         except IdentificationDivergedError as exc:
             raise RunDivergedError(f"t = {k * dt:.3f} s: {exc}") from exc
         t1 = clock()
+        if type(s) in (list, tuple):  # a plain sequence of six numbers is an input too (not a NamedTuple)
+            s = np.asarray(s, dtype=float)
         u = s if isinstance(s, np.ndarray) else s.u
         x = plant.step(u)
         t2 = clock()
@@ -212,7 +221,8 @@ def _run(
         plant_series.write(plant.signals())
         if getattr(s, "theta_models", None) is not None and getattr(s, "phi", None) is not None:
             bound.add(k, s.theta_models, s.phi)
-            s.theta_models = None  # copied into the chunk; the N x p estimates of every step are not kept
+            if isinstance(s, ControlStep):  # copied into the chunk; the N x p estimates of every step are not kept
+                s.theta_models = None
         steps.append(s.copy() if isinstance(s, np.ndarray) else s)  # a bare array may be a reused buffer
         controller_us[k] = (t1 - t0) * 1e6
         plant_us[k] = (t2 - t1) * 1e6
@@ -371,9 +381,20 @@ def _step_arrays(steps: list[Any]) -> dict[str, np.ndarray]:
         return {"u": np.array(steps, dtype=float)}
     out: dict[str, np.ndarray] = {}
     for name, dtype in STEP_FIELDS.items():
-        if getattr(steps[0], name, None) is None:
+        values = [getattr(s, name, None) for s in steps]
+        given = [v is not None for v in values]
+        if not any(given):
             continue
-        out[name] = np.array([getattr(s, name) for s in steps], dtype=dtype)
+        if not all(given):
+            k = given.index(not given[0])
+            raise ValueError(
+                f"controller step field {name!r} is {'set' if given[0] else 'None'} at step 0 but "
+                f"{'None' if given[0] else 'set'} at step {k}: return each logged field at every step or never"
+            )
+        try:
+            out[name] = np.array(values, dtype=dtype)
+        except ValueError as exc:
+            raise ValueError(f"controller step field {name!r} changes shape between steps ({exc})") from exc
     return out
 
 

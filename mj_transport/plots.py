@@ -42,6 +42,7 @@ def _time_axis(ax: Any, t: np.ndarray) -> None:
     if len(t) and t[-1] > t[0]:
         ax.set_xlim(t[0], t[-1])
 
+
 DRONE_COLORS = ("tab:blue", "tab:orange")
 OBSTACLE_COLORS = ("tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
 RUN_COLORS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown")
@@ -435,7 +436,8 @@ def write_plots(run: RunLog, metrics: Mapping[str, Any], out_dir: Path) -> list[
 
     Returns:
         The written files, in the order of :data:`PLOT_FILES` (then :data:`QUADROTOR_PLOT` for
-        runs on the quadrotor plant).
+        runs on the quadrotor plant); a plot whose series the run lacks (a custom controller
+        that logs no switching or estimates) is skipped.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -452,7 +454,12 @@ def write_plots(run: RunLog, metrics: Mapping[str, Any], out_dir: Path) -> list[
     ]
     if "u_realised" in run.arrays:
         jobs.append((QUADROTOR_PLOT, lambda p: plot_quadrotor(run, p)))
-    written = [fn(out_dir / name) for name, fn in jobs]
+    written = []
+    for name, fn in jobs:
+        try:
+            written.append(fn(out_dir / name))
+        except KeyError as exc:  # a series this controller does not log (a custom one): no such plot
+            log.info("%s skipped: the run has no %s series", name, exc)
     log.info("wrote %d plots to %s in %.2f s", len(written), out_dir, time.perf_counter() - t0)
     return written
 

@@ -144,3 +144,43 @@ def test_bound_ratio_chunks_equal_the_definition(n_param: int) -> None:
     assert len(steps) > 2 * _BoundRatio.CHUNK and got.shape == (len(steps),)
     np.testing.assert_allclose(got, want, rtol=1e-14, atol=0)
     assert np.ptp(dist.theta_steps[:, 0]) > 0  # the truth does change within the run
+
+
+def test_custom_controllers_that_break_the_protocol_get_a_message_naming_what() -> None:
+    """A NaN or a wrong shape from a controller stops the point-mass run like the MuJoCo plant's;
+    a field logged at some steps only is named; a plain list is an input; a frozen step object
+    is not written to."""
+    import dataclasses
+
+    from mj_transport.plants import PlantDivergedError
+
+    scenario = load_scenario("paper", {"plant.kind": "pointmass", "duration": 0.2})
+
+    class Constant:
+        def __init__(self, out: object) -> None:
+            self.out, self.k = out, 0
+
+        def step(self, x: np.ndarray) -> object:
+            self.k += 1
+            return self.out(self.k) if callable(self.out) else self.out
+
+    def factory(out: object):  # type: ignore[no-untyped-def]
+        return lambda config, x0, dt: Constant(out)
+
+    with pytest.raises(PlantDivergedError, match="6 finite accelerations"):
+        simulate(scenario, controller=factory(lambda k: np.full(6, np.nan if k > 5 else 0.0)))
+    with pytest.raises(PlantDivergedError, match="6 finite accelerations"):
+        simulate(scenario, controller=factory(np.ones(1)))
+
+    @dataclasses.dataclass(frozen=True)
+    class Step:
+        u: np.ndarray
+        phi: float | None = None
+        theta_models: np.ndarray | None = None
+
+    log = simulate(scenario, controller=factory([0.0] * 6))
+    assert log["u"].shape == (20, 6)
+    log = simulate(scenario, controller=factory(lambda k: Step(np.zeros(6), 1.0, np.ones((3, 6)))))
+    assert log["phi"].shape == (20,) and "bound_ratio" in log
+    with pytest.raises(ValueError, match="field 'phi' is set at step 0 but None at step 1"):
+        simulate(scenario, controller=factory(lambda k: Step(np.zeros(6), 1.0 if k == 1 else None)))

@@ -108,3 +108,28 @@ def test_quadrotor_kind_flies_the_quadrotor_scene_as_the_plant_does() -> None:
     np.testing.assert_allclose(ts.observation["rod_axial_load"], plant.rod_axial_load(), atol=1e-9)
     R = env.physics.named.data.xmat["drone1"].reshape(3, 3)
     assert R[2, 2] < 0.999  # the drones tilt to push sideways
+
+
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [("plant.gust.intensity", 2.0), ("plant.sensor_noise.position", 0.05), ("plant.input_delay", 0.1),
+     ("plant.actuator_tau", 0.2), ("plant.drag_schedule", [[1.0, [1.5] * 6]])],
+)  # fmt: skip
+def test_a_disturbance_the_environment_does_not_model_is_refused(key: str, value: object) -> None:
+    from mj_transport.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
+        load(load_scenario("paper", {"plant.kind": "mujoco", key: value}))
+
+
+def test_actions_are_clipped_into_the_spec_and_bad_ones_raise() -> None:
+    a, b = load("paper"), load("paper")
+    a.reset()
+    b.reset()
+    big = np.array([100.0, 0, 0, 0, 0, 0])
+    inside = np.array([float(np.max(a.action_spec().maximum)), 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(a.step(big).observation["state"], b.step(inside).observation["state"])
+    with pytest.raises(ValueError, match="action"):
+        a.step(np.zeros(5))
+    with pytest.raises(ValueError, match="action"):
+        a.step(np.full(6, np.nan))

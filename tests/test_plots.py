@@ -50,3 +50,23 @@ def test_overlay_plots(
     _check_pngs(paths, OVERLAY_FILES)
     with pytest.raises(ValueError, match="empty"):
         write_overlay_plots({}, tmp_path)
+
+
+def test_a_custom_controller_gets_the_plots_and_video_its_log_supports(tmp_path: Path) -> None:
+    """A controller that returns bare inputs logs no switching, estimates or QP activity: those
+    plots are skipped, the others and the video (with a HUD of what is logged) are written."""
+    import imageio.v3 as iio
+
+    from mj_transport.experiment import simulate as run_experiment
+    from mj_transport.experiment import write_products
+    from mj_transport.render import VideoOptions
+
+    class Hover:
+        def step(self, x: np.ndarray) -> np.ndarray:
+            return np.zeros(6)
+
+    sc = load_scenario("paper", {"plant.kind": "pointmass", "duration": 0.5})
+    run = run_experiment(sc, controller=lambda config, x0, dt: Hover())
+    done = write_products(run, tmp_path, plots=True, video=VideoOptions(width=96, height=64, fps=10))
+    assert done["plots"] == ["trajectory_3d.png", "goal_distance.png", "clearance.png", "rod.png"]
+    assert len(iio.imread(tmp_path / "video.mp4")) == 5

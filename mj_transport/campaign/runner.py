@@ -36,7 +36,7 @@ from mj_transport.campaign.spec import CampaignSpec, load_spec
 from mj_transport.campaign.stats import max_halfwidth, summarize
 from mj_transport.campaign.worker import Job
 from mj_transport.errors import ScenarioError
-from mj_transport.io import output_folder
+from mj_transport.io import json_safe, output_folder
 
 __all__ = ["CampaignOptions", "CampaignResult", "jobs_for", "replay_raw", "run_campaign"]
 
@@ -205,7 +205,8 @@ def _meta(spec: CampaignSpec, o: CampaignOptions) -> dict[str, Any]:
 
 
 def _comparable(rec: Mapping[str, Any]) -> dict[str, Any]:
-    return {k: rec.get(k) for k in COLUMNS if k != "wall_time_s"} | {"values": rec.get("values")}
+    """The fields two runs of one draw share, as ``runs.jsonl`` holds them (a NaN is null there)."""
+    return json_safe({k: rec.get(k) for k in COLUMNS if k != "wall_time_s"} | {"values": rec.get("values")})
 
 
 def _same_campaign(spec: CampaignSpec, o: CampaignOptions, meta_path: Path, option: str) -> None:

@@ -26,6 +26,7 @@ authority) or not (``model``: the model or the estimate was wrong while the QP w
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import tempfile
@@ -145,7 +146,11 @@ def _simulate_one(scenario: Any, controller: str | None = None) -> Run:
 
 
 def _min(values: Any, default: float | None = None) -> float | None:
-    vals = [float(v) for v in values] if isinstance(values, list | tuple) else [float(values)]
+    """The least value; NaN when any is NaN or None (missing evidence is not a large clearance)."""
+    raw = values if isinstance(values, list | tuple) else [values]
+    vals = [math.nan if v is None else float(v) for v in raw]
+    if any(math.isnan(v) for v in vals):
+        return math.nan
     return min(vals) if vals else default
 
 
@@ -161,7 +166,8 @@ def classify(metrics: Mapping[str, Any]) -> str:
         return "contact"
     clear = least_clearance(metrics)
     h = metrics.get("min_h")
-    if (clear is not None and clear < 0.0) or (h is not None and h < 0.0):
+    # a NaN clearance or barrier (a controller's NaN that reached the log) is no evidence of safety
+    if (clear is not None and not clear >= 0.0) or (h is not None and not h >= 0.0):
         return "clearance"
     if metrics.get("aclf_failed_steps", 0) + metrics.get("acbf_failed_steps", 0) > 0:
         return "qp_failure"

@@ -16,11 +16,14 @@ point of Fig. 11).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
 from controllers.model import TransportModel
 from mj_transport.disturbances import Disturbances
+from mj_transport.plants.base import PlantDivergedError
 from mj_transport.scenario import Scenario
 
 __all__ = ["PointMassPlant"]
@@ -61,13 +64,24 @@ class PointMassPlant:
         return self.x.copy()
 
     def step(self, u: FloatArray) -> FloatArray:
-        """One forward-Euler step of model (24) with the step's truth and disturbances."""
+        """One forward-Euler step of model (24) with the step's truth and disturbances.
+
+        Raises:
+            PlantDivergedError: ``u`` is not six finite accelerations, or the state is not finite.
+        """
+        u = np.asarray(u, dtype=float)
+        if u.shape != (6,) or not math.isfinite(u.dot(u)):
+            t0 = self.k * self.dt
+            raise PlantDivergedError(f"t = {t0:.3f} s: input u must be 6 finite accelerations, got {u!r}")
         d = self.disturbances
         u = d.apply(u)
         if self.gain is not None:
             u = self.gain * u
         self.x = self.x + self.dt * self.model.xdot(self.x, d.theta(self.k), u + d.force(self.k) / self.masses)
         self.k += 1
+        if not math.isfinite(self.x.dot(self.x)):
+            t0 = (self.k - 1) * self.dt
+            raise PlantDivergedError(f"non-finite state after the control step from t = {t0:.3f} s")
         return self.x.copy()
 
     def signals(self) -> dict[str, FloatArray]:

@@ -49,11 +49,11 @@ class Panel:
     time: FloatArray  # (F,) [s] run time of each frame
     trails: FloatArray  # (F, 2, TRAIL_SAMPLES + 1, 3) [m]
     clearance: FloatArray  # (F, n_obs) [m]
-    active: NDArray[np.bool_]  # (F, n_obs)
+    active: NDArray[np.bool_]  # (F, n_obs); all False when the controller logged no ACBF activity
     contact: NDArray[np.bool_]  # (F, n_obs)
-    j_star: NDArray[np.int32]  # (F,)
-    theta: FloatArray  # (F, 6)
-    phi: FloatArray  # (F,)
+    j_star: NDArray[np.int32] | None  # (F,); None when the controller logged no selection (a custom one)
+    theta: FloatArray | None  # (F, 6), or None as j_star
+    phi: FloatArray | None  # (F,), or None as j_star
     margin: float  # [m] collision radius plus the ACBF margin
     tilt: FloatArray | None = None  # (F, 2) [deg] largest tilt of each drone in the step (quadrotors)
     saturated: NDArray[np.bool_] | None = None  # (F, 2) a rotor allocation desaturated in the step
@@ -118,11 +118,15 @@ def panel(run: Any, times: FloatArray, label: str) -> Panel:
         time=t[k],
         trails=_trails(t, x, t[k]),
         clearance=clearance,
-        active=np.asarray(a["acbf_active"], dtype=bool)[s].reshape(F, n_obs),
+        active=(
+            np.asarray(a["acbf_active"], dtype=bool)[s].reshape(F, n_obs)
+            if "acbf_active" in a
+            else np.zeros((F, n_obs), dtype=bool)
+        ),
         contact=np.asarray(contact, dtype=bool).reshape(F, n_obs),
-        j_star=np.asarray(a["j_star"])[s].astype(np.int32),
-        theta=np.asarray(a["theta_hat"], dtype=float)[s][:, 0:6],  # the drag part
-        phi=np.asarray(a["phi"], dtype=float)[s],
+        j_star=np.asarray(a["j_star"])[s].astype(np.int32) if "j_star" in a else None,
+        theta=np.asarray(a["theta_hat"], dtype=float)[s][:, 0:6] if "theta_hat" in a else None,  # the drag part
+        phi=np.asarray(a["phi"], dtype=float)[s] if "phi" in a else None,
         margin=float(run.collision_radius + sc.controller.acbf.margin),
         tilt=np.degrees(np.asarray(a["tilt_max"], dtype=float)[s]) if "tilt_max" in a else None,
         saturated=(np.asarray(a["rotor_saturation"])[s] > 0.0) if "rotor_saturation" in a else None,

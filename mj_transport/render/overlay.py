@@ -117,18 +117,20 @@ class Overlay:
             least = f"least clearance {clear[i]:6.3f} m (O{i + 1})"
         else:
             least = "no obstacles"
-        th = " ".join(f"{v:4.2f}" for v in p.theta[f])
         if contact:
             status = "contact: " + ", ".join(f"O{i + 1}" for i in np.nonzero(p.contact[f])[0])
         else:
             status = "contact: none"
         active = [f"O{i + 1}" for i in np.nonzero(p.active[f])[0]]
-        lines = [
-            f"t = {p.time[f]:6.2f} s    j* = {int(p.j_star[f]):3d}    phi = {p.phi[f]:6.3f}",
-            f"theta_j* = [{th}]",
-            least,
-            f"{status}    ACBF active: {', '.join(active) if active else '-'}",
-        ]
+        head = f"t = {p.time[f]:6.2f} s"
+        if p.j_star is not None:
+            head += f"    j* = {int(p.j_star[f]):3d}"
+        if p.phi is not None:
+            head += f"    phi = {p.phi[f]:6.3f}"
+        lines = [head]
+        if p.theta is not None:
+            lines.append("theta_j* = [" + " ".join(f"{v:4.2f}" for v in p.theta[f]) + "]")
+        lines += [least, f"{status}    ACBF active: {', '.join(active) if active else '-'}"]
         if p.tilt is not None and p.saturated is not None:  # quadrotor plant
             sat = ", ".join(f"{d + 1}" for d in np.nonzero(p.saturated[f])[0]) or "-"
             lines.append(f"tilt {p.tilt[f, 0]:4.1f} / {p.tilt[f, 1]:4.1f} deg    rotors saturated: {sat}")
