@@ -256,6 +256,12 @@ def cmd_check(args: argparse.Namespace) -> int:
             print(f"  {line}")
         return EXIT_VIOLATION
     print("OK: no contact, every clearance positive")
+    h = run.metrics.get("min_h")
+    if h is not None and h < 0.0:  # inside the inflated obstacle, not touching: a campaign's 'clearance'
+        print(
+            f"note: min h = {h:.4f} < 0: the transport entered an obstacle's safety margin without touching "
+            "it (campaigns and falsify count this as the outcome 'clearance')"
+        )
     return EXIT_OK
 
 

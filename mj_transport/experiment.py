@@ -132,7 +132,8 @@ def simulate(
 
 
 def violations(metrics: dict[str, Any], scenario: Scenario) -> list[str]:
-    """What a run violated (contacts, non-positive clearances), with where and when: the verdict of ``check``."""
+    """What a run violated (contacts with obstacles or the floor, non-positive clearances), with
+    where and when: the verdict of ``check``."""
     found = []
     for i, c in enumerate(metrics["min_clearance"]):
         if not _positive(c):
@@ -151,6 +152,9 @@ def violations(metrics: dict[str, Any], scenario: Scenario) -> list[str]:
                 f"obstacle {i} at {list(where)}: {n} physics steps in contact, first at t = {first} s, "
                 f"max penetration {pen:.4f} m"
             )
+    other = metrics.get("other_contact_steps", 0) or 0
+    if other > 0:
+        found.append(f"the transport touched the floor (or another non-obstacle geom) in {other} physics steps")
     return found
 
 

@@ -437,7 +437,8 @@ def build_quadrotor_spec(scenario: Scenario, options: QuadrotorOptions) -> mujoc
     rod = spec.body("rod")
     for k, (name, sign) in enumerate(zip(DRONE_BODIES, (-1.0, 1.0), strict=True)):
         quad = quadrotor_spec(options, tr.drone_mass[k])
-        quad.option.gravity = spec.option.gravity  # the same gravity: attach warns on a conflict
+        quad.option.gravity = spec.option.gravity  # the same options: attach warns on a conflict
+        quad.option.timestep = spec.option.timestep
         frame = rod.add_frame(pos=[sign * half, 0.0, h])
         body = frame.attach_body(quad.body("quadrotor"), f"{name}_", "")
         body.name = name

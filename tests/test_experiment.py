@@ -182,3 +182,13 @@ def test_a_run_into_a_used_folder_leaves_none_of_the_earlier_runs_products(tmp_p
     (tmp_path / "notes.txt").write_text("the user's own file")
     assert main([*args, "--no-video", "--no-plots"]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["log.npz", "metrics.json", "notes.txt", "scenario.toml"]
+
+
+def test_check_counts_a_floor_contact_as_a_violation() -> None:
+    from mj_transport.experiment import violations
+
+    s = load_scenario("paper", {"plant.kind": "mujoco"})
+    safe = {"min_clearance": [0.4] * 4, "min_clearance_time": [1.0] * 4, "contact_steps_per_obstacle": [0] * 4}
+    assert violations({**safe, "other_contact_steps": 0}, s) == []
+    (found,) = violations({**safe, "other_contact_steps": 354}, s)
+    assert "floor" in found and "354" in found

@@ -45,6 +45,27 @@ def test_a_spec_with_nothing_to_sample_is_a_clear_error(tmp_path: Path, capsys: 
     assert "nothing to search" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    ("argv", "named"),
+    [
+        (["--seed", "-1"], "--seed"),
+        (["--worst", "-1"], "--worst"),
+        (["--estimate", "--estimate-level", "0"], "--estimate-level"),
+        (["--estimate", "--estimate-final", "1"], "--estimate-final"),
+        (["--map", "plant.gust.intensity,controller.u_max", "--map-reps", "0"], "--map-reps"),
+        (["--run-timeout", "-1"], "--run-timeout"),
+        (["--run-timeout", "nan"], "--run-timeout"),
+    ],
+)
+def test_a_bad_falsify_option_is_one_line_before_any_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], named: str
+) -> None:
+    out = tmp_path / "o"
+    assert main(["falsify", str(_spec(tmp_path, KNOWN)), "--out", str(out), "--no-video", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and named in err and not out.exists()
+
+
 def test_map_keys_must_be_sampled_scalars(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError, match="--map"):
         run_falsify(_spec(tmp_path, KNOWN), FalsifyOptions(map=("plant.gust.intensity", "controller.u_max")))

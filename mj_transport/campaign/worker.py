@@ -10,7 +10,7 @@ Outcomes, first match wins:
 * ``error`` -- the run raised; ``timeout`` -- it passed the run time limit;
 * ``diverged`` -- the plant or the controller's identification diverged
   (:class:`~mj_transport.errors.RunDivergedError`);
-* ``contact`` -- MuJoCo reported a contact of the transport with an obstacle;
+* ``contact`` -- MuJoCo reported a contact of the transport with an obstacle or the floor;
 * ``clearance`` -- the least clearance (MuJoCo's geometric one where there is one, else the
   segment's) went negative, or the barrier h did, without contact;
 * ``qp_failure`` -- some ACLF-QP or ACBF-QP found no solution, the run otherwise safe;
@@ -162,7 +162,7 @@ def least_clearance(metrics: Mapping[str, Any]) -> float | None:
 
 def classify(metrics: Mapping[str, Any]) -> str:
     """The outcome of a run that finished (see the module docstring)."""
-    if metrics.get("contacts", 0) > 0:
+    if metrics.get("contacts", 0) > 0 or (metrics.get("other_contact_steps") or 0) > 0:  # obstacles or the floor
         return "contact"
     clear = least_clearance(metrics)
     h = metrics.get("min_h")

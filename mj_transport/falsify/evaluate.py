@@ -35,6 +35,7 @@ from mj_transport.campaign.stats import summarize
 from mj_transport.errors import ScenarioError
 from mj_transport.falsify.choices import SCORES
 from mj_transport.falsify.space import Dim, Space
+from mj_transport.io import json_safe
 
 __all__ = ["CampaignEvaluator", "record_score", "space_of"]
 
@@ -187,4 +188,4 @@ class CampaignEvaluator:
         self.records.sort(key=lambda r: r["index"])
         write_results_csv(self.records, self.out / "results.csv")
         summary = summarize(self.records, self.spec.cells, self.spec.failures)
-        (self.out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+        (self.out / "summary.json").write_text(json.dumps(json_safe(summary), indent=2, default=str, allow_nan=False))

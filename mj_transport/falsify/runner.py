@@ -41,6 +41,7 @@ from mj_transport.falsify.methods import Z_RANGE, RandomSearch, make_method
 from mj_transport.falsify.search import SearchTrace, run_search
 from mj_transport.falsify.shrink import Move, shrink
 from mj_transport.falsify.space import Space
+from mj_transport.io import json_safe
 
 __all__ = ["FalsifyOptions", "FalsifyResult", "nominal_point", "run_falsify"]
 
@@ -124,6 +125,19 @@ def _check(o: FalsifyOptions, spec: CampaignSpec, space: Space) -> None:
     for name, v in (("--budget", o.budget), ("--workers", o.workers), ("--batch", o.batch)):
         if v is not None and v < 1:
             raise ScenarioError(name, v, "expected a positive integer")
+    for name, v, least in (("--seed", o.seed, 0), ("--worst", o.worst, 0), ("--map-size", o.map_size, 1),
+                           ("--map-reps", o.map_reps, 1)):  # fmt: skip
+        if v < least:
+            raise ScenarioError(name, v, f"expected an integer >= {least}")
+    if o.estimate:
+        if o.estimate_level < 2:
+            raise ScenarioError("--estimate-level", o.estimate_level, "expected at least 2 draws per level")
+        if o.estimate_final < 2:
+            raise ScenarioError("--estimate-final", o.estimate_final, "expected at least 2 draws")
+    if o.run_timeout is not None and not (math.isfinite(o.run_timeout) and o.run_timeout > 0):
+        raise ScenarioError("--run-timeout", o.run_timeout, "expected a finite positive number of seconds")
+    if o.address is not None and o.backend != "ray":
+        raise ScenarioError("--address", o.address, "expected only with --backend ray")
     if o.map is not None:
         scalar = [d.key for d in spec.sample if d.dim == 1 and d.kind != "choice"]
         for key in o.map:
@@ -431,7 +445,7 @@ def run_falsify(spec: CampaignSpec | str | Path, options: FalsifyOptions | None 
             e.close()
         backend.close()
     summary["elapsed_s"] = time.perf_counter() - t0
-    (out / "falsify.json").write_text(json.dumps(summary, indent=2, default=str))
+    (out / "falsify.json").write_text(json.dumps(json_safe(summary), indent=2, default=str, allow_nan=False))
     result.summary = summary
     return result
 
