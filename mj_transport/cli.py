@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import re
 import sys
 import zipfile
 from collections.abc import Callable, Sequence
@@ -34,6 +35,8 @@ EXIT_OK, EXIT_VIOLATION, EXIT_USAGE = 0, 1, 2
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:  # argparse hook: usage errors exit 2
+        # "argument --fps: --fps: got ..." (argparse's prefix before a message that names the option)
+        message = re.sub(r"^argument (\S+): \1: ", r"\1: ", message)
         self.exit(EXIT_USAGE, f"mj-transport: error: {message}\n")
 
 

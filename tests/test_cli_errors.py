@@ -117,7 +117,8 @@ def test_bad_command_line_values(argv: list[str], field: str, capsys: pytest.Cap
         code = main(argv)
         raise SystemExit(code)
     assert exc.value.code == 2
-    assert field in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert field in err and err.count(argv[-2] if argv[-2].startswith("--") else field) == 1, err
 
 
 def test_console_script_reports_without_traceback(tmp_path: Path) -> None:
