@@ -253,7 +253,7 @@ class TransportController:
         Raises:
             IdentificationDivergedError: the selected estimate or the bound phi is not finite (the
                 message gives the filters' Euler factor, see
-                :meth:`~controllers.identification.IdentificationBank.euler_factors`).
+                :func:`~controllers.identification.filter_euler_factors`).
         """
         clock = time.perf_counter
         t0 = clock()
