@@ -14,6 +14,7 @@ import dataclasses
 import importlib.util
 import logging
 import math
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -510,13 +511,15 @@ def _params(cls: type, raw: Mapping[str, Any], path: str, skip: tuple[str, ...] 
     try:
         return cls(**kwargs)
     except ValueError as exc:
-        # The params classes start their messages with the field they reject ("mu must be ..."):
-        # name its dotted key, with the value it has.
+        # The params classes name the fields they reject in their messages ("mu must be positive
+        # and rho non-negative"): name the dotted key when one field the table sets is mentioned.
         text = str(exc)
-        first = text.split(" ", 1)[0]
-        if first in fields:
-            value = raw[first] if first in raw else getattr(defaults, first)
-            raise ScenarioError(f"{path}.{first}", _plain(value), text) from exc
+        words = set(re.findall(r"[A-Za-z_][A-Za-z0-9_]*", text))
+        named = [k for k in raw if k in words]
+        if len(named) > 1:  # several mentioned: the one set away from its default is the suspect
+            named = [k for k in named if kwargs.get(k) != getattr(defaults, k)]
+        if len(named) == 1:
+            raise ScenarioError(f"{path}.{named[0]}", _plain(raw[named[0]]), text) from exc
         raise ScenarioError(path, dict(raw), text) from exc
 
 
