@@ -67,6 +67,9 @@ CASES = {
     "physics_dt not dividing": (replace("physics_dt = 0.001", "physics_dt = 0.003"), "plant.physics_dt"),
     "malformed toml": (replace("duration = 30.0", "duration = = 30.0"), "malformed TOML"),
     "negative estimation seed": (replace("seed = 0", "seed = -5"), "controller.estimation.seed"),
+    # "mu must be positive and rho non-negative": the field set away from its default is named
+    "negative rho": (replace("rho = 0.0", "rho = -1.0"), "controller.estimation.rho: got -1.0"),
+    "negative xi": (replace("xi = 0.005", "xi = -1.0"), "controller.switching.xi: got -1.0"),
     "zero qp iterations": (PAPER + "\n[controller.qp]\nmax_iter = 0\n", "controller.qp.max_iter: got 0"),
     "negative qp tolerance": (PAPER + "\n[controller.qp]\neps_abs = -1.0\n", "controller.qp.eps_abs: got -1.0"),
     "quadrotor without gravity": (
