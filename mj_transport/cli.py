@@ -423,7 +423,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"mj-transport: {exc}", file=sys.stderr)
         return EXIT_VIOLATION
     except MemoryError:
-        print("mj-transport: out of memory (a run keeps every step in memory: shorten duration)", file=sys.stderr)
+        print(
+            "mj-transport: out of memory: a run keeps every step in memory (shorten duration), and the "
+            "escape planner's grid grows as 1 / controller.deadlock.escape_cell^3 (coarsen it)",
+            file=sys.stderr,
+        )
         return EXIT_VIOLATION
 
 
