@@ -9,14 +9,13 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import re
 import sys
 import zipfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
-
-import numpy as np
 
 from mj_transport.errors import MjTransportError, ScenarioError
 from mj_transport.io import output_folder
@@ -53,19 +52,24 @@ def resolution(text: str) -> tuple[int, int]:
     return w, h
 
 
-def positive_int(name: str) -> Callable[[str], int]:
-    """A parser of option ``name`` that accepts integers of at least 1."""
+def _positive(name: str, convert: Callable[[str], Any], unparsable: str, non_positive: str) -> Callable[[str], Any]:
+    """A parser of option ``name``: ``convert(text)``, finite and above 0, else the expectation named."""
 
-    def parse(text: str) -> int:
+    def parse(text: str) -> Any:
         try:
-            v = int(text)
+            v = convert(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name}: got {text!r}; expected a positive integer") from None
-        if v < 1:
-            raise argparse.ArgumentTypeError(f"{name}: got {text!r}; expected a positive integer")
+            raise argparse.ArgumentTypeError(f"{name}: got {text!r}; expected {unparsable}") from None
+        if not math.isfinite(v) or v <= 0:
+            raise argparse.ArgumentTypeError(f"{name}: got {text!r}; expected {non_positive}")
         return v
 
     return parse
+
+
+def positive_int(name: str) -> Callable[[str], int]:
+    """A parser of option ``name`` that accepts integers of at least 1."""
+    return _positive(name, int, "a positive integer", "a positive integer")
 
 
 def check_camera(scenario: Scenario, camera: str) -> None:
@@ -82,17 +86,7 @@ def check_camera(scenario: Scenario, camera: str) -> None:
 
 def positive_float(name: str) -> Callable[[str], float]:
     """A parser of option ``name`` that accepts finite positive numbers."""
-
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name}: got {text!r}; expected a number") from None
-        if not np.isfinite(v) or v <= 0:
-            raise argparse.ArgumentTypeError(f"{name}: got {text!r}; expected a positive number")
-        return v
-
-    return parse
+    return _positive(name, float, "a number", "a positive number")
 
 
 def setting(text: str) -> tuple[str, Any]:
@@ -353,13 +347,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         overrides.update(args.settings)
         result = bench(load_scenario(args.scenario, overrides), args.repeat)
         for k, v in result.items():
-            print(
-                f"{k:28s} {v:.3g}"
-                if isinstance(v, float) and k.startswith("wall_time")
-                else f"{k:28s} {v:.1f}"
-                if isinstance(v, float)
-                else f"{k:28s} {v}"
-            )
+            digits = ".3g" if k.startswith("wall_time") else ".1f"  # wall times are short: keep them
+            print(f"{k:28s} {v:{digits}}" if isinstance(v, float) else f"{k:28s} {v}")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2))

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from controllers.identification import filter_euler_factors
-from controllers.model import VEL_INDEX
+from controllers.model import VEL_INDEX, TransportModel
 from controllers.safety_filter import SLACK_TOL
 from mj_transport.loop import RunLog
 
@@ -206,8 +206,7 @@ def _filter_stability(run: RunLog) -> dict[str, Any]:
     filters grow, and a run of such steps makes the estimates diverge)."""
     s, a = run.scenario, run.arrays
     x = a["x_measured"] if "x_measured" in a else a["x"]
-    m1, m2 = s.believed_masses()
-    inv_mass = np.array([1.0 / m1] * 3 + [1.0 / m2] * 3)
+    inv_mass = TransportModel(s.believed_masses()).inv_mass_per_param
     factors = filter_euler_factors(x[:-1][:, VEL_INDEX], inv_mass, s.controller.estimation, s.control_dt)
     return {
         "filter_euler_factor_min": float(factors.min()) if factors.size else None,

@@ -119,6 +119,19 @@ class CampaignResult:
         return self.sim_time_s / self.elapsed_s if self.elapsed_s > 0 else 0.0
 
 
+def check_run_limits(run_timeout: float | None, backend: str, address: str | None) -> None:
+    """``--run-timeout`` finite and positive, ``--address`` only with ``--backend ray`` (the
+    options campaigns and falsification share).
+
+    Raises:
+        ScenarioError: naming the option.
+    """
+    if run_timeout is not None and not (math.isfinite(run_timeout) and run_timeout > 0):
+        raise ScenarioError("--run-timeout", run_timeout, "expected a finite positive number of seconds")
+    if address is not None and backend != "ray":
+        raise ScenarioError("--address", address, "expected only with --backend ray")
+
+
 def _check_options(o: CampaignOptions) -> None:
     if o.backend not in BACKENDS:
         raise ScenarioError("--backend", o.backend, f"expected one of {', '.join(BACKENDS)}")
@@ -128,8 +141,7 @@ def _check_options(o: CampaignOptions) -> None:
         raise ScenarioError("--runs", o.runs, "expected a positive integer")
     if o.workers is not None and o.workers < 1:
         raise ScenarioError("--workers", o.workers, "expected a positive integer")
-    if o.run_timeout is not None and not (math.isfinite(o.run_timeout) and o.run_timeout > 0):
-        raise ScenarioError("--run-timeout", o.run_timeout, "expected a finite positive number of seconds")
+    check_run_limits(o.run_timeout, o.backend, o.address)
     if o.until_halfwidth is not None:
         if not 0 < o.until_halfwidth < 0.5:
             raise ScenarioError("--until-halfwidth", o.until_halfwidth, "expected a number in (0, 0.5)")
@@ -139,8 +151,6 @@ def _check_options(o: CampaignOptions) -> None:
             raise ScenarioError("--max-runs", o.max_runs, f"expected at least --runs ({o.runs}), where sampling starts")
     elif o.max_runs is not None:
         raise ScenarioError("--max-runs", o.max_runs, "expected only with --until-halfwidth (it caps the added runs)")
-    if o.address is not None and o.backend != "ray":
-        raise ScenarioError("--address", o.address, "expected only with --backend ray")
     if o.only is not None and (o.resume or o.until_halfwidth is not None):
         raise ScenarioError("--only", list(o.only), "expected without --resume and --until-halfwidth")
 

@@ -31,6 +31,7 @@ import numpy as np
 
 from mj_transport.campaign.backends import Backend, make_backend
 from mj_transport.campaign.distributions import Distribution
+from mj_transport.campaign.runner import check_run_limits
 from mj_transport.campaign.spec import CampaignSpec, get_dotted, load_spec
 from mj_transport.errors import ScenarioError
 from mj_transport.falsify.boundary import FailureMap, centres, failure_map
@@ -134,10 +135,7 @@ def _check(o: FalsifyOptions, spec: CampaignSpec, space: Space) -> None:
             raise ScenarioError("--estimate-level", o.estimate_level, "expected at least 2 draws per level")
         if o.estimate_final < 2:
             raise ScenarioError("--estimate-final", o.estimate_final, "expected at least 2 draws")
-    if o.run_timeout is not None and not (math.isfinite(o.run_timeout) and o.run_timeout > 0):
-        raise ScenarioError("--run-timeout", o.run_timeout, "expected a finite positive number of seconds")
-    if o.address is not None and o.backend != "ray":
-        raise ScenarioError("--address", o.address, "expected only with --backend ray")
+    check_run_limits(o.run_timeout, o.backend, o.address)
     if o.map is not None:
         scalar = [d.key for d in spec.sample if d.dim == 1 and d.kind != "choice"]
         for key in o.map:

@@ -12,6 +12,7 @@ A new kind of plant is one module with a class meeting :class:`Plant` and one
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -22,13 +23,25 @@ from mj_transport.errors import RunDivergedError
 if TYPE_CHECKING:
     from mj_transport.disturbances import Disturbances
 
-__all__ = ["Plant", "PlantDivergedError"]
+__all__ = ["Plant", "PlantDivergedError", "checked_input"]
 
 FloatArray = NDArray[np.float64]
 
 
 class PlantDivergedError(RunDivergedError):
     """The simulation produced a warning or a non-finite state; the message says when and what."""
+
+
+def checked_input(u: FloatArray, step: int, dt: float) -> FloatArray:
+    """``u`` as a float array when it is six finite accelerations [m/s^2].
+
+    Raises:
+        PlantDivergedError: naming the control step's start time ``step * dt``.
+    """
+    u = np.asarray(u, dtype=float)
+    if u.shape != (6,) or not math.isfinite(u.dot(u)):
+        raise PlantDivergedError(f"t = {step * dt:.3f} s: input u must be 6 finite accelerations, got {u!r}")
+    return u
 
 
 class Plant(Protocol):

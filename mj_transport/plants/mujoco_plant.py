@@ -47,7 +47,7 @@ from mj_transport.mjcf_model import (
     carried_masses,
     collision_radius,
 )
-from mj_transport.plants.base import PlantDivergedError
+from mj_transport.plants.base import PlantDivergedError, checked_input
 from mj_transport.scenario import Scenario
 
 __all__ = ["MujocoPlant", "obstacle_geom_ids", "rod_axial_load", "transport_geom_ids"]  # the ids from contacts
@@ -286,10 +286,7 @@ class MujocoPlant:
     def _begin_step(self, u: FloatArray) -> FloatArray:
         """Checks the command, applies the step's disturbances (delay, lag, drag schedule) and clears
         the per-step signals; returns the input to apply."""
-        u = np.asarray(u, dtype=float)
-        if u.shape != (6,) or not math.isfinite(u.dot(u)):
-            t0 = self._step_index * self.scenario.control_dt
-            raise PlantDivergedError(f"t = {t0:.3f} s: input u must be 6 finite accelerations, got {u!r}")
+        u = checked_input(u, self._step_index, self.scenario.control_dt)
         dist, k = self.disturbances, self._step_index
         u = dist.apply(u)
         if dist.varying_drag:

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from controllers.model import TransportModel
 from mj_transport.disturbances import Disturbances
-from mj_transport.plants.base import PlantDivergedError
+from mj_transport.plants.base import PlantDivergedError, checked_input
 from mj_transport.scenario import Scenario
 
 __all__ = ["PointMassPlant"]
@@ -69,10 +69,7 @@ class PointMassPlant:
         Raises:
             PlantDivergedError: ``u`` is not six finite accelerations, or the state is not finite.
         """
-        u = np.asarray(u, dtype=float)
-        if u.shape != (6,) or not math.isfinite(u.dot(u)):
-            t0 = self.k * self.dt
-            raise PlantDivergedError(f"t = {t0:.3f} s: input u must be 6 finite accelerations, got {u!r}")
+        u = checked_input(u, self.k, self.dt)
         d = self.disturbances
         u = d.apply(u)
         if self.gain is not None:
