@@ -16,6 +16,7 @@ from controllers.aclf import AclfParams, QuadraticClf, clf_rate_margin
 from controllers.combined_qp import CombinedQp
 from controllers.deadlock import DeadlockMonitor, DeadlockParams
 from controllers.error_bound import AxisErrorBound, ErrorBound, max_estimation_error
+from controllers.escape import EscapeGridError
 from controllers.identification import (
     EstimationParams,
     IdentificationBank,
@@ -52,6 +53,7 @@ __all__ = [
     "DeadlockMonitor",
     "DeadlockParams",
     "ErrorBound",
+    "EscapeGridError",
     "EstimationParams",
     "IdentificationBank",
     "IdentificationDivergedError",

@@ -55,9 +55,28 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["EscapeParams", "EscapePlanner", "Route", "segment_sphere_clearance"]
+__all__ = ["MAX_GRID_CELLS", "EscapeGridError", "EscapeParams", "EscapePlanner", "Route", "segment_sphere_clearance"]
 
 FloatArray = NDArray[np.float64]
+
+MAX_GRID_CELLS = 2_000_000  # about 2 GB and 10-20 s of building on the 2-core machine (1 kB, 5-8 µs a cell)
+
+
+class EscapeGridError(ValueError):
+    """The planner's grid would exceed :data:`MAX_GRID_CELLS` for this spacing.
+
+    Attributes:
+        cells: cells the grid would have.
+        smallest_cell: the least spacing whose grid fits [m].
+    """
+
+    def __init__(self, cells: int, cell: float, smallest_cell: float) -> None:
+        self.cells, self.smallest_cell = cells, smallest_cell
+        super().__init__(
+            f"the escape planner's grid would have {cells:,} cells at a spacing of {cell:g} m (at most "
+            f"{MAX_GRID_CELLS:,}, about 1 kB each): use a spacing of at least {smallest_cell:.3g} m"
+        )
+
 
 _OFFSETS = np.array(
     [(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) > (0, 0, 0)], dtype=int
@@ -184,16 +203,34 @@ class EscapePlanner:
         self._points = [self.goal, np.asarray(start_mid, dtype=float).reshape(3)]
         self._blocked: list[tuple[FloatArray, float]] = []
         self._dist: FloatArray | None = None
+        cells = int(np.prod(self._box()[1]))
+        if cells > MAX_GRID_CELLS:
+            smallest = math.ceil(params.cell * (cells / MAX_GRID_CELLS) ** (1.0 / 3.0) * 1000.0) / 1000.0
+            while int(np.prod(self._box(cell=smallest)[1])) > MAX_GRID_CELLS:  # the +1 per axis: a few mm more
+                smallest = round(smallest + 0.001, 3)
+            raise EscapeGridError(cells, params.cell, smallest)
 
     # --- the grid ------------------------------------------------------------------------------
 
-    def _build(self, extra: FloatArray | None = None) -> None:
+    def _box(self, extra: FloatArray | None = None, cell: float | None = None) -> tuple[FloatArray, NDArray[np.int_]]:
+        """The grid's lowest corner [m] and its cells per axis (spacing ``cell``, default the
+        params'): ``pad`` about the goal, the start and ``extra``, and about every sphere's reach
+        (inflated radius, R and ``pad``)."""
         p = self.params
+        step = p.cell if cell is None else cell
         pts = np.array(self._points + ([] if extra is None else [extra]))
         reach = self.radii + self.R + p.pad
         lo = np.min(np.vstack((pts - p.pad, self.centers - reach[:, None])), axis=0)
         hi = np.max(np.vstack((pts + p.pad, self.centers + reach[:, None])), axis=0)
-        shape = np.maximum(np.ceil((hi - lo) / p.cell).astype(int) + 1, 2)
+        return lo, np.maximum(np.ceil((hi - lo) / step).astype(int) + 1, 2)
+
+    def _build(self, extra: FloatArray | None = None) -> bool:
+        """Builds the grid and the distance field; False (nothing built) when the grid would be
+        larger than :data:`MAX_GRID_CELLS` (``extra`` far outside the box of the start)."""
+        p = self.params
+        lo, shape = self._box(extra)
+        if int(np.prod(shape)) > MAX_GRID_CELLS:
+            return False
         axes = [lo[i] + p.cell * np.arange(shape[i]) for i in range(3)]
         grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
         clear = np.full(grid.shape[0], np.inf)
@@ -226,6 +263,7 @@ class EscapePlanner:
         dist, pred = dijkstra(graph, directed=False, indices=goal_node, return_predecessors=True)
         self._grid, self._free, self._dist, self._pred, self._goal_node = grid, free, dist, pred, goal_node
         self._lo, self._hi = lo, lo + p.cell * (shape - 1)
+        return True
 
     def _visible(self, p: FloatArray, grid: FloatArray, free: NDArray[np.bool_]) -> NDArray[np.intp]:
         """Free cells within join_radius of p whose segment to p keeps min(R, c(p)) clearance."""
@@ -246,10 +284,11 @@ class EscapePlanner:
         self._dist = None
 
     def plan(self, p: FloatArray) -> Route | None:
-        """A route from midpoint p to the goal midpoint, or None when the grid has none."""
+        """A route from midpoint p to the goal midpoint, or None when the grid has none (or a grid
+        holding p would exceed :data:`MAX_GRID_CELLS`)."""
         p = np.asarray(p, dtype=float).reshape(3)
-        if self._dist is None or np.any(p < self._lo) or np.any(p > self._hi):
-            self._build(p)
+        if (self._dist is None or np.any(p < self._lo) or np.any(p > self._hi)) and not self._build(p):
+            return None
         assert self._dist is not None
         cand = self._visible(p, self._grid, self._free)
         if cand.size == 0:

@@ -25,12 +25,13 @@ from numpy.typing import NDArray
 from controllers import (
     ControllerConfig,
     ControlStep,
+    EscapeGridError,
     IdentificationDivergedError,
     TransportController,
     initial_estimates,
 )
 from mj_transport.disturbances import Disturbances
-from mj_transport.errors import RunDivergedError
+from mj_transport.errors import RunDivergedError, ScenarioError
 from mj_transport.plants import Plant, make_plant
 from mj_transport.scenario import Scenario, segment_clearances
 
@@ -168,6 +169,10 @@ def simulate(
         plant.close()
 
 
+# numpy's overflow and invalid-value warnings would only precede the error that names the cause:
+# a non-finite estimate or bound stops the run (IdentificationDivergedError), the plants check the
+# input and the state, and the QPs never receive non-finite data (controllers.qp.NON_FINITE).
+@np.errstate(over="ignore", invalid="ignore")
 def _run(
     scenario: Scenario, plant: Plant, progress: Callable[[int, int], None] | None, factory: ControllerFactory
 ) -> RunLog:
@@ -177,7 +182,12 @@ def _run(
     x = plant.reset()
     config = scenario.controller_config(scenario.believed_masses(), plant.collision_radius)
     y = dist.measure(x, 0)
-    ctl = factory(config, y, dt)
+    try:
+        ctl = factory(config, y, dt)
+    except EscapeGridError as exc:  # known before the first step: the scene, the spacing
+        raise ScenarioError(
+            "controller.deadlock.escape_cell", scenario.controller.deadlock.escape_cell, str(exc)
+        ) from exc
     centers = np.array([o.center for o in scenario.obstacles], dtype=float).reshape(-1, 3)
     radii = np.array([o.radius for o in scenario.obstacles], dtype=float)
 

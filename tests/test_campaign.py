@@ -500,3 +500,21 @@ def test_the_seed_column_is_the_seed_the_run_used_when_the_grid_fixes_it(tmp_pat
     free = load_spec(_spec(tmp_path, SMALL.format(runs=1), "free.toml"))
     draw = IndependentSource(free).draw(0)
     assert {j.seed for j in jobs_for(free, draw)} == {draw.seed}  # not fixed: the run's own seed
+
+
+def test_runs_use_the_numba_kernels_unless_the_base_or_the_campaign_sets_them(tmp_path: Path) -> None:
+    """Unset: the campaign's runs get CAMPAIGN_KERNELS; a value in [set], [grid] or the base stays."""
+    from mj_transport.campaign.spec import CAMPAIGN_KERNELS
+
+    assert CAMPAIGN_KERNELS == "numba"  # numba is a dependency of the package
+    head = 'name = "k"\nruns = 1\n[set]\n"plant.kind" = "pointmass"\n'
+    unset = load_spec(_spec(tmp_path, f'base = "paper"\n{head}'))
+    assert [j.raw["controller"]["kernels"] for j in jobs_for(unset, IndependentSource(unset).draw(0))] == ["numba"]
+    grid = load_spec(_spec(tmp_path, f'base = "paper"\n{head}[grid]\n"controller.kernels" = ["python", "numba"]\n'))
+    assert [j.raw["controller"]["kernels"] for j in jobs_for(grid, IndependentSource(grid).draw(0))] == [
+        "python",
+        "numba",
+    ]
+    _spec(tmp_path, 'base = "paper"\n[controller]\nkernels = "python"\n', "python_base.toml")
+    based = load_spec(_spec(tmp_path, f'base = "python_base.toml"\n{head}', "based.toml"))
+    assert based.scenario_raw({}, {}, None)["controller"]["kernels"] == "python"

@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from controllers.deadlock import DeadlockMonitor, DeadlockParams
-from controllers.escape import EscapeParams, EscapePlanner, point_clearance, segment_sphere_clearance
+from controllers.escape import (
+    MAX_GRID_CELLS,
+    EscapeGridError,
+    EscapeParams,
+    EscapePlanner,
+    point_clearance,
+    segment_sphere_clearance,
+)
 from mj_transport.loop import simulate
 from mj_transport.metrics import compute_metrics, deadlock_episodes
 from mj_transport.scenario import ScenarioError, load_scenario
@@ -113,6 +120,25 @@ def test_no_route_falls_back_to_the_perturbation() -> None:
     for _ in range(mon.window_steps):
         mon.perturbation(x, True)
     assert mon.count == 1 and mon.escapes == 0 and mon.active and mon.route is None
+
+
+def test_a_grid_past_the_cap_is_refused_before_the_run_with_a_spacing_that_fits() -> None:
+    """The planner's grid (about 1 kB a cell) is sized at construction: past MAX_GRID_CELLS the
+    error names the least spacing that fits, and that spacing does fit; a deadlock point far
+    outside the box gets no route (the perturbation) instead of a grid past the cap."""
+    centers, radii = np.array([[0.0, 0.0, 0.0]]), np.array([1.0])
+    goal, start = np.array([4.0, 4.0, 4.0]), np.array([-4.0, -5.0, -5.0])
+    with pytest.raises(EscapeGridError) as exc:
+        EscapePlanner(EscapeParams(cell=0.02), centers, radii, 1.0, goal, start)
+    assert exc.value.cells > MAX_GRID_CELLS and f"at least {exc.value.smallest_cell:.3g} m" in str(exc.value)
+    fits = EscapePlanner(EscapeParams(cell=exc.value.smallest_cell), centers, radii, 1.0, goal, start)
+    assert np.prod(fits._box()[1]) <= MAX_GRID_CELLS
+    coarse = EscapePlanner(EscapeParams(cell=0.3), centers, radii, 1.0, goal, start)
+    assert coarse.plan(np.array([400.0, 0.0, 0.0])) is None and coarse._dist is None  # nothing was built
+    with pytest.raises(ScenarioError, match=r"^controller\.deadlock\.escape_cell: got 0\.02; .* at least 0\.\d+ m"):
+        simulate(
+            load_scenario("deadlock", {"controller.deadlock.policy": "escape", "controller.deadlock.escape_cell": 0.02})
+        )
 
 
 def test_policy_is_checked() -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -355,9 +357,12 @@ def test_a_transport_too_fast_for_the_euler_filters_stops_with_the_reason() -> N
 
     far = {"plant.kind": "pointmass", "duration": 6.0, "obstacles": []}
     far |= {"transport.start": [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], "transport.goal": [[60.0, 0, 0], [60.0, 1.0, 0]]}
-    with pytest.raises(RunDivergedError, match=r"1 \+ dt M = -1\.\d+ on drone \d's [xyz] velocity") as exc:
-        simulate(load_scenario("paper", far))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with pytest.raises(RunDivergedError, match=r"1 \+ dt M = -1\.\d+ on drone \d's [xyz] velocity") as exc:
+            simulate(load_scenario("paper", far))
     assert "lower control_dt" in str(exc.value) and str(exc.value).startswith("t = ")
+    assert not [w for w in caught if issubclass(w.category, RuntimeWarning)]  # numpy's overflow is not echoed
     # at half the step the same transport is inside the limit and arrives
     log = simulate(load_scenario("paper", {**far, "control_dt": 0.002, "duration": 3.0}))
     assert np.isfinite(log["theta_hat"]).all()

@@ -20,7 +20,10 @@ A campaign names a base scenario and what varies around it::
 
 Scenario keys are treated generically: any key that :func:`mj_transport.scenario.scenario_keys`
 lists (or a field under one of its tables) may be set, sampled or gridded, and the drawn scenario
-goes through the scenario parser. Errors raise :class:`~mj_transport.errors.ScenarioError`
+goes through the scenario parser. Where neither the base nor the campaign sets
+``controller.kernels``, a campaign's runs use the numba kernels (:data:`CAMPAIGN_KERNELS`): the
+same results bit for bit as the Python step, a faster step for a worker that lives for many runs.
+Errors raise :class:`~mj_transport.errors.ScenarioError`
 naming the campaign key, so the command line prints one line and exits 2.
 """
 
@@ -29,6 +32,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import hashlib
+import importlib.util
 import itertools
 import json
 from collections.abc import Iterable, Mapping
@@ -52,6 +56,18 @@ __all__ = [
     "parse_spec",
     "set_dotted",
 ]
+
+KERNELS_KEY = "controller.kernels"
+
+
+def _campaign_kernels() -> str:
+    """``"numba"`` where numba is installed, else ``"python"``: the kernels of a campaign's runs
+    when neither the base nor the campaign sets them (the same bits; numba's one-off start-up of
+    about 0.7 s per worker process is repaid after a few runs)."""
+    return "numba" if importlib.util.find_spec("numba") is not None else "python"
+
+
+CAMPAIGN_KERNELS = _campaign_kernels()
 
 SPEC_KEYS = ("name", "description", "base", "runs", "seed", "failures", "set", "sample", "grid", "obstacles")
 
@@ -136,10 +152,13 @@ class CampaignSpec:
     def scenario_raw(
         self, cell: Mapping[str, Any], values: Mapping[str, Any], obstacles: list[dict[str, Any]] | None
     ) -> dict[str, Any]:
-        """The scenario table of one run: base, then ``[set]``, the cell, the drawn values and obstacles."""
+        """The scenario table of one run: base, then ``[set]``, the cell, the drawn values and obstacles;
+        ``controller.kernels`` is :data:`CAMPAIGN_KERNELS` where none of them sets it."""
         raw = copy.deepcopy(self.base_raw)
         for key, value in (*self.fixed.items(), *cell.items(), *values.items()):
             set_dotted(raw, key, value)
+        if get_dotted(raw, KERNELS_KEY) is None and isinstance(raw.get("controller", {}), Mapping):
+            set_dotted(raw, KERNELS_KEY, CAMPAIGN_KERNELS)
         if obstacles is not None:
             raw["obstacles"] = copy.deepcopy(obstacles)
         return raw
