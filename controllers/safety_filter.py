@@ -173,10 +173,13 @@ class AclfQp(_FixedCost):
         # The unit row and the closed form in Python floats (six numbers; numpy's cost is per call).
         a_list = a.tolist()
         c1, c2, c3, c4, c5, c6 = a_list
-        s = 1.0 / max(math.sqrt(c1 * c1 + c2 * c2 + c3 * c3 + c4 * c4 + c5 * c5 + c6 * c6), ROW_FLOOR)
+        norm = math.sqrt(c1 * c1 + c2 * c2 + c3 * c3 + c4 * c4 + c5 * c5 + c6 * c6)
+        s = 1.0 / max(norm, ROW_FLOOR)
         b_unit = b * s
-        # Closed form without the box: u = 0 if b >= 0, else the projection b a (multiplier -h b).
-        if self.closed_form and (b_unit >= 0.0 or -self.h_weight * b_unit <= self.slack_penalty):
+        # Closed form without the box: u = 0 if b >= 0, else the projection b a (multiplier -h b),
+        # which needs the scaled row to be a unit one (a row shorter than ROW_FLOOR is not: OSQP).
+        projects = norm >= ROW_FLOOR and -self.h_weight * b_unit <= self.slack_penalty
+        if self.closed_form and (b_unit >= 0.0 or projects):
             c = min(b_unit, 0.0)
             u_list = [c1 * s * c, c2 * s * c, c3 * s * c, c4 * s * c, c5 * s * c, c6 * s * c]
             if max(map(abs, u_list)) <= self.u_max:
@@ -263,10 +266,11 @@ class SafetyFilterQp(_FixedCost):
         # call); the ACBF rows are checked unscaled (a positive row scale keeps the sign).
         rod_list = rod_a.tolist()
         c1, c2, c3, c4, c5, c6 = rod_list
-        s = 1.0 / max(math.sqrt(c1 * c1 + c2 * c2 + c3 * c3 + c4 * c4 + c5 * c5 + c6 * c6), ROW_FLOOR)
+        norm = math.sqrt(c1 * c1 + c2 * c2 + c3 * c3 + c4 * c4 + c5 * c5 + c6 * c6)
+        s = 1.0 / max(norm, ROW_FLOOR)
         rod_b_unit = rod_b * s
-        # Closed form without the box and the ACBF rows: project u_ref on the rod row.
-        if self.closed_form:
+        # Closed form without the box and the ACBF rows: project u_ref on the (unit) rod row.
+        if self.closed_form and norm >= ROW_FLOOR:
             r1, r2, r3, r4, r5, r6 = c1 * s, c2 * s, c3 * s, c4 * s, c5 * s, c6 * s
             v1, v2, v3, v4, v5, v6 = u_ref.tolist()
             d0 = r1 * v1 + r2 * v2 + r3 * v3 + r4 * v4 + r5 * v5 + r6 * v6 - rod_b_unit

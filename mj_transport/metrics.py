@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -10,8 +11,9 @@ from controllers.identification import filter_euler_factors
 from controllers.model import VEL_INDEX, TransportModel
 from controllers.safety_filter import SLACK_TOL
 from mj_transport.loop import RunLog
+from mj_transport.scenario import segment_clearances
 
-__all__ = ["arrival_time", "compute_metrics", "deadlock_episodes"]
+__all__ = ["arrival_time", "compute_metrics", "deadlock_episodes", "true_barrier_h"]
 
 
 def arrival_time(t: np.ndarray, x: np.ndarray, goal: np.ndarray, tol: float) -> float | None:
@@ -37,7 +39,9 @@ def deadlock_episodes(
 
     A state is stalled when both drone speeds are below ``speed_tol``, the larger goal error is
     above ``goal_tol`` and a barrier is near (``near``, per step: some h below the detector's
-    h_tol or an ACBF row active), the detector's own test read from the log. Stalled stretches
+    h_tol or an ACBF row active): the detector's test, on the true states (the detector reads the
+    measured state and the rows' activity of the step before, and pauses while it perturbs, so
+    the first step of a perturbation, still at rest, counts here and not there). Stalled stretches
     separated by less than ``window`` (a perturbation that the transport returns from) are one
     episode, and an episode is a deadlock when it holds at least ``window`` of stalled time.
 
@@ -68,6 +72,20 @@ def deadlock_episodes(
         if (b - a + 1) * dt >= window - 1e-9:
             episodes.append((float(t[idx[a]]), float(t[idx[b] + 1])))
     return episodes
+
+
+def true_barrier_h(arrays: Mapping[str, np.ndarray]) -> np.ndarray:
+    r"""The barrier values of every recorded true state, shape (K + 1, n_obs) [m].
+
+    :math:`h_l(x) = \min_{\epsilon\in[0,1]} \|x_1 + \epsilon(x_2 - x_1) - o_l\| - r_l`, with
+    :math:`r_l` the inflated radius the controller's rows use (``obstacle_radii_controller``). The
+    logged ``h`` is the same function at the state the controller measured (bit for bit the same
+    without sensor noise); with noise only this one says whether the transport was inside.
+    """
+    x = np.asarray(arrays["x"])
+    centers = np.asarray(arrays["obstacle_centers"], dtype=float).reshape(-1, 3)
+    radii = np.asarray(arrays["obstacle_radii_controller"], dtype=float)
+    return segment_clearances(x[:, 0:3], x[:, 6:9], centers, radii)
 
 
 def _f(v: Any) -> Any:
@@ -127,8 +145,9 @@ def compute_metrics(run: RunLog) -> dict[str, Any]:
     if "restarted" in has:
         m["restart_times"] = _f(t[np.nonzero(a["restarted"])[0]])
     if "h" in has:
-        m["min_barrier_h"] = _f(a["h"].min(axis=0)) if a["h"].size else []
-        m["min_h"] = float(a["h"].min()) if a["h"].size else None
+        h_true = true_barrier_h(a)
+        m["min_barrier_h"] = _f(h_true.min(axis=0)) if h_true.size else []
+        m["min_h"] = float(h_true.min()) if h_true.size else None
     if "h1" in has:
         m["min_barrier_h1"] = _f(a["h1"].min(axis=0)) if a["h1"].size else []
     if "switched" in has:
@@ -181,7 +200,10 @@ def compute_metrics(run: RunLog) -> dict[str, Any]:
         m["u_max_bound_fraction"] = float(np.mean(np.abs(a["u"]).max(axis=1) >= s.controller.u_max - 1e-9))
     if "x_measured" in has:
         err = a["x_measured"] - a["x"]
-        m["sensor_noise_rms"] = {"position": float(np.sqrt(np.mean(err[:, [0, 1, 2, 6, 7, 8]] ** 2)))}
+        m["sensor_noise_rms"] = {
+            "position": float(np.sqrt(np.mean(err[:, [0, 1, 2, 6, 7, 8]] ** 2))),
+            "velocity": float(np.sqrt(np.mean(err[:, [3, 4, 5, 9, 10, 11]] ** 2))),
+        }
     if "disturbance_force" in has:
         m["disturbance_force_rms"] = float(np.sqrt(np.mean(a["disturbance_force"] ** 2)))
     if "rod_axial_load" in a:
@@ -224,7 +246,7 @@ def _deadlock(run: RunLog, arrival: float | None) -> dict[str, Any]:
     if "h" not in a:
         return {}
     p = run.scenario.controller.deadlock
-    near = np.any(a["h"] < p.barrier_tol, axis=1)
+    near = np.any(true_barrier_h(a)[: len(a["h"])] < p.barrier_tol, axis=1)
     if "acbf_active" in a:
         near |= np.any(a["acbf_active"], axis=1)
     t = a["t"]

@@ -151,8 +151,13 @@ def test_pairing_cells_share_the_draw_and_differ_only_in_the_grid_key(tmp_path: 
 
 def test_attribution_reads_the_first_unsafe_state_and_what_came_before() -> None:
     K = 10
+    x = np.zeros((K + 1, 12))
+    x[:, 0], x[:, 6] = 5.0, 6.0  # the rod from (5, 0, 0) to (6, 0, 0): h = 4 m off the unit sphere at 0
     arrays = {
         "t": np.arange(K + 1) * 0.1,
+        "x": x,
+        "obstacle_centers": np.zeros((1, 3)),
+        "obstacle_radii_controller": np.ones(1),
         "clearance": np.ones((K + 1, 1)),
         "h": np.ones((K, 1)),
         "acbf_slack": np.zeros((K, 2)),
@@ -160,7 +165,9 @@ def test_attribution_reads_the_first_unsafe_state_and_what_came_before() -> None
         "acbf_found": np.ones(K, dtype=bool),
     }
     assert attribute(arrays)["first_unsafe_time"] is None
-    arrays["h"][6, 0] = -0.01
+    arrays["h"][3, 0] = -0.5  # the controller's h at a noisy measurement: the true state is outside
+    assert attribute(arrays)["first_unsafe_time"] is None
+    x[6, 0], x[6, 6] = 0.99, 1.99  # h = -0.01 at the true state 6
     arrays["acbf_slack"][0, 0] = 1.0  # the rod's slack is not the obstacle filter's
     got = attribute(arrays)
     assert got["first_unsafe_time"] == pytest.approx(0.6) and got["attribution"] == "model"
@@ -169,6 +176,18 @@ def test_attribution_reads_the_first_unsafe_state_and_what_came_before() -> None
     arrays["acbf_slack"][5, 1] = 0.0
     arrays["acbf_found"][6] = False  # at the unsafe step, not before it
     assert attribute(arrays)["attribution"] == "model"
+
+
+def test_a_clearance_of_zero_is_a_touch_as_for_check_and_h_zero_is_safe() -> None:
+    """classify and `check` (experiment.violations) agree: clearance 0 is unsafe; h = 0 lies on
+    the boundary of the safe set h >= 0."""
+    from mj_transport.campaign.worker import classify
+    from mj_transport.experiment import violations
+    from mj_transport.scenario import load_scenario
+
+    base = {"contacts": 0, "min_clearance": [0.5, 0.0], "min_clearance_time": [1.0, 2.0], "arrival_time": 3.0}
+    assert classify({**base, "min_h": 0.1}) == "clearance" and violations(base, load_scenario("paper"))
+    assert classify({**base, "min_clearance": [0.5, 1e-9], "min_h": 0.0}) == "ok"
 
 
 def test_a_run_that_raises_is_an_error_with_its_message_and_one_too_long_a_timeout(tmp_path: Path) -> None:

@@ -85,6 +85,20 @@ def test_sensor_noise_reaches_the_controller_and_not_the_metrics() -> None:
         segment_clearance(noisy["x"][k, :3], noisy["x"][k, 6:9], centers, radii)
     )
     assert "x_measured" not in clean.log.arrays
+    # the barrier metrics too: h of the true states, with the controller's inflated radii, not the
+    # logged h (the controller's, at the measured state), which is the same bits without noise
+    inflated = np.asarray(s.controller_config(s.believed_masses(), noisy.log.collision_radius).obstacle_radii)
+    h_true = np.array(
+        [[segment_clearance(x[:3], x[6:9], c, r) for c, r in zip(centers, inflated, strict=True)] for x in noisy["x"]]
+    )
+    m = noisy.metrics
+    assert m["min_barrier_h"] == pytest.approx(list(h_true.min(axis=0)), abs=1e-12)
+    assert m["min_h"] == pytest.approx(h_true.min(), abs=1e-12) != pytest.approx(noisy["h"].min(), abs=1e-3)
+    assert m["sensor_noise_rms"]["position"] == pytest.approx(0.02, rel=0.05) and m["sensor_noise_rms"]["velocity"] == 0
+    from mj_transport.metrics import true_barrier_h
+
+    clean_h = true_barrier_h(clean.log.arrays)  # every state, the last included (this 3 s run ends nearer)
+    assert np.array_equal(clean_h[:-1], clean["h"]) and clean.metrics["min_barrier_h"] == list(clean_h.min(axis=0))
 
 
 def test_drag_schedule_is_the_truth_of_each_step() -> None:

@@ -141,6 +141,26 @@ def test_closed_form_matches_osqp_on_random_instances() -> None:
     assert used["aclf"] > 50 and used["filter"] > 20 and declined > 20  # both paths exercised
 
 
+def test_closed_forms_leave_a_row_shorter_than_the_floor_to_osqp() -> None:
+    """Below ROW_FLOOR the scaled row is not a unit one, so the projection would miss it: the
+    shortcuts decline and OSQP's answer meets the row (the filter's rod row alike)."""
+    from controllers.qp import ROW_FLOOR
+
+    for norm in (1e-10, 5e-10):
+        a = np.zeros(6)
+        a[0] = norm
+        fast, slow = AclfQp(1.0, 1e2, 20.0, S), AclfQp(1.0, 1e2, 20.0, S, closed_form=False)
+        f, s_ = fast.solve(a, -norm), slow.solve(a, -norm)  # needs u1 <= -1
+        assert f.result.status != "solved (closed form)"
+        assert f.u[0] == pytest.approx(-1.0, abs=1e-4) and np.allclose(f.u, s_.u, atol=1e-6)
+        assert norm < ROW_FLOOR
+    filt = SafetyFilterQp(0, 1.0, 1e2, 20.0, S)
+    rod = np.zeros(6)
+    rod[0] = 1e-10
+    out = filt.solve(np.ones(6), rod, -1e-10, np.zeros((0, 6)), np.zeros(0))  # needs u1 <= -1
+    assert out.result.status != "solved (closed form)" and out.u[0] == pytest.approx(-1.0, abs=1e-4)
+
+
 # --- the safety filter's fallback -----------------------------------------------------------------
 
 

@@ -12,7 +12,8 @@ Outcomes, first match wins:
   (:class:`~mj_transport.errors.RunDivergedError`);
 * ``contact`` -- MuJoCo reported a contact of the transport with an obstacle or the floor;
 * ``clearance`` -- the least clearance (MuJoCo's geometric one where there is one, else the
-  segment's) went negative, or the barrier h did, without contact;
+  segment's) reached 0 or went negative, or the barrier h of the true state went negative,
+  without contact;
 * ``qp_failure`` -- some ACLF-QP or ACBF-QP found no solution, the run otherwise safe;
 * ``deadlock`` -- safe, not at the goal, and still at rest next to a barrier at the end (the
   metric ``deadlocked``: a stall of Sec. IV-C that the deadlock policy did not resolve);
@@ -167,7 +168,8 @@ def classify(metrics: Mapping[str, Any]) -> str:
     clear = least_clearance(metrics)
     h = metrics.get("min_h")
     # a NaN clearance or barrier (a controller's NaN that reached the log) is no evidence of safety
-    if (clear is not None and not clear >= 0.0) or (h is not None and not h >= 0.0):
+    # a clearance of 0 is a touch, as for `check` (experiment.violations); h = 0 is on the safe set's boundary
+    if (clear is not None and not clear > 0.0) or (h is not None and not h >= 0.0):
         return "clearance"
     if metrics.get("aclf_failed_steps", 0) + metrics.get("acbf_failed_steps", 0) > 0:
         return "qp_failure"
@@ -179,9 +181,9 @@ def classify(metrics: Mapping[str, Any]) -> str:
 def attribute(arrays: Mapping[str, Any]) -> dict[str, Any]:
     """When the run was first unsafe and what the QPs did before, from the log.
 
-    State k is unsafe when a clearance of state k is negative, when h at step k (evaluated at
-    state k) is negative, or when step k - 1 (from state k - 1 to k) had a contact. Steps before
-    the first unsafe state k* are those with index < k*.
+    State k is unsafe when a clearance of state k is negative, when h of the true state k is
+    negative (:func:`mj_transport.metrics.true_barrier_h`), or when step k - 1 (from state k - 1
+    to k) had a contact. Steps before the first unsafe state k* are those with index < k*.
 
     Returns:
         ``first_unsafe_time`` [s] (None when never unsafe), ``slack_before`` (an ACBF obstacle
@@ -192,6 +194,7 @@ def attribute(arrays: Mapping[str, Any]) -> dict[str, Any]:
     import numpy as np
 
     from controllers.safety_filter import SLACK_TOL
+    from mj_transport.metrics import true_barrier_h
 
     t = np.asarray(arrays["t"])
     n = len(t)
@@ -199,8 +202,8 @@ def attribute(arrays: Mapping[str, Any]) -> dict[str, Any]:
     for name in ("clearance", "geometric_clearance"):
         if name in arrays and np.asarray(arrays[name]).size:
             unsafe |= np.any(np.asarray(arrays[name]) < 0.0, axis=1)[:n]
-    if "h" in arrays and np.asarray(arrays["h"]).size:
-        h_bad = np.any(np.asarray(arrays["h"]) < 0.0, axis=1)
+    if "h" in arrays and np.asarray(arrays["h"]).size:  # h of the true states (the logged h is the measured one's)
+        h_bad = np.any(true_barrier_h(arrays) < 0.0, axis=1)
         unsafe[: len(h_bad)] |= h_bad
     if "contact_steps" in arrays and np.asarray(arrays["contact_steps"]).size:
         c_bad = np.any(np.asarray(arrays["contact_steps"]) > 0, axis=1)
