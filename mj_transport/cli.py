@@ -196,9 +196,9 @@ def execute(scenario: Scenario, out: Path, args: argparse.Namespace | None) -> R
     """Runs and saves the run (metrics.json, log.npz, scenario.toml), then plots and video if asked."""
     from mj_transport.experiment import simulate, write_products
 
-    output_folder(out)
     if args is not None and not getattr(args, "no_video", True):
         check_camera(scenario, args.camera)
+    output_folder(out)  # made here, after the options are checked
     run = simulate(scenario, progress=_progress(f"{scenario.name} [{scenario.plant.kind}]"))
     run.save(out)
     if args is not None:

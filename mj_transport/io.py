@@ -39,12 +39,19 @@ def json_safe(value: Any) -> Any:
 
 
 def output_folder(path: Path, option: str = "--out") -> Path:
-    """``path`` if it is, or can become, a folder.
+    """``path``, made a folder if it is not one yet.
 
     Raises:
-        ScenarioError: naming ``option``, when ``path`` or a folder above it is a file.
+        ScenarioError: naming ``option``, when ``path`` or a folder above it is a file, or the
+            folder cannot be made (no permission, a read-only or virtual file system).
     """
     for p in (path, *path.parents):
         if p.exists() and not p.is_dir():
             raise ScenarioError(option, str(path), f"{p} is a file; give a folder (it is made if missing)")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ScenarioError(
+            option, str(path), f"the folder cannot be made ({exc.strerror or exc}); give another"
+        ) from exc
     return path

@@ -110,6 +110,14 @@ def test_mcnemar_exact_matches_the_binomial_tail() -> None:
         ('[set]\n"plant.gust.intensity" = 2.0\n[grid]\n"plant.gust" = [{ time_constant = 0.5 }]', 'grid."plant.gust"'),
         ('[grid]\n"transport.rod_length" = [2.0]', "grid cell transport.rod_length = 2.0"),
         ('name = ".."', "name"),
+        ('[sample]\n"plant.drag" = { uniform = [0.2, 1.8], size = 3 }', 'sample."plant.drag": got [1.0, 1.0, 1.0]'),
+        ('[sample]\n"controller.switching.enabled" = { uniform = [0, 1] }', 'sample."controller.switching.enabled"'),
+        ('[sample]\n"plant.seed" = { uniform = [0, 100] }', 'sample."plant.seed"'),
+        ('[set]\n"plant.drag.x" = 1.0', 'set."plant.drag.x"'),
+        (
+            '[sample]\n"plant.input_delay" = { choice = [0.0, 0.01, 0.02] }\n[grid]\ncontrol_dt = [0.01, 0.02]',
+            "(grid cell control_dt = 0.02)",
+        ),
     ],
 )
 def test_a_spec_error_names_the_key_and_exits_2(tmp_path: Path, capsys, body: str, named: str) -> None:
@@ -453,10 +461,12 @@ def test_a_bad_controller_path_is_one_line_and_exit_2(tmp_path: Path, capsys: py
         (["--run-timeout", "inf"], "--run-timeout"),
         (["--max-runs", "4"], "--max-runs"),
         (["--address", "127.0.0.1:6379"], "--address"),
+        (["--video-worst", "-1"], "--video-worst"),
+        (["--until-halfwidth", "0.3", "--max-runs", "1"], "--max-runs"),  # the spec's 2 runs start it
     ],
 )
 def test_a_bad_campaign_option_is_one_line_before_any_run(tmp_path: Path, capsys, argv: list[str], named: str) -> None:
-    spec = _spec(tmp_path, SMALL.format(runs=1))
+    spec = _spec(tmp_path, SMALL.format(runs=2))
     assert main(["campaign", str(spec), "--out", str(tmp_path / "out"), *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and named in err and not (tmp_path / "out").exists()
@@ -537,3 +547,23 @@ def test_runs_use_the_numba_kernels_unless_the_base_or_the_campaign_sets_them(tm
     _spec(tmp_path, 'base = "paper"\n[controller]\nkernels = "python"\n', "python_base.toml")
     based = load_spec(_spec(tmp_path, f'base = "python_base.toml"\n{head}', "based.toml"))
     assert based.scenario_raw({}, {}, None)["controller"]["kernels"] == "python"
+
+
+def test_draws_are_checked_with_the_collision_radius_of_their_own_plant_geometry() -> None:
+    """A quadrotor's arm length moves its rotors: the radius a draw is checked with is its own,
+    not the first draw's of the same plant kind."""
+    from mj_transport.campaign.source import _radius
+    from mj_transport.scenario import load_scenario
+
+    short = load_scenario("paper_quadrotor", {"plant.quadrotor.arm_length": 0.1})
+    long = load_scenario("paper_quadrotor", {"plant.quadrotor.arm_length": 0.4})
+    r_short, r_long = _radius(short)[1], _radius(long)[1]
+    assert r_long > r_short + 0.2
+    assert _radius(load_scenario("paper_quadrotor", {"plant.quadrotor.arm_length": 0.1}))[1] == r_short
+
+
+def test_an_out_folder_that_cannot_be_made_is_one_line_and_exit_2(tmp_path: Path, capsys) -> None:
+    spec = _spec(tmp_path, SMALL.format(runs=1))
+    assert main(["campaign", str(spec), "--out", "/proc/no_such_folder/out"]) == 2  # procfs makes no folders
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0] and "cannot be made" in err[0]

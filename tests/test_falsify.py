@@ -66,6 +66,22 @@ def test_a_bad_falsify_option_is_one_line_before_any_run(
     assert len(err.splitlines()) == 1 and named in err and not out.exists()
 
 
+def test_a_mostly_invalid_space_or_an_out_through_a_file_is_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Nine tenths of this drag range lie outside S: the search cannot spend its budget."""
+    text = 'name = "mostly_invalid"\nbase = "paper"\n[set]\n"plant.kind" = "pointmass"\nduration = 0.5\n'
+    path = _spec(tmp_path, text + '[sample]\n"plant.drag" = { uniform = [1.9, 2.9] }\n')
+    argv = ["falsify", str(path), "--budget", "4", "--batch", "4", "--workers", "1", "--no-video", "--no-baseline"]
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if "evaluations" not in line[:30]]
+    assert len(err) == 1 and err[0].startswith("mj-transport: [sample]: ") and "mostly invalid" in err[0]
+    (tmp_path / "a_file").write_text("")
+    assert main([*argv, "--out", str(tmp_path / "a_file" / "sub")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0] and "is a file" in err[0]
+
+
 def test_map_keys_must_be_sampled_scalars(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError, match="--map"):
         run_falsify(_spec(tmp_path, KNOWN), FalsifyOptions(map=("plant.gust.intensity", "controller.u_max")))

@@ -141,6 +141,8 @@ def _check_options(o: CampaignOptions) -> None:
         raise ScenarioError("--runs", o.runs, "expected a positive integer")
     if o.workers is not None and o.workers < 1:
         raise ScenarioError("--workers", o.workers, "expected a positive integer")
+    if o.video_worst < 0:
+        raise ScenarioError("--video-worst", o.video_worst, "expected a number of runs, 0 or more")
     check_run_limits(o.run_timeout, o.backend, o.address)
     if o.until_halfwidth is not None:
         if not 0 < o.until_halfwidth < 0.5:
@@ -315,6 +317,10 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
     _check_options(o)
     if not isinstance(spec, CampaignSpec):
         spec = load_spec(spec)
+    if o.until_halfwidth is not None and o.runs is None and o.max_runs is not None and o.max_runs < spec.runs:
+        raise ScenarioError(
+            "--max-runs", o.max_runs, f"expected at least the spec's runs ({spec.runs}), where sampling starts"
+        )
     out = output_folder(o.out or Path("renders") / "campaigns" / spec.name)
     o.out = out
     if o.only is not None:

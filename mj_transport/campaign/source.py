@@ -83,25 +83,28 @@ def unit_dimensions(spec: CampaignSpec) -> list[tuple[str, int]]:
 
 
 class _RadiusCache:
-    """The plant's collision radius per plant kind, built once (it is the model's, not the draw's)."""
+    """The plant's collision radius, built once per plant geometry: the kind, its own options (a
+    quadrotor's arm length and hook offset move its rotors) and the rod's length and masses; not
+    the drag, disturbances, obstacles or controller, which do not change the plant's shape."""
 
     def __init__(self) -> None:
-        self._by_kind: dict[str, float] = {}
+        self._by_geometry: dict[str, float] = {}
 
     def __call__(self, scenario: Scenario) -> tuple[tuple[float, float], float]:
-        kind = scenario.plant.kind
-        if kind not in self._by_kind:
+        t = scenario.transport
+        key = repr((scenario.plant.kind, scenario.plant.options, t.rod_length, t.rod_mass, t.drone_mass))
+        if key not in self._by_geometry:
             from mj_transport.plants import make_plant
 
             plant = make_plant(scenario)
             try:
-                self._by_kind[kind] = float(plant.collision_radius)
+                self._by_geometry[key] = float(plant.collision_radius)
             finally:
                 plant.close()
-        return scenario.believed_masses(), self._by_kind[kind]
+        return scenario.believed_masses(), self._by_geometry[key]
 
 
-_radius = _RadiusCache()
+_radius = _RadiusCache()  # a memo of a function of the geometry key: shared by the campaigns of a process
 
 
 def check_draw(spec: CampaignSpec, values: Mapping[str, Any], obstacles: list[dict[str, Any]] | None) -> None:

@@ -233,7 +233,12 @@ def parse_spec(raw: Mapping[str, Any], source: str = "<campaign>") -> CampaignSp
             raise ScenarioError(f'grid."{key}"', grid_raw[key], _overlap_text(key, other, "[set]"))
     base_with_set = copy.deepcopy(base_raw)
     for key, value in fixed.items():
-        set_dotted(base_with_set, key, value)
+        try:
+            set_dotted(base_with_set, key, value)
+        except ScenarioError as exc:
+            raise ScenarioError(
+                f'set."{key}"', value, f"{exc.field} is a value ({_plain_value(exc.value)}), not a table: set it whole"
+            ) from exc
     resolved: list[dict[str, Any]] = []  # the base with [set], every default written out, made when needed
 
     def base_value(key: str) -> Any:
@@ -321,14 +326,50 @@ def _check_values(spec: CampaignSpec) -> None:
                     else "[set] with grid cell " + ", ".join(f"{k} = {v!r}" for k, v in cell.items())
                 )
                 raise ScenarioError(where, "the base scenario", str(exc)) from exc
-    cell = spec.cells[0]
     for dist in spec.sample:
-        for value in dist.choices or ():
+        if dist.choices:
+            for cell in spec.cells:  # a choice bad in one cell only would never be flown there
+                for value in dist.choices:
+                    try:
+                        parse_scenario(spec.scenario_raw(cell, {dist.key: value}, None), spec.base_source)
+                    except ScenarioError as exc:
+                        if _names(exc.field, dist.key):
+                            where = (
+                                ""
+                                if not cell
+                                else " (grid cell " + ", ".join(f"{k} = {v!r}" for k, v in cell.items()) + ")"
+                            )
+                            raise ScenarioError(f'sample."{dist.key}".choice', value, f"{exc}{where}") from exc
+            continue
+        # A value of the wrong type or shape fails at every point of the distribution; a range that
+        # is partly invalid fails at some only (those draws are redrawn and counted). Probe three.
+        errors: list[tuple[Any, ScenarioError]] = []
+        for q in _PROBES:
+            value = dist.ppf([q] * dist.dim)
             try:
-                parse_scenario(spec.scenario_raw(cell, {dist.key: value}, None), spec.base_source)
-            except ScenarioError as exc:
-                if _names(exc.field, dist.key):
-                    raise ScenarioError(f'sample."{dist.key}".choice', value, str(exc)) from exc
+                parse_scenario(spec.scenario_raw(spec.cells[0], {dist.key: value}, None), spec.base_source)
+            except ScenarioError as probe_error:
+                if not _names(probe_error.field, dist.key):
+                    break
+                errors.append((value, probe_error))
+            else:
+                break
+        if len(errors) == len(_PROBES):
+            median, error = errors[1]
+            wants_list = dist.size is None and not dist.choices and "expected a list" in str(error)
+            hint = "; scalar bounds draw one number: add size = N for N components" if wants_list else ""
+            raise ScenarioError(
+                f'sample."{dist.key}"',
+                median,
+                f"no draw can be valid (its 5 %, 50 % and 95 % points fail): {error}{hint}",
+            ) from error
+
+
+_PROBES = (0.05, 0.5, 0.95)
+
+
+def _plain_value(value: Any) -> str:
+    return json.dumps(value, default=str)
 
 
 def load_spec(name_or_path: str | Path) -> CampaignSpec:

@@ -44,8 +44,9 @@ from typing import Any
 import numpy as np
 
 from mj_transport.campaign.stats import Z95, wilson, zero_failure_bound
+from mj_transport.errors import ScenarioError
 from mj_transport.falsify.proposal import ProductProposal
-from mj_transport.falsify.search import Objective
+from mj_transport.falsify.search import INVALID_SPACE, Objective
 from mj_transport.falsify.space import Space
 
 __all__ = ["Z95", "ISEstimate", "MCEstimate", "estimate_failure", "monte_carlo", "wilson", "zero_failure_bound"]
@@ -207,7 +208,7 @@ def monte_carlo(space: Space, objective: Objective, n: int, seed: int = 0, batch
         fails += int(np.sum(valid & (S < 0.0)))
         tries += len(U)
         if tries > 20 * n + batch:
-            raise RuntimeError(f"{tries - done} invalid draws for {done} valid ones")
+            raise ScenarioError("[sample]", f"{tries - done} invalid draws for {done} valid ones", INVALID_SPACE)
     return mc_from_counts(fails, n)
 
 

@@ -42,7 +42,7 @@ from mj_transport.falsify.methods import Z_RANGE, RandomSearch, make_method
 from mj_transport.falsify.search import SearchTrace, run_search
 from mj_transport.falsify.shrink import Move, shrink
 from mj_transport.falsify.space import Space
-from mj_transport.io import json_safe
+from mj_transport.io import json_safe, output_folder
 
 __all__ = ["FalsifyOptions", "FalsifyResult", "nominal_point", "run_falsify"]
 
@@ -276,7 +276,7 @@ def run_falsify(spec: CampaignSpec | str | Path, options: FalsifyOptions | None 
         spec = load_spec(spec)
     space = space_of(spec)
     _check(o, spec, space)
-    out = o.out or Path("renders") / "falsify" / spec.name
+    out = output_folder(o.out or Path("renders") / "falsify" / spec.name)
     workers = o.workers or os.cpu_count() or 1
     batch = o.batch or workers
     backend: Backend = make_backend(o.backend, workers, o.address)
@@ -346,7 +346,9 @@ def run_falsify(spec: CampaignSpec | str | Path, options: FalsifyOptions | None 
             {k: t.first_failure for k, t in traces.items()},
         )
         # The least robust runs, replayed through the campaign command's --only path.
-        ranked = sorted(ev.records, key=lambda r: (r["score"], r["index"]))[: max(o.worst, 0)]
+        # (a run without a verdict, a timeout or an error, has no score to rank: left out)
+        scored = [r for r in ev.records if r["score"] is not None and math.isfinite(r["score"])]
+        ranked = sorted(scored, key=lambda r: (r["score"], r["index"]))[: max(o.worst, 0)]
         summary["worst"] = [
             {"index": r["index"], "score": r["score"], "outcome": r["outcome"], "values": r["values"]} for r in ranked
         ]
@@ -361,6 +363,7 @@ def run_falsify(spec: CampaignSpec | str | Path, options: FalsifyOptions | None 
                     workers=workers,
                     backend=o.backend,
                     address=o.address,
+                    run_timeout=o.run_timeout,  # the same limit, or a run that timed out replays to its end
                 ),
             )
             same = {r["index"]: r.get("same_as_campaign") for r in replay.records}

@@ -14,7 +14,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mj_transport.errors import ScenarioError
 from mj_transport.falsify.methods import SearchMethod
+
+INVALID_SPACE = (
+    "the space is mostly invalid: narrow the distributions to values the scenario accepts "
+    "(`mj-transport campaign SPEC --runs 1` names what a draw breaks)"
+)
 
 __all__ = ["Objective", "SearchTrace", "run_search"]
 
@@ -65,8 +71,9 @@ def run_search(
     failure when ``until_failure``).
 
     Raises:
-        RuntimeError: the method keeps proposing invalid points (more than
-            :data:`MAX_INVALID_FACTOR` per evaluation of the budget).
+        ScenarioError: the method keeps proposing invalid points (more than
+            :data:`MAX_INVALID_FACTOR` per evaluation of the budget): the spec's space is mostly
+            invalid, a problem of the spec.
     """
     if budget < 1 or batch < 1:
         raise ValueError("budget and batch must be positive")
@@ -81,7 +88,7 @@ def run_search(
         valid = [(u, s) for u, s in zip(U, got, strict=True) if s is not None]
         invalid += len(got) - len(valid)
         if invalid > MAX_INVALID_FACTOR * budget:
-            raise RuntimeError(f"{invalid} invalid points for {len(scores)} evaluations: the space is mostly invalid")
+            raise ScenarioError("[sample]", f"{invalid} invalid points for {len(scores)} evaluations", INVALID_SPACE)
         points += [u for u, _ in valid]
         scores += [float(s) for _, s in valid]
         batches.append(len(valid))
