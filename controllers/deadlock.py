@@ -83,9 +83,14 @@ class DeadlockParams:
             raise ValueError(f"policy must be one of {', '.join(POLICIES)}, got {self.policy!r}")
         if self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed}")
-        if min(self.speed_tol, self.goal_tol, self.window, self.magnitude, self.duration, self.barrier_tol) <= 0:
-            raise ValueError("deadlock tolerances, window, magnitude and duration must be positive")
-        self.escape()  # validates the escape settings
+        for name in ("speed_tol", "goal_tol", "window", "barrier_tol", "magnitude", "duration", "escape_cell"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not self.escape_lookahead > 0:
+            raise ValueError(f"escape_lookahead must be positive, got {self.escape_lookahead}")
+        if not self.escape_clearance >= 0:
+            raise ValueError(f"escape_clearance must be non-negative, got {self.escape_clearance}")
+        self.escape()  # the planner's own checks
 
     def escape(self) -> EscapeParams:
         """The planner's settings."""

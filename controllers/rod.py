@@ -52,8 +52,9 @@ class RodParams:
     def __post_init__(self) -> None:
         if self.variant not in ROD_CONSTRAINTS:
             raise ValueError(f"rod constraint must be one of {ROD_CONSTRAINTS}, got {self.variant!r}")
-        if self.baumgarte_kp < 0 or self.baumgarte_kd < 0:
-            raise ValueError("Baumgarte gains must be non-negative")
+        for name in ("baumgarte_kp", "baumgarte_kd"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"the Baumgarte gain {name} must be non-negative, got {getattr(self, name)}")
 
 
 class RodConstraint:

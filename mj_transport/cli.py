@@ -218,7 +218,9 @@ def _summary(m: dict[str, Any]) -> str:
         f"{m['scenario']} [{m['plant']}, switching {sw}, rod {m['rod_constraint']}]: "
         f"arrival {'none' if arr is None else f'{arr:.2f} s'}, "
         f"min clearance {'none (no obstacles)' if least is None else f'{least:.3f} m'}, "
-        f"contacts {m['contacts']}, rod length [{m['rod_length_min']:.4f}, {m['rod_length_max']:.4f}] m, "
+        f"contacts {m['contacts']}"
+        + (f" (and the floor in {m['other_contact_steps']} physics steps)" if m.get("other_contact_steps") else "")
+        + f", rod length [{m['rod_length_min']:.4f}, {m['rod_length_max']:.4f}] m, "
     )
     if "switch_count" in m:
         line += f"switches {m['switch_count']}, model {m.get('selected_model')}, "
@@ -262,6 +264,9 @@ def cmd_check(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+RENDERED_SERIES = ("t", "x", "goal")  # what every video and the trajectory plots read from a log
+
+
 def cmd_render(args: argparse.Namespace) -> int:
     """``mj-transport render RUN_DIR``: the video and plots of a saved run, without simulating."""
     from mj_transport.experiment import Run, write_products
@@ -274,9 +279,14 @@ def cmd_render(args: argparse.Namespace) -> int:
         raise ScenarioError(
             "RUN_DIR", str(args.run_dir), f"its files cannot be read ({type(exc).__name__}: {exc}); run it again"
         ) from None
-    out = output_folder(args.out or args.run_dir)
+    missing = [name for name in RENDERED_SERIES if name not in run.log.arrays]
+    if missing:
+        raise ScenarioError(
+            "RUN_DIR", str(args.run_dir), f"its log.npz lacks the series {', '.join(missing)}; run it again"
+        )
     if not args.no_video:
         check_camera(run.scenario, args.camera)
+    out = output_folder(args.out or args.run_dir)
     video = None if args.no_video else video_options(args)
     done = write_products(run, out, plots=not args.no_plots, video=video)
     for name in done.get("plots", []):
@@ -413,8 +423,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_VIOLATION
     except MemoryError:
         print(
-            "mj-transport: out of memory: a run keeps every step in memory (shorten duration), and the "
-            "escape planner's grid grows as 1 / controller.deadlock.escape_cell^3 (coarsen it)",
+            "mj-transport: out of memory: a run keeps every step (shorten duration), its bank "
+            "controller.estimation.models models (fewer), and the escape planner's grid up to 2 GB "
+            "(coarsen controller.deadlock.escape_cell)",
             file=sys.stderr,
         )
         return EXIT_VIOLATION

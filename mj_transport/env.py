@@ -40,11 +40,13 @@ from dm_env import specs
 from numpy.typing import NDArray
 
 from mj_transport.errors import ScenarioError
-from mj_transport.mjcf_model import DRONE_BODIES, ROTORS, ForceMap, build_quadrotor_spec, scene_xml
+from mj_transport.mjcf_model import DRONE_BODIES, ROTORS, ForceMap, build_quadrotor_spec, compile_spec, scene_xml
 from mj_transport.plants.mujoco_plant import rod_axial_load
 from mj_transport.scenario import Scenario, load_scenario, segment_clearance
 
-__all__ = ["QuadrotorPhysics", "TransportPhysics", "TransportTask", "load"]
+__all__ = ["MUJOCO_KINDS", "QuadrotorPhysics", "TransportPhysics", "TransportTask", "load"]
+
+MUJOCO_KINDS = ("mujoco", "quadrotor")  # the plant kinds this environment simulates
 
 FloatArray = NDArray[np.float64]
 
@@ -232,15 +234,18 @@ def load(scenario: Scenario | str, init_noise: float = 0.0, random: Any = None) 
         init_noise: see :class:`TransportTask` [m/s, rad/s].
         random: seed or ``numpy.random.RandomState`` of the task.
     """
-    if isinstance(scenario, str):
-        scenario = load_scenario(scenario, {"plant.kind": "mujoco"})
+    if isinstance(scenario, str):  # its own MuJoCo kind (a quadrotor scenario stays one), else MuJoCo
+        name = scenario
+        scenario = load_scenario(name)
+        if scenario.plant.kind not in MUJOCO_KINDS:
+            scenario = load_scenario(name, {"plant.kind": "mujoco"})
     _check_modelled(scenario)
     physics: TransportPhysics
     if scenario.plant.kind == "quadrotor":
         from mj_transport.plants.quadrotor import _options
 
         spec = build_quadrotor_spec(scenario, _options(scenario))
-        spec.compile()
+        compile_spec(spec)
         physics = QuadrotorPhysics.from_xml_string(str(spec.to_xml()))
         physics.setup(scenario)
     else:

@@ -149,7 +149,7 @@ def violations(metrics: dict[str, Any], scenario: Scenario) -> list[str]:
             pen = metrics.get("max_penetration", [0.0] * (i + 1))[i]
             where = scenario.obstacles[i].center
             found.append(
-                f"obstacle {i} at {list(where)}: {n} physics steps in contact, first at t = {first} s, "
+                f"obstacle {i} at {list(where)}: {n} physics steps in contact, first at t = {_seconds(first)}, "
                 f"max penetration {pen:.4f} m"
             )
     other = metrics.get("other_contact_steps", 0) or 0
@@ -161,6 +161,10 @@ def violations(metrics: dict[str, Any], scenario: Scenario) -> list[str]:
 def _positive(c: float | None) -> bool:
     """A clearance that is a number above 0 (NaN, or None read from ``metrics.json``, is not)."""
     return c is not None and c > 0.0
+
+
+def _seconds(t: float | None) -> str:
+    return "unknown" if t is None else f"{t:.3f} s"
 
 
 def _metres(c: float | None) -> str:

@@ -502,7 +502,7 @@ def build_scene_model(scenario: Scenario) -> mujoco.MjModel:
         options = scenario.plant.options
         if not isinstance(options, QuadrotorOptions):
             options = QuadrotorOptions()
-        return build_quadrotor_spec(scenario, options).compile()
+        return compile_spec(build_quadrotor_spec(scenario, options))
     return build_model(scenario)
 
 
@@ -512,15 +512,35 @@ def camera_names(scenario: Scenario) -> list[str]:
     return [model.camera(i).name for i in range(model.ncam)]
 
 
+def compile_spec(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    """``spec.compile()``, with MuJoCo's refusal as a :class:`~mj_transport.errors.ScenarioError`.
+
+    The scenario parser checks each key's range; MuJoCo's compiler adds limits of its own
+    (points of a geom closer than its tolerance, a mass or inertia below ``mjMINVAL``), which a
+    valid but extreme scenario can reach: a rod of 1e-7 m, a drone of 1e-14 kg.
+    """
+    from mj_transport.errors import ScenarioError
+
+    try:
+        return spec.compile()
+    except ValueError as exc:
+        reason = str(exc).replace("\n", " ").strip()
+        raise ScenarioError(
+            "transport",
+            "the MuJoCo model",
+            f"MuJoCo cannot compile it ({reason}); a length, mass or inertia of the scenario is too small",
+        ) from exc
+
+
 def build_model(scenario: Scenario) -> mujoco.MjModel:
     """The compiled scene of a scenario."""
-    return build_spec(scenario).compile()
+    return compile_spec(build_spec(scenario))
 
 
 def scene_xml(scenario: Scenario) -> str:
     """The scene of a scenario as one self-contained MJCF string (for dm_control)."""
     spec = build_spec(scenario)
-    spec.compile()
+    compile_spec(spec)
     return str(spec.to_xml())
 
 

@@ -37,6 +37,7 @@ from controllers import (
     QpSettings,
     RodParams,
     SwitchingParams,
+    clf_rate_margin,
 )
 from mj_transport.disturbances import Gust, SensorNoise
 from mj_transport.errors import ScenarioError
@@ -355,7 +356,8 @@ def _check_keys(table: Mapping[str, Any], allowed: set[str], path: str) -> None:
     for key in table:
         if key not in allowed:
             name = f"{path}.{key}" if path else key
-            raise ScenarioError(name, table[key], f"unknown key; allowed here: {', '.join(sorted(allowed))}")
+            hint = "; a list is set whole (`obstacles[0].radius` cannot be set alone)" if "[" in key else ""
+            raise ScenarioError(name, table[key], f"unknown key; allowed here: {', '.join(sorted(allowed))}{hint}")
 
 
 def _table(raw: Mapping[str, Any], key: str, path: str, required: bool = False) -> Mapping[str, Any]:
@@ -419,6 +421,10 @@ POSE_KEYS = ("center", "direction")
 ROD_LENGTH_TOL = 1e-3  # [m] start and goal points this close to one rod length apart are accepted
 
 
+MAX_PHYSICS_STEPS = 10_000  # physics steps per control step: about 0.1 s of MuJoCo per control step
+EXACT_GAP = 1e-9  # [m] two points this close to one rod length apart are taken as they are
+
+
 def _points(raw: Mapping[str, Any], key: str, path: str, rod_length: float) -> tuple[Vec3, Vec3]:
     """Drone 1 and 2 positions, exactly one rod length apart, from either form of the key.
 
@@ -454,6 +460,10 @@ def _points(raw: Mapping[str, Any], key: str, path: str, rod_length: float) -> t
             f"the two drones must be one rod length ({rod_length} m) apart, to {ROD_LENGTH_TOL * 1e3:g} mm; "
             f"they are {gap:.6f} m apart",
         )
+    if abs(gap - rod_length) <= EXACT_GAP:
+        # Already one rod length apart to rounding (a saved scenario, a pose): kept as they are, so
+        # that reading a written scenario gives the same numbers (re-centring moves them by ulps).
+        return _vec3(p1), _vec3(p2)
     mid, half = 0.5 * (p1 + p2), 0.5 * rod_length * (p2 - p1) / gap
     q1, q2 = mid - half, mid + half
     moved = float(np.linalg.norm(q1 - p1))
@@ -534,8 +544,9 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     """
     _check_keys(raw, set(TOP_KEYS), "")
     name = raw.get("name", Path(source).stem)
-    if not isinstance(name, str) or not name:
-        raise ScenarioError("name", name, "expected a non-empty string")
+    if not isinstance(name, str) or not name or "/" in name or "\\" in name or name in (".", ".."):
+        # the name is the default output folder's (renders/<name>/): a path would write elsewhere
+        raise ScenarioError("name", name, "expected a non-empty string without '/' or '\\', not '.' or '..'")
     description = raw.get("description", "")
     if not isinstance(description, str):
         raise ScenarioError("description", description, "expected a string")
@@ -599,6 +610,16 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
         name: _params(cls, _table(ctl, name, "controller"), f"controller.{name}", skip)
         for name, (cls, skip) in CONTROLLER_TABLES.items()
     }
+    aclf = tables["aclf"]
+    if clf_rate_margin(aclf) < 0:  # V is then no CLF: (18) fails where L_gV = 0, whatever the input
+        (_, p12), (_, p22) = aclf.clf_matrix
+        c3_alone = "clf_matrix" not in _table(ctl, "aclf", "controller")  # name the key the file changed
+        raise ScenarioError(
+            "controller.aclf.c3" if c3_alone else "controller.aclf.clf_matrix",
+            aclf.c3 if c3_alone else [list(r) for r in aclf.clf_matrix],
+            f"expected 2 p12 / p22 >= c3 (condition (18) of a CLF); here 2 p12 / p22 = {2 * p12 / p22:.4g} "
+            f"< c3 = {aclf.c3:g}",
+        )
     estimation = tables["estimation"]
     lo, hi = np.asarray(estimation.theta_min), np.asarray(estimation.theta_max)
     truths = [("plant.drag", plant.drag)]
@@ -684,6 +705,13 @@ def _parse_plant(pl: Mapping[str, Any], control_dt: float, duration: float) -> P
             physics_dt,
             f"expected a value that divides control_dt ({control_dt} s) a whole number of times",
         )
+    if spec.physics_step and ratio > MAX_PHYSICS_STEPS:
+        raise ScenarioError(
+            "plant.physics_dt",
+            physics_dt,
+            f"expected at most {MAX_PHYSICS_STEPS:,} physics steps per control step of {control_dt} s "
+            f"(at least {control_dt / MAX_PHYSICS_STEPS:g} s)",
+        )
     gravity = _float(pl, "gravity", "plant", 9.81, nonneg=True, unit=" [m/s^2]")
     w = _vector(pl, "wind", "plant", 3, (0.0, 0.0, 0.0), unit=" [N]")
     gust_raw = _table(pl, "gust", "plant")
@@ -698,7 +726,7 @@ def _parse_plant(pl: Mapping[str, Any], control_dt: float, duration: float) -> P
         _float(noise_raw, "position", "plant.sensor_noise", 0.0, nonneg=True, unit=" [m]"),
         _float(noise_raw, "velocity", "plant.sensor_noise", 0.0, nonneg=True, unit=" [m/s]"),
     )
-    schedule = _drag_schedule(pl.get("drag_schedule", []), duration)
+    schedule = _drag_schedule(pl.get("drag_schedule", []))
     tau = _float(pl, "actuator_tau", "plant", 0.0, nonneg=True, unit=" [s]")
     delay = _float(pl, "input_delay", "plant", 0.0, nonneg=True, unit=" [s]")
     steps = delay / control_dt
@@ -721,9 +749,9 @@ def _parse_plant(pl: Mapping[str, Any], control_dt: float, duration: float) -> P
     )
 
 
-def _drag_schedule(value: Any, duration: float) -> tuple[tuple[float, tuple[float, ...]], ...]:
+def _drag_schedule(value: Any) -> tuple[tuple[float, tuple[float, ...]], ...]:
     name = "plant.drag_schedule"
-    allowed = "expected a list of [t, [6 drag values]] pairs with increasing t in [0, duration] [s], [N s/m]"
+    allowed = "expected a list of [t, [6 drag values]] pairs with increasing t >= 0 [s], [N s/m]"
     if not isinstance(value, list):
         raise ScenarioError(name, value, allowed)
     out: list[tuple[float, tuple[float, ...]]] = []
@@ -732,7 +760,7 @@ def _drag_schedule(value: Any, duration: float) -> tuple[tuple[float, tuple[floa
         if not isinstance(entry, list) or len(entry) != 2 or not isinstance(entry[1], list) or len(entry[1]) != 6:
             raise ScenarioError(f"{name}[{i}]", entry, allowed)
         t = _number(entry[0], f"{name}[{i}][0]", " [s]")
-        if t <= last or t < 0 or t > duration:
+        if t <= last or t < 0:  # a jump at or after the end (a shortened run) never acts
             raise ScenarioError(f"{name}[{i}][0]", entry[0], allowed)
         last = t
         out.append((t, tuple(_number(v, f"{name}[{i}][1][{j}]", " [N s/m]") for j, v in enumerate(entry[1]))))

@@ -7,6 +7,7 @@ import sys
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from mj_transport.cli import main
@@ -72,6 +73,20 @@ CASES = {
     "negative xi": (replace("xi = 0.005", "xi = -1.0"), "controller.switching.xi: got -1.0"),
     "zero qp iterations": (PAPER + "\n[controller.qp]\nmax_iter = 0\n", "controller.qp.max_iter: got 0"),
     "negative qp tolerance": (PAPER + "\n[controller.qp]\neps_abs = -1.0\n", "controller.qp.eps_abs: got -1.0"),
+    "a P_c that is no CLF": (
+        replace("c3 = 1.0", "c3 = 2.5"),
+        "controller.aclf.c3: got 2.5; expected 2 p12 / p22 >= c3",
+    ),
+    "physics_dt too fine": (replace("physics_dt = 0.001", "physics_dt = 1e-300"), "plant.physics_dt: got 1e-300"),
+    "a name that is a path": (replace('name = "paper"', 'name = "../../x"'), "name: got '../../x'"),
+    "a jump before its predecessor": (
+        PAPER.replace(
+            "[plant]",
+            "[plant]\ndrag_schedule = [[5.0, [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]], [4.0, [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]]]",
+            1,
+        ),
+        "plant.drag_schedule[1][0]",
+    ),
     "quadrotor without gravity": (
         replace('kind = "mujoco"', 'kind = "quadrotor"').replace("physics_dt = 0.001", "gravity = 0.0"),
         "plant.gravity",
@@ -259,3 +274,23 @@ def test_render_of_a_torn_run_folder_is_one_line(tmp_path: Path, capsys: pytest.
     assert main(["render", str(out), "--no-video"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "RUN_DIR" in err and "cannot be read" in err
+    # a log without a series every render reads
+    assert main(["run", "paper", "--plant", "pointmass", "--duration", "0.05", "--no-video", "--no-plots",
+                 "--out", str(out)]) == 0  # fmt: skip
+    with np.load(out / "log.npz") as z:
+        kept = {k: z[k] for k in z.files if k != "x"}
+    np.savez(out / "log.npz", **kept)
+    capsys.readouterr()
+    assert main(["render", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "lacks the series x" in err
+
+
+def test_a_scenario_mujoco_cannot_compile_is_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Within every key's range but below MuJoCo's own limits (mjMINVAL): one line, not a traceback."""
+    args = ["run", "paper", "--no-video", "--no-plots", "--set", "transport.drone_mass=[1e-14, 1]"]
+    assert main([*args, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "MuJoCo cannot compile" in err[0] and "mjMINVAL" in err[0]

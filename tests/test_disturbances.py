@@ -110,6 +110,9 @@ def test_drag_schedule_is_the_truth_of_each_step() -> None:
     assert np.array_equal(th[-1], [1.5, 1.5, 1.5, 0.2, 0.2, 0.2])
     # theta error is measured against the truth of the last step
     assert run.metrics["theta_true"] == [1.5, 1.5, 1.5, 0.2, 0.2, 0.2]
+    # a run shortened to before a jump (`--duration`) is valid, and the jump never acts
+    short = simulate(load_scenario("paper", {**PM, "duration": 1.5, "plant.drag_schedule": sched}))
+    assert np.array_equal(short["theta_true"][-1], [0.5] * 6) and len(short["theta_true"]) == 150
 
 
 @pytest.mark.parametrize("kind", ["pointmass", "mujoco"])

@@ -97,6 +97,9 @@ def test_quadrotor_kind_flies_the_quadrotor_scene_as_the_plant_does() -> None:
     assert env.physics.model.nu == 14 and env.physics.model.na == 8  # 8 rotors with motor lag, 6 drag actuators
     np.testing.assert_allclose(env.action_spec().maximum, s.controller.u_max)  # the lowered bound, 4.06
     assert s.controller.u_max < 5.0
+    by_name = load("paper_quadrotor")  # a name keeps its quadrotor kind; a point-mass one becomes MuJoCo
+    assert type(by_name.physics).__name__ == "QuadrotorPhysics" and by_name.physics.model.nu == 14
+    assert load("deadlock").physics.model.nu == 6
     plant = QuadrotorPlant(s)
     ts = env.reset()
     np.testing.assert_array_equal(ts.observation["state"], plant.reset())

@@ -288,9 +288,9 @@ def test_discrete_rod_rows_along_one_euler_step(variant: str) -> None:
     ("kwargs", "message"),
     [
         ({"variant": "stiff"}, "rod constraint must be one of"),
-        ({"baumgarte_kp": -1.0}, "Baumgarte gains must be non-negative"),
-        ({"baumgarte_kd": -1.0}, "Baumgarte gains must be non-negative"),
-        ({"baumgarte_kp": -1.0, "baumgarte_kd": 5.0}, "Baumgarte gains must be non-negative"),
+        ({"baumgarte_kp": -1.0}, "baumgarte_kp must be non-negative"),
+        ({"baumgarte_kd": -1.0}, "baumgarte_kd must be non-negative"),
+        ({"baumgarte_kp": -1.0, "baumgarte_kd": 5.0}, "baumgarte_kp must be non-negative"),
     ],
 )
 def test_rod_params_are_checked(kwargs: dict, message: str) -> None:

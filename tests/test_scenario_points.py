@@ -134,3 +134,34 @@ def test_segment_clearance_known_distances_and_the_batch_equals_each_state() -> 
         pts = b[k] + np.linspace(0.0, 1.0, 20001)[:, None] * (a[k] - b[k])
         brute = np.linalg.norm(pts[:, None, :] - c[None], axis=2).min(axis=0) - r
         np.testing.assert_allclose(batch[k], brute, atol=1e-6)
+
+
+def test_a_written_scenario_reads_back_to_the_same_points() -> None:
+    """Poses and points off by up to 1 mm, read, written and read again: the same bits (so that
+    `run DIR/scenario.toml` repeats a run); re-centring points already one rod length apart to
+    rounding would move them by ulps on every read."""
+    from mj_transport.scenario import parse_scenario, read_scenario_toml, scenario_to_dict
+
+    base, source = read_scenario_toml("paper")
+    rng = np.random.default_rng(5)
+    read = 0
+    for trial in range(200):
+        rod = float(rng.uniform(0.3, 3.0))
+        center = rng.uniform(-5.0, 5.0, 3).round(3).tolist()
+        direction = rng.normal(size=3).round(3).tolist()
+        if trial % 2:
+            start: object = {"center": center, "direction": direction}
+        else:
+            d = np.asarray(direction) / np.linalg.norm(direction) * (rod + rng.uniform(-9e-4, 9e-4))
+            start = [np.round(center, 4).tolist(), np.round(np.asarray(center) + d, 4).tolist()]
+        goal = {"center": [3.5, 4.0, 4.0], "direction": rng.normal(size=3).round(3).tolist()}
+        transport = {**base["transport"], "rod_length": rod, "start": start, "goal": goal}
+        raw = {**base, "transport": transport, "obstacles": []}
+        try:
+            first = parse_scenario(raw, source)
+        except ScenarioError:  # rounding to 0.1 mm put the points past the 1 mm tolerance
+            continue
+        read += 1
+        again = parse_scenario(scenario_to_dict(first), source)
+        assert again.transport.start == first.transport.start and again.transport.goal == first.transport.goal
+    assert read > 150

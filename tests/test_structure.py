@@ -321,10 +321,15 @@ def test_deadlock_barrier_tol_is_strict() -> None:
     assert m.barrier_near(np.array([0.2499]), np.array([False]))
 
 
-@pytest.mark.parametrize("key", ["speed_tol", "goal_tol", "window", "magnitude", "duration", "barrier_tol"])
+@pytest.mark.parametrize(
+    "key",
+    ["speed_tol", "goal_tol", "window", "magnitude", "duration", "barrier_tol", "escape_cell", "escape_lookahead"],
+)
 def test_deadlock_params_are_checked(key: str) -> None:
-    with pytest.raises(ValueError, match="deadlock tolerances, window, magnitude and duration must be positive"):
+    with pytest.raises(ValueError, match=rf"^{key} must be positive, got 0\.0"):
         DeadlockParams(**{key: 0.0})
+    with pytest.raises(ValueError, match=r"^escape_clearance must be non-negative"):
+        DeadlockParams(escape_clearance=-0.1)
 
 
 def test_controller_step_without_the_safety_filter_applies_u_ref() -> None:

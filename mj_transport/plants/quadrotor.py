@@ -69,7 +69,14 @@ from controllers.attitude import (
     RotorMixer,
 )
 from mj_transport.errors import ScenarioError
-from mj_transport.mjcf_model import DRONE_BODIES, ROTORS, build_quadrotor_spec, carried_masses, collision_radius
+from mj_transport.mjcf_model import (
+    DRONE_BODIES,
+    ROTORS,
+    build_quadrotor_spec,
+    carried_masses,
+    collision_radius,
+    compile_spec,
+)
 from mj_transport.plants import registry
 from mj_transport.plants.mujoco_plant import MujocoPlant, _id
 from mj_transport.scenario import Scenario, _check_keys, _float, _vector
@@ -360,7 +367,7 @@ class QuadrotorPlant(MujocoPlant):
             scenario = dataclasses.replace(scenario, plant=dataclasses.replace(scenario.plant, options=options))
         check_quadrotor(scenario)
         self.options = options
-        super().__init__(scenario, build_quadrotor_spec(scenario, options).compile())
+        super().__init__(scenario, compile_spec(build_quadrotor_spec(scenario, options)))
         m, d = self.model, self.data
         self.collision_radius = collision_radius(m)
         self.n_att = round(1.0 / (options.attitude_rate * scenario.plant.physics_dt))
