@@ -123,7 +123,8 @@ def cmd_falsify(args: argparse.Namespace) -> int:
             f"first failure: {_first(rs['first_failure'], args.budget)}"
         )
     for w in s.get("worst", []):
-        print(f"  run {w['index']}: {args.score} {w['score']:.4g} ({w['outcome']}), replayed in {r.out}/{w['replay']}")
+        which = f"record {w['index']}" + (f" (run {w['run']}, cell {w['cell']})" if "cell" in w and spec.grid else "")
+        print(f"  {which}: {args.score} {w['score']:.4g} ({w['outcome']}), replayed in {r.out}/{w['replay']}")
     if "shrink" in s:
         sh = s["shrink"]
         where = sh["shrunk"]["folder"] if sh["shrunk"] else "(nothing could be dropped)"
@@ -134,7 +135,9 @@ def cmd_falsify(args: argparse.Namespace) -> int:
             f"importance sampling: p = {e.p:.3g} (95 % {e.lo:.3g} .. {e.hi:.3g}), {e.failures} failures in {e.n}, "
             f"ESS {e.ess:.0f}, effective failures {e.ess_failures:.1f}, cost {e.cost}"
         )
-        if e.ess_failures < FEW_EFFECTIVE_FAILURES:
+        if e.failures == 0:
+            print("  no failure drawn: the interval is the zero-failure bound under the proposal, not an estimate")
+        elif e.ess_failures < FEW_EFFECTIVE_FAILURES:
             print(
                 f"  caution: the estimate rests on fewer than {FEW_EFFECTIVE_FAILURES} effective failures; its "
                 "interval is likely too short (more --estimate-final draws narrow it honestly)"

@@ -350,7 +350,7 @@ def run_falsify(spec: CampaignSpec | str | Path, options: FalsifyOptions | None 
         scored = [r for r in ev.records if r["score"] is not None and math.isfinite(r["score"])]
         ranked = sorted(scored, key=lambda r: (r["score"], r["index"]))[: max(o.worst, 0)]
         summary["worst"] = [
-            {"index": r["index"], "score": r["score"], "outcome": r["outcome"], "values": r["values"]} for r in ranked
+            {k: r[k] for k in ("index", "run", "cell", "score", "outcome", "values") if k in r} for r in ranked
         ]
         if ranked:
             from mj_transport.campaign.runner import CampaignOptions, run_campaign
