@@ -294,3 +294,18 @@ def test_a_scenario_mujoco_cannot_compile_is_one_line_and_exit_2(
     assert main([*args, "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "MuJoCo cannot compile" in err[0] and "mjMINVAL" in err[0]
+
+
+def test_out_of_memory_is_one_line_naming_the_keys_that_grow(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import mj_transport.experiment
+
+    def exhausted(*args: object, **kwargs: object) -> None:
+        raise MemoryError
+
+    monkeypatch.setattr(mj_transport.experiment, "simulate", exhausted)
+    assert main(["run", "paper", "--plant", "pointmass", "--no-video", "--no-plots", "--out", str(tmp_path / "o")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("mj-transport: out of memory")
+    assert all(key in err[0] for key in ("duration", "controller.estimation.models", "controller.deadlock.escape_cell"))
