@@ -239,6 +239,13 @@ def load(scenario: Scenario | str, init_noise: float = 0.0, random: Any = None) 
         scenario = load_scenario(name)
         if scenario.plant.kind not in MUJOCO_KINDS:
             scenario = load_scenario(name, {"plant.kind": "mujoco"})
+    if scenario.plant.kind not in MUJOCO_KINDS:  # its masses and input bound are another plant's
+        raise ScenarioError(
+            "plant.kind",
+            scenario.plant.kind,
+            f"the dm_control environment simulates {' or '.join(MUJOCO_KINDS)}: load the scenario with "
+            'plant.kind = "mujoco" (a name or path given here is loaded so)',
+        )
     _check_modelled(scenario)
     physics: TransportPhysics
     if scenario.plant.kind == "quadrotor":

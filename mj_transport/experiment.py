@@ -178,7 +178,8 @@ def write_products(run: Run, out: Path | str, plots: bool = True, video: Any = N
         run: a finished or loaded run.
         out: output folder.
         plots: write the PNG plots.
-        video: a :class:`mj_transport.render.VideoOptions` for ``video.mp4``, or None for none.
+        video: a :class:`mj_transport.render.VideoOptions` for ``video.mp4`` (True: the defaults),
+            or None (or False) for none.
 
     Returns:
         What was written: ``plots`` (file names) and ``video`` (render and encode times).
@@ -190,8 +191,10 @@ def write_products(run: Run, out: Path | str, plots: bool = True, video: Any = N
         from mj_transport.plots import write_plots
 
         done["plots"] = [p.name for p in write_plots(run.log, run.metrics, out)]
-    if video is not None:
-        from mj_transport.render import render_video
+    if video is not None and video is not False:
+        from mj_transport.render import VideoOptions, render_video
 
+        if video is True:
+            video = VideoOptions()
         done["video"] = render_video(run.log, out / VIDEO_FILE, video)
     return done

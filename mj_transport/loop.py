@@ -11,6 +11,7 @@ step returned.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 import zipfile
@@ -163,16 +164,19 @@ def simulate(
         ScenarioError: the start or goal lies in an obstacle inflated by the plant's size.
     """
     plant = make_plant(scenario)
+    # With the paper's controller numpy's overflow and invalid-value warnings would only precede
+    # the error that names the cause: a non-finite estimate or bound stops the run
+    # (IdentificationDivergedError), the plants check the input and the state, and the QPs never
+    # receive non-finite data (controllers.qp.NON_FINITE). A custom controller keeps the caller's
+    # numpy error state.
+    quiet = np.errstate(over="ignore", invalid="ignore") if controller is None else contextlib.nullcontext()
     try:
-        return _run(scenario, plant, progress, controller or TransportController)
+        with quiet:
+            return _run(scenario, plant, progress, controller or TransportController)
     finally:
         plant.close()
 
 
-# numpy's overflow and invalid-value warnings would only precede the error that names the cause:
-# a non-finite estimate or bound stops the run (IdentificationDivergedError), the plants check the
-# input and the state, and the QPs never receive non-finite data (controllers.qp.NON_FINITE).
-@np.errstate(over="ignore", invalid="ignore")
 def _run(
     scenario: Scenario, plant: Plant, progress: Callable[[int, int], None] | None, factory: ControllerFactory
 ) -> RunLog:
@@ -219,7 +223,12 @@ def _run(
         t1 = clock()
         if type(s) in (list, tuple):  # a plain sequence of six numbers is an input too (not a NamedTuple)
             s = np.asarray(s, dtype=float)
-        u = s if isinstance(s, np.ndarray) else s.u
+        u = s if isinstance(s, np.ndarray) else getattr(s, "u", None)
+        if u is None:
+            raise TypeError(
+                f"the controller's step returned a {type(s).__name__}: expected an input (six numbers) or an "
+                "object with the input as attribute u"
+            )
         x = plant.step(u)
         t2 = clock()
         xs[k + 1] = x
@@ -251,8 +260,8 @@ def _run(
     ratio = bound.ratios()
     if len(ratio):
         arrays["bound_ratio"] = ratio
-    arrays.update(plant_series.arrays())
-    arrays.update(plant.run_signals(arrays))
+    arrays.update(_new_series(arrays, plant_series.arrays(), "signals"))
+    arrays.update(_new_series(arrays, plant.run_signals(arrays), "run_signals"))
     arrays["theta_true"] = dist.theta_steps.copy()
     if dist.gusty or np.any(dist.wind):
         arrays["disturbance_force"] = dist.force_steps.copy()
@@ -270,6 +279,14 @@ def _run(
         arrays[name] = value
     log.info("ran %s on %s: %d steps in %.2f s", scenario.name, scenario.plant.kind, K, wall)
     return RunLog(scenario, arrays, plant.collision_radius, wall)
+
+
+def _new_series(arrays: dict[str, np.ndarray], added: dict[str, np.ndarray], source: str) -> dict[str, np.ndarray]:
+    """``added``, refused where a name is a series the loop or the controller already logged."""
+    taken = sorted(set(added) & set(arrays))
+    if taken:
+        raise ValueError(f"the plant's {source}() name series the run already logs: {', '.join(taken)}; rename them")
+    return added
 
 
 class _Series:

@@ -144,7 +144,7 @@ def compute_metrics(run: RunLog) -> dict[str, Any]:
         m.update(_reconvergence(t, a["theta_hat"][:, 0:6], a["theta_true"]))
     if "restarted" in has:
         m["restart_times"] = _f(t[np.nonzero(a["restarted"])[0]])
-    if "h" in has:
+    if "obstacle_radii_controller" in has:  # every run, whatever its controller logs: the true states
         h_true = true_barrier_h(a)
         m["min_barrier_h"] = _f(h_true.min(axis=0)) if h_true.size else []
         m["min_h"] = float(h_true.min()) if h_true.size else None

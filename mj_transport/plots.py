@@ -23,7 +23,7 @@ from matplotlib.figure import Figure
 from mj_transport.io import PLOT_FILES, QUADROTOR_PLOT
 from mj_transport.loop import RunLog
 
-__all__ = ["PLOT_FILES", "QUADROTOR_PLOT", "plot_quadrotor", "write_overlay_plots", "write_plots"]
+__all__ = ["PLOT_FILES", "QUADROTOR_PLOT", "plot_quadrotor", "subplots", "write_overlay_plots", "write_plots"]
 
 log = logging.getLogger(__name__)
 
@@ -51,6 +51,16 @@ SLACK_FLOOR = 1e-12  # slacks below this are drawn at this value on the log axis
 
 def _obstacle_color(i: int) -> str:
     return OBSTACLE_COLORS[i % len(OBSTACLE_COLORS)]
+
+
+def subplots(
+    nrows: int = 1, ncols: int = 1, figsize: tuple[float, float] = (8.0, 5.0), squeeze: bool = True
+) -> tuple[Figure, Any]:
+    """``pyplot.subplots`` without pyplot: a Figure on its own Agg canvas (no backend is chosen
+    for the process, nothing to close), and its axes."""
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(nrows, ncols, squeeze=squeeze)
 
 
 def _figure(width: float = 8.0, height: float = 5.0) -> Figure:

@@ -567,3 +567,38 @@ def test_an_out_folder_that_cannot_be_made_is_one_line_and_exit_2(tmp_path: Path
     assert main(["campaign", str(spec), "--out", "/proc/no_such_folder/out"]) == 2  # procfs makes no folders
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--out" in err[0] and "cannot be made" in err[0]
+
+
+def test_a_plant_kind_registered_here_reaches_the_spawned_workers(tmp_path: Path, monkeypatch) -> None:
+    """Workers start with the built-in kinds; the jobs carry the ones this process added."""
+    from mj_transport.plants import registry
+
+    kind = registry.PlantKind(name="pointmass_copy", factory="mj_transport.plants.pointmass:PointMassPlant")
+    monkeypatch.setitem(registry._KINDS, kind.name, kind)
+    assert registry.added_kinds() == (kind,)
+    text = 'name = "k"\nbase = "paper"\nruns = 2\n[set]\n"plant.kind" = "pointmass_copy"\nduration = 0.3\n'
+    result = run_campaign(load_spec(_spec(tmp_path, text)), CampaignOptions(workers=2, out=tmp_path / "o"))
+    assert [r["outcome"] for r in result.records] == ["no_arrival", "no_arrival"], result.records[0]["message"]
+
+
+def test_an_unsafe_run_of_a_controller_that_logs_no_qp_is_scored_not_an_error() -> None:
+    """attribute() on a log without the QPs' outcomes: when it was first unsafe, not why."""
+    K = 4
+    x = np.zeros((K + 1, 12))
+    x[:, 0], x[:, 6] = 0.5, 1.5  # inside the unit sphere's inflated radius 1.0 from the start
+    arrays = {"t": np.arange(K + 1) * 0.1, "x": x, "obstacle_centers": np.zeros((1, 3))}
+    arrays["obstacle_radii_controller"] = np.ones(1)
+    got = attribute(arrays)
+    assert got == {"first_unsafe_time": 0.0, "slack_before": None, "failed_before": None, "attribution": None}
+
+
+def test_a_campaign_leaves_the_processs_matplotlib_alone(tmp_path: Path) -> None:
+    """Its figures are drawn on their own Agg canvases: no pyplot, no backend chosen."""
+    spec = _spec(tmp_path, SMALL.format(runs=1).replace("duration = 2.0", "duration = 0.2"))
+    code = (
+        "import sys; from mj_transport.campaign import run_campaign, CampaignOptions, load_spec; "
+        f"run_campaign(load_spec({str(spec)!r}), CampaignOptions(workers=1, out={str(tmp_path / 'o')!r})); "
+        "print('matplotlib.pyplot' in sys.modules)"
+    )
+    got = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert got.stdout.strip().splitlines()[-1] == "False" and (tmp_path / "o" / "distributions.png").is_file()

@@ -100,6 +100,10 @@ def test_quadrotor_kind_flies_the_quadrotor_scene_as_the_plant_does() -> None:
     by_name = load("paper_quadrotor")  # a name keeps its quadrotor kind; a point-mass one becomes MuJoCo
     assert type(by_name.physics).__name__ == "QuadrotorPhysics" and by_name.physics.model.nu == 14
     assert load("deadlock").physics.model.nu == 6
+    from mj_transport.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match=r"^plant\.kind: got 'pointmass'; the dm_control environment simulates"):
+        load(load_scenario("deadlock"))  # a point-mass scenario object: its masses are not MuJoCo's
     plant = QuadrotorPlant(s)
     ts = env.reset()
     np.testing.assert_array_equal(ts.observation["state"], plant.reset())

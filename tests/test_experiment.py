@@ -192,3 +192,37 @@ def test_check_counts_a_floor_contact_as_a_violation() -> None:
     assert violations({**safe, "other_contact_steps": 0}, s) == []
     (found,) = violations({**safe, "other_contact_steps": 354}, s)
     assert "floor" in found and "354" in found
+
+
+def test_a_controller_step_that_is_no_input_and_plant_signals_that_shadow_a_series_are_refused() -> None:
+    import dataclasses
+
+    from mj_transport.loop import simulate as record
+    from mj_transport.plants import registry
+    from mj_transport.plants.pointmass import PointMassPlant
+    from mj_transport.scenario import load_scenario
+
+    scenario = load_scenario("paper", {"plant.kind": "pointmass", "duration": 0.05})
+
+    class Dict:
+        def __init__(self, config: object, x0: object, dt: float) -> None: ...
+
+        def step(self, x: object) -> dict[str, list[float]]:
+            return {"u": [0.0] * 6}
+
+    with pytest.raises(TypeError, match="returned a dict: expected an input"):
+        record(scenario, controller=Dict)
+
+    class Shadowing(PointMassPlant):
+        def signals(self) -> dict[str, np.ndarray]:
+            return {"u": np.zeros(6)}
+
+    kind = registry.PlantKind(name="shadowing", factory=Shadowing)
+    registry.register(kind)
+    try:
+        with pytest.raises(ValueError, match=r"signals\(\) name series the run already logs: u"):
+            record(dataclasses.replace(scenario, plant=dataclasses.replace(scenario.plant, kind="shadowing")))
+        with pytest.raises(ValueError, match="options_table and parse_options go together"):
+            registry.register(registry.PlantKind(name="half", factory=Shadowing, options_table="half"))
+    finally:
+        del registry._KINDS["shadowing"]

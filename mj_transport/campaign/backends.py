@@ -130,6 +130,7 @@ class LocalBackend:
                     try:
                         rec = w.conn.recv()
                     except (EOFError, OSError):
+                        w.process.join(timeout=1.0)  # the pipe closes before the exit code is set
                         code = w.process.exitcode
                         self._replace(w)
                         yield failed_record(job, "error", f"the worker process died (exit code {code})")

@@ -95,30 +95,12 @@ class _Bar:
         self.bar.close()
 
 
-def _check_controller(path: str) -> None:
-    """Raises ScenarioError unless ``path`` names an importable callable ``module:attribute``."""
-    from mj_transport.errors import ScenarioError
-    from mj_transport.plants.registry import resolve
-
-    allowed = "expected MODULE:ATTR naming an importable controller factory (config, x0, dt)"
-    if ":" not in path:
-        raise ScenarioError("--controller", path, allowed)
-    try:
-        factory = resolve(path)
-    except (ImportError, AttributeError) as exc:
-        raise ScenarioError("--controller", path, f"{allowed} ({exc})") from None
-    if not callable(factory):
-        raise ScenarioError("--controller", path, allowed)
-
-
 def cmd_campaign(args: argparse.Namespace) -> int:
     """``mj-transport campaign``."""
     from mj_transport.campaign.runner import CampaignOptions, run_campaign
     from mj_transport.campaign.spec import load_spec
 
-    spec = load_spec(args.spec)
-    if args.controller is not None:
-        _check_controller(args.controller)
+    spec = load_spec(args.spec)  # the options, --controller included, are checked by run_campaign
     progress = _Bar(spec.name) if sys.stderr.isatty() else _Lines(spec.name)
     options = CampaignOptions(
         runs=args.runs,

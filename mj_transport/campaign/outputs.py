@@ -261,10 +261,7 @@ def write_report(
         new_runs: runs this call made (a resume makes fewer, an output refresh none).
         sim_time: simulated time of those runs [s].
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from mj_transport.plots import subplots
 
     plots: list[Path] = []
 
@@ -272,11 +269,10 @@ def write_report(
         fig.tight_layout()
         plots.append(out / name)
         fig.savefig(plots[-1], dpi=110)
-        plt.close(fig)
 
     clear = np.asarray([r["min_clearance"] for r in records if r.get("min_clearance") is not None], dtype=float)
     arrival = np.asarray([r["arrival_time"] for r in records if r.get("arrival_time") is not None], dtype=float)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    fig, axes = subplots(1, 2, figsize=(10, 3.6))
     if clear.size:
         axes[0].hist(clear, bins=30, color="tab:blue")
         axes[0].axvline(0.0, color="tab:red", lw=1)
@@ -292,7 +288,7 @@ def write_report(
         unsafe = np.asarray([r["outcome"] in UNSAFE for r in records], dtype=float)
         fail_label = "failure (not ok)" if spec.failures == FAILURES else f"failure ({', '.join(spec.failures)})"
         n = len(sampled)
-        fig, axes = plt.subplots(1, n, figsize=(3.6 * n, 3.2), squeeze=False)
+        fig, axes = subplots(1, n, figsize=(3.6 * n, 3.2), squeeze=False)
         for ax, (key, x) in zip(axes[0], sampled.items(), strict=True):
             edges = np.unique(np.quantile(x, np.linspace(0, 1, 9)))
             idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
@@ -306,7 +302,7 @@ def write_report(
 
     cells = summary["cells"]
     if len(cells) > 1:
-        fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(cells)), 3.6))
+        fig, ax = subplots(figsize=(max(5, 1.2 * len(cells)), 3.6))
         bottom = np.zeros(len(cells))
         drawn = False
         for o in OUTCOMES:

@@ -37,6 +37,7 @@ from mj_transport.campaign.stats import max_halfwidth, summarize
 from mj_transport.campaign.worker import Job
 from mj_transport.errors import ScenarioError
 from mj_transport.io import json_safe, output_folder
+from mj_transport.plants import registry
 
 __all__ = ["CampaignOptions", "CampaignResult", "jobs_for", "replay_raw", "run_campaign"]
 
@@ -132,6 +133,21 @@ def check_run_limits(run_timeout: float | None, backend: str, address: str | Non
         raise ScenarioError("--address", address, "expected only with --backend ray")
 
 
+def check_controller(path: str) -> None:
+    """Raises ScenarioError unless ``path`` names an importable callable ``module:attribute``."""
+    from mj_transport.plants.registry import resolve
+
+    allowed = "expected MODULE:ATTR naming an importable controller factory (config, x0, dt)"
+    if ":" not in path:
+        raise ScenarioError("--controller", path, allowed)
+    try:
+        factory = resolve(path)
+    except (ImportError, AttributeError) as exc:
+        raise ScenarioError("--controller", path, f"{allowed} ({exc})") from None
+    if not callable(factory):
+        raise ScenarioError("--controller", path, allowed)
+
+
 def _check_options(o: CampaignOptions) -> None:
     if o.backend not in BACKENDS:
         raise ScenarioError("--backend", o.backend, f"expected one of {', '.join(BACKENDS)}")
@@ -144,6 +160,8 @@ def _check_options(o: CampaignOptions) -> None:
     if o.video_worst < 0:
         raise ScenarioError("--video-worst", o.video_worst, "expected a number of runs, 0 or more")
     check_run_limits(o.run_timeout, o.backend, o.address)
+    if o.controller is not None:
+        check_controller(o.controller)
     if o.until_halfwidth is not None:
         if not 0 < o.until_halfwidth < 0.5:
             raise ScenarioError("--until-halfwidth", o.until_halfwidth, "expected a number in (0, 0.5)")
@@ -167,6 +185,7 @@ def jobs_for(
 ) -> list[Job]:
     """The jobs of a draw: one per grid cell (or the given cells)."""
     all_cells = spec.cells
+    kinds = registry.added_kinds()
     out = []
     for c in range(len(all_cells)) if cells is None else cells:
         cell = all_cells[c]
@@ -193,6 +212,7 @@ def jobs_for(
                 obstacles=draw.obstacles,
                 controller=controller,
                 failures=spec.failures,
+                plant_kinds=kinds,
             )
         )
     return out
@@ -321,7 +341,7 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
         raise ScenarioError(
             "--max-runs", o.max_runs, f"expected at least the spec's runs ({spec.runs}), where sampling starts"
         )
-    out = output_folder(o.out or Path("renders") / "campaigns" / spec.name)
+    out = output_folder(Path(o.out) if o.out is not None else Path("renders") / "campaigns" / spec.name)
     o.out = out
     if o.only is not None:
         return _run_only(spec, o, out, t0)

@@ -90,6 +90,9 @@ class Job:
         controller: ``"module:attribute"`` of a controller factory ``(config, x0, dt)`` to run
             instead of the paper's stack (see :func:`mj_transport.experiment.simulate`), or None.
         failures: the outcomes that count as failures (the campaign's ``failures`` key).
+        plant_kinds: the plant kinds registered in the campaign's process beyond the built-in
+            ones (:func:`mj_transport.plants.registry.added_kinds`), registered again in the
+            worker before the scenario is read: a spawned or remote worker has only the built-in.
     """
 
     index: int
@@ -107,6 +110,7 @@ class Job:
     obstacles: list[dict[str, Any]] | None = None
     controller: str | None = None
     failures: tuple[str, ...] = FAILURES
+    plant_kinds: tuple[Any, ...] = ()
 
 
 class RunTimeoutError(Exception):
@@ -189,7 +193,8 @@ def attribute(arrays: Mapping[str, Any]) -> dict[str, Any]:
         ``first_unsafe_time`` [s] (None when never unsafe), ``slack_before`` (an ACBF obstacle
         slack above the solver's tolerance at some step before), ``failed_before`` (an ACLF-QP or
         ACBF-QP without solution before), ``attribution`` (``"authority"`` when either, else
-        ``"model"``; None when never unsafe).
+        ``"model"``; None when never unsafe, and the three None for a log without the QPs'
+        outcomes, a custom controller's).
     """
     import numpy as np
 
@@ -202,8 +207,8 @@ def attribute(arrays: Mapping[str, Any]) -> dict[str, Any]:
     for name in ("clearance", "geometric_clearance"):
         if name in arrays and np.asarray(arrays[name]).size:
             unsafe |= np.any(np.asarray(arrays[name]) < 0.0, axis=1)[:n]
-    if "h" in arrays and np.asarray(arrays["h"]).size:  # h of the true states (the logged h is the measured one's)
-        h_bad = np.any(true_barrier_h(arrays) < 0.0, axis=1)
+    if "obstacle_radii_controller" in arrays and np.asarray(arrays["obstacle_radii_controller"]).size:
+        h_bad = np.any(true_barrier_h(arrays) < 0.0, axis=1)  # of the true states, whatever the controller logs
         unsafe[: len(h_bad)] |= h_bad
     if "contact_steps" in arrays and np.asarray(arrays["contact_steps"]).size:
         c_bad = np.any(np.asarray(arrays["contact_steps"]) > 0, axis=1)
@@ -212,6 +217,9 @@ def attribute(arrays: Mapping[str, Any]) -> dict[str, Any]:
     if hits.size == 0:
         return {"first_unsafe_time": None, "slack_before": False, "failed_before": False, "attribution": None}
     k = int(hits[0])
+    if not all(name in arrays for name in ("acbf_slack", "aclf_found", "acbf_found")):
+        # a controller that logs no QP outcome (a custom one): when, but not why
+        return {"first_unsafe_time": float(t[k]), "slack_before": None, "failed_before": None, "attribution": None}
     slack = np.asarray(arrays["acbf_slack"])[:k, 1:]
     slack_before = bool(slack.size and np.any(slack > SLACK_TOL))
     failed_before = bool(np.any(~np.asarray(arrays["aclf_found"])[:k]) or np.any(~np.asarray(arrays["acbf_found"])[:k]))
@@ -295,10 +303,13 @@ def run_job(job: Job) -> dict[str, Any]:
     ``wall_time_s``, ``n_obstacles`` and ``values``.
     """
     from mj_transport.errors import RunDivergedError
+    from mj_transport.plants import registry
     from mj_transport.scenario import parse_scenario
 
     for k, v in WORKER_ENV.items():
         os.environ.setdefault(k, v)
+    for kind in job.plant_kinds:
+        registry.register(kind)
     wall0 = time.perf_counter()
     try:
         with _time_limit(job.timeout):
@@ -312,15 +323,18 @@ def run_job(job: Job) -> dict[str, Any]:
         return failed_record(job, "error", f"{type(exc).__name__}: {exc}", time.perf_counter() - wall0)
     wall = time.perf_counter() - wall0
     arrays = run.log.arrays
-    rec: dict[str, Any] = {
-        **_ids(job),
-        "outcome": classify(run.metrics),
-        "message": "",
-        **_row(run.metrics),
-        **attribute(arrays),
-        "sim_time_s": float(arrays["t"][-1]),
-        **_provenance(job, wall),
-    }
+    try:
+        rec: dict[str, Any] = {
+            **_ids(job),
+            "outcome": classify(run.metrics),
+            "message": "",
+            **_row(run.metrics),
+            **attribute(arrays),
+            "sim_time_s": float(arrays["t"][-1]),
+            **_provenance(job, wall),
+        }
+    except Exception as exc:  # a log this code cannot score (a custom controller's): the run's error, not the worker's
+        return failed_record(job, "error", f"scoring the run: {type(exc).__name__}: {exc}", wall)
     files = _files(job, run, rec["outcome"])
     if files:
         rec["files"] = files

@@ -7,22 +7,14 @@ from pathlib import Path
 
 import numpy as np
 
+from mj_transport.plots import subplots
+
 __all__ = ["plot_map", "plot_progress"]
-
-
-def _pyplot():  # type: ignore[no-untyped-def]
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def plot_progress(curves: Mapping[str, np.ndarray], path: Path, score: str, first: Mapping[str, int | None]) -> Path:
     """The least score so far against evaluations, one line per method; 0 (failure) marked."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = subplots(figsize=(7, 4))
     for name, best in curves.items():
         f = first.get(name)
         label = f"{name} (first failure: {'none' if f is None else f'evaluation {f}'})"
@@ -35,7 +27,6 @@ def plot_progress(curves: Mapping[str, np.ndarray], path: Path, score: str, firs
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path
 
 
@@ -63,8 +54,7 @@ def plot_map(
     """
     from matplotlib.patches import Rectangle
 
-    plt = _pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    fig, axes = subplots(1, 2, figsize=(11, 4.5))
     x, y = np.asarray(xs, dtype=float), np.asarray(ys, dtype=float)
     cols = ~np.all(np.isnan(least), axis=0)
     rows = ~np.all(np.isnan(least), axis=1)
@@ -92,5 +82,4 @@ def plot_map(
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path

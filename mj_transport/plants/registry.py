@@ -18,7 +18,7 @@ if TYPE_CHECKING:
     from mj_transport.plants.base import Plant
     from mj_transport.scenario import Scenario
 
-__all__ = ["PlantKind", "get", "names", "register", "resolve"]
+__all__ = ["PlantKind", "added_kinds", "get", "names", "register", "resolve"]
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,13 @@ def resolve(obj: Any) -> Any:
 
 
 def register(kind: PlantKind) -> None:
-    """Adds (or replaces) a plant kind."""
+    """Adds (or replaces) a plant kind.
+
+    Raises:
+        ValueError: an options table without the parser that reads it.
+    """
+    if (kind.options_table is None) != (kind.parse_options is None):
+        raise ValueError(f"plant kind {kind.name!r}: options_table and parse_options go together (one is missing)")
     _KINDS[kind.name] = kind
 
 
@@ -133,3 +139,12 @@ register(
         input_bound="mj_transport.plants.quadrotor:input_bound",
     )
 )
+
+
+_BUILT_IN = dict(_KINDS)  # the kinds this module declares, as declared
+
+
+def added_kinds() -> tuple[PlantKind, ...]:
+    """The kinds registered beyond (or in place of) the built-in ones, in registration order: what
+    a campaign hands its workers, which start with the built-in kinds alone."""
+    return tuple(k for name, k in _KINDS.items() if _BUILT_IN.get(name) is not k)
