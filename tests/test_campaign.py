@@ -602,3 +602,18 @@ def test_a_campaign_leaves_the_processs_matplotlib_alone(tmp_path: Path) -> None
     )
     got = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
     assert got.stdout.strip().splitlines()[-1] == "False" and (tmp_path / "o" / "distributions.png").is_file()
+
+
+def test_runs_that_end_in_error_are_counted_and_their_message_printed(tmp_path: Path, monkeypatch, capsys) -> None:
+    (tmp_path / "boom_controller.py").write_text(
+        "class Boom:\n"
+        "    def __init__(self, config, x0, dt):\n        pass\n"
+        "    def step(self, x):\n        raise RuntimeError('boom at the first step')\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))  # spawned workers start with this process's sys.path
+    spec = _spec(tmp_path, SMALL.format(runs=1))
+    argv = ["campaign", str(spec), "--workers", "1", "--controller", "boom_controller:Boom"]
+    argv += ["--out", str(tmp_path / "o")]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "2 runs ended in error; the most common message (2): RuntimeError: boom at the first step" in out

@@ -10,6 +10,7 @@ import argparse
 import shlex
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -134,6 +135,10 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         print(f"wrote {result.out}/")
         return 0
     print(format_table(result.summary))
+    errors = Counter(r.get("message", "") for r in result.records if r["outcome"] == "error")
+    if errors:  # the table counts them; the message says what to fix
+        message, count = errors.most_common(1)[0]
+        print(f"{sum(errors.values())} runs ended in error; the most common message ({count}): {message}")
     print(
         f"{result.new_runs} runs in {result.elapsed_s:.1f} s: {result.throughput:.1f} simulated s per wall s; "
         f"wrote {result.out}/"
