@@ -119,8 +119,10 @@ def add_set_option(p: argparse.ArgumentParser) -> None:
     )
 
 
-def add_run_options(p: argparse.ArgumentParser, video: bool = True, switching: bool = True) -> None:
-    """The options shared by ``run``, ``check`` and ``compare``."""
+def add_run_options(
+    p: argparse.ArgumentParser, video: bool = True, switching: bool = True, out: str = "renders/<scenario>"
+) -> None:
+    """The options shared by ``run``, ``check`` and ``compare`` (``out``: the default output folder)."""
     p.add_argument("scenario", help="bundled scenario name or path to a .toml file")
     p.add_argument("--plant", help=f"override plant.kind ({' | '.join(registry.names())})")
     if switching:
@@ -128,7 +130,7 @@ def add_run_options(p: argparse.ArgumentParser, video: bool = True, switching: b
     p.add_argument("--rod-constraint", help="override controller.rod_constraint (literal | velocity | exact)")
     p.add_argument("--dt", type=positive_float("--dt"), help="override control_dt [s]")
     p.add_argument("--duration", type=positive_float("--duration"), help="override duration [s]")
-    p.add_argument("--out", type=Path, help="output folder (default renders/<scenario>)")
+    p.add_argument("--out", type=Path, help=f"output folder (default {out})")
     add_set_option(p)
     if video:
         add_video_options(p)
@@ -374,7 +376,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_options(r)
     r.set_defaults(func=cmd_run)
     c = sub.add_parser("check", help="run a scenario; exit 1 on any contact or non-positive clearance")
-    add_run_options(c, video=False)
+    add_run_options(c, video=False, out="renders/<scenario>-check")
     c.set_defaults(func=cmd_check)
     ls = sub.add_parser("list", help="the bundled scenarios")
     ls.set_defaults(func=cmd_list)
@@ -389,7 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
     cmp = sub.add_parser(
         "compare", help="run a scenario with switching on and off; overlay plots and a side-by-side video"
     )
-    add_run_options(cmp, switching=False)
+    add_run_options(cmp, switching=False, out="renders/<scenario>-compare")
     cmp.set_defaults(func=cmd_compare)
     rd = sub.add_parser("render", help="re-render the video and plots of a saved run (no simulation)")
     rd.add_argument(
