@@ -19,7 +19,7 @@ from mj_transport.falsify.methods import SearchMethod
 
 INVALID_SPACE = (
     "the space is mostly invalid: narrow the distributions to values the scenario accepts "
-    "(`mj-transport campaign SPEC --runs 1` names what a draw breaks)"
+    "(a drag inside S, a start and goal clear of the obstacles, a delay of whole control steps)"
 )
 
 __all__ = ["Objective", "SearchTrace", "run_search"]
