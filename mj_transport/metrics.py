@@ -144,8 +144,9 @@ def compute_metrics(run: RunLog) -> dict[str, Any]:
         m.update(_reconvergence(t, a["theta_hat"][:, 0:6], a["theta_true"]))
     if "restarted" in has:
         m["restart_times"] = _f(t[np.nonzero(a["restarted"])[0]])
-    if "obstacle_radii_controller" in has:  # every run, whatever its controller logs: the true states
-        h_true = true_barrier_h(a)
+    # h of the true states, for every run whatever its controller logs (and the deadlock test below)
+    h_true = true_barrier_h(a) if "obstacle_radii_controller" in has else None
+    if h_true is not None:
         m["min_barrier_h"] = _f(h_true.min(axis=0)) if h_true.size else []
         m["min_h"] = float(h_true.min()) if h_true.size else None
     if "h1" in has:
@@ -180,7 +181,7 @@ def compute_metrics(run: RunLog) -> dict[str, Any]:
         m["acbf_active_steps"] = int(np.sum(np.any(a["acbf_active"], axis=1)))
     m["deadlock_perturbations"] = int(a["deadlock_count"]) if "deadlock_count" in has else 0
     m["deadlock_escapes"] = int(a["deadlock_escape_count"]) if "deadlock_escape_count" in has else 0
-    m.update(_deadlock(run, m["arrival_time"]))
+    m.update(_deadlock(run, m["arrival_time"], h_true))
     m.update(
         {
             "u_max_abs": float(np.abs(a["u"]).max()),
@@ -236,17 +237,18 @@ def _filter_stability(run: RunLog) -> dict[str, Any]:
     }
 
 
-def _deadlock(run: RunLog, arrival: float | None) -> dict[str, Any]:
+def _deadlock(run: RunLog, arrival: float | None, h_true: np.ndarray | None) -> dict[str, Any]:
     """``deadlock_time`` [s] and ``deadlocked`` (see :func:`deadlock_episodes`).
 
     ``deadlocked``: the run did not arrive and its last deadlock lasts until within T_w of the
-    end. Needs the barrier values ``h`` in the log (``acbf_active`` too where logged).
+    end. Needs the paper's controller's log (``h``; ``acbf_active`` too where logged) and the
+    barrier values of the true states, ``h_true`` (:func:`true_barrier_h`).
     """
     a = run.arrays
-    if "h" not in a:
+    if "h" not in a or h_true is None:
         return {}
     p = run.scenario.controller.deadlock
-    near = np.any(true_barrier_h(a)[: len(a["h"])] < p.barrier_tol, axis=1)
+    near = np.any(h_true[: len(a["h"])] < p.barrier_tol, axis=1)
     if "acbf_active" in a:
         near |= np.any(a["acbf_active"], axis=1)
     t = a["t"]

@@ -148,7 +148,7 @@ def check_controller(path: str) -> None:
         raise ScenarioError("--controller", path, allowed)
 
 
-def _check_options(o: CampaignOptions) -> None:
+def _check_options(o: CampaignOptions, spec: CampaignSpec) -> None:
     if o.backend not in BACKENDS:
         raise ScenarioError("--backend", o.backend, f"expected one of {', '.join(BACKENDS)}")
     if o.keep_logs not in KEEP_LOGS:
@@ -167,8 +167,10 @@ def _check_options(o: CampaignOptions) -> None:
             raise ScenarioError("--until-halfwidth", o.until_halfwidth, "expected a number in (0, 0.5)")
         if o.max_runs is None or o.max_runs < 1:
             raise ScenarioError("--max-runs", o.max_runs, "expected a positive integer with --until-halfwidth")
-        if o.runs is not None and o.max_runs < o.runs:
-            raise ScenarioError("--max-runs", o.max_runs, f"expected at least --runs ({o.runs}), where sampling starts")
+        start = o.runs or spec.runs  # where sampling starts
+        if o.max_runs < start:
+            where = f"--runs ({o.runs})" if o.runs is not None else f"the spec's runs ({spec.runs})"
+            raise ScenarioError("--max-runs", o.max_runs, f"expected at least {where}, where sampling starts")
     elif o.max_runs is not None:
         raise ScenarioError("--max-runs", o.max_runs, "expected only with --until-halfwidth (it caps the added runs)")
     if o.only is not None and (o.resume or o.until_halfwidth is not None):
@@ -334,13 +336,9 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
     """
     t0 = time.perf_counter()
     o = options or CampaignOptions()
-    _check_options(o)
     if not isinstance(spec, CampaignSpec):
         spec = load_spec(spec)
-    if o.until_halfwidth is not None and o.runs is None and o.max_runs is not None and o.max_runs < spec.runs:
-        raise ScenarioError(
-            "--max-runs", o.max_runs, f"expected at least the spec's runs ({spec.runs}), where sampling starts"
-        )
+    _check_options(o, spec)
     out = output_folder(Path(o.out) if o.out is not None else Path("renders") / "campaigns" / spec.name)
     o.out = out
     if o.only is not None:

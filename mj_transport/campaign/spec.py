@@ -320,11 +320,7 @@ def _check_values(spec: CampaignSpec) -> None:
             # Other problems (a base obstacle on the start, a drag outside S) may be what the
             # sampled keys or the obstacle field fix; the draws will tell. With neither, no run can start.
             if not spec.sample and spec.obstacles is None:
-                where = (
-                    "[set]"
-                    if not cell
-                    else "[set] with grid cell " + ", ".join(f"{k} = {v!r}" for k, v in cell.items())
-                )
+                where = "[set]" if not cell else f"[set] with {_cell_text(cell)}"
                 raise ScenarioError(where, "the base scenario", str(exc)) from exc
     for dist in spec.sample:
         if dist.choices:
@@ -334,11 +330,7 @@ def _check_values(spec: CampaignSpec) -> None:
                         parse_scenario(spec.scenario_raw(cell, {dist.key: value}, None), spec.base_source)
                     except ScenarioError as exc:
                         if _names(exc.field, dist.key):
-                            where = (
-                                ""
-                                if not cell
-                                else " (grid cell " + ", ".join(f"{k} = {v!r}" for k, v in cell.items()) + ")"
-                            )
+                            where = f" ({_cell_text(cell)})" if cell else ""
                             raise ScenarioError(f'sample."{dist.key}".choice', value, f"{exc}{where}") from exc
             continue
         # A value of the wrong type or shape fails at every point of the distribution; a range that
@@ -366,6 +358,11 @@ def _check_values(spec: CampaignSpec) -> None:
 
 
 _PROBES = (0.05, 0.5, 0.95)
+
+
+def _cell_text(cell: Mapping[str, Any]) -> str:
+    """``grid cell k1 = v1, k2 = v2`` (for messages)."""
+    return "grid cell " + ", ".join(f"{k} = {v!r}" for k, v in cell.items())
 
 
 def _plain_value(value: Any) -> str:
