@@ -26,7 +26,12 @@ onto the rod row, all slacks zero, valid while the row's multiplier stays below 
 penalty. A minimiser of a problem with fewer constraints that meets the dropped ones is the
 minimiser of the full problem, so when it lies in the box (and meets every ACBF row) it is
 returned as is (status ``solved (closed form)``, checked against OSQP in the tests); otherwise
-OSQP solves the full QP. On ``paper`` that skips OSQP in most steps.
+the hard QP (every slack zero) is tried by a verified active set
+(:mod:`controllers.active_set`), started from the rows active at the previous step: a point
+that passes the QP's optimality conditions is its exact minimiser. Only what neither settles (a
+slack needed, a degenerate set) goes to OSQP. On ``paper`` that skips OSQP in every step (the
+closed forms take about 74 % of the safety filter's steps, the active set the rest, agreeing
+with OSQP's polished solutions to 1e-14).
 
 Every row is first divided by the norm of its input part (:func:`unit_rows`), so each slack is
 in input units [m/s^2]. Infeasibility policy: the slacks make both QPs always feasible. The linear penalty :math:`p_h`
@@ -51,14 +56,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from controllers.active_set import ActiveSetSolution, solve_hard_qp
 from controllers.qp import ROW_FLOOR, QpProblem, QpResult, QpSettings
 
-__all__ = ["CLOSED_FORM", "SLACK_TOL", "AclfQp", "SafetyFilterQp", "unit_row", "unit_rows"]
+__all__ = ["ACTIVE_SET", "CLOSED_FORM", "SLACK_TOL", "AclfQp", "SafetyFilterQp", "unit_row", "unit_rows"]
 
 FloatArray = NDArray[np.float64]
 
 SLACK_TOL = 1e-5  # [m/s^2] a slack above this counts as a relaxed step
 CLOSED_FORM = "solved (closed form)"  # QpResult.status of a closed-form solution (in the box, no row active)
+ACTIVE_SET = "solved (active set)"  # QpResult.status of a verified active-set solution (controllers.active_set)
+_ACTIVE_DUAL = 1e-7  # an OSQP multiplier above this puts its row in the next step's starting working set
 
 
 def unit_rows(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -91,6 +99,26 @@ def _closed_form(x: FloatArray, zero_duals: FloatArray, start: float) -> QpResul
     ``zero_duals`` is the caller's read-only zero array (no allocation per step).
     """
     return QpResult(True, x, CLOSED_FORM, 0, (time.perf_counter() - start) * 1e6, zero_duals)
+
+
+def _working_set(row_duals: FloatArray, box_duals: FloatArray) -> list[int]:
+    """The rows OSQP found active, numbered as :class:`~controllers.active_set.ActiveSetSolution`
+    does: ACBF (or CLF) rows with a multiplier above ``_ACTIVE_DUAL``, then each box row at its
+    upper (positive multiplier) or lower bound (negative)."""
+    n = len(row_duals)
+    work = [int(i) for i in np.flatnonzero(row_duals > _ACTIVE_DUAL)]
+    work += [n + int(k) for k in np.flatnonzero(box_duals > _ACTIVE_DUAL)]
+    work += [n + 6 + int(k) for k in np.flatnonzero(box_duals < -_ACTIVE_DUAL)]
+    return work
+
+
+def _box_duals(sol: ActiveSetSolution, n_rows: int) -> tuple[list[float], list[float]]:
+    """The multipliers of the first ``n_rows`` inequality rows of the hard QP and OSQP's box-row
+    duals :math:`\\lambda_k^+ - \\lambda_k^-` (k = 0..5), zero outside the working set."""
+    lam = [0.0] * (n_rows + 12)
+    for w, v in zip(sol.working_set, sol.multipliers, strict=True):
+        lam[w] = v
+    return lam[:n_rows], [lam[n_rows + k] - lam[n_rows + 6 + k] for k in range(6)]
 
 
 def _read_only_zeros(n: int) -> FloatArray:
@@ -166,6 +194,8 @@ class AclfQp(_FixedCost):
         self._zero_slack = _read_only_zeros(1)
         self._zero_slack_list = [0.0]
         self._zero_duals = _read_only_zeros(self.m)
+        self._no_input = [0.0] * 6
+        self._working: list[int] = []  # the rows active at the last step (see _working_set)
 
     def solve(self, a: FloatArray, b: float) -> QpOutcome:
         """Minimum-norm input with :math:`a^Tu \\le b` relaxed by the slack, in the box."""
@@ -184,11 +214,33 @@ class AclfQp(_FixedCost):
             u_list = [c1 * s * c, c2 * s * c, c3 * s * c, c4 * s * c, c5 * s * c, c6 * s * c]
             if max(map(abs, u_list)) <= self.u_max:
                 x = np.array(u_list + self._zero_slack_list)  # [u, slack]
+                self._working = []
                 return QpOutcome(x[0:6], self._zero_slack, _closed_form(x, self._zero_duals, start))
-        self.A[0, 0:6] = a * s
+        a_unit = a * s
+        if self.closed_form and norm >= ROW_FLOOR:  # the box is active: the hard QP by the active set
+            h, p = self.h_weight, self.slack_penalty
+            sol = solve_hard_qp(
+                self._no_input, h, None, 0.0, a_unit[None, :], np.array((b_unit,)), p, self.u_max, self._working
+            )
+            if sol is not None:
+                return self._exact(sol, start)
+        self.A[0, 0:6] = a_unit
         self.upper[0] = b_unit
         res = self.qp.solve(self.q, self.A, self.lower, self.upper, self._fallback, self._P_once())
+        res.solve_time_us = (time.perf_counter() - start) * 1e6  # the shortcuts tried included
+        self._working = _working_set(res.duals[0:1], res.duals[1:7]) if res.found else []
         return QpOutcome(res.x[0:6], res.x[6:7], res)
+
+    def _exact(self, sol: ActiveSetSolution, start: float) -> QpOutcome:
+        r"""The outcome of a verified active-set solution in OSQP's layout: slack zero; multipliers
+        :math:`\lambda_V` (CLF row), :math:`\lambda_k^+ - \lambda_k^-` (box row k) and
+        :math:`\lambda_V - p_V` (the slack's lower bound, from its stationarity at zero)."""
+        (lam,), box = _box_duals(sol, 1)
+        duals = np.array([lam, *box, lam - self.slack_penalty])
+        x = np.array(sol.u + self._zero_slack_list)
+        self._working = sol.working_set
+        elapsed = (time.perf_counter() - start) * 1e6
+        return QpOutcome(x[0:6], self._zero_slack, QpResult(True, x, ACTIVE_SET, sol.iterations, elapsed, duals))
 
 
 class SafetyFilterQp(_FixedCost):
@@ -250,6 +302,7 @@ class SafetyFilterQp(_FixedCost):
         self.obstacle_rows = np.arange(r0, r0 + n_obstacles)  # ACBF rows (40) in the QP
         self._last = np.zeros(n)
         self._held = np.zeros(6)  # the last input returned, in the box: the fallback
+        self._working: list[int] = []  # the rows active at the last step (see _working_set)
 
     def solve(self, u_ref: FloatArray, rod_a: FloatArray, rod_b: float, G: FloatArray, b: FloatArray) -> QpOutcome:
         """The input closest to ``u_ref`` (in H) meeting the rod row and ACBF rows, relaxed.
@@ -281,20 +334,52 @@ class SafetyFilterQp(_FixedCost):
                     u = x[0:6]
                     if not self.n_obs or bool((G @ u <= b).all()):
                         self._held = u
+                        self._working = []  # no row held: the next active set starts from none
                         return QpOutcome(u, self._zero_slack, _closed_form(x, self._zero_duals, start))
         rod_unit = rod_a * s
         G, b = unit_rows(G, b)
+        r0, n_obs = self._r0, self.n_obs
+        if self.closed_form and norm >= ROW_FLOOR:
+            h, p = self.h_weight, self.slack_penalty
+            rod_list = [c1 * s, c2 * s, c3 * s, c4 * s, c5 * s, c6 * s]
+            sol = solve_hard_qp(u_ref.tolist(), h, rod_list, rod_b_unit, G, b, p, self.u_max, self._working)
+            if sol is not None:
+                return self._exact(sol, start)
         # OSQP's numbers are written only when OSQP is needed.
         self.q[0:6] = -self.h_weight * u_ref
         self.A[0:2, 0:6] = rod_unit
         self.upper[0] = rod_b_unit
         self.lower[1] = rod_b_unit
-        r0, n_obs = self._r0, self.n_obs
         self.A[r0 : r0 + n_obs, 0:6] = G
         self.upper[r0 : r0 + n_obs] = b
         res = self.qp.solve(self.q, self.A, self.lower, self.upper, self._last, self._P_once())
+        res.solve_time_us = (time.perf_counter() - start) * 1e6  # the shortcuts tried included
         if not res.found:  # hold the last input returned (module docstring), slacks unknown: zero
+            self._working = []
             return QpOutcome(self._held.copy(), self._zero_slack, res, fallback=True)
+        y = res.duals
+        self._working = _working_set(y[r0 : r0 + n_obs], y[2:8])
         self._last = res.x
         self._held = np.minimum(np.maximum(res.x[0:6], -self.u_max), self.u_max)
         return QpOutcome(res.x[0:6], res.x[6:], res)
+
+    def _exact(self, sol: ActiveSetSolution, start: float) -> QpOutcome:
+        r"""The outcome of a verified active-set solution: slacks zero, OSQP's layout of the
+        multipliers (its sign convention: positive at an upper bound, negative at a lower one).
+
+        With :math:`\lambda_e` the rod row's multiplier and :math:`\lambda_l` the ACBF rows':
+        rod rows :math:`\max(\lambda_e, 0)`, :math:`\min(\lambda_e, 0)`; box row k
+        :math:`\lambda_{k}^{+} - \lambda_{k}^{-}`; ACBF row l :math:`\lambda_l`; the slack rows
+        (lower bound 0) :math:`|\lambda_e| - p_h` and :math:`\lambda_l - p_h`, from the
+        stationarity of each slack at zero.
+        """
+        n_obs, p = self.n_obs, self.slack_penalty
+        lam, box = _box_duals(sol, n_obs)
+        eq = sol.eq_multiplier
+        duals = np.array([max(eq, 0.0), min(eq, 0.0), *box, *lam, abs(eq) - p, *(v - p for v in lam)])
+        x = np.array(sol.u + self._zero_slack_list)
+        self._working = sol.working_set
+        self._last = x
+        self._held = u = x[0:6]  # in the box: the box rows were checked
+        elapsed = (time.perf_counter() - start) * 1e6
+        return QpOutcome(u, self._zero_slack, QpResult(True, x, ACTIVE_SET, sol.iterations, elapsed, duals))

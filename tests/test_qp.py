@@ -172,19 +172,21 @@ def test_safety_filter_fallback_holds_the_last_input_of_any_path() -> None:
     u_ref = np.array([1.0, 2.0, -1.0, 3.0, 2.0, -1.0])
     first = qp.solve(u_ref, rod_a, 0.0, G, np.array([10.0]))  # row inactive: closed form
     assert first.result.status == "solved (closed form)" and not first.fallback
-    # u1x >= 3 is active: OSQP is needed and, at one iteration, fails.
-    second = qp.solve(np.zeros(6), rod_a, 0.0, G, np.array([-3.0]))
+    # u1x >= 300 lies beyond the box: only a slack meets it, so the active set declines, OSQP is
+    # needed and, at one iteration, fails.
+    second = qp.solve(np.zeros(6), rod_a, 0.0, G, np.array([-300.0]))
     assert not second.result.found and second.fallback
     assert np.array_equal(second.u, first.u)
     assert np.all(second.slack == 0.0) and np.all(np.isfinite(second.u))
     # It keeps holding that input, not a stale OSQP solution or zero.
-    third = qp.solve(-u_ref, rod_a, 0.0, G, np.array([-3.0]))
+    third = qp.solve(-u_ref, rod_a, 0.0, G, np.array([-300.0]))
     assert third.fallback and np.array_equal(third.u, first.u)
 
 
 def test_safety_filter_fallback_is_clipped_to_the_box(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The held input of an OSQP solve is clipped to the box (OSQP meets it only to its tolerance)."""
-    qp = SafetyFilterQp(1, 1.0, 1e2, 20.0, S)
+    """The held input of an OSQP solve is clipped to the box (OSQP meets it only to its tolerance;
+    the shortcuts, which meet it exactly, are off)."""
+    qp = SafetyFilterQp(1, 1.0, 1e2, 20.0, S, closed_form=False)
     rod_a = np.array([1.0, 0, 0, -1.0, 0, 0])
     G = np.array([[-1.0, 0, 0, 0, 0, 0]])
     solved = qp.solve(np.full(6, 50.0), rod_a, 0.0, G, np.array([-3.0]))  # box active
@@ -201,12 +203,17 @@ def test_safety_filter_fallback_is_clipped_to_the_box(monkeypatch: pytest.Monkey
 
 
 def test_controller_counts_and_logs_fallback_steps() -> None:
-    """Closed loop with OSQP limited to one iteration: every failed filter step holds u of the step before."""
+    """Closed loop with OSQP limited to one iteration: every failed filter step holds u of the step before.
+
+    The slack penalty is lowered to 10 so that the barrier rows need their slacks (the active set
+    declines those steps and OSQP is called)."""
     from mj_transport.loop import simulate
     from mj_transport.metrics import compute_metrics
     from mj_transport.scenario import load_scenario
 
-    run = simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 8.0, "controller.qp.max_iter": 1}))
+    over = {"plant.kind": "pointmass", "duration": 8.0, "controller.qp.max_iter": 1}
+    over["controller.acbf.slack_penalty"] = 10.0
+    run = simulate(load_scenario("paper", over))
     m = compute_metrics(run)
     fb = run["fallback"]
     assert m["fallback_steps"] == int(fb.sum()) == m["acbf_failed_steps"] > 0
