@@ -5,7 +5,8 @@ One module per paper object: :mod:`~controllers.model` (1)/(24),
 :mod:`~controllers.switching` (16) and Sec. III-B, :mod:`~controllers.aclf` (17)-(18), (27)-(29),
 :mod:`~controllers.rod` (26)/(38), :mod:`~controllers.acbf` (30)-(36),
 :mod:`~controllers.safety_filter` (37)-(40), :mod:`~controllers.combined_qp` (the combined
-CLF-CBF-QP baseline), :mod:`~controllers.qp` (OSQP),
+CLF-CBF-QP baseline), :mod:`~controllers.qp` (OSQP), :mod:`~controllers.active_set` (the
+exact, certified solution of the QPs' hard form tried before OSQP),
 :mod:`~controllers.deadlock`, and :mod:`~controllers.transport_controller` (Fig. 2).
 :mod:`~controllers.kernels` compiles the step's hot loops with numba when asked
 (``ControllerSettings.kernels``); numba is imported only then.

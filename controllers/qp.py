@@ -214,6 +214,7 @@ class QpProblem:
         upper: FloatArray,
         fallback: FloatArray,
         P: FloatArray | None = None,
+        warm: tuple[FloatArray, FloatArray | None] | None = None,
     ) -> QpResult:
         """Solves the QP with these numbers, rows scaled to unit norm, warm started.
 
@@ -225,6 +226,10 @@ class QpProblem:
             fallback: returned as ``x`` when the solve fails, shape (n,).
             P: new cost matrix, shape (n, n), symmetric positive semi-definite; None keeps the
                 last one (set it on the first call).
+            warm: ``(x, y)`` to start from, the primal (n,) and dual (m,) points (y None: OSQP's
+                own; y as :attr:`QpResult.duals` gives it, for the rows as passed); None starts
+                from OSQP's last iterate. A caller that answered the steps
+                since OSQP's last solve by other means hands its last answer here.
 
         Returns:
             The :class:`QpResult`.
@@ -249,6 +254,11 @@ class QpProblem:
         solver = self._solver
         solver.update_data_vec(q=q, l=lo, u=hi)
         solver.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
+        if warm is not None:
+            y0 = warm[1]
+            if y0 is not None and scale is not None:
+                y0 = y0 / scale  # the duals of the unit rows OSQP is given
+            solver.warm_start(np.ascontiguousarray(warm[0], dtype=float), y0)
         solver.solve()
         info = solver.info
         status_val, status, iters = int(info.status_val), str(info.status), int(info.iter)

@@ -29,9 +29,10 @@ returned as is (status ``solved (closed form)``, checked against OSQP in the tes
 the hard QP (every slack zero) is tried by a verified active set
 (:mod:`controllers.active_set`), started from the rows active at the previous step: a point
 that passes the QP's optimality conditions is its exact minimiser. Only what neither settles (a
-slack needed, a degenerate set) goes to OSQP. On ``paper`` that skips OSQP in every step (the
-closed forms take about 74 % of the safety filter's steps, the active set the rest, agreeing
-with OSQP's polished solutions to 1e-14).
+slack needed, a degenerate set) goes to OSQP, warm started from the last answer returned
+(whichever path gave it) rather than from OSQP's own last iterate, which may be many steps old.
+On ``paper`` that skips OSQP in every step (the closed forms take about 74 % of the safety
+filter's steps, the active set the rest, agreeing with OSQP's polished solutions to 1e-14).
 
 Every row is first divided by the norm of its input part (:func:`unit_rows`), so each slack is
 in input units [m/s^2]. Infeasibility policy: the slacks make both QPs always feasible. The linear penalty :math:`p_h`
@@ -302,6 +303,8 @@ class SafetyFilterQp(_FixedCost):
         self.obstacle_rows = np.arange(r0, r0 + n_obstacles)  # ACBF rows (40) in the QP
         self._last = np.zeros(n)
         self._held = np.zeros(6)  # the last input returned, in the box: the fallback
+        # OSQP's start when the last answer was not OSQP's (primal, dual; None: OSQP's own iterate)
+        self._warm: tuple[FloatArray, FloatArray | None] | None = None
         self._working: list[int] = []  # the rows active at the last step (see _working_set)
 
     def solve(self, u_ref: FloatArray, rod_a: FloatArray, rod_b: float, G: FloatArray, b: FloatArray) -> QpOutcome:
@@ -335,6 +338,7 @@ class SafetyFilterQp(_FixedCost):
                     if not self.n_obs or bool((G @ u <= b).all()):
                         self._held = u
                         self._working = []  # no row held: the next active set starts from none
+                        self._warm = (x, None)
                         return QpOutcome(u, self._zero_slack, _closed_form(x, self._zero_duals, start))
         rod_unit = rod_a * s
         G, b = unit_rows(G, b)
@@ -352,8 +356,9 @@ class SafetyFilterQp(_FixedCost):
         self.lower[1] = rod_b_unit
         self.A[r0 : r0 + n_obs, 0:6] = G
         self.upper[r0 : r0 + n_obs] = b
-        res = self.qp.solve(self.q, self.A, self.lower, self.upper, self._last, self._P_once())
+        res = self.qp.solve(self.q, self.A, self.lower, self.upper, self._last, self._P_once(), self._warm)
         res.solve_time_us = (time.perf_counter() - start) * 1e6  # the shortcuts tried included
+        self._warm = None
         if not res.found:  # hold the last input returned (module docstring), slacks unknown: zero
             self._working = []
             return QpOutcome(self._held.copy(), self._zero_slack, res, fallback=True)
@@ -380,6 +385,7 @@ class SafetyFilterQp(_FixedCost):
         x = np.array(sol.u + self._zero_slack_list)
         self._working = sol.working_set
         self._last = x
+        self._warm = (x, duals)
         self._held = u = x[0:6]  # in the box: the box rows were checked
         elapsed = (time.perf_counter() - start) * 1e6
         return QpOutcome(u, self._zero_slack, QpResult(True, x, ACTIVE_SET, sol.iterations, elapsed, duals))

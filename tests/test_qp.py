@@ -34,6 +34,26 @@ def test_qp_known_solution_projection_on_a_halfspace() -> None:
     assert res.duals[0] > 0  # the row is active
 
 
+def test_warm_start_from_a_given_point_replaces_osqp_own_iterate() -> None:
+    """Solved from its own optimum (primal and dual), a QP stops at the first termination check;
+    from the iterate another QP left, it takes longer. The same answer either way."""
+    rng = np.random.default_rng(2)
+    n, m = 6, 8
+    mask = np.ones((m, n), dtype=bool)
+    A1, A2 = rng.normal(size=(m, n)), rng.normal(size=(m, n))
+    q1, q2 = rng.normal(size=n), rng.normal(size=n) * 5.0
+    lo, hi = -np.ones(m), np.ones(m)
+    qp = QpProblem(np.eye(n, dtype=bool), mask, QpSettings(polishing=False))
+    first = qp.solve(q1, A1, lo, hi, np.zeros(n), P=np.eye(n))
+    qp.solve(q2, A2, lo, hi, np.zeros(n))  # OSQP's iterate is now this other QP's
+    stale = qp.solve(q1, A1, lo, hi, np.zeros(n))
+    qp.solve(q2, A2, lo, hi, np.zeros(n))
+    warm = qp.solve(q1, A1, lo, hi, np.zeros(n), warm=(first.x, first.duals))
+    assert first.found and stale.found and warm.found
+    assert warm.iterations <= S.check_termination < stale.iterations
+    assert np.allclose(warm.x, first.x, atol=1e-5) and np.allclose(stale.x, first.x, atol=1e-5)
+
+
 def test_qp_failure_returns_fallback_not_nan() -> None:
     qp = QpProblem(np.eye(2, dtype=bool), np.eye(2, dtype=bool), QpSettings(max_iter=1, check_termination=1))
     res = qp.solve(
@@ -192,7 +212,7 @@ def test_safety_filter_fallback_is_clipped_to_the_box(monkeypatch: pytest.Monkey
     solved = qp.solve(np.full(6, 50.0), rod_a, 0.0, G, np.array([-3.0]))  # box active
     assert solved.result.found and solved.result.status != "solved (closed form)"
 
-    def infeasible(q, A, lower, upper, fallback, P=None):  # type: ignore[no-untyped-def]
+    def infeasible(q, A, lower, upper, fallback, P=None, warm=None):  # type: ignore[no-untyped-def]
         return QpResult(False, np.array(fallback), "primal infeasible (forced)", 0, 0.0, np.zeros(A.shape[0]))
 
     monkeypatch.setattr(qp.qp, "solve", infeasible)
