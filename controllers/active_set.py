@@ -52,12 +52,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["MAX_ITERATIONS", "RESIDUAL_TOL", "ActiveSetSolution", "solve_hard_qp"]
+__all__ = ["MAX_ITERATIONS", "RESIDUAL_TOL", "VECTOR_MIN", "ActiveSetSolution", "solve_hard_qp", "unit_list_rows"]
 
 FloatArray = NDArray[np.float64]
 
 MAX_ITERATIONS = 8  # working-set changes before giving the QP to OSQP
 RESIDUAL_TOL = 1e-9  # [m/s^2] the rows of the working set met to this (unit rows), else OSQP
+VECTOR_MIN = 20  # from this many rows on, the rows outside the set are checked as one matrix product
 
 
 @dataclass(slots=True)
@@ -135,6 +136,17 @@ def _solve_spd(M: list[list[float]], r: list[float]) -> list[float] | None:
     return y
 
 
+def unit_list_rows(a: FloatArray, b: FloatArray, floor: float) -> tuple[list[list[float]], list[float]]:
+    """Rows ``a u <= b`` (shapes (n, 6) and (n,)) divided by the norm of their input part, at least
+    ``floor``, as Python floats (:func:`controllers.safety_filter.unit_rows` in lists)."""
+    rows, rhs = [], []
+    for r, d in zip(a.tolist(), b.tolist(), strict=True):
+        s = 1.0 / max(math.sqrt(_dot(r, r)), floor)
+        rows.append([c * s for c in r])
+        rhs.append(d * s)
+    return rows, rhs
+
+
 def _box_row(j: int) -> list[float]:
     """Box row j: :math:`e_j` for j < 6 (:math:`u_j \\le u_{max}`), :math:`-e_{j-6}` otherwise."""
     row = [0.0] * 6
@@ -150,24 +162,26 @@ def solve_hard_qp(
     h: float,
     eq_row: list[float] | None,
     eq_rhs: float,
-    rows: FloatArray,
-    rhs: FloatArray,
+    rows: list[list[float]],
+    rhs: list[float],
     cap: float,
     u_max: float,
     start: list[int],
 ) -> ActiveSetSolution | None:
     r"""The minimiser of the hard QP (module docstring) with its certificate, or None.
 
-    Six numbers per row: the small linear algebra runs on Python floats (numpy's cost is per
-    call), the check of the n rows outside the set is one matrix product.
+    Six numbers per row: everything runs on Python floats (numpy's cost is per call, and inside
+    the loop, after the plant's step, a call costs several microseconds), but for the check of
+    the rows outside the set, one matrix product from :data:`VECTOR_MIN` rows on.
 
     Args:
         u_ref: the input to stay close to, six numbers [m/s^2].
         h: the cost weight :math:`H = hI` [-].
         eq_row: the unit equality row :math:`a_e`, six numbers, or None.
         eq_rhs: its right-hand side :math:`b_e`.
-        rows: the unit inequality rows :math:`c_i`, shape (n, 6) (the box rows are implicit).
-        rhs: their right-hand sides :math:`d_i`, shape (n,).
+        rows: the unit inequality rows :math:`c_i`, n rows of six numbers (the box rows are
+            implicit).
+        rhs: their right-hand sides :math:`d_i`, n numbers.
         cap: the largest multiplier a row of ``rows`` (and :math:`|\lambda_e|`) may carry with a
             zero slack, the slack penalty :math:`p`; the box rows carry no cap.
         u_max: the box bound [m/s^2].
@@ -180,6 +194,8 @@ def solve_hard_qp(
     n = len(rhs)
     n_eq = 0 if eq_row is None else 1
     work = list(start)
+    matrix = np.array(rows).reshape(n, 6) if n >= VECTOR_MIN else None
+    rhs_array = np.array(rhs) if matrix is not None else None
     for it in range(MAX_ITERATIONS + 1):
         if n_eq + len(work) > 6:  # more than six rows in six unknowns: dependent
             return None
@@ -187,8 +203,8 @@ def solve_hard_qp(
         e = [] if eq_row is None else [eq_rhs]
         for w in work:
             if w < n:
-                E.append(rows[w].tolist())
-                e.append(float(rhs[w]))
+                E.append(rows[w])
+                e.append(rhs[w])
             else:
                 E.append(_box_row(w - n))
                 e.append(u_max)
@@ -212,7 +228,10 @@ def solve_hard_qp(
             work.pop(lam.index(min(lam)))
             continue
         worst, j = 0.0, -1  # the most violated row outside the set
-        violation = (rows @ np.array(u) - rhs).tolist() if n else []
+        if matrix is not None and rhs_array is not None:
+            violation = (matrix @ np.array(u) - rhs_array).tolist()
+        else:
+            violation = [_dot(c, u) - d for c, d in zip(rows, rhs, strict=True)]
         for i, v in enumerate(violation):
             if v > worst and i not in work:
                 worst, j = v, i

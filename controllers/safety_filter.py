@@ -57,7 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers.active_set import ActiveSetSolution, solve_hard_qp
+from controllers.active_set import VECTOR_MIN, ActiveSetSolution, solve_hard_qp, unit_list_rows
 from controllers.qp import ROW_FLOOR, QpProblem, QpResult, QpSettings
 
 __all__ = ["ACTIVE_SET", "CLOSED_FORM", "SLACK_TOL", "AclfQp", "SafetyFilterQp", "unit_row", "unit_rows"]
@@ -220,9 +220,8 @@ class AclfQp(_FixedCost):
         a_unit = a * s
         if self.closed_form and norm >= ROW_FLOOR:  # the box is active: the hard QP by the active set
             h, p = self.h_weight, self.slack_penalty
-            sol = solve_hard_qp(
-                self._no_input, h, None, 0.0, a_unit[None, :], np.array((b_unit,)), p, self.u_max, self._working
-            )
+            row = [c1 * s, c2 * s, c3 * s, c4 * s, c5 * s, c6 * s]
+            sol = solve_hard_qp(self._no_input, h, None, 0.0, [row], [b_unit], p, self.u_max, self._working)
             if sol is not None:
                 return self._exact(sol, start)
         self.A[0, 0:6] = a_unit
@@ -340,15 +339,20 @@ class SafetyFilterQp(_FixedCost):
                         self._working = []  # no row held: the next active set starts from none
                         self._warm = (x, None)
                         return QpOutcome(u, self._zero_slack, _closed_form(x, self._zero_duals, start))
-        rod_unit = rod_a * s
-        G, b = unit_rows(G, b)
-        r0, n_obs = self._r0, self.n_obs
         if self.closed_form and norm >= ROW_FLOOR:
             h, p = self.h_weight, self.slack_penalty
             rod_list = [c1 * s, c2 * s, c3 * s, c4 * s, c5 * s, c6 * s]
-            sol = solve_hard_qp(u_ref.tolist(), h, rod_list, rod_b_unit, G, b, p, self.u_max, self._working)
+            if self.n_obs < VECTOR_MIN:
+                rows, rhs = unit_list_rows(G, b, ROW_FLOOR)
+            else:  # many rows: numpy's per-call cost is spread over them
+                G_unit, b_unit = unit_rows(G, b)
+                rows, rhs = G_unit.tolist(), b_unit.tolist()
+            sol = solve_hard_qp(u_ref.tolist(), h, rod_list, rod_b_unit, rows, rhs, p, self.u_max, self._working)
             if sol is not None:
                 return self._exact(sol, start)
+        rod_unit = rod_a * s
+        G, b = unit_rows(G, b)
+        r0, n_obs = self._r0, self.n_obs
         # OSQP's numbers are written only when OSQP is needed.
         self.q[0:6] = -self.h_weight * u_ref
         self.A[0:2, 0:6] = rod_unit

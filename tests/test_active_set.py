@@ -37,7 +37,7 @@ def test_a_verified_solution_is_the_kkt_point_of_the_hard_qp() -> None:
         u_ref, rod_a, rod_b, G, b = _random_filter(rng, 3)
         a_e, b_e = unit_row(rod_a, rod_b)
         C, d = unit_rows(G, b)
-        sol = solve_hard_qp(u_ref.tolist(), h, a_e.tolist(), b_e, C, d, PENALTY, U_MAX, [])
+        sol = solve_hard_qp(u_ref.tolist(), h, a_e.tolist(), b_e, C.tolist(), d.tolist(), PENALTY, U_MAX, [])
         if sol is None:
             continue
         returned += 1
@@ -113,7 +113,7 @@ def test_known_solution_from_a_wrong_starting_set() -> None:
     Started from the box row u2 <= u_max (inactive), the set drops it and adds row 0."""
     a_e = np.array([1.0, 0, 0, 1.0, 0, 0]) / np.sqrt(2.0)
     C = np.array([[1.0, 0, 0, 0, 0, 0]])
-    sol = solve_hard_qp([5.0, 0, 0, 0, 0, 0], 1.0, a_e.tolist(), 0.0, C, np.array([1.0]), PENALTY, U_MAX, [1 + 1])
+    sol = solve_hard_qp([5.0, 0, 0, 0, 0, 0], 1.0, a_e.tolist(), 0.0, C.tolist(), [1.0], PENALTY, U_MAX, [1 + 1])
     assert sol is not None
     assert np.allclose(sol.u, [1.0, 0, 0, -1.0, 0, 0], atol=1e-14)
     assert sol.working_set == [0] and sol.multipliers == pytest.approx([3.0])
@@ -124,11 +124,35 @@ def test_known_solution_from_a_wrong_starting_set() -> None:
 def test_declines_dependent_rows_a_needed_slack_and_non_finite_data() -> None:
     """Two copies of one row, a multiplier above the penalty, and a NaN: None each time."""
     a_e = (np.array([1.0, 0, 0, -1.0, 0, 0]) / np.sqrt(2.0)).tolist()
-    C = np.array([[0, 1.0, 0, 0, 0, 0], [0, 1.0, 0, 0, 0, 0]])
+    C = [[0, 1.0, 0, 0, 0, 0], [0, 1.0, 0, 0, 0, 0]]
     u_ref = [0.0, 5.0, 0, 0, 0, 0]
-    assert solve_hard_qp(u_ref, 1.0, a_e, 0.0, C, np.array([1.0, 1.0]), PENALTY, U_MAX, [0, 1]) is None
-    far = solve_hard_qp([0.0, 500.0, 0, 0, 0, 0], 1.0, a_e, 0.0, C[:1], np.array([1.0]), PENALTY, 1e3, [])
+    assert solve_hard_qp(u_ref, 1.0, a_e, 0.0, C, [1.0, 1.0], PENALTY, U_MAX, [0, 1]) is None
+    far = solve_hard_qp([0.0, 500.0, 0, 0, 0, 0], 1.0, a_e, 0.0, C[:1], [1.0], PENALTY, 1e3, [])
     assert far is None  # u2 <= 1 from 500 needs a multiplier of 499 > 100
-    assert solve_hard_qp([float("nan")] + [0.0] * 5, 1.0, a_e, 0.0, C[:1], np.array([1.0]), PENALTY, U_MAX, []) is None
-    ok = solve_hard_qp(u_ref, 1.0, a_e, 0.0, C[:1], np.array([1.0]), PENALTY, U_MAX, [])
+    assert solve_hard_qp([float("nan")] + [0.0] * 5, 1.0, a_e, 0.0, C[:1], [1.0], PENALTY, U_MAX, []) is None
+    ok = solve_hard_qp(u_ref, 1.0, a_e, 0.0, C[:1], [1.0], PENALTY, U_MAX, [])
     assert ok is not None and ok.u[1] == pytest.approx(1.0) and ok.multipliers == pytest.approx([4.0])
+
+
+def test_many_rows_checked_as_one_product_agree_with_the_scalar_check(monkeypatch: pytest.MonkeyPatch) -> None:
+    """From VECTOR_MIN rows on, the rows outside the set are checked by a matrix product: the same
+    working sets and inputs (to rounding) as the row-by-row check."""
+    import controllers.active_set as active_set
+
+    rng = np.random.default_rng(8)
+    n, compared = 30, 0
+    for _ in range(60):
+        u_ref, rod_a, rod_b, G, b = _random_filter(rng, n)
+        a_e, b_e = unit_row(rod_a, rod_b)
+        C, d = unit_rows(G, b + 25.0)  # most rows far: a few active
+        args = (u_ref.tolist(), 1.0, a_e.tolist(), b_e, C.tolist(), d.tolist(), PENALTY, U_MAX, [])
+        vector = solve_hard_qp(*args)
+        monkeypatch.setattr(active_set, "VECTOR_MIN", 10**6)
+        scalar = solve_hard_qp(*args)
+        monkeypatch.undo()
+        assert (vector is None) == (scalar is None)
+        if vector is not None and scalar is not None:
+            compared += 1
+            assert vector.working_set == scalar.working_set
+            assert np.allclose(vector.u, scalar.u, atol=1e-12)
+    assert compared > 20
