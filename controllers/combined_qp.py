@@ -34,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers.qp import QpProblem, QpSettings
+from controllers.qp import QpSettings
 from controllers.safety_filter import QpOutcome, _FixedCost, unit_row, unit_rows
 
 __all__ = ["CombinedQp"]
@@ -78,7 +78,7 @@ class CombinedQp(_FixedCost):
         A_mask[r0 : r0 + n_obs, 0:6] = True
         A_mask[r0 : r0 + n_obs, 8:] = np.eye(n_obs, dtype=bool)
         A_mask[r0 + n_obs :, 6:] = np.eye(2 + n_obs, dtype=bool)  # slacks >= 0
-        self.qp = QpProblem(P_mask, A_mask, settings, normalize_rows=False)  # rows come unit-scaled
+        self._set_structure(P_mask, A_mask, settings)
         self.h_weight = h_weight
         self.P = np.diag([h_weight] * 6 + [1.0] * (2 + n_obs))
         self.q = np.concatenate((np.zeros(6), [clf_slack_penalty], slack_penalty * np.ones(1 + n_obs)))

@@ -63,6 +63,7 @@ from controllers.qp import ROW_FLOOR, QpProblem, QpResult, QpSettings
 __all__ = ["ACTIVE_SET", "CLOSED_FORM", "SLACK_TOL", "AclfQp", "SafetyFilterQp", "unit_row", "unit_rows"]
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 SLACK_TOL = 1e-5  # [m/s^2] a slack above this counts as a relaxed step
 CLOSED_FORM = "solved (closed form)"  # QpResult.status of a closed-form solution (in the box, no row active)
@@ -146,10 +147,28 @@ class QpOutcome:
 
 
 class _FixedCost:
-    """Hands the (fixed) cost matrix to the solver on the first solve only."""
+    """Sets OSQP up on the first solve that needs it, and hands it the (fixed) cost matrix then.
+
+    OSQP's matrix constructor imports ``scipy.sparse`` (about 0.2 s of start-up on the 2-core
+    machine), so a run whose every step the closed forms and the active set answer, such as
+    ``paper``, neither sets OSQP up nor pays that import.
+    """
 
     P: FloatArray
     _P_sent: bool = False
+    _qp: QpProblem | None = None
+    _structure: tuple[BoolArray, BoolArray, QpSettings]
+
+    def _set_structure(self, P_mask: BoolArray, A_mask: BoolArray, settings: QpSettings) -> None:
+        """The QP's sparsity pattern and settings, for :attr:`qp`; rows come unit-scaled."""
+        self._structure = (P_mask, A_mask, settings)
+
+    @property
+    def qp(self) -> QpProblem:
+        """The OSQP problem, set up on first use (its rows come unit-scaled)."""
+        if self._qp is None:
+            self._qp = QpProblem(*self._structure, normalize_rows=False)
+        return self._qp
 
     def _P_once(self) -> FloatArray | None:
         if self._P_sent:
@@ -179,7 +198,7 @@ class AclfQp(_FixedCost):
         A_mask[0, :] = True
         A_mask[1:7, 0:6] = np.eye(6, dtype=bool)
         A_mask[7, 6] = True
-        self.qp = QpProblem(P_mask, A_mask, settings, normalize_rows=False)  # rows come unit-scaled
+        self._set_structure(P_mask, A_mask, settings)
         self.P = np.diag([h_weight] * 6 + [1.0])
         self.q = np.zeros(n)
         self.q[6] = slack_penalty
@@ -276,7 +295,7 @@ class SafetyFilterQp(_FixedCost):
         A_mask[r0 : r0 + n_obstacles, 0:6] = True
         A_mask[r0 : r0 + n_obstacles, 7:] = np.eye(n_obstacles, dtype=bool)
         A_mask[r0 + n_obstacles :, 6:] = np.eye(1 + n_obstacles, dtype=bool)
-        self.qp = QpProblem(P_mask, A_mask, settings, normalize_rows=False)  # rows come unit-scaled
+        self._set_structure(P_mask, A_mask, settings)
         self.h_weight = h_weight
         self.P = np.diag([h_weight] * 6 + [1.0] * (1 + n_obstacles))
         self.q = np.concatenate((np.zeros(6), slack_penalty * np.ones(1 + n_obstacles)))

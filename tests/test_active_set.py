@@ -156,3 +156,15 @@ def test_many_rows_checked_as_one_product_agree_with_the_scalar_check(monkeypatc
             assert vector.working_set == scalar.working_set
             assert np.allclose(vector.u, scalar.u, atol=1e-12)
     assert compared > 20
+
+
+def test_osqp_is_set_up_only_when_a_step_needs_it() -> None:
+    """Steps the closed form and the active set answer leave OSQP unset; one that needs a slack sets it up."""
+    qp = SafetyFilterQp(1, 1.0, PENALTY, U_MAX, S)
+    rod_a = np.array([1.0, 0, 0, -1.0, 0, 0])
+    G = np.array([[-1.0, 0, 0, 0, 0, 0]])
+    assert qp.solve(np.ones(6), rod_a, 0.0, G, np.array([10.0])).result.status == CLOSED_FORM
+    assert qp.solve(np.zeros(6), rod_a, 0.0, G, np.array([-3.0])).result.status == ACTIVE_SET
+    assert qp._qp is None
+    relaxed = qp.solve(np.zeros(6), rod_a, 0.0, G, np.array([-300.0]))  # u1x >= 300: beyond the box
+    assert qp._qp is not None and relaxed.result.found and relaxed.slack[1] > 1.0

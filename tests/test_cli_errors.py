@@ -165,7 +165,9 @@ def test_pointmass_run_does_not_import_mujoco() -> None:
 def test_a_run_without_video_or_plots_imports_only_what_it_uses(tmp_path: Path) -> None:
     """Start-up (issue 9): plots, rendering, dm_control, campaigns, falsification and the escape
     planner's graph search are imported only by the commands that use them, and OSQP's Python
-    wrapper (with the jinja2 of its code generation) not at all: the QPs use its extension."""
+    wrapper (with the jinja2 of its code generation) not at all: the QPs use its extension. OSQP
+    itself and scipy (which its matrix constructor imports) wait for a step that needs them: on
+    ``paper`` the closed forms and the active set answer every step."""
     heavy = (
         "matplotlib",
         "imageio",
@@ -181,6 +183,9 @@ def test_a_run_without_video_or_plots_imports_only_what_it_uses(tmp_path: Path) 
         "mj_transport.campaign.spec",
         "osqp.interface",
         "jinja2",
+        "osqp",
+        "osqp.ext_builtin",
+        "scipy",
     )
     code = (
         "import sys; from mj_transport.cli import main;"
