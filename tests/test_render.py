@@ -254,4 +254,5 @@ def test_segments_join_into_every_frame_in_order(gl: Path, short_pointmass: RunL
 
     M = np.array([[np.abs(hud(a) - hud(b)).mean() for b in single] for a in joined])
     assert np.all(np.diag(M) <= M.min(axis=1) + 1e-12)  # joined frame k is single frame k
-    assert np.diag(M).max() < 1.5 < np.median(M)
+    # encoding noise (segments start their own groups of pictures) well below the frame-to-frame change
+    assert np.diag(M).max() < 0.4 * np.median(M)

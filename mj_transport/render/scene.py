@@ -7,7 +7,9 @@ active, bright red at contact), goal markers and trails of both drones over the 
 
 The ``fast`` look keeps what the picture needs and drops what costs more than it shows on a
 software rasteriser (Mesa llvmpipe, 640x480, measured per frame): no multisampling, shadows or
-reflections, a plain floor instead of the checker texture, opaque rotor discs (transparent: about
+reflections, a plain floor instead of the checker texture, drawn as a finite plane reaching the
+far clipping distance in :data:`FAST_FLOOR_CELLS` cells a side (the infinite plane is drawn in
+cells of its grid spacing, 0.05 m: about 5 ms of a 13 ms frame), opaque rotor discs (transparent: about
 0.85 ms for a few pixels each), coarser sphere meshes, an offscreen
 buffer of the frame's size instead of the model's 1920x1080 (about 1.4 ms), and no skybox when the
 camera's view lies wholly below the horizon, where the floor hides it (about 0.8 ms). The
@@ -34,6 +36,7 @@ NEAR_CLEARANCE = 0.3  # [m] clearance at which an obstacle is fully orange
 FAR_CLEARANCE = 1.5  # [m] clearance at which an obstacle is fully green
 FAST_SLICES, FAST_STACKS = 20, 12  # sphere/capsule tessellation of the fast look (MuJoCo: 28, 16)
 FLOOR_RGBA = (0.22, 0.26, 0.3, 1.0)  # plain floor of the fast look
+FAST_FLOOR_CELLS = 64  # cells a side of the fast look's floor (lit per vertex: coarse enough, fine enough)
 OPAQUE_MATERIALS = ("rotor",)  # drawn opaque in the fast look (8 rotor discs: about 0.85 ms a frame)
 SKY_MARGIN = math.radians(2.0)  # [rad] the top of the view must be this far below the horizon to drop the sky
 
@@ -104,6 +107,9 @@ class PanelRenderer:
             mid = m.geom_matid[fid]
             m.mat_texid[mid] = -1  # trilinear texture sampling is ~20 % of a frame on llvmpipe
             m.mat_rgba[mid] = FLOOR_RGBA
+        if fid >= 0 and m.geom_type[fid] == mujoco.mjtGeom.mjGEOM_PLANE:
+            half = float(m.vis.map.zfar * m.stat.extent)  # nothing beyond the far clipping plane is drawn
+            m.geom_size[fid] = (half, half, 2.0 * half / FAST_FLOOR_CELLS)
         for i in range(m.nmat):
             if m.mat_rgba[i, 3] < 1.0 and m.material(i).name in OPAQUE_MATERIALS:
                 m.mat_rgba[i, 3] = 1.0  # a few pixels each; transparency costs a sorted second pass
