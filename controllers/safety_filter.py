@@ -321,8 +321,9 @@ class SafetyFilterQp(_FixedCost):
         self.obstacle_rows = np.arange(r0, r0 + n_obstacles)  # ACBF rows (40) in the QP
         self._last = np.zeros(n)
         self._held = np.zeros(6)  # the last input returned, in the box: the fallback
-        # OSQP's start when the last answer was not OSQP's (primal, dual; None: OSQP's own iterate)
-        self._warm: tuple[FloatArray, FloatArray | None] | None = None
+        # OSQP's start when the last answer was not OSQP's: the primal point and the duals, or a
+        # closed form's multiplier of the rod row (the duals made from it when OSQP is needed)
+        self._warm: tuple[FloatArray, FloatArray | float] | None = None
         self._working: list[int] = []  # the rows active at the last step (see _working_set)
 
     def solve(self, u_ref: FloatArray, rod_a: FloatArray, rod_b: float, G: FloatArray, b: FloatArray) -> QpOutcome:
@@ -356,7 +357,7 @@ class SafetyFilterQp(_FixedCost):
                     if not self.n_obs or bool((G @ u <= b).all()):
                         self._held = u
                         self._working = []  # no row held: the next active set starts from none
-                        self._warm = (x, None)
+                        self._warm = (x, self.h_weight * d0)  # h (u_ref - u) = lambda_e r
                         return QpOutcome(u, self._zero_slack, _closed_form(x, self._zero_duals, start))
         if self.closed_form and norm >= ROW_FLOOR:
             h, p = self.h_weight, self.slack_penalty
@@ -379,7 +380,7 @@ class SafetyFilterQp(_FixedCost):
         self.lower[1] = rod_b_unit
         self.A[r0 : r0 + n_obs, 0:6] = G
         self.upper[r0 : r0 + n_obs] = b
-        res = self.qp.solve(self.q, self.A, self.lower, self.upper, self._last, self._P_once(), self._warm)
+        res = self.qp.solve(self.q, self.A, self.lower, self.upper, self._last, self._P_once(), self._start())
         res.solve_time_us = (time.perf_counter() - start) * 1e6  # the shortcuts tried included
         self._warm = None
         if not res.found:  # hold the last input returned (module docstring), slacks unknown: zero
@@ -390,6 +391,22 @@ class SafetyFilterQp(_FixedCost):
         self._last = res.x
         self._held = np.minimum(np.maximum(res.x[0:6], -self.u_max), self.u_max)
         return QpOutcome(res.x[0:6], res.x[6:], res)
+
+    def _start(self) -> tuple[FloatArray, FloatArray] | None:
+        """OSQP's warm start from the last answer: a closed form's duals are the rod row's
+        multiplier :math:`\\lambda_e` on its two rows (:meth:`_exact`'s layout), zero on the box and
+        the ACBF rows, :math:`|\\lambda_e| - p_h` and :math:`-p_h` on the slacks' bounds.
+
+        The ACLF-QP keeps OSQP's own iterate. On 600 runs of the ``hard`` campaign, OSQP reached
+        its iteration limit twice without the active set, never with it and this warm start of
+        the filter alone, once when the ACLF-QP was warm-started from its last answer too."""
+        if self._warm is None:
+            return None
+        x, y = self._warm
+        if isinstance(y, float):
+            p, n = self.slack_penalty, self.n_obs
+            y = np.array([max(y, 0.0), min(y, 0.0), *[0.0] * (6 + n), abs(y) - p, *[-p] * n])
+        return x, y
 
     def _exact(self, sol: ActiveSetSolution, start: float) -> QpOutcome:
         r"""The outcome of a verified active-set solution: slacks zero, OSQP's layout of the
