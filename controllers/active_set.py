@@ -41,7 +41,7 @@ point is its unique minimiser, whatever the path to it: this is an exact solutio
 certificate, not an approximation. Otherwise (a slack needed, a degenerate or dependent set,
 the iteration limit) the caller hands the QP to OSQP. On the recorded OSQP steps of ``paper``
 (775 on the point mass, 759 in MuJoCo) every one was solved here, and agreed with OSQP's
-polished solution to 9e-15.
+polished solution to 1.3e-14.
 """
 
 from __future__ import annotations

@@ -29,9 +29,10 @@ returned as is (status ``solved (closed form)``, checked against OSQP in the tes
 the hard QP (every slack zero) is tried by a verified active set
 (:mod:`controllers.active_set`), started from the rows active at the previous step: a point
 that passes the QP's optimality conditions is its exact minimiser. Only what neither settles (a
-slack needed, a degenerate set) goes to OSQP, warm started from the last answer returned
-(whichever path gave it) rather than from OSQP's own last iterate, which may be many steps old.
-On ``paper`` that skips OSQP in every step (the closed forms take about 74 % of the safety
+slack needed, a degenerate set) goes to OSQP, set up on the first such step; the filter's OSQP
+starts from its last answer (whichever path gave it) rather than from OSQP's own last iterate,
+which may be many steps old (see :meth:`SafetyFilterQp._start`). On ``paper`` that skips OSQP in
+every step (the closed forms take about 74 % of the safety
 filter's steps, the active set the rest, agreeing with OSQP's polished solutions to 1e-14).
 
 Every row is first divided by the norm of its input part (:func:`unit_rows`), so each slack is
