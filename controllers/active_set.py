@@ -83,6 +83,7 @@ class ActiveSetSolution:
 
 
 def _dot(a: list[float], b: list[float]) -> float:
+    """:math:`a^Tb` of six numbers, summed in order."""
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
 
 
@@ -136,11 +137,11 @@ def _solve_spd(M: list[list[float]], r: list[float]) -> list[float] | None:
     return y
 
 
-def unit_list_rows(a: FloatArray, b: FloatArray, floor: float) -> tuple[list[list[float]], list[float]]:
-    """Rows ``a u <= b`` (shapes (n, 6) and (n,)) divided by the norm of their input part, at least
-    ``floor``, as Python floats (:func:`controllers.safety_filter.unit_rows` in lists)."""
+def unit_list_rows(a: list[list[float]], b: list[float], floor: float) -> tuple[list[list[float]], list[float]]:
+    """Rows ``a u <= b`` (n rows of six numbers, n numbers) divided by the norm of their input
+    part, at least ``floor`` (:func:`controllers.safety_filter.unit_rows` on Python floats)."""
     rows, rhs = [], []
-    for r, d in zip(a.tolist(), b.tolist(), strict=True):
+    for r, d in zip(a, b, strict=True):
         s = 1.0 / max(math.sqrt(_dot(r, r)), floor)
         rows.append([c * s for c in r])
         rhs.append(d * s)

@@ -58,7 +58,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers.active_set import VECTOR_MIN, ActiveSetSolution, solve_hard_qp, unit_list_rows
+from controllers.active_set import VECTOR_MIN, ActiveSetSolution, _dot, solve_hard_qp, unit_list_rows
 from controllers.qp import ROW_FLOOR, QpProblem, QpResult, QpSettings
 
 __all__ = ["ACTIVE_SET", "CLOSED_FORM", "SLACK_TOL", "AclfQp", "SafetyFilterQp", "unit_row", "unit_rows"]
@@ -345,6 +345,8 @@ class SafetyFilterQp(_FixedCost):
         norm = math.sqrt(c1 * c1 + c2 * c2 + c3 * c3 + c4 * c4 + c5 * c5 + c6 * c6)
         s = 1.0 / max(norm, ROW_FLOOR)
         rod_b_unit = rod_b * s
+        G_rows: list[list[float]] | None = None
+        b_list: list[float] = []
         # Closed form without the box and the ACBF rows: project u_ref on the (unit) rod row.
         if self.closed_form and norm >= ROW_FLOOR:
             r1, r2, r3, r4, r5, r6 = c1 * s, c2 * s, c3 * s, c4 * s, c5 * s, c6 * s
@@ -353,9 +355,14 @@ class SafetyFilterQp(_FixedCost):
             if self.h_weight * abs(d0) <= self.slack_penalty:
                 u_list = [v1 - d0 * r1, v2 - d0 * r2, v3 - d0 * r3, v4 - d0 * r4, v5 - d0 * r5, v6 - d0 * r6]
                 if max(map(abs, u_list)) <= self.u_max:
-                    x = np.array(u_list + self._zero_slack_list)  # [u, slacks]
-                    u = x[0:6]
-                    if not self.n_obs or bool((G @ u <= b).all()):
+                    if self.n_obs < VECTOR_MIN:  # the ACBF rows as Python floats, kept for the active set
+                        G_rows, b_list = G.tolist(), b.tolist()
+                        meets = all(_dot(g, u_list) <= bi for g, bi in zip(G_rows, b_list, strict=True))
+                    else:
+                        meets = bool((G @ np.array(u_list) <= b).all())
+                    if meets:
+                        x = np.array(u_list + self._zero_slack_list)  # [u, slacks]
+                        u = x[0:6]
                         self._held = u
                         self._working = []  # no row held: the next active set starts from none
                         self._warm = (x, self.h_weight * d0)  # h (u_ref - u) = lambda_e r
@@ -364,7 +371,9 @@ class SafetyFilterQp(_FixedCost):
             h, p = self.h_weight, self.slack_penalty
             rod_list = [c1 * s, c2 * s, c3 * s, c4 * s, c5 * s, c6 * s]
             if self.n_obs < VECTOR_MIN:
-                rows, rhs = unit_list_rows(G, b, ROW_FLOOR)
+                if G_rows is None:
+                    G_rows, b_list = G.tolist(), b.tolist()
+                rows, rhs = unit_list_rows(G_rows, b_list, ROW_FLOOR)
             else:  # many rows: numpy's per-call cost is spread over them
                 G_unit, b_unit = unit_rows(G, b)
                 rows, rhs = G_unit.tolist(), b_unit.tolist()

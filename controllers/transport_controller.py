@@ -53,7 +53,7 @@ from controllers.kernels import KERNELS, Kernels, compiled
 from controllers.model import TransportModel
 from controllers.qp import QpSettings
 from controllers.rod import RodConstraint, RodParams
-from controllers.safety_filter import CLOSED_FORM, AclfQp, SafetyFilterQp
+from controllers.safety_filter import ACTIVE_SET, CLOSED_FORM, AclfQp, SafetyFilterQp
 from controllers.switching import JumpDetector, LogicSwitch, PerformanceIndex, SwitchingParams
 
 __all__ = ["STRUCTURES", "ControlStep", "ControllerConfig", "ControllerSettings", "TransportController"]
@@ -315,8 +315,12 @@ class TransportController:
                 rod_a, rod_b = self.rod.row(x, theta_hat)
                 t4 = clock()
                 safe = self.safety_qp.solve(u_ref, rod_a, rod_b, G, bh)
-                if safe.result.status == CLOSED_FORM:  # in the box, slacks zero, no row active
+                status = safe.result.status
+                if status == CLOSED_FORM:  # in the box, slacks zero, no row active
                     u, acbf_slack, active = safe.u, safe.slack, self._no_row_active
+                elif status == ACTIVE_SET:  # in the box (checked exactly), slacks zero
+                    u, acbf_slack = safe.u, safe.slack
+                    active = safe.result.duals[self.safety_qp.obstacle_rows] > _ACTIVE_DUAL
                 else:
                     # OSQP meets the box to its tolerance; clip so the plant never sees more than u_max.
                     u = np.minimum(np.maximum(safe.u, -u_max), u_max)

@@ -48,25 +48,27 @@ def _recorded(overrides: dict[str, Any]) -> tuple[Scenario, np.ndarray, Controll
 
 
 def test_closed_form_shortcut_equals_the_clip_slack_and_dual_path(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A closed-form safety-filter solution taken as is gives the step the clip, slack floor and dual
-    test would: two controllers, one with the shortcut switched off, stay equal bit for bit on
-    recorded states with random perturbations (closed-form and OSQP steps both occur)."""
+    """A closed-form or active-set safety-filter solution taken as is gives the step the clip,
+    slack floor and dual test would: two controllers, one with the shortcut switched off, stay
+    equal bit for bit on recorded states with random perturbations (both kinds of step occur)."""
     sc, xs, config = _recorded({"duration": 8.0})
     fast = TransportController(config, xs[0], sc.control_dt)
     plain = TransportController(config, xs[0], sc.control_dt)
     rng = np.random.default_rng(11)
-    closed = 0
+    closed = exact = 0
     for k, x in enumerate(xs[:-1]):
         x = x + rng.normal(scale=0.02, size=12) * (k % 3 == 0)
         a = fast.step(x)
         monkeypatch.setattr(tc, "CLOSED_FORM", "never matches")
+        monkeypatch.setattr(tc, "ACTIVE_SET", "never matches")
         b = plain.step(x)
         monkeypatch.undo()
         closed += a.acbf_active is fast._no_row_active  # the shortcut was taken
+        exact += bool(a.acbf_active.any())  # a row held: the active set answered (paper needs no OSQP)
         for name in ("u", "u_ref", "acbf_slack", "acbf_active", "h", "h1", "eps", "J", "theta_hat"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=f"{name} at step {k}")
         assert (a.j_star, a.phi, a.aclf_slack, a.fallback) == (b.j_star, b.phi, b.aclf_slack, b.fallback)
-    assert 0 < closed < len(xs) - 1  # both paths ran
+    assert 0 < closed < len(xs) - 1 and exact > 0  # both shortcuts ran
 
 
 # --- plain references: the math as written, full matrices, numpy throughout -------------------
