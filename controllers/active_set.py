@@ -52,7 +52,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["MAX_ITERATIONS", "RESIDUAL_TOL", "VECTOR_MIN", "ActiveSetSolution", "solve_hard_qp", "unit_list_rows"]
+__all__ = [
+    "MAX_ITERATIONS",
+    "RESIDUAL_TOL",
+    "VECTOR_MIN",
+    "ActiveSetSolution",
+    "dot6",
+    "solve_hard_qp",
+    "unit_list_rows",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -82,7 +90,7 @@ class ActiveSetSolution:
     iterations: int
 
 
-def _dot(a: list[float], b: list[float]) -> float:
+def dot6(a: list[float], b: list[float]) -> float:
     """:math:`a^Tb` of six numbers, summed in order."""
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
 
@@ -142,7 +150,7 @@ def unit_list_rows(a: list[list[float]], b: list[float], floor: float) -> tuple[
     part, at least ``floor`` (:func:`controllers.safety_filter.unit_rows` on Python floats)."""
     rows, rhs = [], []
     for r, d in zip(a, b, strict=True):
-        s = 1.0 / max(math.sqrt(_dot(r, r)), floor)
+        s = 1.0 / max(math.sqrt(dot6(r, r)), floor)
         rows.append([c * s for c in r])
         rhs.append(d * s)
     return rows, rhs
@@ -213,14 +221,14 @@ def solve_hard_qp(
         u = u_ref
         y: list[float] = []
         if k:
-            M = [[_dot(Ei, Ej) for Ej in E] for Ei in E]
-            solved = _solve_spd(M, [_dot(Ei, u_ref) - ei for Ei, ei in zip(E, e, strict=True)])
+            M = [[dot6(Ei, Ej) for Ej in E] for Ei in E]
+            solved = _solve_spd(M, [dot6(Ei, u_ref) - ei for Ei, ei in zip(E, e, strict=True)])
             if solved is None:
                 return None
             y = solved
             for yi, Ei in zip(y, E, strict=True):
                 u = [a - yi * c for a, c in zip(u, Ei, strict=True)]
-            if not max(abs(_dot(Ei, u) - ei) for Ei, ei in zip(E, e, strict=True)) <= RESIDUAL_TOL:
+            if not max(abs(dot6(Ei, u) - ei) for Ei, ei in zip(E, e, strict=True)) <= RESIDUAL_TOL:
                 return None  # ill-conditioned (or NaN)
         lam = y[n_eq:]
         if lam and min(lam) < 0.0:  # a row held as an equality pulls the wrong way: release it
@@ -232,7 +240,7 @@ def solve_hard_qp(
         if matrix is not None and rhs_array is not None:
             violation = (matrix @ np.array(u) - rhs_array).tolist()
         else:
-            violation = [_dot(c, u) - d for c, d in zip(rows, rhs, strict=True)]
+            violation = [dot6(c, u) - d for c, d in zip(rows, rhs, strict=True)]
         for i, v in enumerate(violation):
             if v > worst and i not in work:
                 worst, j = v, i

@@ -58,7 +58,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers.active_set import VECTOR_MIN, ActiveSetSolution, _dot, solve_hard_qp, unit_list_rows
+from controllers.active_set import VECTOR_MIN, ActiveSetSolution, dot6, solve_hard_qp, unit_list_rows
 from controllers.qp import ROW_FLOOR, QpProblem, QpResult, QpSettings
 
 __all__ = ["ACTIVE_SET", "CLOSED_FORM", "SLACK_TOL", "AclfQp", "SafetyFilterQp", "unit_row", "unit_rows"]
@@ -357,7 +357,7 @@ class SafetyFilterQp(_FixedCost):
                 if max(map(abs, u_list)) <= self.u_max:
                     if self.n_obs < VECTOR_MIN:  # the ACBF rows as Python floats, kept for the active set
                         G_rows, b_list = G.tolist(), b.tolist()
-                        meets = all(_dot(g, u_list) <= bi for g, bi in zip(G_rows, b_list, strict=True))
+                        meets = all(dot6(g, u_list) <= bi for g, bi in zip(G_rows, b_list, strict=True))
                     else:
                         meets = bool((G @ np.array(u_list) <= b).all())
                     if meets:
