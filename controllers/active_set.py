@@ -36,7 +36,8 @@ iteration, started from the previous step's set, which the rows of the next step
 at most :data:`MAX_ITERATIONS` times. A point is returned only when it passes the
 Karush-Kuhn-Tucker conditions of the hard QP: every row outside :math:`W` met exactly
 (:math:`c_i^Tu \le d_i` in floating point), every multiplier of :math:`W` non-negative, the rows of
-:math:`W` met to :data:`RESIDUAL_TOL`, and the caps above. The QP being strictly convex, such a
+:math:`W` met to :data:`RESIDUAL_TOL` (its box rows then set exactly: :math:`u_k = \pm u_{max}`,
+so the input never leaves the box), and the caps above. The QP being strictly convex, such a
 point is its unique minimiser, whatever the path to it: this is an exact solution with its
 certificate, not an approximation. Otherwise (a slack needed, a degenerate or dependent set,
 the iteration limit) the caller hands the QP to OSQP. On the recorded OSQP steps of ``paper``
@@ -230,6 +231,10 @@ def solve_hard_qp(
                 u = [a - yi * c for a, c in zip(u, Ei, strict=True)]
             if not max(abs(dot6(Ei, u) - ei) for Ei, ei in zip(E, e, strict=True)) <= RESIDUAL_TOL:
                 return None  # ill-conditioned (or NaN)
+            for w in work:  # a box row of the set holds exactly (rounding left it within the tolerance)
+                if w >= n:
+                    k = (w - n) % 6
+                    u[k] = u_max if w < n + 6 else -u_max
         lam = y[n_eq:]
         if lam and min(lam) < 0.0:  # a row held as an equality pulls the wrong way: release it
             if it == MAX_ITERATIONS:

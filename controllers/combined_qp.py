@@ -138,7 +138,7 @@ class CombinedQp(_FixedCost):
         r0, n_obs = self._r0, self.n_obs
         self.A[r0 : r0 + n_obs, 0:6] = G
         self.upper[r0 : r0 + n_obs] = b
-        res = self.qp.solve(self.q, self.A, self.lower, self.upper, self._last, self._P_once())
+        res = self._osqp(self._last)
         if not res.found:  # hold the last input returned, as the safety filter does
             return QpOutcome(self._held.copy(), self._zero_slack, res, fallback=True)
         self._last = res.x

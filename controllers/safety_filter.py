@@ -59,7 +59,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controllers.active_set import VECTOR_MIN, ActiveSetSolution, dot6, solve_hard_qp, unit_list_rows
-from controllers.qp import ROW_FLOOR, QpProblem, QpResult, QpSettings
+from controllers.qp import NON_FINITE, ROW_FLOOR, QpProblem, QpResult, QpSettings
 
 __all__ = ["ACTIVE_SET", "CLOSED_FORM", "SLACK_TOL", "AclfQp", "SafetyFilterQp", "unit_row", "unit_rows"]
 
@@ -156,6 +156,10 @@ class _FixedCost:
     """
 
     P: FloatArray
+    q: FloatArray
+    A: FloatArray
+    lower: FloatArray
+    upper: FloatArray
     _P_sent: bool = False
     _qp: QpProblem | None = None
     _structure: tuple[BoolArray, BoolArray, QpSettings]
@@ -171,11 +175,13 @@ class _FixedCost:
             self._qp = QpProblem(*self._structure, normalize_rows=False)
         return self._qp
 
-    def _P_once(self) -> FloatArray | None:
-        if self._P_sent:
-            return None
-        self._P_sent = True
-        return self.P
+    def _osqp(self, fallback: FloatArray, warm: tuple[FloatArray, FloatArray] | None = None) -> QpResult:
+        """OSQP on the QP's current numbers (``q``, ``A``, ``lower``, ``upper``), the cost matrix
+        handed over until a solve has taken it (a call refused for non-finite data has not)."""
+        res = self.qp.solve(self.q, self.A, self.lower, self.upper, fallback, None if self._P_sent else self.P, warm)
+        if res.status != NON_FINITE:
+            self._P_sent = True
+        return res
 
 
 class AclfQp(_FixedCost):
@@ -210,7 +216,7 @@ class AclfQp(_FixedCost):
         self.lower = np.concatenate(([-np.inf], -u_max * np.ones(6), [0.0]))
         self.upper = np.concatenate(([0.0], u_max * np.ones(6), [np.inf]))
         self._fallback = np.zeros(n)
-        self.h_weight, self.slack_penalty, self.u_max, self.m = h_weight, slack_penalty, u_max, 8
+        self.h_weight, self.slack_penalty, self.u_max, self.m = float(h_weight), float(slack_penalty), float(u_max), 8
         self.closed_form = closed_form
         self._zero_slack = _read_only_zeros(1)
         self._zero_slack_list = [0.0]
@@ -230,7 +236,8 @@ class AclfQp(_FixedCost):
         # Closed form without the box: u = 0 if b >= 0, else the projection b a (multiplier -h b),
         # which needs the scaled row to be a unit one (a row shorter than ROW_FLOOR is not: OSQP).
         projects = norm >= ROW_FLOOR and -self.h_weight * b_unit <= self.slack_penalty
-        if self.closed_form and (b_unit >= 0.0 or projects):
+        shortcut = self.closed_form and math.isfinite(norm + b)  # non-finite data: OSQP's path reports it
+        if shortcut and (b_unit >= 0.0 or projects):
             c = min(b_unit, 0.0)
             u_list = [c1 * s * c, c2 * s * c, c3 * s * c, c4 * s * c, c5 * s * c, c6 * s * c]
             if max(map(abs, u_list)) <= self.u_max:
@@ -238,7 +245,7 @@ class AclfQp(_FixedCost):
                 self._working = []
                 return QpOutcome(x[0:6], self._zero_slack, _closed_form(x, self._zero_duals, start))
         a_unit = a * s
-        if self.closed_form and norm >= ROW_FLOOR:  # the box is active: the hard QP by the active set
+        if shortcut and norm >= ROW_FLOOR:  # the box is active: the hard QP by the active set
             h, p = self.h_weight, self.slack_penalty
             row = [c1 * s, c2 * s, c3 * s, c4 * s, c5 * s, c6 * s]
             sol = solve_hard_qp(self._no_input, h, None, 0.0, [row], [b_unit], p, self.u_max, self._working)
@@ -246,7 +253,7 @@ class AclfQp(_FixedCost):
                 return self._exact(sol, start)
         self.A[0, 0:6] = a_unit
         self.upper[0] = b_unit
-        res = self.qp.solve(self.q, self.A, self.lower, self.upper, self._fallback, self._P_once())
+        res = self._osqp(self._fallback)
         res.solve_time_us = (time.perf_counter() - start) * 1e6  # the shortcuts tried included
         self._working = _working_set(res.duals[0:1], res.duals[1:7]) if res.found else []
         return QpOutcome(res.x[0:6], res.x[6:7], res)
@@ -297,7 +304,7 @@ class SafetyFilterQp(_FixedCost):
         A_mask[r0 : r0 + n_obstacles, 7:] = np.eye(n_obstacles, dtype=bool)
         A_mask[r0 + n_obstacles :, 6:] = np.eye(1 + n_obstacles, dtype=bool)
         self._set_structure(P_mask, A_mask, settings)
-        self.h_weight = h_weight
+        self.h_weight = float(h_weight)
         self.P = np.diag([h_weight] * 6 + [1.0] * (1 + n_obstacles))
         self.q = np.concatenate((np.zeros(6), slack_penalty * np.ones(1 + n_obstacles)))
         self.A = np.zeros((m, n))
@@ -312,8 +319,8 @@ class SafetyFilterQp(_FixedCost):
         self.upper = np.concatenate(
             ([0.0, np.inf], u_max * np.ones(6), np.zeros(n_obstacles), np.inf * np.ones(1 + n_obstacles))
         )
-        self.u_max = u_max
-        self.slack_penalty = slack_penalty
+        self.u_max = float(u_max)
+        self.slack_penalty = float(slack_penalty)
         self.closed_form = closed_form
         self._zero_slack = _read_only_zeros(1 + n_obstacles)
         self._zero_slack_list = [0.0] * (1 + n_obstacles)
@@ -347,8 +354,9 @@ class SafetyFilterQp(_FixedCost):
         rod_b_unit = rod_b * s
         G_rows: list[list[float]] | None = None
         b_list: list[float] = []
+        shortcut = self.closed_form and norm >= ROW_FLOOR and math.isfinite(norm + rod_b)
         # Closed form without the box and the ACBF rows: project u_ref on the (unit) rod row.
-        if self.closed_form and norm >= ROW_FLOOR:
+        if shortcut:
             r1, r2, r3, r4, r5, r6 = c1 * s, c2 * s, c3 * s, c4 * s, c5 * s, c6 * s
             v1, v2, v3, v4, v5, v6 = u_ref.tolist()
             d0 = r1 * v1 + r2 * v2 + r3 * v3 + r4 * v4 + r5 * v5 + r6 * v6 - rod_b_unit
@@ -365,9 +373,9 @@ class SafetyFilterQp(_FixedCost):
                         u = x[0:6]
                         self._held = u
                         self._working = []  # no row held: the next active set starts from none
-                        self._warm = (x, self.h_weight * d0)  # h (u_ref - u) = lambda_e r
+                        self._warm = (x, float(self.h_weight * d0))  # h (u_ref - u) = lambda_e r
                         return QpOutcome(u, self._zero_slack, _closed_form(x, self._zero_duals, start))
-        if self.closed_form and norm >= ROW_FLOOR:
+        if shortcut:
             h, p = self.h_weight, self.slack_penalty
             rod_list = [c1 * s, c2 * s, c3 * s, c4 * s, c5 * s, c6 * s]
             if self.n_obs < VECTOR_MIN:
@@ -390,7 +398,7 @@ class SafetyFilterQp(_FixedCost):
         self.lower[1] = rod_b_unit
         self.A[r0 : r0 + n_obs, 0:6] = G
         self.upper[r0 : r0 + n_obs] = b
-        res = self.qp.solve(self.q, self.A, self.lower, self.upper, self._last, self._P_once(), self._start())
+        res = self._osqp(self._last, self._start())
         res.solve_time_us = (time.perf_counter() - start) * 1e6  # the shortcuts tried included
         self._warm = None
         if not res.found:  # hold the last input returned (module docstring), slacks unknown: zero

@@ -168,3 +168,59 @@ def test_osqp_is_set_up_only_when_a_step_needs_it() -> None:
     assert qp._qp is None
     relaxed = qp.solve(np.zeros(6), rod_a, 0.0, G, np.array([-300.0]))  # u1x >= 300: beyond the box
     assert qp._qp is not None and relaxed.result.found and relaxed.slack[1] > 1.0
+
+
+def test_active_set_inputs_never_leave_the_box() -> None:
+    """Box rows of the working set are set exactly: an active-set input meets |u| <= u_max in
+    floating point, with no tolerance (rounding left some 1e-10 outside before)."""
+    rng = np.random.default_rng(21)
+    seen = 0
+    for _ in range(400):
+        qp = SafetyFilterQp(0, 1.0, PENALTY, 3.0, S)
+        u_ref = rng.uniform(-10.0, 10.0, 6)
+        rod_a = rng.uniform(-3.0, 3.0, 6)
+        out = qp.solve(u_ref, rod_a, 0.0, np.zeros((0, 6)), np.zeros(0))
+        if out.result.status == ACTIVE_SET:
+            seen += 1
+            assert np.abs(out.u).max() <= 3.0
+    assert seen > 100
+
+
+def test_non_finite_rows_give_the_fallback_not_nan() -> None:
+    """An infinite CLF row: the closed form is not tried (inf * 0 made a NaN input), OSQP's path
+    reports the data and the ACLF falls back to u = 0; the filter holds its last input."""
+    with np.errstate(invalid="ignore"):  # inf * 0 on OSQP's path, which then refuses the data
+        out = AclfQp(1.0, PENALTY, 3.0, S).solve(np.array([1.0, 0, np.inf, 0, 0, 0]), -1.0)
+        filt = SafetyFilterQp(1, 1.0, PENALTY, U_MAX, S)
+        held = filt.solve(np.ones(6), np.array([np.inf, 0, 0, -1.0, 0, 0]), 0.0, np.zeros((1, 6)), np.ones(1))
+    assert not out.result.found and np.array_equal(out.u, np.zeros(6))
+    rod_a = np.array([1.0, 0, 0, -1.0, 0, 0])
+    assert held.fallback and np.all(np.isfinite(held.u))
+    assert filt.solve(np.ones(6), rod_a, 0.0, np.zeros((1, 6)), np.ones(1)).result.found
+
+
+def test_the_cost_matrix_reaches_osqp_after_a_refused_first_call() -> None:
+    """OSQP's first call refused for non-finite data did not take the cost matrix: the next solve
+    still hands it over (before, OSQP went on with its placeholder, h = 1 instead of 0.1)."""
+    rod_a = np.array([1.0, 0, 0, -1.0, 0, 0])
+    none = (np.zeros((0, 6)), np.zeros(0))
+    for closed_form in (True, False):
+        fresh = SafetyFilterQp(0, 0.1, 1.0, 3.0, S, closed_form=closed_form)
+        hit = SafetyFilterQp(0, 0.1, 1.0, 3.0, S, closed_form=closed_form)
+        assert hit.solve(np.zeros(6), rod_a, float("nan"), *none).fallback
+        u_ref = np.array([10.0, 0, 0, 0, 0, 0])  # the rod row needs a slack at p = 1, h = 0.1
+        np.testing.assert_allclose(
+            hit.solve(u_ref, rod_a, 0.0, *none).u, fresh.solve(u_ref, rod_a, 0.0, *none).u, atol=1e-5
+        )
+
+
+def test_a_float32_weight_works_like_a_float() -> None:
+    """Gains given as numpy scalars (np.float32) are taken as floats: the warm start after a closed
+    form is built as for a float (a float32 scalar was handed to OSQP as the dual vector)."""
+    G = np.array([[-1.0, 0, 0, 0, 0, 0]])
+    rod_a = np.array([1.0, 0, 0, -1.0, 0, 0])
+    for _ in range(20):
+        qp = SafetyFilterQp(1, np.float32(1.0), PENALTY, 3.0, S)  # type: ignore[arg-type]
+        assert qp.solve(np.full(6, 0.1), rod_a, 0.0, G, np.array([10.0])).result.status == CLOSED_FORM
+        out = qp.solve(np.zeros(6), rod_a, 0.0, G, np.array([-300.0]))  # beyond the box: OSQP
+        assert out.result.found and not out.fallback

@@ -142,7 +142,7 @@ def test_combined_qp_fallback_holds_the_last_input(monkeypatch: pytest.MonkeyPat
     first = qp.solve(a, -5.0, ROD_A, 0.0, G, np.array([10.0]), np.zeros(6))
     assert first.result.found and not first.fallback
 
-    def infeasible(q, A, lower, upper, fallback, P=None):  # type: ignore[no-untyped-def]
+    def infeasible(q, A, lower, upper, fallback, P=None, warm=None):  # type: ignore[no-untyped-def]
         return QpResult(False, np.array(fallback), "primal infeasible (forced)", 0, 0.0, np.zeros(A.shape[0]))
 
     monkeypatch.setattr(qp.qp, "solve", infeasible)
