@@ -233,8 +233,7 @@ def solve_hard_qp(
                 return None  # ill-conditioned (or NaN)
             for w in work:  # a box row of the set holds exactly (rounding left it within the tolerance)
                 if w >= n:
-                    k = (w - n) % 6
-                    u[k] = u_max if w < n + 6 else -u_max
+                    u[(w - n) % 6] = u_max if w < n + 6 else -u_max
         lam = y[n_eq:]
         if lam and min(lam) < 0.0:  # a row held as an equality pulls the wrong way: release it
             if it == MAX_ITERATIONS:
