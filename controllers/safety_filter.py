@@ -61,7 +61,7 @@ from numpy.typing import NDArray
 from controllers.active_set import VECTOR_MIN, ActiveSetSolution, dot6, solve_hard_qp, unit_list_rows
 from controllers.qp import NON_FINITE, ROW_FLOOR, QpProblem, QpResult, QpSettings
 
-__all__ = ["ACTIVE_SET", "CLOSED_FORM", "SLACK_TOL", "AclfQp", "SafetyFilterQp", "unit_row", "unit_rows"]
+__all__ = ["ACTIVE_DUAL", "ACTIVE_SET", "CLOSED_FORM", "SLACK_TOL", "AclfQp", "SafetyFilterQp", "unit_row", "unit_rows"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -69,7 +69,7 @@ BoolArray = NDArray[np.bool_]
 SLACK_TOL = 1e-5  # [m/s^2] a slack above this counts as a relaxed step
 CLOSED_FORM = "solved (closed form)"  # QpResult.status of a closed-form solution (in the box, no row active)
 ACTIVE_SET = "solved (active set)"  # QpResult.status of a verified active-set solution (controllers.active_set)
-_ACTIVE_DUAL = 1e-7  # an OSQP multiplier above this puts its row in the next step's starting working set
+ACTIVE_DUAL = 1e-7  # a multiplier above this marks a row as active (and starts the next step's working set there)
 
 
 def unit_rows(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -106,12 +106,12 @@ def _closed_form(x: FloatArray, zero_duals: FloatArray, start: float) -> QpResul
 
 def _working_set(row_duals: FloatArray, box_duals: FloatArray) -> list[int]:
     """The rows OSQP found active, numbered as :class:`~controllers.active_set.ActiveSetSolution`
-    does: ACBF (or CLF) rows with a multiplier above ``_ACTIVE_DUAL``, then each box row at its
+    does: ACBF (or CLF) rows with a multiplier above ``ACTIVE_DUAL``, then each box row at its
     upper (positive multiplier) or lower bound (negative)."""
     n = len(row_duals)
-    work = [int(i) for i in np.flatnonzero(row_duals > _ACTIVE_DUAL)]
-    work += [n + int(k) for k in np.flatnonzero(box_duals > _ACTIVE_DUAL)]
-    work += [n + 6 + int(k) for k in np.flatnonzero(box_duals < -_ACTIVE_DUAL)]
+    work = [int(i) for i in np.flatnonzero(row_duals > ACTIVE_DUAL)]
+    work += [n + int(k) for k in np.flatnonzero(box_duals > ACTIVE_DUAL)]
+    work += [n + 6 + int(k) for k in np.flatnonzero(box_duals < -ACTIVE_DUAL)]
     return work
 
 
@@ -347,8 +347,7 @@ class SafetyFilterQp(_FixedCost):
         start = time.perf_counter()
         # The unit rod row and the closed form in Python floats (six numbers; numpy's cost is per
         # call); the ACBF rows are checked unscaled (a positive row scale keeps the sign).
-        rod_list = rod_a.tolist()
-        c1, c2, c3, c4, c5, c6 = rod_list
+        c1, c2, c3, c4, c5, c6 = rod_a.tolist()
         norm = math.sqrt(c1 * c1 + c2 * c2 + c3 * c3 + c4 * c4 + c5 * c5 + c6 * c6)
         s = 1.0 / max(norm, ROW_FLOOR)
         rod_b_unit = rod_b * s
@@ -357,8 +356,10 @@ class SafetyFilterQp(_FixedCost):
         shortcut = self.closed_form and norm >= ROW_FLOOR and math.isfinite(norm + rod_b)
         # Closed form without the box and the ACBF rows: project u_ref on the (unit) rod row.
         if shortcut:
-            r1, r2, r3, r4, r5, r6 = c1 * s, c2 * s, c3 * s, c4 * s, c5 * s, c6 * s
-            v1, v2, v3, v4, v5, v6 = u_ref.tolist()
+            rod_list = [c1 * s, c2 * s, c3 * s, c4 * s, c5 * s, c6 * s]  # the unit rod row
+            r1, r2, r3, r4, r5, r6 = rod_list
+            u_ref_list = u_ref.tolist()
+            v1, v2, v3, v4, v5, v6 = u_ref_list
             d0 = r1 * v1 + r2 * v2 + r3 * v3 + r4 * v4 + r5 * v5 + r6 * v6 - rod_b_unit
             if self.h_weight * abs(d0) <= self.slack_penalty:
                 u_list = [v1 - d0 * r1, v2 - d0 * r2, v3 - d0 * r3, v4 - d0 * r4, v5 - d0 * r5, v6 - d0 * r6]
@@ -375,9 +376,8 @@ class SafetyFilterQp(_FixedCost):
                         self._working = []  # no row held: the next active set starts from none
                         self._warm = (x, float(self.h_weight * d0))  # h (u_ref - u) = lambda_e r
                         return QpOutcome(u, self._zero_slack, _closed_form(x, self._zero_duals, start))
-        if shortcut:
+            # Then the hard QP by the active set.
             h, p = self.h_weight, self.slack_penalty
-            rod_list = [c1 * s, c2 * s, c3 * s, c4 * s, c5 * s, c6 * s]
             if self.n_obs < VECTOR_MIN:
                 if G_rows is None:
                     G_rows, b_list = G.tolist(), b.tolist()
@@ -385,7 +385,7 @@ class SafetyFilterQp(_FixedCost):
             else:  # many rows: numpy's per-call cost is spread over them
                 G_unit, b_unit = unit_rows(G, b)
                 rows, rhs = G_unit.tolist(), b_unit.tolist()
-            sol = solve_hard_qp(u_ref.tolist(), h, rod_list, rod_b_unit, rows, rhs, p, self.u_max, self._working)
+            sol = solve_hard_qp(u_ref_list, h, rod_list, rod_b_unit, rows, rhs, p, self.u_max, self._working)
             if sol is not None:
                 return self._exact(sol, start)
         rod_unit = rod_a * s

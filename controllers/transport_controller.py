@@ -53,14 +53,13 @@ from controllers.kernels import KERNELS, Kernels, compiled
 from controllers.model import TransportModel
 from controllers.qp import QpSettings
 from controllers.rod import RodConstraint, RodParams
-from controllers.safety_filter import ACTIVE_SET, CLOSED_FORM, AclfQp, SafetyFilterQp
+from controllers.safety_filter import ACTIVE_DUAL, ACTIVE_SET, CLOSED_FORM, AclfQp, SafetyFilterQp
 from controllers.switching import JumpDetector, LogicSwitch, PerformanceIndex, SwitchingParams
 
 __all__ = ["STRUCTURES", "ControlStep", "ControllerConfig", "ControllerSettings", "TransportController"]
 
 STRUCTURES = ("split", "combined")
 
-_ACTIVE_DUAL = 1e-7  # a positive multiplier above this marks an ACBF row as active
 
 FloatArray = NDArray[np.float64]
 
@@ -301,7 +300,7 @@ class TransportController:
             aclf_found = acbf_found = both.result.found
             aclf_slack = float(max(both.slack[0], 0.0))
             acbf_slack = np.maximum(both.slack[1:], 0.0)
-            active = both.result.duals[self.combined_qp.obstacle_rows] > _ACTIVE_DUAL
+            active = both.result.duals[self.combined_qp.obstacle_rows] > ACTIVE_DUAL
             aclf_us, acbf_us = 0.0, both.result.solve_time_us
             fallback = both.fallback
         else:
@@ -318,14 +317,13 @@ class TransportController:
                 status = safe.result.status
                 if status == CLOSED_FORM:  # in the box, slacks zero, no row active
                     u, acbf_slack, active = safe.u, safe.slack, self._no_row_active
-                elif status == ACTIVE_SET:  # in the box (checked exactly), slacks zero
-                    u, acbf_slack = safe.u, safe.slack
-                    active = safe.result.duals[self.safety_qp.obstacle_rows] > _ACTIVE_DUAL
                 else:
-                    # OSQP meets the box to its tolerance; clip so the plant never sees more than u_max.
-                    u = np.minimum(np.maximum(safe.u, -u_max), u_max)
-                    acbf_slack = np.maximum(safe.slack, 0.0)
-                    active = safe.result.duals[self.safety_qp.obstacle_rows] > _ACTIVE_DUAL
+                    if status == ACTIVE_SET:  # in the box (checked exactly), slacks zero
+                        u, acbf_slack = safe.u, safe.slack
+                    else:  # OSQP meets the box to its tolerance; clip so the plant never sees more than u_max
+                        u = np.minimum(np.maximum(safe.u, -u_max), u_max)
+                        acbf_slack = np.maximum(safe.slack, 0.0)
+                    active = safe.result.duals[self.safety_qp.obstacle_rows] > ACTIVE_DUAL
                 acbf_found, acbf_us = safe.result.found, safe.result.solve_time_us
                 fallback = safe.fallback
             else:
