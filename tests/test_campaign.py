@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -211,6 +212,23 @@ def test_a_run_that_raises_is_an_error_with_its_message_and_one_too_long_a_timeo
     finally:
         backend.close()
     assert rec["outcome"] == "timeout" and rec["wall_time_s"] < 5.0
+
+
+def test_a_run_time_limit_holds_where_no_alarm_can_raise(tmp_path: Path) -> None:
+    """Outside the main thread no SIGALRM reaches the run (as when C code drops the alarm's
+    exception, numba's cache loading its kernels through ctypes): the loop's own check of the
+    deadline still ends it as a timeout, long before its 200 s of simulated time are done."""
+    import threading
+
+    spec = load_spec(_spec(tmp_path, SMALL.format(runs=1)))
+    job = jobs_for(spec, IndependentSource(spec).draw(0))[0]
+    slow = Job(**{**job.__dict__, "raw": {**job.raw, "duration": 200.0}, "timeout": 0.2})
+    out: list[dict[str, Any]] = []
+    thread = threading.Thread(target=lambda: out.append(run_job(slow)))
+    thread.start()
+    thread.join(timeout=60.0)
+    assert not thread.is_alive() and out
+    assert out[0]["outcome"] == "timeout" and "at step" in out[0]["message"] and out[0]["wall_time_s"] < 5.0
 
 
 # --- campaigns ----------------------------------------------------------------------------------

@@ -33,7 +33,7 @@ import signal
 import tempfile
 import threading
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -118,16 +118,27 @@ class RunTimeoutError(Exception):
 
 
 @contextmanager
-def _time_limit(seconds: float | None) -> Iterator[None]:
-    """Raises RunTimeoutError in this thread after ``seconds`` (POSIX, main thread; else no limit here).
+def _time_limit(seconds: float | None) -> Iterator[Callable[[int, int], None]]:
+    """Raises RunTimeoutError after ``seconds``; yields the check to hand the loop as its ``progress``.
 
-    The local backend also kills a worker that does not come back (a hang inside C code).
+    Two ways, because either alone can miss: a SIGALRM raises in this thread (POSIX, main thread
+    only), but an exception raised while C code calls back into Python (numba's code cache
+    loading its kernels through ctypes, for one) is printed and dropped, and the run then goes on
+    unbounded; the yielded check raises from the loop itself, every 1 % of the run's steps, in
+    any thread (Ray's included). The local backend also kills a worker that does not come back (a
+    hang inside C code).
     """
+    deadline = None if seconds is None else time.perf_counter() + seconds
+
+    def check(step: int, total: int) -> None:
+        if deadline is not None and time.perf_counter() > deadline:
+            raise RunTimeoutError(f"the run took longer than {seconds} s (at step {step} of {total})")
+
     usable = (
         seconds is not None and hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread()
     )
     if not usable:
-        yield
+        yield check
         return
 
     def _raise(signum: int, frame: Any) -> None:
@@ -136,18 +147,20 @@ def _time_limit(seconds: float | None) -> Iterator[None]:
     previous = signal.signal(signal.SIGALRM, _raise)
     signal.setitimer(signal.ITIMER_REAL, float(seconds))  # type: ignore[arg-type]
     try:
-        yield
+        yield check
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0.0)
         signal.signal(signal.SIGALRM, previous)
 
 
-def _simulate_one(scenario: Any, controller: str | None = None) -> Run:
+def _simulate_one(
+    scenario: Any, controller: str | None = None, progress: Callable[[int, int], None] | None = None
+) -> Run:
     """The one call into the experiment code (``controller``: a factory's ``"module:attribute"``)."""
     from mj_transport.experiment import simulate
     from mj_transport.plants.registry import resolve
 
-    return simulate(scenario, controller=None if controller is None else resolve(controller))
+    return simulate(scenario, controller=None if controller is None else resolve(controller), progress=progress)
 
 
 def _min(values: Any, default: float | None = None) -> float | None:
@@ -312,9 +325,9 @@ def run_job(job: Job) -> dict[str, Any]:
         registry.register(kind)
     wall0 = time.perf_counter()
     try:
-        with _time_limit(job.timeout):
+        with _time_limit(job.timeout) as check:
             scenario = parse_scenario(job.raw, job.source)
-            run = _simulate_one(scenario, job.controller)
+            run = _simulate_one(scenario, job.controller, check)
     except RunTimeoutError as exc:
         return failed_record(job, "timeout", str(exc), time.perf_counter() - wall0)
     except RunDivergedError as exc:
