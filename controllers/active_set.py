@@ -1,6 +1,6 @@
-r"""Exact solutions of the stack's small QPs by a verified active set, before OSQP.
+r"""Exact solutions of the safety filter's QP by a verified active set, before OSQP.
 
-Both QPs of :mod:`controllers.safety_filter` have the form, with :math:`H = hI_6` and the
+The QPs of :mod:`controllers.safety_filter` have the form, with :math:`H = hI_6` and the
 constraint rows scaled to unit input norm,
 
 .. math::
@@ -10,7 +10,9 @@ constraint rows scaled to unit input norm,
     u_{min} \le u \le u_{max}
 
 (the safety filter: the rod row as :math:`a_e`, the ACBF rows as :math:`c_i`; the ACLF-QP: no
-equality row, the CLF row as :math:`c_1`, :math:`u_{ref} = 0`). The slack penalty is exact: the
+equality row, the CLF row as :math:`c_1`, :math:`u_{ref} = 0`, which
+:mod:`controllers.one_row` solves exactly, slack included, so this module serves the filter,
+and any caller with a hard QP of this form). The slack penalty is exact: the
 point with all slacks zero is optimal exactly when it is the minimiser :math:`u^*` of the *hard*
 QP
 

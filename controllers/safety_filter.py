@@ -25,28 +25,30 @@ without its ACBF rows) has a closed-form minimiser: :math:`u = 0` or the project
 onto the rod row, all slacks zero, valid while the row's multiplier stays below the slack
 penalty. A minimiser of a problem with fewer constraints that meets the dropped ones is the
 minimiser of the full problem, so when it lies in the box (and meets every ACBF row) it is
-returned as is (status ``solved (closed form)``, checked against OSQP in the tests); otherwise
-the hard QP (every slack zero) is tried by a verified active set
-(:mod:`controllers.active_set`), started from the rows active at the previous step: a point
-that passes the QP's optimality conditions is its exact minimiser. Only what neither settles (a
-slack needed, a degenerate set) goes to OSQP, set up on the first such step; the filter's OSQP
-starts from its last answer (whichever path gave it) rather than from OSQP's own last iterate,
-which may be many steps old (see :meth:`SafetyFilterQp._start`). On ``paper`` that skips OSQP in
-every step (the closed forms take about 74 % of the safety
+returned as is (status ``solved (closed form)``, checked against OSQP in the tests).
+Otherwise the ACLF-QP, which has a single row, is solved exactly, slack included, as the root of
+its dual in one variable (:mod:`controllers.one_row`, status ``solved (dual root)``): it never
+reaches OSQP with finite data. The safety filter's hard QP (every slack zero) is tried by a
+verified active set (:mod:`controllers.active_set`), started from the rows active at the
+previous step: a point that passes the QP's optimality conditions is its exact minimiser. Only
+what neither settles (a slack needed, a degenerate set) goes to OSQP, set up on the first such
+step; the filter's OSQP starts from its last answer (whichever path gave it) rather than from
+OSQP's own last iterate, which may be many steps old (see :meth:`SafetyFilterQp._start`). On
+``paper`` that skips OSQP in every step (the closed forms take about 74 % of the safety
 filter's steps, the active set the rest, agreeing with OSQP's polished solutions to 1e-14).
 
 Every row is first divided by the norm of its input part (:func:`unit_rows`), so each slack is
-in input units [m/s^2]. Infeasibility policy: the slacks make both QPs always feasible. The linear penalty :math:`p_h`
-is exact: whenever the hard QP is feasible and its multipliers are below :math:`p_h` the slacks
-are zero. A step with a slack above ``slack_tol`` is counted (``aclf_slack_steps``,
-``acbf_slack_steps``). If OSQP still fails (iteration limit), the ACLF falls back to
-:math:`u = 0` (the safety filter then still acts on it) and the safety filter holds the last
-input it returned, whatever path produced it (closed form, OSQP or an earlier hold), clipped to
-the box, zero before the first step (the transport starts at rest). At a control step of 0.01 s
-that input met the rod row and the ACBF rows at the previous state, and the rows are continuous
-in the state, so it is the best input at hand; zero instead would let a moving transport coast
-into an obstacle. A held step is flagged (``QpOutcome.fallback``, ``fallback_steps`` in the
-metrics); neither QP ever returns a NaN.
+in input units [m/s^2]. Infeasibility policy: the slacks make both QPs always feasible. The
+linear penalty :math:`p_h` is exact: whenever the hard QP is feasible and its multipliers are
+below :math:`p_h` the slacks are zero. A step with a slack above ``slack_tol`` is counted
+(``aclf_slack_steps``, ``acbf_slack_steps``). If OSQP fails (iteration limit; for the ACLF-QP
+only non-finite data reach it), the ACLF falls back to :math:`u = 0` (the safety filter then
+still acts on it) and the safety filter holds the last input it returned, whatever path produced
+it (closed form, OSQP or an earlier hold), clipped to the box, zero before the first step (the
+transport starts at rest). At a control step of 0.01 s that input met the rod row and the ACBF
+rows at the previous state, and the rows are continuous in the state, so it is the best input at
+hand; zero instead would let a moving transport coast into an obstacle. A held step is flagged
+(``QpOutcome.fallback``, ``fallback_steps`` in the metrics); neither QP ever returns a NaN.
 """
 
 from __future__ import annotations
@@ -59,9 +61,20 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controllers.active_set import VECTOR_MIN, ActiveSetSolution, dot6, solve_hard_qp, unit_list_rows
+from controllers.one_row import OneRowSolution, solve_one_row
 from controllers.qp import NON_FINITE, ROW_FLOOR, QpProblem, QpResult, QpSettings
 
-__all__ = ["ACTIVE_DUAL", "ACTIVE_SET", "CLOSED_FORM", "SLACK_TOL", "AclfQp", "SafetyFilterQp", "unit_row", "unit_rows"]
+__all__ = [
+    "ACTIVE_DUAL",
+    "ACTIVE_SET",
+    "CLOSED_FORM",
+    "DUAL_ROOT",
+    "SLACK_TOL",
+    "AclfQp",
+    "SafetyFilterQp",
+    "unit_row",
+    "unit_rows",
+]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -69,6 +82,7 @@ BoolArray = NDArray[np.bool_]
 SLACK_TOL = 1e-5  # [m/s^2] a slack above this counts as a relaxed step
 CLOSED_FORM = "solved (closed form)"  # QpResult.status of a closed-form solution (in the box, no row active)
 ACTIVE_SET = "solved (active set)"  # QpResult.status of a verified active-set solution (controllers.active_set)
+DUAL_ROOT = "solved (dual root)"  # QpResult.status of the ACLF-QP's exact solution (controllers.one_row)
 ACTIVE_DUAL = 1e-7  # a multiplier above this marks a row as active (and starts the next step's working set there)
 
 
@@ -185,7 +199,8 @@ class _FixedCost:
 
 
 class AclfQp(_FixedCost):
-    """ACLF-QP (27)-(29) with one slack."""
+    """ACLF-QP (27)-(29) with one slack: the closed form, else the exact dual root
+    (:mod:`controllers.one_row`); OSQP only for non-finite data or with ``closed_form`` off."""
 
     def __init__(
         self, h_weight: float, slack_penalty: float, u_max: float, settings: QpSettings, closed_form: bool = True
@@ -197,7 +212,8 @@ class AclfQp(_FixedCost):
             slack_penalty: linear penalty of the slack [-].
             u_max: box bound [m/s^2].
             settings: OSQP settings.
-            closed_form: try the closed-form minimiser of the reduced problem first.
+            closed_form: solve by the closed form and the dual root; False: OSQP alone (the
+                tests' reference).
         """
         n = 7
         P_mask = np.eye(n, dtype=bool)
@@ -221,8 +237,6 @@ class AclfQp(_FixedCost):
         self._zero_slack = _read_only_zeros(1)
         self._zero_slack_list = [0.0]
         self._zero_duals = _read_only_zeros(self.m)
-        self._no_input = [0.0] * 6
-        self._working: list[int] = []  # the rows active at the last step (see _working_set)
 
     def solve(self, a: FloatArray, b: float) -> QpOutcome:
         """Minimum-norm input with :math:`a^Tu \\le b` relaxed by the slack, in the box."""
@@ -242,32 +256,26 @@ class AclfQp(_FixedCost):
             u_list = [c1 * s * c, c2 * s * c, c3 * s * c, c4 * s * c, c5 * s * c, c6 * s * c]
             if max(map(abs, u_list)) <= self.u_max:
                 x = np.array(u_list + self._zero_slack_list)  # [u, slack]
-                self._working = []
                 return QpOutcome(x[0:6], self._zero_slack, _closed_form(x, self._zero_duals, start))
-        a_unit = a * s
-        if shortcut and norm >= ROW_FLOOR:  # the box is active: the hard QP by the active set
-            h, p = self.h_weight, self.slack_penalty
+        if shortcut:  # the box (or the slack) is active: the exact root of the dual
             row = [c1 * s, c2 * s, c3 * s, c4 * s, c5 * s, c6 * s]
-            sol = solve_hard_qp(self._no_input, h, None, 0.0, [row], [b_unit], p, self.u_max, self._working)
-            if sol is not None:
-                return self._exact(sol, start)
-        self.A[0, 0:6] = a_unit
+            return self._exact(solve_one_row(row, b_unit, self.h_weight, self.slack_penalty, self.u_max), start)
+        self.A[0, 0:6] = a * s
         self.upper[0] = b_unit
         res = self._osqp(self._fallback)
         res.solve_time_us = (time.perf_counter() - start) * 1e6  # the shortcuts tried included
-        self._working = _working_set(res.duals[0:1], res.duals[1:7]) if res.found else []
         return QpOutcome(res.x[0:6], res.x[6:7], res)
 
-    def _exact(self, sol: ActiveSetSolution, start: float) -> QpOutcome:
-        r"""The outcome of a verified active-set solution in OSQP's layout: slack zero; multipliers
-        :math:`\lambda_V` (CLF row), :math:`\lambda_k^+ - \lambda_k^-` (box row k) and
-        :math:`\lambda_V - p_V` (the slack's lower bound, from its stationarity at zero)."""
-        (lam,), box = _box_duals(sol, 1)
-        duals = np.array([lam, *box, lam - self.slack_penalty])
-        x = np.array(sol.u + self._zero_slack_list)
-        self._working = sol.working_set
+    def _exact(self, sol: OneRowSolution, start: float) -> QpOutcome:
+        r"""The outcome of the exact solution (:mod:`controllers.one_row`) in OSQP's layout:
+        multipliers :math:`\lambda_V` (CLF row), the box rows' and :math:`\lambda_V - p_V - \delta`
+        (the slack's lower bound, zero once the slack is positive)."""
+        lam = sol.multiplier
+        duals = np.array([lam, *sol.box_duals, lam - self.slack_penalty - sol.slack])
+        x = np.array([*sol.u, sol.slack])
         elapsed = (time.perf_counter() - start) * 1e6
-        return QpOutcome(x[0:6], self._zero_slack, QpResult(True, x, ACTIVE_SET, sol.iterations, elapsed, duals))
+        slack = self._zero_slack if sol.slack == 0.0 else x[6:7]
+        return QpOutcome(x[0:6], slack, QpResult(True, x, DUAL_ROOT, sol.segments, elapsed, duals))
 
 
 class SafetyFilterQp(_FixedCost):

@@ -90,22 +90,6 @@ def test_safety_filter_active_set_matches_osqp_and_declines_where_a_slack_is_nee
     assert seen[ACTIVE_SET] > 30 and seen["osqp"] >= 5
 
 
-def test_aclf_active_set_matches_osqp_with_the_box_active() -> None:
-    """ACLF-QP rows whose projection leaves the box: the active set's input is OSQP's."""
-    rng = np.random.default_rng(5)
-    used = 0
-    for _ in range(300):
-        fast, slow = AclfQp(1.0, PENALTY, U_MAX, S), AclfQp(1.0, PENALTY, U_MAX, S, closed_form=False)
-        a, b = rng.normal(size=6) * rng.uniform(0.1, 3.0), -rng.uniform(20.0, 95.0)
-        f, s_ = fast.solve(a, b), slow.solve(a, b)
-        assert np.allclose(f.u, s_.u, atol=1e-5)
-        if f.result.status == ACTIVE_SET:
-            used += 1
-            assert np.abs(f.u).max() == pytest.approx(U_MAX)  # the closed form left the box
-            assert np.allclose(f.result.duals, s_.result.duals, atol=1e-3 * PENALTY)
-    assert used > 20
-
-
 def test_known_solution_from_a_wrong_starting_set() -> None:
     """min 1/2 ||u - u_ref||^2, u_ref = (5, 0, 0, 0, 0, 0), s.t. u1 + u4 = 0 (the rod row, unit),
     u1 <= 1: u = (1, 0, 0, -1, 0, 0), lambda_1 = 2 sqrt(2) ... written out: stationarity gives
