@@ -22,6 +22,7 @@ from mj_transport.campaign.runner import jobs_for
 from mj_transport.campaign.stats import mcnemar_exact, rate, wilson, zero_failure_bound
 from mj_transport.campaign.worker import Job, attribute, run_job
 from mj_transport.cli import main
+from mj_transport.errors import ScenarioError
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "mj_transport.cli"]
@@ -511,6 +512,21 @@ def test_resume_and_only_refuse_another_controller_or_spec_and_the_redraws_count
     assert sum(per_run.values()) == 6 and len(records) == 6
     overall = summarize(records, load_spec(spec).cells)["overall"]
     assert overall["invalid_draws"] == sum(per_run.values())  # not once per cell
+
+
+def test_resume_refuses_a_folder_of_runs_without_campaign_json(small_campaign: Path, tmp_path: Path) -> None:
+    """Runs without a campaign.json (a falsification's folder: search-biased draws of its own
+    spec) are not resumed as this campaign's: before, they were counted and summarised with it."""
+    import shutil
+
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    shutil.copy(small_campaign / "w2" / "runs.jsonl", foreign / "runs.jsonl")
+    before = (foreign / "runs.jsonl").read_text()
+    with pytest.raises(ScenarioError, match=r"no campaign\.json"):
+        run_campaign(small_campaign / "spec.toml", CampaignOptions(out=foreign, resume=True))
+    assert (foreign / "runs.jsonl").read_text() == before and not (foreign / "campaign.json").exists()
+    assert main(["campaign", str(small_campaign / "spec.toml"), "--resume", "--out", str(foreign)]) == 2
 
 
 def test_the_resume_hint_repeats_every_option_that_decides_the_runs() -> None:

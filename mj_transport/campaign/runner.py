@@ -243,10 +243,19 @@ def _comparable(rec: Mapping[str, Any]) -> dict[str, Any]:
     return json_safe({k: rec.get(k) for k in COLUMNS if k != "wall_time_s"} | {"values": rec.get("values")})
 
 
-def _same_campaign(spec: CampaignSpec, o: CampaignOptions, meta_path: Path, option: str) -> None:
+def _same_campaign(spec: CampaignSpec, o: CampaignOptions, meta_path: Path, option: str, has_runs: bool) -> None:
     """Refuses to add to (or replay) a campaign made from another spec or with another controller
-    (and, to resume it, another run time limit): its records would mix two experiments."""
+    (and, to resume it, another run time limit): its records would mix two experiments. Records
+    without a ``campaign.json`` (a falsification's folder, whose draws a search biased) can be
+    replayed (``--only`` rebuilds each run from its record) but not resumed."""
     if not meta_path.is_file():
+        if has_runs and option == "--resume":
+            raise ScenarioError(
+                option,
+                str(meta_path.parent),
+                "holds runs but no campaign.json (not a campaign's folder: a falsification's, or "
+                "another tool's), so they cannot be told apart from this campaign's; choose another --out",
+            )
         return
     meta = json.loads(meta_path.read_text())
     if meta["provenance"]["spec_hash"] != spec.hash:
@@ -267,8 +276,8 @@ def _same_campaign(spec: CampaignSpec, o: CampaignOptions, meta_path: Path, opti
 def _run_only(spec: CampaignSpec, o: CampaignOptions, out: Path, t0: float) -> CampaignResult:
     assert o.only is not None
     n_cells = len(spec.cells)
-    _same_campaign(spec, o, out / "campaign.json", "--only")
     earlier = {r["index"]: r for r in read_runs(out / "runs.jsonl")}
+    _same_campaign(spec, o, out / "campaign.json", "--only", bool(earlier))
     source = IndependentSource(spec)
     jobs = []
     missing = [i for i in o.only if earlier and i not in earlier]
@@ -348,7 +357,7 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
     if done and not o.resume:
         raise ScenarioError("--out", str(out), "holds a campaign already; add --resume, or choose another --out")
     if o.resume:
-        _same_campaign(spec, o, meta_path, "--resume")
+        _same_campaign(spec, o, meta_path, "--resume", bool(done))
     out.mkdir(parents=True, exist_ok=True)
     meta_path.write_text(json.dumps(_meta(spec, o), indent=2, default=str))
 
