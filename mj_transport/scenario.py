@@ -141,7 +141,7 @@ class Transport:
     """The rod and its two drones.
 
     Attributes:
-        rod_length: L [m].
+        rod_length: L [m], more than :data:`ROD_LENGTH_TOL` (1 mm).
         rod_mass: payload mass m [kg].
         drone_mass: (m1, m2) [kg].
         start: start positions of drone 1 and 2 [m].
@@ -560,7 +560,16 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
 
     tr = _table(raw, "transport", "", required=True)
     _check_keys(tr, set(TRANSPORT_KEYS), "transport")
-    rod_length = _float(tr, "rod_length", "transport", positive=True, unit=" [m]")
+    rod_length = _float(tr, "rod_length", "transport", unit=" [m]")
+    if rod_length <= ROD_LENGTH_TOL:
+        # Start and goal are checked one rod length apart to ROD_LENGTH_TOL: a shorter rod admits
+        # two drones at one point, whose zero drone-drone vector the ACBF rows divide by.
+        raise ScenarioError(
+            "transport.rod_length",
+            tr["rod_length"],
+            f"expected more than {ROD_LENGTH_TOL:g} m: start and goal are checked one rod length apart to "
+            f"{ROD_LENGTH_TOL * 1e3:g} mm, so a shorter rod would let the two drones be at one point",
+        )
     rod_mass = _float(tr, "rod_mass", "transport", nonneg=True, unit=" [kg]")
     masses = _vector(tr, "drone_mass", "transport", 2, unit=" [kg]")
     if min(masses) <= 0:

@@ -291,6 +291,36 @@ def test_render_of_a_torn_run_folder_is_one_line(tmp_path: Path, capsys: pytest.
     assert len(err.splitlines()) == 1 and "lacks the series x" in err
 
 
+def test_drones_at_one_point_are_one_line_naming_the_rod_length_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A rod shorter than the 1 mm to which start and goal are checked let both drones start at
+    one point, and the run died in the ACBF rows (ZeroDivisionError, q = 0): now one line."""
+    text = "\n".join(
+        [
+            'name = "one_point"',
+            "duration = 0.1",
+            "[transport]",
+            "rod_length = 1e-300",
+            "rod_mass = 1.0",
+            "drone_mass = [1.0, 1.0]",
+            "start = [[-4.0, -5.0, -5.0], [-4.0, -5.0, -5.0]]",
+            "goal = [[3.0, 4.0, 4.0], [3.0, 4.0, 4.0]]",
+            "[[obstacles]]",
+            "center = [0.0, 0.0, 0.0]",
+            "radius = 1.0",
+            "[plant]",
+            'kind = "pointmass"',
+            "drag = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]",
+        ]
+    )
+    out = tmp_path / "out"
+    assert main(["run", write(tmp_path, text), "--no-video", "--no-plots", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("mj-transport: transport.rod_length: got 1e-300; expected more than")
+    assert not out.exists()
+
+
 def test_a_scenario_mujoco_cannot_compile_is_one_line_and_exit_2(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

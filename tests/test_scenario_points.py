@@ -165,3 +165,28 @@ def test_a_written_scenario_reads_back_to_the_same_points() -> None:
         again = parse_scenario(scenario_to_dict(first), source)
         assert again.transport.start == first.transport.start and again.transport.goal == first.transport.goal
     assert read > 150
+
+
+@pytest.mark.parametrize("rod", [0.0, -1.0, 1e-300, 5e-4, 1e-3])
+def test_a_rod_of_1_mm_or_less_is_rejected_naming_the_rod_length(rod: float) -> None:
+    """Start and goal are checked to 1 mm, so a rod this short would admit both drones at one
+    point (the drone-drone vector zero, which the ACBF rows divide by)."""
+    same = [[-4.0, -5.0, -5.0], [-4.0, -5.0, -5.0]]
+    with pytest.raises(ScenarioError) as err:
+        load_scenario("paper", {"transport.rod_length": rod, "transport.start": same})
+    assert err.value.field == "transport.rod_length" and "more than 0.001 m" in err.value.allowed
+
+
+def test_a_rod_just_over_1_mm_is_accepted_and_its_drones_never_coincide() -> None:
+    s = load_scenario(
+        "paper",
+        {
+            "transport.rod_length": 0.0011,
+            "transport.start": {"center": [-3.5, -5.0, -5.0], "direction": [1.0, 0.0, 0.0]},
+            "transport.goal": [[3.5, 4.0, 4.0], [3.5011, 4.0, 4.0]],
+        },
+    )
+    assert gap(s.transport.start) == pytest.approx(0.0011) and gap(s.transport.goal) == pytest.approx(0.0011)
+    with pytest.raises(ScenarioError) as err:  # one point for both: more than 1 mm off 1.1 mm
+        load_scenario("paper", {"transport.rod_length": 0.0011, "transport.start": [[0.0, 0.0, 0.0]] * 2})
+    assert err.value.field == "transport.start"
