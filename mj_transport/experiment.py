@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from mj_transport.errors import MjTransportError
 from mj_transport.io import PLOT_FILES, QUADROTOR_PLOT, VIDEO_FILE, json_safe
 from mj_transport.loop import ControllerFactory, RunLog
 from mj_transport.scenario import Scenario, parse_scenario, read_toml, scenario_to_dict
@@ -58,16 +59,32 @@ class Run:
 
         Returns:
             The folder.
+
+        Raises:
+            MjTransportError: the scenario holds a value TOML cannot write (a scenario built
+                around the parser; parsed ones are checked); ``metrics.json`` and the log are
+                written all the same, and no ``scenario.toml`` of an earlier run is left.
         """
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         if (out / METRICS_FILE).is_file():
             for name in (VIDEO_FILE, QUADROTOR_PLOT, *PLOT_FILES, *(() if log else (LOG_FILE,))):
                 (out / name).unlink(missing_ok=True)
-        write_scenario(self.scenario, out / SCENARIO_FILE)
+        unwritten: Exception | None = None
+        try:
+            write_scenario(self.scenario, out / SCENARIO_FILE)
+        except (TypeError, ValueError) as exc:  # the run is finished: keep what it measured
+            (out / SCENARIO_FILE).unlink(missing_ok=True)
+            unwritten = exc
         if log:
             self.log.save(out / LOG_FILE)
         self.write_metrics(out)
+        if unwritten is not None:
+            kept = f"{METRICS_FILE} and {LOG_FILE} are" if log else f"{METRICS_FILE} is"
+            raise MjTransportError(
+                f"{out / SCENARIO_FILE}: not written, the resolved scenario holds a value TOML cannot write "
+                f"({unwritten}); the run's {kept} written"
+            ) from unwritten
         return out
 
     def write_metrics(self, out: Path | str) -> None:

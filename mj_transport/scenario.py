@@ -753,6 +753,8 @@ def _parse_plant(pl: Mapping[str, Any], control_dt: float, duration: float) -> P
                 options = parsed
     if options is None and spec.parse_options is not None:
         options = registry.resolve(spec.parse_options)({}, f"plant.{spec.options_table}")
+    if spec.options_table is not None:
+        _check_options_written(spec, options)
     return PlantConfig(
         kind, drag, physics_dt, gravity, (w[0], w[1], w[2]), gust, schedule, noise, tau, delay, seed, options
     )
@@ -896,12 +898,79 @@ def load_scenario(name_or_path: str, overrides: Mapping[str, Any] | None = None)
 
 
 def _plain(value: Any) -> Any:
-    """Tuples to lists, dataclasses to tables, recursively (TOML-ready)."""
+    """Tuples to lists, dataclasses and mappings to tables, recursively (TOML-ready).
+
+    A table leaves out its None values: TOML has no null, and a key left out reads back as its
+    default (a plant kind's options that read a missing key as None round-trip; the parser
+    refuses the others, see :func:`_check_options_written`).
+    """
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        value = {f.name: getattr(value, f.name) for f in dataclasses.fields(value)}
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items() if v is not None}
     if isinstance(value, tuple | list):
         return [_plain(v) for v in value]
     return value
+
+
+def _check_options_written(kind: registry.PlantKind, options: Any) -> None:
+    """Refuses a plant kind's options that a saved ``scenario.toml`` would not give back.
+
+    The options are written as :func:`scenario_to_dict` writes them (None values left out), read
+    back as TOML and parsed again by the kind; each key must come back as it was, so that a run's
+    scenario can be saved after the run and rerun from the file.
+
+    Raises:
+        ScenarioError: naming the first key TOML cannot write or that reads back otherwise.
+    """
+    import tomli_w
+
+    path = f"plant.{kind.options_table}"
+    written = _plain(options)
+    if not isinstance(written, dict):
+        raise ScenarioError(
+            path,
+            type(options).__name__,
+            f"plant kind {kind.name!r} must read its table into a dataclass or a table (scenario.toml writes it back)",
+        )
+    text: dict[str, str] = {}
+    for key, value in written.items():
+        try:
+            text[key] = tomli_w.dumps({key: value})
+        except (TypeError, ValueError) as exc:
+            raise ScenarioError(
+                f"{path}.{key}",
+                value,
+                f"plant kind {kind.name!r} reads this key into a value TOML cannot write ({exc}), so the run's "
+                "scenario.toml could not hold it: have the kind read it into numbers, strings, booleans, lists "
+                "or tables",
+            ) from exc
+    try:
+        again = _plain(registry.resolve(kind.parse_options)(tomllib.loads(tomli_w.dumps(written)), path))
+    except ScenarioError as exc:
+        raise ScenarioError(
+            exc.field, exc.value, f"{exc.allowed} (reading back the {path} table plant kind {kind.name!r} wrote)"
+        ) from exc
+    original = options if isinstance(options, Mapping) else None
+    for key in sorted(set(written) | set(again)):
+        back = tomli_w.dumps({key: again[key]}) if key in again else None
+        if text.get(key) == back:
+            continue
+        if key not in written:  # None, left out of the written table
+            raise ScenarioError(
+                f"{path}.{key}",
+                None,
+                f"plant kind {kind.name!r} reads this key as None, which TOML cannot write (it has no null): a "
+                f"saved scenario.toml leaves it out, and without it the key reads as {again[key]!r}; have the kind "
+                "read a missing key as None, or give the key a value",
+            )
+        value = original[key] if original is not None else getattr(options, key, written[key])
+        raise ScenarioError(
+            f"{path}.{key}",
+            value,
+            f"plant kind {kind.name!r} does not read its own written table back: this key, written as "
+            f"{written[key]!r}, reads back as {again.get(key)!r}",
+        )
 
 
 def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:

@@ -226,3 +226,111 @@ def test_a_controller_step_that_is_no_input_and_plant_signals_that_shadow_a_seri
             registry.register(registry.PlantKind(name="half", factory=Shadowing, options_table="half"))
     finally:
         del registry._KINDS["shadowing"]
+
+
+# --- a plant kind's options that hold None (TOML has no null) -----------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class _LimitOptions:
+    """A third-party kind's options: ``limit`` None means no limit."""
+
+    gain: float = 1.0
+    limit: float | None = None
+    stages: tuple[float | None, ...] = (1.0,)
+
+
+def _read_limit(raw: object, path: str) -> _LimitOptions:
+    """Reads a missing ``limit`` as None: that None round-trips."""
+    from mj_transport.errors import ScenarioError
+
+    assert isinstance(raw, dict)
+    for key in raw:
+        if key not in ("gain", "limit", "stages"):
+            raise ScenarioError(f"{path}.{key}", raw[key], "unknown key; allowed here: gain, limit, stages")
+    return _LimitOptions(float(raw.get("gain", 1.0)), raw.get("limit"), tuple(raw.get("stages", (1.0,))))
+
+
+def _read_limit_off(raw: object, path: str) -> _LimitOptions:
+    """Reads ``limit = "off"`` as None but a missing ``limit`` as 5.0: that None cannot round-trip."""
+    assert isinstance(raw, dict)
+    limit = raw.get("limit", 5.0)
+    return _LimitOptions(float(raw.get("gain", 1.0)), None if limit == "off" else float(limit))
+
+
+@pytest.fixture()
+def limit_kinds():
+    """Registers the two kinds (point-mass plants with an options table) for one test."""
+    from mj_transport.plants import registry
+
+    factory = "mj_transport.plants.pointmass:PointMassPlant"
+    for name, parse in (("limited", _read_limit), ("limited_off", _read_limit_off)):
+        registry.register(
+            registry.PlantKind(
+                name=name, factory=factory, options_table=name, parse_options=parse, keys=("gain", "limit")
+            )
+        )
+    try:
+        yield
+    finally:
+        for name in ("limited", "limited_off"):
+            del registry._KINDS[name]
+
+
+def test_options_holding_none_are_saved_and_read_back_the_same(tmp_path: Path, limit_kinds: None) -> None:
+    """Saving the resolved scenario.toml of such a run raised TypeError (NoneType is not TOML
+    serializable) after the run, and the folder kept nothing: the None is now left out of the
+    table, which reads back as None, and the saved run reruns the same scenario."""
+    from mj_transport.cli import main
+
+    out = tmp_path / "run"
+    args = ["run", "paper", "--plant", "limited", "--duration", "0.05", "--no-video", "--no-plots"]
+    assert main([*args, "--set", "plant.limited.gain=2.0", "--out", str(out)]) == 0
+    saved = tomllib.loads((out / "scenario.toml").read_text())
+    assert saved["plant"]["limited"] == {"gain": 2.0, "stages": [1.0]}
+    s = load_scenario("paper", {"plant.kind": "limited", "duration": 0.05, "plant.limited.gain": 2.0})
+    assert s.plant.options == _LimitOptions(2.0, None)
+    assert Run.load(out).scenario == s and parse_scenario(scenario_to_dict(s)) == s
+
+
+def test_options_whose_none_reads_back_otherwise_are_refused_before_the_run(
+    tmp_path: Path, limit_kinds: None, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A None a saved scenario.toml cannot give back (the missing key reads as 5.0) is one line
+    at load naming the key, exit 2, nothing run: not a failure after the run."""
+    from mj_transport.cli import main
+    from mj_transport.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match="reads this key as None, which TOML cannot write") as exc:
+        load_scenario("paper", {"plant.kind": "limited_off", "plant.limited_off.limit": "off"})
+    assert exc.value.field == "plant.limited_off.limit" and "reads as 5.0" in exc.value.allowed
+    assert load_scenario("paper", {"plant.kind": "limited_off"}).plant.options == _LimitOptions(1.0, 5.0)
+    out = tmp_path / "run"
+    args = ["run", "paper", "--plant", "limited_off", "--set", "plant.limited_off.limit='off'", "--no-video"]
+    assert main([*args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("mj-transport: plant.limited_off.limit: got None;")
+    assert not out.exists()
+
+
+def test_a_finished_run_whose_scenario_toml_cannot_be_written_keeps_its_metrics_and_log(
+    tmp_path: Path, limit_kinds: None
+) -> None:
+    """A scenario built around the parser (a None inside a list, which no table can leave out):
+    Run.save still writes metrics.json and log.npz, removes an earlier run's scenario.toml, and
+    then says what it could not write."""
+    from mj_transport.errors import MjTransportError
+
+    s = load_scenario("paper", {"plant.kind": "limited", "duration": 0.05})
+    s = dataclasses.replace(s, plant=dataclasses.replace(s.plant, options=_LimitOptions(stages=(1.0, None))))
+    run = simulate(s)
+    (tmp_path / "scenario.toml").write_text("# an earlier run's\n")
+    (tmp_path / "metrics.json").write_text("{}")
+    with pytest.raises(
+        MjTransportError, match=r"scenario\.toml: not written, .*metrics\.json and log\.npz are written"
+    ):
+        run.save(tmp_path)
+    assert not (tmp_path / "scenario.toml").exists()
+    assert json.loads((tmp_path / "metrics.json").read_text())["arrival_time"] == run.metrics["arrival_time"]
+    with np.load(tmp_path / "log.npz") as z:
+        assert z["x"].shape == run["x"].shape

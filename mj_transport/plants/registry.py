@@ -32,7 +32,10 @@ class PlantKind:
         options_table: the ``[plant.<table>]`` sub-table this kind owns, or None.
         parse_options: ``parse_options(table, path) -> options`` reads that table (``path`` is the
             dotted prefix for error messages) into a frozen dataclass whose fields are the table's
-            keys; or its ``"module:attribute"`` path. Its result is ``scenario.plant.options``.
+            keys; or its ``"module:attribute"`` path. Its result is ``scenario.plant.options``. The
+            scenario parser writes that result as the saved ``scenario.toml`` does (None values left
+            out: TOML has no null), reads it back through ``parse_options`` and refuses the scenario,
+            naming the key, unless the same options come back: read a missing key as None.
         check: ``check(scenario)`` raises :class:`~mj_transport.errors.ScenarioError` on a bad
             combination of keys; or its path.
         keys: the keys of ``options_table`` (without the prefix), for the README's key table.
