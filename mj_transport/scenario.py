@@ -589,7 +589,7 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
         radius = _float(o, "radius", path, positive=True, unit=" [m]")
         obstacles.append(Obstacle((center[0], center[1], center[2]), radius))
 
-    plant = _parse_plant(_table(raw, "plant", "", required=True), control_dt, duration)
+    plant = _parse_plant(_table(raw, "plant", "", required=True), control_dt, duration, source)
 
     ctl = _table(raw, "controller", "")
     _check_keys(ctl, {*CONTROLLER_KEYS, *CONTROLLER_TABLES, "model"}, "controller")
@@ -694,7 +694,32 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     return scenario
 
 
-def _parse_plant(pl: Mapping[str, Any], control_dt: float, duration: float) -> PlantConfig:
+_UNUSED_WARNED: set[tuple[str, str, str]] = set()  # (source, table, kind) already warned about
+
+
+def _warn_unused_options(table: str, owner: str, kind: str, source: str) -> None:
+    """One warning line (once per source, table and kind in a process): ``[plant.<table>]`` is
+    checked, but plant kind ``kind`` does not read it.
+
+    Not an error, as an unknown key is: the table is valid and only idle under this kind. A
+    scenario switched to another kind (``--plant``, ``--set plant.kind``, a campaign's
+    ``plant.kind``, a file whose ``base`` is ``paper_quadrotor``, which cannot remove the table it
+    inherits) runs, and the user is told which values do nothing.
+    """
+    if (source, table, kind) in _UNUSED_WARNED:
+        return
+    _UNUSED_WARNED.add((source, table, kind))
+    _log.warning(
+        "plant.%s: checked but unused: it holds the options of plant kind %r, and plant.kind is %r "
+        '(remove the table, or set plant.kind = "%s")',
+        table,
+        owner,
+        kind,
+        owner,
+    )
+
+
+def _parse_plant(pl: Mapping[str, Any], control_dt: float, duration: float, source: str = "") -> PlantConfig:
     tables: dict[str, str] = {}
     for n in registry.names():
         table = registry.get(n).options_table
@@ -751,6 +776,8 @@ def _parse_plant(pl: Mapping[str, Any], control_dt: float, duration: float) -> P
             parsed = registry.resolve(registry.get(owner).parse_options)(sub, f"plant.{table}")
             if owner == kind:
                 options = parsed
+            else:
+                _warn_unused_options(table, owner, kind, source)
     if options is None and spec.parse_options is not None:
         options = registry.resolve(spec.parse_options)({}, f"plant.{spec.options_table}")
     if spec.options_table is not None:

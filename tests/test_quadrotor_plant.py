@@ -3,6 +3,7 @@ rotor limits, and its scenario keys."""
 
 from __future__ import annotations
 
+import logging
 import math
 import warnings
 
@@ -341,6 +342,63 @@ def test_bad_quadrotor_keys_are_rejected(key: str, value: object, match: str) ->
     with pytest.raises(ScenarioError, match=match) as err:
         _scenario(**{f"plant.quadrotor.{key}": value})
     assert f"plant.quadrotor.{key}" in str(err.value)
+
+
+def _unused_lines(caplog: pytest.LogCaptureFixture) -> list[logging.LogRecord]:
+    return [r for r in caplog.records if "checked but unused" in r.getMessage()]
+
+
+@pytest.fixture()
+def fresh_warnings(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The unused-table warning is given once per source, table and kind in a process: start afresh."""
+    import mj_transport.scenario
+
+    monkeypatch.setattr(mj_transport.scenario, "_UNUSED_WARNED", set(), raising=False)
+
+
+@pytest.mark.parametrize("kind", ["mujoco", "pointmass"])
+def test_a_quadrotor_table_under_another_kind_is_checked_and_a_warning_says_it_is_unused(
+    kind: str, caplog: pytest.LogCaptureFixture, fresh_warnings: None
+) -> None:
+    """paper_quadrotor run with --plant mujoco (or pointmass): [plant.quadrotor] was validated,
+    then ignored without a word. It still runs, and one warning line names the table and the
+    kind; the table's values are still checked; a saved scenario holds only the kind's own table."""
+    from mj_transport.scenario import scenario_to_dict
+
+    with caplog.at_level(logging.WARNING, logger="mj_transport.scenario"):
+        s = load_scenario("paper_quadrotor", {"plant.kind": kind})
+        load_scenario("paper_quadrotor", {"plant.kind": kind})  # the same file again: no second line
+    assert s.plant.kind == kind and s.plant.options is None and "quadrotor" not in scenario_to_dict(s)["plant"]
+    (line,) = _unused_lines(caplog)
+    assert line.levelno == logging.WARNING
+    text = line.getMessage()
+    assert text.startswith("plant.quadrotor: checked but unused") and f"plant.kind is {kind!r}" in text
+    with pytest.raises(ScenarioError, match="in \\(0, 90\\)"):
+        load_scenario("paper_quadrotor", {"plant.kind": kind, "plant.quadrotor.max_tilt": 95.0})
+
+
+def test_no_unused_warning_where_the_table_is_the_kinds_own_or_absent(
+    caplog: pytest.LogCaptureFixture, fresh_warnings: None
+) -> None:
+    with caplog.at_level(logging.WARNING, logger="mj_transport.scenario"):
+        assert load_scenario("paper_quadrotor").plant.options is not None
+        load_scenario("paper", {"plant.kind": "mujoco"})
+        load_scenario("paper", {"plant.kind": "quadrotor"})
+    assert _unused_lines(caplog) == []
+
+
+def test_run_paper_quadrotor_with_plant_mujoco_runs_and_warns_once(
+    tmp_path,
+    caplog: pytest.LogCaptureFixture,
+    fresh_warnings: None,  # type: ignore[no-untyped-def]
+) -> None:
+    from mj_transport.cli import main
+
+    args = ["run", "paper_quadrotor", "--plant", "mujoco", "--duration", "0.05", "--no-video", "--no-plots"]
+    with caplog.at_level(logging.WARNING, logger="mj_transport.scenario"):
+        assert main([*args, "--out", str(tmp_path)]) == 0
+    assert len(_unused_lines(caplog)) == 1
+    assert (tmp_path / "metrics.json").is_file()
 
 
 def test_attitude_rate_below_the_physics_rate_runs_the_loop_less_often() -> None:
