@@ -62,7 +62,8 @@ class DeadlockParams:
         seed: seed of the perturbation directions.
         escape_cell: grid spacing of the escape planner [m].
         escape_clearance: clearance of the rod beyond the inflated spheres along the route [m].
-        escape_lookahead: arc length from the closest route point to the CLF's carrot [m].
+        escape_lookahead: arc length from the closest route point to the CLF's carrot, at most: the
+            carrot is held nearer where the midpoint would not see it (:mod:`controllers.escape`) [m].
     """
 
     enabled: bool = True

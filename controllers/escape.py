@@ -33,10 +33,19 @@ Following it. The ACLF goal becomes a carrot: the point at arc length
 :math:`p` (never decreasing), the two drone goals placed about the carrot as about the final
 goal midpoint. A carrot :math:`\ell` ahead keeps :math:`V` small, so the ACLF's input stays
 inside the box and points along the route (a far goal with a small ``u_max`` makes
-:math:`u_{ref}` a corner of the box, whatever the direction of the goal). The route is dropped,
-and the final goal restored, once the goal is reachable again: the straight segment from
-:math:`p` to the goal midpoint keeps a clearance of :math:`R` (no barrier can become active or
-close along it for a rod of any attitude), or the carrot has reached the goal.
+:math:`u_{ref}` a corner of the box, whatever the direction of the goal). The ACLF pulls
+straight at the carrot, so the carrot is also held where :math:`p` sees it: it is the furthest
+route point within :math:`\ell` such that the segment from :math:`p` to it, and to every route
+point before it, keeps a clearance of :math:`\min(0, c(p), c(q))` (:math:`q` its end): the
+midpoint's straight path enters no inflated sphere (which the rows keep the whole rod out of),
+or no deeper than its ends are in one; route points one grid spacing :math:`\Delta` apart are
+checked. Without that hold a lookahead longer than the way round an obstacle puts the carrot
+beyond it (past the rim of the pocket the transport stalled in, or at the goal itself): the
+straight pull is the blocked one again, and the transport stalls where it stalled before.
+The route is dropped, and the final goal restored, once the goal is reachable again: the
+straight segment from :math:`p` to the goal midpoint keeps a clearance of :math:`R` (no barrier
+can become active or close along it for a rod of any attitude), or the carrot, so held, has
+reached the goal.
 
 Why it cannot make the filter unsafe. The policy changes :math:`u_{ref}` only, through the goal
 of the ACLF; the safety filter then solves the same QP (37)-(40) with every ACBF row, the rod row
@@ -90,7 +99,8 @@ class EscapeParams:
     Attributes:
         cell: grid spacing Delta [m].
         clearance: c_extra, clearance of the rod beyond the inflated spheres the route keeps [m].
-        lookahead: l, arc length from the closest route point to the carrot [m].
+        lookahead: l, arc length from the closest route point to the carrot, at most (held where
+            the midpoint sees it) [m].
         join_radius: r_join, how far the goal and the deadlock point look for free cells [m].
         block_radius: r_block, radius about a point stuck again that the next plan avoids [m].
         pad: free space kept around obstacles, start and goal in the grid's bounding box [m].
@@ -134,7 +144,24 @@ def point_clearance(p: FloatArray, centers: FloatArray, radii: FloatArray) -> fl
 class Route:
     """A midpoint route (polyline) followed by a carrot; see the module docstring."""
 
-    def __init__(self, points: FloatArray, lookahead: float) -> None:
+    def __init__(
+        self,
+        points: FloatArray,
+        lookahead: float,
+        centers: FloatArray | None = None,
+        radii: FloatArray | None = None,
+        step: float = EscapeParams.cell,
+    ) -> None:
+        """Sets it up.
+
+        Args:
+            points: the route's vertices, shape (m, 3) [m].
+            lookahead: l, arc length from the closest route point to the carrot [m].
+            centers: obstacle centres the carrot must be seen past, shape (n, 3) [m]; None: none
+                (the carrot is then always ``lookahead`` ahead).
+            radii: their inflated radii, shape (n,) [m].
+            step: spacing of the route points checked for visibility [m].
+        """
         self.points = np.asarray(points, dtype=float).reshape(-1, 3)
         seg = np.diff(self.points, axis=0)
         self.lengths = np.linalg.norm(seg, axis=1)
@@ -142,6 +169,10 @@ class Route:
         self.total = float(self.arc[-1])
         self.lookahead = lookahead
         self.s = 0.0
+        self.reach = 0.0  # arc length of the last carrot
+        self._centers = np.zeros((0, 3)) if centers is None else np.asarray(centers, dtype=float).reshape(-1, 3)
+        self._radii = np.zeros(0) if radii is None else np.asarray(radii, dtype=float).reshape(-1)
+        self._step = step
 
     def _closest_arc(self, p: FloatArray) -> float:
         a, b = self.points[:-1], self.points[1:]
@@ -160,17 +191,49 @@ class Route:
         t = 0.0 if self.lengths[i] <= 0 else (s - self.arc[i]) / self.lengths[i]
         return self.points[i] + t * (self.points[i + 1] - self.points[i])
 
+    def _seen(self, p: FloatArray, arcs: FloatArray) -> NDArray[np.bool_]:
+        """Whether p sees the route point at each arc length: the segment between them does not
+        enter an inflated sphere, or no deeper than p or the point itself is in one."""
+        i = np.clip(np.searchsorted(self.arc, arcs, side="right") - 1, 0, len(self.lengths) - 1)
+        t = np.where(
+            self.lengths[i] > 0, (arcs - self.arc[i]) / np.where(self.lengths[i] > 0, self.lengths[i], 1.0), 0.0
+        )
+        ends = self.points[i] + t[:, None] * (self.points[i + 1] - self.points[i])  # at(arcs), arcs in [0, total]
+        d = ends - p  # (K, 3)
+        w = self._centers - p  # (n, 3)
+        q = np.einsum("ij,ij->i", d, d)
+        e = np.clip((d @ w.T) / np.where(q > 0.0, q, 1.0)[:, None], 0.0, 1.0)  # (K, n)
+        near = p + e[..., None] * d[:, None, :]  # closest point of each segment to each centre
+        clear = np.min(np.linalg.norm(near - self._centers, axis=2) - self._radii, axis=1)
+        ends_clear = np.min(np.linalg.norm(ends[:, None, :] - self._centers, axis=2) - self._radii, axis=1)
+        need = np.minimum(min(0.0, point_clearance(p, self._centers, self._radii)), ends_clear)
+        return np.asarray(clear >= need - 1e-9)
+
     def carrot(self, p: FloatArray) -> FloatArray:
-        """The carrot for midpoint p: ``lookahead`` beyond the closest route point, never going back."""
+        """The carrot for midpoint p: ``lookahead`` beyond the closest route point, never going
+        back, held at the furthest point before it that p sees, as every point on the way (the
+        module docstring)."""
         if self.total <= 0.0:
+            self.reach = self.total
             return self.points[-1]
         self.s = max(self.s, self._closest_arc(p))
-        return self.at(self.s + self.lookahead)
+        end = min(self.s + self.lookahead, self.total)
+        self.reach = end
+        if self._centers.shape[0] == 0:
+            return self.at(self.s + self.lookahead)
+        count = max(1, math.ceil((end - self.s) / self._step - 1e-9))
+        arcs = np.minimum(self.s + self._step * np.arange(1, count + 1), end)
+        seen = self._seen(np.asarray(p, dtype=float), arcs)
+        if seen.all():
+            return self.at(self.s + self.lookahead)
+        k = int(np.argmin(seen))  # the first point p does not see
+        self.reach = float(arcs[k - 1]) if k > 0 else self.s
+        return self.at(self.reach)
 
     @property
     def carrot_at_end(self) -> bool:
-        """The carrot has reached the end of the route (the goal)."""
-        return self.s + self.lookahead >= self.total
+        """The last carrot was the end of the route (the goal)."""
+        return self.reach >= self.total
 
 
 class EscapePlanner:
@@ -301,7 +364,7 @@ class EscapePlanner:
         while chain[-1] != self._goal_node:
             chain.append(int(self._pred[chain[-1]]))
         pts = [p] + [self._grid[i] for i in chain[:-1]] + [self.goal]
-        return Route(self._shorten(pts), self.params.lookahead)
+        return Route(self._shorten(pts), self.params.lookahead, self.centers, self.radii, self.params.cell)
 
     def _shorten(self, pts: list[FloatArray]) -> FloatArray:
         """Joins each kept vertex to the furthest later one it sees (clearance R, or the ends')."""

@@ -11,6 +11,7 @@ from controllers.escape import (
     EscapeGridError,
     EscapeParams,
     EscapePlanner,
+    Route,
     point_clearance,
     segment_sphere_clearance,
 )
@@ -34,7 +35,7 @@ def test_escape_brings_the_deadlock_scenario_home_safely(escape_run) -> None:
     # The route changed u_ref only: the filter kept the true clearance positive throughout, and h
     # (which includes the 0.05 m margin) within a few mm of zero: the rows hold at every step, but
     # in discrete time with eps* frozen (the paper's choice) h can dip a little when the transport
-    # slides along the sphere at speed (-0.004 m here; the perturbation slides slower).
+    # slides along the sphere at speed (-0.009 m here; the perturbation slides slower).
     assert min(m["min_clearance"]) > 0.0 and run["h"].min() > -0.01
     assert m["acbf_failed_steps"] == 0
     # While escaping the ACLF points away from the straight line through the sphere: u_ref differs
@@ -106,6 +107,45 @@ def test_route_keeps_the_rod_clear_of_every_inflated_sphere() -> None:
     a = route.carrot(start)
     b = route.carrot(start)
     assert np.allclose(a, b) and np.linalg.norm(a - start) == pytest.approx(route.lookahead, abs=0.31)
+
+
+def test_a_long_lookahead_holds_the_carrot_where_the_midpoint_sees_it() -> None:
+    """With a lookahead longer than the route the carrot was the goal behind the sphere: the
+    straight pull went through the sphere, and the route was dropped at once (carrot at its
+    end). Now it stops at the furthest route point whose segment from p enters no inflated
+    sphere, and moves on as p comes round."""
+    centers, radii = np.array([[0.0, 0.0, 0.0]]), np.array([1.05])
+    planner = _planner(centers, radii)
+    p = np.array([-1.6, 0.05, 0.0])  # stalled in front of the sphere
+    route = planner.plan(p)
+    assert route is not None and route.lookahead == EscapeParams().lookahead
+    bare = Route(route.points, 100.0)  # no spheres to see past: the carrot is the goal
+    assert np.allclose(bare.carrot(p), planner.goal) and bare.carrot_at_end
+    assert segment_sphere_clearance(p, planner.goal, centers, radii) < 0.0  # ... through the sphere
+    far = Route(route.points, 100.0, centers, radii, EscapeParams().cell)
+    c = far.carrot(p)
+    need = min(0.0, point_clearance(p, centers, radii), point_clearance(c, centers, radii))
+    assert segment_sphere_clearance(p, c, centers, radii) >= need - 1e-9 and not far.carrot_at_end
+    assert np.linalg.norm(c - p) > 1.0  # held, but well ahead of p
+    # Round the sphere, the goal is in sight: the carrot is the goal and the route can be dropped.
+    beyond = np.array([0.5, 1.8, 0.0])
+    assert np.allclose(far.carrot(beyond), planner.goal) and far.carrot_at_end
+
+
+@pytest.mark.parametrize("lookahead", [6.0, 50.0])
+def test_escape_with_a_long_lookahead_still_leaves_the_pocket(lookahead: float) -> None:
+    """deadlock_pocket with lookaheads of 6 m or more: the carrot landed beyond the pocket's rim
+    (or at the goal, dropping the route the step it was planned), 20 escapes, deadlocked. Now one
+    escape brings it home, every barrier kept."""
+    s = load_scenario(
+        "deadlock_pocket",
+        {"controller.deadlock.policy": "escape", "controller.deadlock.escape_lookahead": lookahead},
+    )
+    run = simulate(s)
+    m = compute_metrics(run)
+    assert m["arrival_time"] is not None and not m["deadlocked"]
+    assert m["deadlock_escapes"] == 1 and m["deadlock_perturbations"] == 0 and run["escaping"].any()
+    assert min(m["min_clearance"]) > 0.0 and run["h"].min() > -0.01
 
 
 def test_no_route_falls_back_to_the_perturbation() -> None:
