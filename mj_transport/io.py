@@ -8,7 +8,7 @@ from typing import Any
 
 from mj_transport.errors import ScenarioError
 
-__all__ = ["PLOT_FILES", "QUADROTOR_PLOT", "VIDEO_FILE", "json_safe", "output_folder"]
+__all__ = ["PLOT_FILES", "QUADROTOR_PLOT", "VIDEO_FILE", "folder_name", "json_safe", "output_folder"]
 
 PLOT_FILES = (
     "trajectory_3d.png",
@@ -35,6 +35,20 @@ def json_safe(value: Any) -> Any:
         return {k: json_safe(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
         return [json_safe(v) for v in value]
+    return value
+
+
+def folder_name(value: Any, field: str = "name") -> str:
+    """``value``, checked as the name of a default output folder: a scenario's ``name``
+    (``renders/<name>/``) or a campaign's (``renders/campaigns/<name>/``).
+
+    A path in it (``/`` or ``\\``, or ``.`` or ``..``) would write elsewhere than that folder.
+
+    Raises:
+        ScenarioError: naming ``field``, when ``value`` is not a non-empty string or is a path.
+    """
+    if not isinstance(value, str) or not value or "/" in value or "\\" in value or value in (".", ".."):
+        raise ScenarioError(field, value, "expected a non-empty string without '/' or '\\', not '.' or '..'")
     return value
 
 

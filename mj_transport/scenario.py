@@ -41,6 +41,7 @@ from controllers import (
 )
 from mj_transport.disturbances import Gust, SensorNoise
 from mj_transport.errors import ScenarioError
+from mj_transport.io import folder_name
 from mj_transport.plants import registry
 
 __all__ = [
@@ -543,10 +544,7 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
         ScenarioError: the first problem found, naming the field.
     """
     _check_keys(raw, set(TOP_KEYS), "")
-    name = raw.get("name", Path(source).stem)
-    if not isinstance(name, str) or not name or "/" in name or "\\" in name or name in (".", ".."):
-        # the name is the default output folder's (renders/<name>/): a path would write elsewhere
-        raise ScenarioError("name", name, "expected a non-empty string without '/' or '\\', not '.' or '..'")
+    name = folder_name(raw.get("name", Path(source).stem))  # renders/<name>/: a path would write elsewhere
     description = raw.get("description", "")
     if not isinstance(description, str):
         raise ScenarioError("description", description, "expected a string")

@@ -130,6 +130,23 @@ def test_a_spec_error_names_the_key_and_exits_2(tmp_path: Path, capsys, body: st
     assert len(err.splitlines()) == 1 and named in err
 
 
+@pytest.mark.parametrize("name", ["", "a/b", "a\\b", "..\\x", ".", "..", 3])
+def test_scenario_and_campaign_names_are_checked_alike(name: object) -> None:
+    """Both name a default output folder (renders/<name>/, renders/campaigns/<name>/) and share one
+    check: the campaign's own copy let a backslash through and said less."""
+    from mj_transport.campaign.spec import parse_spec
+    from mj_transport.errors import ScenarioError
+    from mj_transport.scenario import load_scenario
+
+    with pytest.raises(ScenarioError) as scenario_err:
+        load_scenario("paper", {"name": name})
+    with pytest.raises(ScenarioError) as campaign_err:
+        parse_spec({"name": name, "base": "paper", "runs": 1})
+    assert scenario_err.value.field == campaign_err.value.field == "name"
+    assert str(scenario_err.value) == str(campaign_err.value)
+    assert "without '/' or '\\'" in str(campaign_err.value)
+
+
 # --- draws --------------------------------------------------------------------------------------
 
 

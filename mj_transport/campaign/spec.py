@@ -45,6 +45,7 @@ import numpy as np
 from mj_transport.campaign.choices import CAMPAIGN_DIR, FAILURES, bundled_campaigns
 from mj_transport.campaign.distributions import Distribution, ObstacleField, parse_distribution, parse_obstacle_field
 from mj_transport.errors import ScenarioError
+from mj_transport.io import folder_name
 from mj_transport.scenario import parse_scenario, read_scenario_toml, read_toml, scenario_keys, scenario_to_dict
 
 __all__ = [
@@ -201,9 +202,7 @@ def parse_spec(raw: Mapping[str, Any], source: str = "<campaign>") -> CampaignSp
     for key in raw:
         if key not in SPEC_KEYS:
             raise ScenarioError(key, raw[key], f"unknown key; allowed here: {', '.join(SPEC_KEYS)}")
-    name = raw.get("name", Path(source).stem)
-    if not isinstance(name, str) or not name or "/" in name or name in (".", ".."):
-        raise ScenarioError("name", name, "expected a non-empty string without '/'")
+    name = folder_name(raw.get("name", Path(source).stem))  # renders/campaigns/<name>/
     description = raw.get("description", "")
     if not isinstance(description, str):
         raise ScenarioError("description", description, "expected a string")
