@@ -214,7 +214,8 @@ def execute(scenario: Scenario, out: Path, args: argparse.Namespace | None) -> R
 
 def _summary(m: dict[str, Any]) -> str:
     arr = m["arrival_time"]
-    least = min(m["min_clearance"], default=None)
+    between = [] if "geometric_clearance" in m else m.get("min_swept_clearance", [])  # the point mass's sweep
+    least = min([*m["min_clearance"], *between], default=None)
     sw = {True: "on", False: "off", None: "-"}[m.get("switching")]
     line = (
         f"{m['scenario']} [{m['plant']}, switching {sw}, rod {m['rod_constraint']}]: "

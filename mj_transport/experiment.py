@@ -157,6 +157,13 @@ def violations(metrics: dict[str, Any], scenario: Scenario) -> list[str]:
             found.append(
                 f"obstacle {i}: segment clearance {_metres(c)} at t = {metrics['min_clearance_time'][i]:.2f} s"
             )
+    if "geometric_clearance" not in metrics:  # no physics referee between the states: their straight-line sweep
+        for i, c in enumerate(metrics.get("min_swept_clearance", [])):
+            if not _positive(c) and _positive(metrics["min_clearance"][i]):
+                found.append(
+                    f"obstacle {i}: segment clearance {_metres(c)} between the recorded states, in the step from "
+                    f"t = {metrics['min_swept_clearance_time'][i]:.2f} s (the transport passed through it)"
+                )
     for i, c in enumerate(metrics.get("geometric_clearance", [])):
         if not _positive(c):
             found.append(f"obstacle {i}: geometric clearance (MuJoCo) {_metres(c)}")

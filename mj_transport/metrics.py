@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -13,7 +14,17 @@ from controllers.safety_filter import SLACK_TOL
 from mj_transport.loop import RunLog
 from mj_transport.scenario import segment_clearances
 
-__all__ = ["arrival_time", "compute_metrics", "deadlock_episodes", "true_barrier_h"]
+__all__ = [
+    "SWEEP_RESOLUTION",
+    "arrival_time",
+    "compute_metrics",
+    "deadlock_episodes",
+    "swept_clearances",
+    "true_barrier_h",
+]
+
+SWEEP_RESOLUTION = 1e-3  # [m] a step's sweep is sampled finely enough to be within half this of its minimum
+SWEEP_MAX_SAMPLES = 4096  # samples of one step's sweep at most (a diverged run's steps can be metres long)
 
 
 def arrival_time(t: np.ndarray, x: np.ndarray, goal: np.ndarray, tol: float) -> float | None:
@@ -88,6 +99,74 @@ def true_barrier_h(arrays: Mapping[str, np.ndarray]) -> np.ndarray:
     return segment_clearances(x[:, 0:3], x[:, 6:9], centers, radii)
 
 
+def swept_clearances(
+    p1: np.ndarray, p2: np.ndarray, centers: np.ndarray, radii: np.ndarray, floor: np.ndarray | float
+) -> np.ndarray:
+    r"""The least clearance of the segment over each step's straight-line motion, shape (K, n) [m].
+
+    Between recorded states k and k + 1 each end moves on a straight line (the point-mass plant's
+    own forward-Euler motion, :math:`x_{k+1} = x_k + \Delta t\,v_k`), so the segment sweeps
+    :math:`S(s, \tau) = (1-\tau)S_k(s) + \tau S_{k+1}(s)`, :math:`s, \tau \in [0, 1]`. Its
+    clearance to a sphere, :math:`d(\tau) = \min_s \|S(s, \tau) - o\| - r`, moves no faster
+    than the segment's fastest point, so it is Lipschitz in :math:`\tau` with
+    :math:`L_k = \max(\|p_{1,k+1} - p_{1,k}\|, \|p_{2,k+1} - p_{2,k}\|)` and the step's
+    minimum is at least :math:`\min(d(0), d(1)) - L_k/2`. Where that bound is below ``floor``
+    the step is sampled at :math:`n = \lceil L_k/\text{SWEEP\_RESOLUTION}\rceil` equal
+    intervals of :math:`\tau` (at most :data:`SWEEP_MAX_SAMPLES`): the least sample is within
+    :math:`L_k/(2n)`, half the resolution, above the step's true minimum. Elsewhere the entry is
+    :math:`\min(d(0), d(1))`, an upper bound of a minimum known to be at least ``floor``. A sphere
+    the segment passes through between two states (which the states' own clearances miss) is
+    found this way.
+
+    Args:
+        p1: one end of the segment per state, shape (K + 1, 3) [m].
+        p2: the other end, shape (K + 1, 3) [m].
+        centers: sphere centres, shape (n, 3) [m].
+        radii: radii, shape (n,) [m].
+        floor: per sphere (shape (n,)) or for all: below this a step's minimum is resolved.
+    """
+    p1 = np.asarray(p1, dtype=float).reshape(-1, 3)
+    p2 = np.asarray(p2, dtype=float).reshape(-1, 3)
+    centers = np.asarray(centers, dtype=float).reshape(-1, 3)
+    radii = np.asarray(radii, dtype=float).reshape(-1)
+    at = segment_clearances(p1, p2, centers, radii)  # (K + 1, n)
+    ends = np.minimum(at[:-1], at[1:])  # (K, n)
+    move = np.maximum(np.linalg.norm(np.diff(p1, axis=0), axis=1), np.linalg.norm(np.diff(p2, axis=0), axis=1))
+    lower = ends - 0.5 * move[:, None]
+    out = ends.copy()
+    floors = np.broadcast_to(np.asarray(floor, dtype=float), (centers.shape[0],))
+    for i in range(centers.shape[0]):
+        candidates = np.flatnonzero(lower[:, i] < floors[i])
+        if candidates.size == 0:
+            continue
+        n = int(min(SWEEP_MAX_SAMPLES, max(1, math.ceil(float(move[candidates].max()) / SWEEP_RESOLUTION))))
+        if n < 2:  # no interior sample: the step is the states at its ends
+            continue
+        tau = np.linspace(0.0, 1.0, n + 1)[None, 1:-1, None]  # (1, n - 1, 1): the ends are in ``at``
+        chunk = max(1, 200_000 // n)  # steps sampled together, to bound the memory
+        for start in range(0, candidates.size, chunk):
+            steps = candidates[start : start + chunk]
+            a1, b1 = p1[steps][:, None, :], p1[steps + 1][:, None, :]
+            a2, b2 = p2[steps][:, None, :], p2[steps + 1][:, None, :]
+            q1 = (a1 + tau * (b1 - a1)).reshape(-1, 3)
+            q2 = (a2 + tau * (b2 - a2)).reshape(-1, 3)
+            inner = segment_clearances(q1, q2, centers[i : i + 1], radii[i : i + 1]).reshape(steps.size, -1)
+            out[steps, i] = np.minimum(ends[steps, i], inner.min(axis=1))
+    return out
+
+
+def _swept(t: np.ndarray, x: np.ndarray, s: Any) -> dict[str, Any]:
+    """``min_swept_clearance`` per obstacle [m] (:func:`swept_clearances`, resolved wherever a
+    step can fall below the states' own least clearance) and the start of its step [s]."""
+    if not s.obstacles or len(t) < 2:
+        return {"min_swept_clearance": [], "min_swept_clearance_time": []}
+    centers = np.array([o.center for o in s.obstacles], dtype=float)
+    radii = np.array([o.radius for o in s.obstacles], dtype=float)
+    floor = segment_clearances(x[:, 0:3], x[:, 6:9], centers, radii).min(axis=0)
+    swept = swept_clearances(x[:, 0:3], x[:, 6:9], centers, radii, floor)
+    return {"min_swept_clearance": _f(swept.min(axis=0)), "min_swept_clearance_time": _f(t[swept.argmin(axis=0)])}
+
+
 def _f(v: Any) -> Any:
     """JSON-friendly floats (lists of floats for arrays)."""
     if isinstance(v, np.ndarray):
@@ -124,6 +203,7 @@ def compute_metrics(run: RunLog) -> dict[str, Any]:
         "final_goal_error": _f(final_err),
         "min_clearance": _f(a["clearance"].min(axis=0)) if a["clearance"].size else [],
         "min_clearance_time": _f(t[a["clearance"].argmin(axis=0)]) if a["clearance"].size else [],
+        **_swept(t, x, s),
         "collision_radius": run.collision_radius,
         "safety_margin": ctl.acbf.margin,
         "contacts": 0,

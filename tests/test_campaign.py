@@ -176,6 +176,34 @@ def test_pairing_cells_share_the_draw_and_differ_only_in_the_grid_key(tmp_path: 
 # --- worker -------------------------------------------------------------------------------------
 
 
+def test_a_sphere_passed_through_between_states_is_unsafe_for_attribution_and_classification() -> None:
+    """The point mass has no physics referee between its states: a rod that sweeps across a
+    small sphere between states 2 and 3 makes state 3 the first unsafe one, and the run a
+    clearance failure, although every recorded state clears the sphere."""
+    from mj_transport.campaign.worker import classify
+
+    K = 5
+    x = np.zeros((K + 1, 12))
+    x[:, 0] = x[:, 6] = np.linspace(-0.1, 0.1, K + 1)  # along x, 4 cm a step, the rod along y
+    x[:, 1], x[:, 7] = 0.5, -0.5
+    arrays = {
+        "t": np.arange(K + 1) * 0.1,
+        "x": x,
+        "obstacle_centers": np.array([[0.0, 0.2, 0.0]]),  # between states 2 (x = -0.02) and 3 (x = 0.02)
+        "obstacle_radii": np.array([0.015]),
+        "obstacle_radii_controller": np.array([0.015]),
+        "clearance": np.full((K + 1, 1), 0.005),
+        "acbf_slack": np.zeros((K, 2)),
+        "aclf_found": np.ones(K, dtype=bool),
+        "acbf_found": np.ones(K, dtype=bool),
+    }
+    got = attribute(arrays)
+    assert got["first_unsafe_time"] == pytest.approx(0.3) and got["attribution"] == "model"
+    metrics = {"min_clearance": [0.005], "min_swept_clearance": [-0.015], "min_h": 0.005, "arrival_time": 1.0}
+    assert classify(metrics) == "clearance"
+    assert classify({**metrics, "min_swept_clearance": [0.004]}) == "ok"
+
+
 def test_attribution_reads_the_first_unsafe_state_and_what_came_before() -> None:
     K = 10
     x = np.zeros((K + 1, 12))
@@ -287,19 +315,19 @@ def test_only_reruns_bit_for_bit(small_campaign: Path) -> None:
 
 
 def test_resume_after_a_torn_runs_file_gives_each_index_once(small_campaign: Path, tmp_path: Path) -> None:
+    import shutil
+
     out = tmp_path / "resumed"
     out.mkdir()
+    shutil.copy(small_campaign / "w2" / "campaign.json", out / "campaign.json")  # written before any run
     lines = (small_campaign / "w2" / "runs.jsonl").read_text().splitlines()
     (out / "runs.jsonl").write_text("\n".join(lines[:2]) + "\n" + lines[2][: len(lines[2]) // 2])
     with pytest.raises(Exception, match="--resume"):
         run_campaign(small_campaign / "spec.toml", CampaignOptions(workers=2, out=out))
     res = run_campaign(small_campaign / "spec.toml", CampaignOptions(workers=2, out=out, resume=True))
     assert res.new_runs == 4
-    indices = [
-        json.loads(line)["index"]
-        for line in (out / "runs.jsonl").read_text().splitlines()
-        if line.startswith("{") and line.endswith("}")
-    ]
+    # the torn line is cut off, not kept: the file is valid JSON Lines again
+    indices = [json.loads(line)["index"] for line in (out / "runs.jsonl").read_text().splitlines()]
     assert sorted(indices) == list(range(6))
     assert _csv_without_wall(out / "results.csv") == _csv_without_wall(small_campaign / "w2" / "results.csv")
 
@@ -366,8 +394,9 @@ def test_an_unsafe_campaign_reports_it_and_its_failures_replay_with_check(
     assert check.returncode == 1, check.stdout + check.stderr
     m = json.loads((tmp_path / "check" / "metrics.json").read_text())
     assert m["contacts"] == rec["contacts"]
-    least = min(m.get("geometric_clearance", m["min_clearance"]))
-    assert least == rec["min_clearance"]
+    from mj_transport.campaign.worker import least_clearance
+
+    assert least_clearance(m) == rec["min_clearance"]  # the replay's own, between states included
 
 
 def test_failures_key_decides_what_the_table_counts_and_what_is_kept(tmp_path: Path) -> None:

@@ -44,3 +44,58 @@ def test_check_fails_when_the_filter_is_off(tmp_path: Path, capsys: pytest.Captu
     assert main(["check", "collision", "--out", str(tmp_path)]) == 1
     out = capsys.readouterr().out
     assert "VIOLATED" in out and "obstacle 0" in out and "physics steps in contact" in out
+
+
+TUNNEL = """name = "tunnel"
+duration = 3.0
+[transport]
+rod_length = 1.0
+rod_mass = 1.0
+drone_mass = [1.0, 1.0]
+start = { center = [-5.0, 0.0, 0.0], direction = [0.0, 1.0, 0.0] }
+goal = { center = [5.0, 0.0, 0.0], direction = [0.0, 1.0, 0.0] }
+[plant]
+kind = "pointmass"
+drag = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+[controller]
+safety_filter = false
+[[obstacles]]
+center = [0.02394, 0.2, 0.0]   # on the rod's swept sheet, between two recorded states about 4 cm apart
+radius = 0.015
+"""
+
+
+def test_the_sweep_between_recorded_states_finds_a_sphere_passed_through() -> None:
+    """A rod sweeping across a small sphere between two states: both states clear it, the sweep
+    does not, and its value is the exact minimum (here the segment crosses the centre) to the
+    resolution; away from it the sweep equals the brute force of 10000 samples a step."""
+    from mj_transport.metrics import SWEEP_RESOLUTION, swept_clearances
+    from mj_transport.scenario import segment_clearances
+
+    # drone 1 at (x, 0.5, 0), drone 2 at (x, -0.5, 0), moving along x by 4 cm a step
+    xs = np.array([-0.06, -0.02, 0.02, 0.06])
+    p1 = np.stack([xs, np.full(4, 0.5), np.zeros(4)], axis=1)
+    p2 = np.stack([xs, np.full(4, -0.5), np.zeros(4)], axis=1)
+    centers, radii = np.array([[0.0, 0.2, 0.0], [0.0, 0.2, 0.5]]), np.array([0.015, 0.2])
+    at = segment_clearances(p1, p2, centers, radii)
+    assert np.all(at[:, 0] > 0.0)  # every recorded state clears the small sphere
+    swept = swept_clearances(p1, p2, centers, radii, at.min(axis=0))
+    assert swept[1, 0] == pytest.approx(-0.015, abs=SWEEP_RESOLUTION / 2)  # through its centre in step 1
+    tau = np.linspace(0.0, 1.0, 10001)[:, None]
+    for k in range(3):
+        brute = segment_clearances(p1[k] + tau * (p1[k + 1] - p1[k]), p2[k] + tau * (p2[k + 1] - p2[k]), centers, radii)
+        exact = brute.min(axis=0)
+        resolved = swept_clearances(p1, p2, centers, radii, np.inf)[k]  # every step resolved
+        assert np.all(resolved >= exact - 1e-12) and np.all(resolved <= exact + SWEEP_RESOLUTION / 2)
+
+
+def test_check_fails_on_the_point_mass_when_the_rod_passes_through_a_sphere_between_states(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Before, the point mass's referee read the recorded states only: check said OK (least
+    clearance +0.005 m) for a 1.5 cm sphere the rod crossed between two states."""
+    spec = tmp_path / "tunnel.toml"
+    spec.write_text(TUNNEL)
+    assert main(["check", str(spec), "--out", str(tmp_path / "out")]) == 1
+    out = capsys.readouterr().out
+    assert "VIOLATED" in out and "between the recorded states" in out

@@ -120,10 +120,13 @@ class RunsFile:
 
     def __init__(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
-        # A torn last line from a kill: end it so the next record starts on its own line.
-        if path.is_file() and path.stat().st_size and not path.read_bytes().endswith(b"\n"):
-            with path.open("a") as fh:
-                fh.write("\n")
+        # A torn last line from a kill (its run is not in the records, so it runs again): cut it
+        # off, so the file stays one complete record per line.
+        if path.is_file() and path.stat().st_size:
+            data = path.read_bytes()
+            if not data.endswith(b"\n"):
+                with path.open("r+b") as fh:
+                    fh.truncate(data.rfind(b"\n") + 1)
         self._fh: IO[str] = path.open("a")
 
     def append(self, record: Mapping[str, Any]) -> None:

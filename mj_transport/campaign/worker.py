@@ -173,9 +173,12 @@ def _min(values: Any, default: float | None = None) -> float | None:
 
 
 def least_clearance(metrics: Mapping[str, Any]) -> float | None:
-    """The run's least clearance [m]: MuJoCo's geometric one where measured, else the segment's."""
+    """The run's least clearance [m]: MuJoCo's geometric one where measured, else the segment's,
+    between the recorded states included (``min_swept_clearance``, where the metrics have it)."""
     geo = metrics.get("geometric_clearance")
-    return _min(geo if geo is not None else metrics.get("min_clearance", []))
+    if geo is not None:
+        return _min(geo)
+    return _min([*metrics.get("min_clearance", []), *metrics.get("min_swept_clearance", [])])
 
 
 def classify(metrics: Mapping[str, Any]) -> str:
@@ -212,7 +215,7 @@ def attribute(arrays: Mapping[str, Any]) -> dict[str, Any]:
     import numpy as np
 
     from controllers.safety_filter import SLACK_TOL
-    from mj_transport.metrics import true_barrier_h
+    from mj_transport.metrics import swept_clearances, true_barrier_h
 
     t = np.asarray(arrays["t"])
     n = len(t)
@@ -226,6 +229,14 @@ def attribute(arrays: Mapping[str, Any]) -> dict[str, Any]:
     if "contact_steps" in arrays and np.asarray(arrays["contact_steps"]).size:
         c_bad = np.any(np.asarray(arrays["contact_steps"]) > 0, axis=1)
         unsafe[1 : len(c_bad) + 1] |= c_bad
+    elif "geometric_clearance" not in arrays and _has_obstacles(arrays):
+        # No physics referee between the states: a segment that passed through a sphere during
+        # step k - 1 (its straight-line sweep below 0) makes state k unsafe.
+        x = np.asarray(arrays["x"])
+        centers = np.asarray(arrays["obstacle_centers"], dtype=float).reshape(-1, 3)
+        swept = swept_clearances(x[:, 0:3], x[:, 6:9], centers, np.asarray(arrays["obstacle_radii"]), 0.0)
+        s_bad = np.any(swept < 0.0, axis=1)
+        unsafe[1 : len(s_bad) + 1] |= s_bad
     hits = np.flatnonzero(unsafe)
     if hits.size == 0:
         return {"first_unsafe_time": None, "slack_before": False, "failed_before": False, "attribution": None}
@@ -242,6 +253,10 @@ def attribute(arrays: Mapping[str, Any]) -> dict[str, Any]:
         "failed_before": failed_before,
         "attribution": "authority" if slack_before or failed_before else "model",
     }
+
+
+def _has_obstacles(arrays: Mapping[str, Any]) -> bool:
+    return all(k in arrays for k in ("x", "obstacle_centers", "obstacle_radii")) and bool(len(arrays["obstacle_radii"]))
 
 
 def _row(metrics: Mapping[str, Any]) -> dict[str, Any]:
