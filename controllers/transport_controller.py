@@ -212,6 +212,10 @@ class TransportController:
         self.bound: ErrorBound | AxisErrorBound = (
             AxisErrorBound(*est.box(), est.rho) if est.bound == "per_axis" else ErrorBound(*est.box(), est.rho)
         )
+        # phi never exceeds its initial value while each Euler step of (10) contracts (factor <= 1);
+        # beyond it the estimates say less than S itself: the identification has diverged.
+        self._phi_initial = self.bound.phi
+        self._phi_limit = self._phi_initial * (1.0 + 1e-9)
         self.index = PerformanceIndex(est.models, st.switching)
         self.switch = LogicSwitch(st.switching, dt)
         self.jumps = JumpDetector(st.switching, dt)
@@ -250,9 +254,10 @@ class TransportController:
         """One control step at state x (shape (12,)); advances the adaptation with the result.
 
         Raises:
-            IdentificationDivergedError: the selected estimate or the bound phi is not finite (the
-                message gives the filters' Euler factor, see
-                :func:`~controllers.identification.filter_euler_factors`).
+            IdentificationDivergedError: the selected estimate or the bound phi is not finite, or
+                phi grew past its initial value (the width of S: each Euler step of (10) that
+                contracts keeps phi at or below it); the message gives the filters' Euler factor,
+                see :func:`~controllers.identification.filter_euler_factors`.
         """
         clock = time.perf_counter
         t0 = clock()
@@ -272,6 +277,13 @@ class TransportController:
         phi = self.bound.phi
         if not math.isfinite(phi + float(theta_hat.sum())):  # no NaN or inf reaches the QPs or the log
             raise IdentificationDivergedError(self.bank.divergence_message(x, self.dt, j))
+        if phi > self._phi_limit:  # the Euler step of (10) expanded the error past the width of S
+            raise IdentificationDivergedError(
+                f"identification diverged: the error bound phi = {phi:.3g} grew past its initial value "
+                f"{self._phi_initial:.3g}, the width of S (the Euler step of the update law (10) expands the "
+                "estimation error where dt lambda_max(Omega Omega^T) / c > 2); "
+                + self.bank.divergence_message(x, self.dt, j).split("; ", 1)[-1]
+            )
         t1 = clock()
 
         st = self.config.settings

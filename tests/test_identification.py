@@ -359,10 +359,25 @@ def test_a_transport_too_fast_for_the_euler_filters_stops_with_the_reason() -> N
     far |= {"transport.start": [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], "transport.goal": [[60.0, 0, 0], [60.0, 1.0, 0]]}
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        with pytest.raises(RunDivergedError, match=r"1 \+ dt M = -1\.\d+ on drone \d's [xyz] velocity") as exc:
+        with pytest.raises(RunDivergedError, match=r"1 \+ dt M = -\d+\.\d+ on drone \d's [xyz] velocity") as exc:
             simulate(load_scenario("paper", far))
     assert "lower control_dt" in str(exc.value) and str(exc.value).startswith("t = ")
     assert not [w for w in caught if issubclass(w.category, RuntimeWarning)]  # numpy's overflow is not echoed
     # at half the step the same transport is inside the limit and arrives
     log = simulate(load_scenario("paper", {**far, "control_dt": 0.002, "duration": 3.0}))
     assert np.isfinite(log["theta_hat"]).all()
+
+
+def test_a_bound_grown_past_the_width_of_s_stops_the_run_as_diverged() -> None:
+    """At a control step of 0.5 s the Euler step of (10) expands the estimation error
+    (dt lambda_max / c > 2): phi grows past its initial value, the width of S, while the
+    estimates stay finite (theta error 5e68, the rod 45 m long after 5 s; before, the run ended
+    normally). The run stops there, naming the bound; every paper step keeps phi <= phi(0)."""
+    from mj_transport.errors import RunDivergedError
+    from mj_transport.loop import simulate
+
+    coarse = {"plant.kind": "pointmass", "control_dt": 0.5, "duration": 5.0}
+    with pytest.raises(RunDivergedError, match=r"error bound phi = [\d.e+]+ grew past its initial value 4\.9"):
+        simulate(load_scenario("paper", coarse))
+    log = simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 5.0}))
+    assert log["phi"].max() <= log["phi"][0]
