@@ -170,3 +170,39 @@ def test_summarize_no_contacts() -> None:
         "first_contact_time": [None, None],
         "contact_time": [0.0, 0.0],
     }
+
+
+def test_physics_steps_in_one_call_give_the_same_run_and_every_contact() -> None:
+    """The control step's middle physics steps run as one call, and a step in which any physics
+    step had a contact (MuJoCo's maxuse_con) is redone one physics step at a time from its saved
+    start. Against a plant that always steps one at a time (its ``_dirty`` flag forced, the
+    path taken after a touching step): the same states bit for bit, the same contact counts and
+    penetrations per control step, through an obstacle and across the floor; and the one-call
+    path is the one taken while nothing touches."""
+    s = load_scenario("paper", {"plant.kind": "mujoco"})
+    fast, slow = MujocoPlant(s), MujocoPlant(s)
+    calls = {"redo": 0}
+    real_set_state = __import__("mujoco").mj_setState
+
+    def counting_set_state(*args: object) -> None:
+        calls["redo"] += 1
+        real_set_state(*args)
+
+    import mujoco
+
+    touched = 0
+    inputs = [np.tile([3.5, 2.5, 2.0], 2)] * 150 + [np.array([0, 0, -5.0, 0, 0, -5.0])] * 150  # obstacle, then floor
+    try:
+        mujoco.mj_setState = counting_set_state
+        for u in inputs:
+            slow._dirty = True  # one physics step at a time, always
+            xs, xf = slow.step(u), fast.step(u)
+            assert np.array_equal(xs, xf)
+            a, b = slow.signals(), fast.signals()
+            for key in ("contact_steps", "penetration", "other_contact_steps", "qvel", "rod_axial_load"):
+                assert np.array_equal(a[key], b[key]), key
+            touched += bool(a["contact_steps"].sum() + a["other_contact_steps"])
+    finally:
+        mujoco.mj_setState = real_set_state
+    assert touched > 20  # both the obstacle and the floor were hit
+    assert 0 < calls["redo"] <= touched  # a redo only where a physics step touched (each first such step)

@@ -20,12 +20,17 @@ input is the command after delay and lag; a scheduled drag change rewrites the a
 is already in the bias). With no disturbance configured none of this runs.
 
 Stepping is MuJoCo's split step ``mj_step2`` then ``mj_step1`` (as dm_control does), so after each
-physics step positions, velocities and contacts describe the new state; contacts are read after
-every physics step. Sensors (the state and the rod forces) are computed in the last physics step
-of a control step only: nothing in the dynamics reads them. Collisions are the explicit pairs of
-:mod:`mj_transport.mjcf_model` (transport against obstacles and floor). After each control
-step, any new MuJoCo warning or a non-finite state raises :class:`PlantDivergedError` naming the
-simulated time and the warning: MuJoCo would otherwise reset the state silently.
+physics step positions, velocities and contacts describe the new state. The middle physics steps of
+a control step run as one ``mj_step`` call, and MuJoCo's high-water mark of the contact count
+(``maxuse_con``, zeroed first) says whether any of them had a contact; if one had, the control step
+is redone from its saved start one physics step at a time, reading the contacts of every physics
+step (the same calls from the same state give the same numbers, and the step after a touching one
+goes that way at once). No contact of any physics step goes unseen. Sensors (the state and the rod
+forces) are computed in the last physics step of a control step only: nothing in the dynamics reads
+them. Collisions are the explicit pairs of :mod:`mj_transport.mjcf_model` (transport against
+obstacles and floor). After each control step, any new MuJoCo warning or a non-finite state raises
+:class:`PlantDivergedError` naming the simulated time and the warning: MuJoCo would otherwise reset
+the state silently.
 """
 
 from __future__ import annotations
@@ -58,6 +63,7 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 _STATE_SENSORS = ("drone1_pos", "drone1_vel", "drone2_pos", "drone2_vel")
+_SAVED_STATE = mujoco.mjtState.mjSTATE_INTEGRATION  # all that mj_step reads and writes
 
 
 def _id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
@@ -174,6 +180,7 @@ class MujocoPlant:
         self._cfrc_drones = (d.cfrc_int[b1, 3:6], d.cfrc_int[b2, 3:6])
         self._act_force = d.actuator_force[self._act_slice]
         self._qpos, self._qvel = d.qpos, d.qvel
+        self._saved = np.empty(mujoco.mj_stateSize(m, _SAVED_STATE))  # the control step's start
         self.reset()
 
     # --- Plant protocol ------------------------------------------------------------------------
@@ -203,36 +210,59 @@ class MujocoPlant:
             PlantDivergedError: ``u`` is not finite, MuJoCo warned, or the state is not finite.
         """
         m, d = self.model, self.data
+        touched = self._dirty  # the last control step had a contact: this one likely too
         u = self._begin_step(u)
         self.force_map(u, self._ctrl_view)
         if self._gust is not None:
             self._ctrl_view += self._gust[min(self._step_index, len(self._gust) - 1)]
+        if self.n_sub > 2 and not touched:
+            # Every physics step in C, at once; MuJoCo's high-water mark of the contact count
+            # (maxuse_con, raised by the collision of each physics step) says whether any of
+            # them had a contact. None had (the rule): done. One had: back to the start of the
+            # control step and again one physics step at a time, reading every step's contacts
+            # (the same calls from the same state: the same numbers).
+            mujoco.mj_getState(m, d, self._saved, _SAVED_STATE)
+            d.maxuse_con = 0
+            self._physics(m, d, record=False)
+            if d.maxuse_con == 0:
+                return self._end_step(u)
+            mujoco.mj_setState(m, d, self._saved, _SAVED_STATE)
+            mujoco.mj_step1(m, d)  # what the control step started from (its contacts were read then)
+        self._physics(m, d, record=True)
+        return self._end_step(u)
+
+    def _physics(self, m: mujoco.MjModel, d: mujoco.MjData, record: bool) -> None:
+        """The control step's physics steps, after step1 of its start state; ``record`` reads
+        the contacts of every physics step (otherwise :meth:`step` watches ``maxuse_con``)."""
         step1, step2, step = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_step
         opt = self._opt
         # The split steps (step2, step1) x n regrouped as step2, (step1 + step2) x (n - 1), step1:
         # mj_step is step1 then step2, so the same calls run in the same order with half the
-        # Python round trips. Contacts are computed in step1 and left alone by step2, so after
-        # each mj_step they are those of the state after the previous physics step: every
-        # physics step's contacts are read, and no contact between control steps goes unseen.
-        # Sensors feed nothing back into the dynamics and are read only after the control step,
-        # so they (and the rod forces behind them) are computed in the last physics step alone.
+        # Python round trips (without ``record``, the n - 2 middle ones are one call). Contacts
+        # are computed in step1 and left alone by step2, so after each mj_step they are those of
+        # the state after the previous physics step: every physics step's contacts are read, and
+        # no contact between control steps goes unseen. Sensors feed nothing back into the
+        # dynamics and are read only after the control step, so they (and the rod forces behind
+        # them) are computed in the last physics step alone.
         if self.n_sub > 1:
             opt.disableflags = self._flags_no_sensors
             step2(m, d)
-            for _ in range(self.n_sub - 2):
-                step(m, d)
-                if d.ncon:
-                    self._record_contacts()
+            if record:
+                for _ in range(self.n_sub - 2):
+                    step(m, d)
+                    if d.ncon:
+                        self._record_contacts()
+            elif self.n_sub > 2:
+                step(m, d, self.n_sub - 2)
             opt.disableflags = self._flags
             step(m, d)  # ends with the last physics step's step2: acceleration sensors, rod forces
-            if d.ncon:
+            if record and d.ncon:
                 self._record_contacts()
         else:
             step2(m, d)
         step1(m, d)
-        if d.ncon:
+        if record and d.ncon:
             self._record_contacts()
-        return self._end_step(u)
 
     def signals(self) -> dict[str, FloatArray]:
         """Signals of the control step just taken: views of the plant's buffers, valid until the
