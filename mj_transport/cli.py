@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
 from mj_transport.errors import MjTransportError, ScenarioError
-from mj_transport.io import output_folder
+from mj_transport.io import output_file, output_folder
 from mj_transport.plants import registry
 from mj_transport.scenario import Scenario, bundled_scenarios, load_scenario
 
@@ -342,6 +342,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     """``mj-transport bench``: median, mean and p99 of each part of a control step (see mj_transport.bench)."""
     from mj_transport.bench import bench, sweep, sweep_scenarios
 
+    if args.json is not None:
+        output_file(args.json, "--json")  # before the benchmark: a bad path must not cost its figures
     if args.sweep:
         rows = sweep(
             sweep_scenarios(args.scenario, args.plant or "pointmass", overrides=dict(args.settings)), args.repeat
@@ -363,8 +365,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
             digits = ".3g" if k.startswith("wall_time") else ".1f"  # wall times are short: keep them
             print(f"{k:28s} {v:{digits}}" if isinstance(v, float) else f"{k:28s} {v}")
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=2))
+        try:
+            args.json.write_text(json.dumps(result, indent=2))
+        except OSError as exc:  # changed since the check (the figures are printed above)
+            raise ScenarioError("--json", str(args.json), f"it cannot be written ({exc.strerror or exc})") from exc
     return EXIT_OK
 
 

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 from typing import Any
 
 from mj_transport.errors import ScenarioError
 
-__all__ = ["PLOT_FILES", "QUADROTOR_PLOT", "VIDEO_FILE", "folder_name", "json_safe", "output_folder"]
+__all__ = ["PLOT_FILES", "QUADROTOR_PLOT", "VIDEO_FILE", "folder_name", "json_safe", "output_file", "output_folder"]
 
 PLOT_FILES = (
     "trajectory_3d.png",
@@ -68,4 +69,29 @@ def output_folder(path: Path, option: str = "--out") -> Path:
         raise ScenarioError(
             option, str(path), f"the folder cannot be made ({exc.strerror or exc}); give another"
         ) from exc
+    return path
+
+
+def output_file(path: Path, option: str) -> Path:
+    """``path``, checked to be a file that can be written, its folder made if missing: called
+    before the work whose result it will hold, so that a bad path costs nothing.
+
+    Raises:
+        ScenarioError: naming ``option``, when ``path`` is a folder, a folder above it is a file,
+            the folder cannot be made, or the file or its folder cannot be written.
+    """
+    if path.is_dir():
+        raise ScenarioError(option, str(path), "it is a folder; give a file name (its folder is made if missing)")
+    for p in path.parents:
+        if p.exists() and not p.is_dir():
+            raise ScenarioError(option, str(path), f"{p} is a file, not a folder; give a file name in a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ScenarioError(
+            option, str(path), f"its folder cannot be made ({exc.strerror or exc}); give another"
+        ) from exc
+    target = path if path.exists() else path.parent
+    if not os.access(target, os.W_OK):
+        raise ScenarioError(option, str(path), f"{target} cannot be written (no permission); give another")
     return path

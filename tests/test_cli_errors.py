@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import tomllib
@@ -344,3 +345,24 @@ def test_out_of_memory_is_one_line_naming_the_keys_that_grow(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("mj-transport: out of memory")
     assert all(key in err[0] for key in ("duration", "controller.estimation.models", "controller.deadlock.escape_cell"))
+
+
+@pytest.mark.parametrize("where", ["a folder", "under a file"])
+def test_bench_json_that_cannot_be_a_file_is_one_line_before_the_benchmark(
+    where: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "afile").write_text("")
+    target = tmp_path if where == "a folder" else tmp_path / "afile" / "x.json"
+    args = ["bench", "paper", "--plant", "pointmass", "--set", "duration=0.05", "--json", str(target)]
+    assert main(args) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("mj-transport: --json: got")
+    assert ("is a folder" if where == "a folder" else "afile is a file") in err[0]
+    assert captured.out == ""  # refused before the benchmark ran
+
+
+def test_bench_json_makes_its_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    target = tmp_path / "new" / "figures.json"
+    assert main(["bench", "paper", "--plant", "pointmass", "--set", "duration=0.05", "--json", str(target)]) == 0
+    assert json.loads(target.read_text())["plant"] == "pointmass"
