@@ -10,10 +10,12 @@ import argparse
 import json
 import logging
 import math
+import os
+import platform
 import re
 import sys
 import zipfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
@@ -82,6 +84,33 @@ def check_camera(scenario: Scenario, camera: str) -> None:
     names = camera_names(scenario)
     if camera not in names:
         raise ScenarioError("--camera", camera, f"expected one of {', '.join(names)} or free")
+
+
+MUJOCO_GL_OFF = ("disable", "disabled", "off", "false", "0")
+"""The values of ``MUJOCO_GL`` with which MuJoCo loads no OpenGL at all (no video, no stills)."""
+
+
+def mujoco_gl_values(system: str | None = None) -> tuple[str, ...]:
+    """The values of ``MUJOCO_GL`` that ``import mujoco`` accepts on ``system`` (this one by
+    default), as ``mujoco/rendering/classic/gl_context.py`` lists them (after ``.strip().lower()``)."""
+    system = platform.system() if system is None else system
+    native = {"Linux": ("egl", "osmesa", "glx"), "Windows": ("wgl",), "Darwin": ("cgl",)}.get(system, ())
+    return (*native, "glfw", "enable", "enabled", "on", "true", "1", "", *MUJOCO_GL_OFF)
+
+
+def check_mujoco_gl(environ: Mapping[str, str] | None = None) -> None:
+    """Raises a ScenarioError naming ``MUJOCO_GL`` when MuJoCo would refuse its value: its import
+    raises a RuntimeError (a traceback, or every campaign run an error) wherever it comes."""
+    value = (os.environ if environ is None else environ).get("MUJOCO_GL")
+    if value is None or value.strip().lower() in mujoco_gl_values():
+        return
+    backends = mujoco_gl_values()[: mujoco_gl_values().index("glfw") + 1]
+    raise ScenarioError(
+        "MUJOCO_GL",
+        value,
+        f"the environment variable must be one of MuJoCo's OpenGL backends on {platform.system()} "
+        f"({', '.join(backends)}) or disable/off for none; unset, it is egl",
+    )
 
 
 def positive_float(name: str) -> Callable[[str], float]:
@@ -418,6 +447,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
     try:
+        check_mujoco_gl()  # before anything imports MuJoCo, here or in a worker
         return int(args.func(args))
     except BrokenPipeError:  # the reader went away (`mj-transport list | head`): not an error
         sys.stderr.close()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tomllib
@@ -12,6 +13,7 @@ import numpy as np
 import pytest
 
 from mj_transport.cli import main
+from mj_transport.errors import ScenarioError
 from mj_transport.scenario import SCENARIO_DIR
 
 PAPER = (SCENARIO_DIR / "paper.toml").read_text()
@@ -366,3 +368,34 @@ def test_bench_json_makes_its_folder(tmp_path: Path, capsys: pytest.CaptureFixtu
     target = tmp_path / "new" / "figures.json"
     assert main(["bench", "paper", "--plant", "pointmass", "--set", "duration=0.05", "--json", str(target)]) == 0
     assert json.loads(target.read_text())["plant"] == "pointmass"
+
+
+def test_an_invalid_mujoco_gl_is_one_line_naming_the_allowed_values(tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    argv = ["run", "paper", "--plant", "mujoco", "--duration", "1", "--no-video", "--no-plots", "--out", str(out)]
+    env = {**os.environ, "MUJOCO_GL": "bogus"}
+    proc = subprocess.run([sys.executable, "-m", "mj_transport.cli", *argv], capture_output=True, text=True, env=env)
+    assert proc.returncode == 2
+    err = proc.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("mj-transport: MUJOCO_GL: got 'bogus'"), proc.stderr
+    assert all(v in err[0] for v in ("egl", "osmesa", "glx", "glfw", "disable/off"))
+    assert not out.exists()
+
+
+def test_the_mujoco_gl_values_are_those_mujoco_accepts(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each value the check lets through imports MuJoCo's GL context module; one it refuses does not."""
+    import runpy
+
+    import mujoco.rendering.classic.gl_context as gl_context
+
+    from mj_transport.cli import check_mujoco_gl, mujoco_gl_values
+
+    for value in (*mujoco_gl_values(), " EGL "):
+        check_mujoco_gl({"MUJOCO_GL": value})
+        monkeypatch.setenv("MUJOCO_GL", value)
+        runpy.run_path(gl_context.__file__)
+    monkeypatch.setenv("MUJOCO_GL", "wgl" if sys.platform.startswith("linux") else "glx")
+    with pytest.raises(RuntimeError, match="invalid value for environment variable MUJOCO_GL"):
+        runpy.run_path(gl_context.__file__)
+    with pytest.raises(ScenarioError, match="MUJOCO_GL"):
+        check_mujoco_gl()
