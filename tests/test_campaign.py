@@ -697,3 +697,64 @@ def test_runs_that_end_in_error_are_counted_and_their_message_printed(tmp_path: 
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "2 runs ended in error; the most common message (2): RuntimeError: boom at the first step" in out
+
+
+def test_an_unreachable_ray_address_is_one_line_and_exit_2_without_a_cluster(tmp_path: Path, capsys) -> None:
+    import socket
+
+    with socket.socket() as closed:  # bound, not listening: a connection to it is refused
+        closed.bind(("127.0.0.1", 0))
+        address = f"127.0.0.1:{closed.getsockname()[1]}"
+        spec = _spec(tmp_path, SMALL.format(runs=2))
+        t0 = time.perf_counter()
+        for given in (address, f"ray://{address}"):
+            argv = ["campaign", str(spec), "--backend", "ray", "--address", given, "--out", str(tmp_path / "o")]
+            assert main(argv) == 2
+            err = capsys.readouterr().err.strip().splitlines()
+            assert len(err) == 1 and err[0].startswith(f"mj-transport: --address: got '{given}'"), err
+            assert f"no Ray cluster answers at {address}" in err[0]
+        assert time.perf_counter() - t0 < 10.0  # refused, not waited for
+    assert not (tmp_path / "o").exists()  # before any run or output
+
+
+@pytest.mark.parametrize(
+    ("address", "endpoint"),
+    [
+        ("10.0.0.5:6380", ("10.0.0.5", 6380)),
+        ("head", ("head", 6379)),
+        ("ray://head", ("head", 10001)),
+        ("ray://head:9000", ("head", 9000)),
+        ("[::1]:6379", ("::1", 6379)),
+        ("auto", None),
+        ("local", None),
+        ("head:", "expected host:port"),
+        ("head:port", "expected host:port"),
+        ("a:b:c", "expected host:port"),
+        ("head:70000", "1..65535"),
+        ("ray://", "expected host:port"),
+    ],
+)
+def test_ray_addresses_are_read_as_ray_reads_them(address: str, endpoint: Any) -> None:
+    from mj_transport.campaign.backends import ray_endpoint
+    from mj_transport.errors import ScenarioError
+
+    if isinstance(endpoint, str):
+        with pytest.raises(ScenarioError, match=f"--address: got '{address}'.*{endpoint}"):
+            ray_endpoint(address)
+    else:
+        assert ray_endpoint(address) == endpoint
+
+
+def test_a_ray_address_that_does_not_answer_in_time_names_the_wait(monkeypatch: pytest.MonkeyPatch) -> None:
+    import socket
+
+    from mj_transport.campaign.backends import check_address
+    from mj_transport.errors import ScenarioError
+
+    def silent(endpoint: tuple[str, int], timeout: float) -> None:
+        raise TimeoutError("timed out")
+
+    monkeypatch.setattr(socket, "create_connection", silent)
+    with pytest.raises(ScenarioError, match=r"--address: got '10.0.0.5:6379'; .*\(no answer within 2 s\)"):
+        check_address("10.0.0.5:6379", timeout_s=2.0)
+    check_address("auto", timeout_s=2.0)  # Ray finds the cluster itself: nothing to try

@@ -9,7 +9,9 @@ killed and replaced (the run is a ``timeout``), one that dies is replaced (the r
 
 :class:`RayBackend` submits the jobs as Ray tasks with the same environment through the task's
 runtime environment, at most one per cluster CPU in flight (so a task's submission is close to
-its start and the time limit means what it says), and collects them with ``ray.wait``.
+its start and the time limit means what it says), and collects them with ``ray.wait``. An
+explicit cluster address is first tried with a plain TCP connection (:func:`check_address`):
+``ray.init`` waits for an address that does not answer without end.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from __future__ import annotations
 import logging
 import multiprocessing as mp
 import signal
+import socket
 import time
 from collections.abc import Iterable, Iterator
 from multiprocessing.connection import Connection, wait
@@ -24,14 +27,19 @@ from typing import Any, Protocol
 
 from mj_transport.campaign.choices import BACKENDS
 from mj_transport.campaign.worker import WORKER_ENV, Job, failed_record, run_job
+from mj_transport.errors import ScenarioError
 from mj_transport.processes import environment
 
-__all__ = ["Backend", "LocalBackend", "RayBackend", "make_backend"]
+__all__ = ["Backend", "LocalBackend", "RayBackend", "check_address", "make_backend", "ray_endpoint"]
 
 log = logging.getLogger(__name__)
 
 GRACE_S = 30.0  # [s] beyond the run time limit before a silent worker is killed
 POLL_S = 0.5  # [s]
+CONNECT_TIMEOUT_S = 5.0  # [s] for the TCP connection that tries a Ray address
+RAY_GCS_PORT = 6379  # Ray's default port of a head node (``host`` alone)
+RAY_CLIENT_PORT = 10001  # Ray Client's default port (``ray://host`` alone)
+_ADDRESS_FORMS = "expected host:port of a Ray head node, ray://host:port (Ray Client), auto or local"
 
 
 class Backend(Protocol):
@@ -148,6 +156,55 @@ class LocalBackend:
         self._pool = []
 
 
+def ray_endpoint(address: str) -> tuple[str, int] | None:
+    """The host and port that a Ray ``address`` connects to, or None for ``auto`` and ``local``
+    (Ray finds or starts the cluster itself).
+
+    Raises:
+        ScenarioError: naming ``--address``, when it has none of Ray's forms or its port is not
+            one (1..65535).
+    """
+    text = address.strip()
+    if text.lower() in ("auto", "local"):
+        return None
+    rest, default = (text[len("ray://") :], RAY_CLIENT_PORT) if text.startswith("ray://") else (text, RAY_GCS_PORT)
+    if rest.startswith("["):  # [IPv6] or [IPv6]:port
+        host, _, tail = rest[1:].partition("]")
+        port_text = tail.removeprefix(":") if tail else None
+        well_formed = bool(host) and (not tail or tail.startswith(":"))
+    else:
+        host, colon, after = rest.partition(":")
+        port_text = after if colon else None
+        well_formed = bool(host) and not any(c in host for c in "/[] ")
+    if not well_formed or (port_text is not None and not port_text.isdigit()):
+        raise ScenarioError("--address", address, _ADDRESS_FORMS)
+    port = default if port_text is None else int(port_text)
+    if not 1 <= port <= 65535:
+        raise ScenarioError("--address", address, f"{_ADDRESS_FORMS}, with a port in 1..65535")
+    return host, port
+
+
+def check_address(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """Raises a ScenarioError naming ``--address`` unless something accepts a TCP connection at
+    the host and port of the Ray ``address`` within ``timeout_s`` [s] (``auto`` and ``local``
+    are left to Ray). Called before ``ray.init``, which waits without end for an address that
+    does not answer."""
+    endpoint = ray_endpoint(address)
+    if endpoint is None:
+        return
+    try:
+        with socket.create_connection(endpoint, timeout=timeout_s):
+            pass
+    except OSError as exc:
+        reason = f"no answer within {timeout_s:g} s" if isinstance(exc, TimeoutError) else exc.strerror or exc
+        raise ScenarioError(
+            "--address",
+            address,
+            f"no Ray cluster answers at {endpoint[0]}:{endpoint[1]} ({reason}); start one there "
+            "(ray start --head), or leave --address out for a local cluster",
+        ) from None
+
+
 class RayBackend:
     """Ray tasks on a running cluster (``address``) or on a local one started for the campaign.
 
@@ -164,7 +221,14 @@ class RayBackend:
         self._started = False
         if not ray.is_initialized():
             kwargs: dict[str, Any] = {"address": address} if address else {"num_cpus": max(1, int(workers))}
-            ray.init(include_dashboard=False, logging_level=logging.WARNING, **kwargs)
+            if address:
+                check_address(address)
+            try:
+                ray.init(include_dashboard=False, logging_level=logging.WARNING, **kwargs)
+            except ConnectionError as exc:  # "auto" with no cluster running, or one that refused us
+                if not address:
+                    raise
+                raise ScenarioError("--address", address, f"Ray cannot connect: {exc}".splitlines()[0]) from None
             self._started = True
         self.workers = max(1, int(ray.cluster_resources().get("CPU", workers)))
         self._task = ray.remote(num_cpus=1, max_retries=0)(run_job).options(runtime_env={"env_vars": dict(WORKER_ENV)})
@@ -210,9 +274,5 @@ def make_backend(kind: str, workers: int, address: str | None = None) -> Backend
         try:
             return RayBackend(workers, address)
         except ImportError as exc:
-            from mj_transport.errors import ScenarioError
-
             raise ScenarioError("--backend", kind, "Ray is not installed: pip install 'mj-transport[ray]'") from exc
-    from mj_transport.errors import ScenarioError
-
     raise ScenarioError("--backend", kind, f"expected one of {', '.join(BACKENDS)}")

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mj_transport.campaign.backends import make_backend
+from mj_transport.campaign.backends import check_address, make_backend
 from mj_transport.campaign.choices import BACKENDS, KEEP_LOGS
 from mj_transport.campaign.outputs import (
     COLUMNS,
@@ -121,8 +121,8 @@ class CampaignResult:
 
 
 def check_run_limits(run_timeout: float | None, backend: str, address: str | None) -> None:
-    """``--run-timeout`` finite and positive, ``--address`` only with ``--backend ray`` (the
-    options campaigns and falsification share).
+    """``--run-timeout`` finite and positive, ``--address`` only with ``--backend ray`` and
+    answering there (the options campaigns and falsification share).
 
     Raises:
         ScenarioError: naming the option.
@@ -131,6 +131,8 @@ def check_run_limits(run_timeout: float | None, backend: str, address: str | Non
         raise ScenarioError("--run-timeout", run_timeout, "expected a finite positive number of seconds")
     if address is not None and backend != "ray":
         raise ScenarioError("--address", address, "expected only with --backend ray")
+    if address is not None:
+        check_address(address)  # before the output folder: ray.init would wait for it without end
 
 
 def check_controller(path: str) -> None:
