@@ -330,10 +330,11 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """``mj-transport compare``: exit 0 once everything is written."""
-    from mj_transport.compare import KEY_METRICS, run_compare
+    from mj_transport.compare import KEY_METRICS, check_overrides, run_compare
 
     video = None if args.no_video else video_options(args)
     name = Path(args.scenario).stem if args.scenario.endswith(".toml") else args.scenario
+    check_overrides(overrides(args))  # before the output folder is made
     out = output_folder(args.out or Path("renders") / f"{name}-compare")
     if video is not None:
         check_camera(_scenario(args), args.camera)

@@ -9,19 +9,46 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from mj_transport.errors import ScenarioError
 from mj_transport.experiment import simulate
 from mj_transport.loop import RunLog
 from mj_transport.scenario import Scenario, load_scenario
 
-__all__ = ["KEY_METRICS", "LABELS", "run_compare"]
+__all__ = ["KEY_METRICS", "LABELS", "SWITCHING_KEY", "check_overrides", "run_compare"]
 
 log = logging.getLogger(__name__)
 
 KEY_METRICS = ("arrival_time", "min_clearance", "switch_count", "theta_error", "selected_model", "contacts")
 LABELS = {"on": "switching on", "off": "switching off"}
+SWITCHING_KEY = "controller.switching.enabled"
+"""The key that compare sets itself: true in one run, false in the other."""
+
+
+def _sets(key: str, value: Any, target: str) -> bool:
+    """Whether the override ``key = value`` sets the dotted key ``target`` (itself, or a table
+    above it that holds it)."""
+    if key == target:
+        return True
+    if not target.startswith(key + ".") or not isinstance(value, Mapping):
+        return False
+    head, _, rest = target[len(key) + 1 :].partition(".")
+    return head in value and (not rest or _sets(head, value[head], f"{head}.{rest}"))
+
+
+def check_overrides(overrides: Mapping[str, Any]) -> None:
+    """Raises a ScenarioError naming ``--set`` when an override sets :data:`SWITCHING_KEY`,
+    which compare sets itself (the user's value would be dropped without a word)."""
+    for key, value in overrides.items():
+        if _sets(key, value, SWITCHING_KEY):
+            raise ScenarioError(
+                "--set",
+                key,
+                f"compare sets {SWITCHING_KEY} itself (true in one run, false in the other); leave it out",
+            )
 
 
 def _key(m: dict[str, Any]) -> dict[str, Any]:
@@ -40,8 +67,8 @@ def run_compare(
     Args:
         name: bundled scenario name or path to a ``.toml`` file.
         out: output folder.
-        overrides: scenario overrides applied to both runs (``"controller.switching.enabled"``
-            is set by this function).
+        overrides: scenario overrides applied to both runs; none may set
+            :data:`SWITCHING_KEY`, which this function sets.
         plots: write the overlay plots.
         video: a :class:`mj_transport.render.VideoOptions` for ``side_by_side.mp4``, or None.
 
@@ -49,12 +76,13 @@ def run_compare(
         The content of ``comparison.json``.
 
     Raises:
-        ScenarioError: bad scenario or override.
+        ScenarioError: bad scenario or override, or an override of :data:`SWITCHING_KEY`.
     """
     out = Path(out)
     base = dict(overrides or {})
+    check_overrides(base)
     scenarios: dict[str, Scenario] = {
-        key: load_scenario(name, {**base, "controller.switching.enabled": key == "on"}) for key in ("on", "off")
+        key: load_scenario(name, {**base, SWITCHING_KEY: key == "on"}) for key in ("on", "off")
     }
     runs: dict[str, RunLog] = {}
     result: dict[str, Any] = {"scenario": scenarios["on"].name, "plant": scenarios["on"].plant.kind, "runs": {}}

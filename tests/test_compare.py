@@ -66,3 +66,24 @@ def test_compare_writes_everything(tmp_path: Path) -> None:
 
 def test_compare_bad_override_exits_2(tmp_path: Path) -> None:
     assert main(["compare", "paper", "--plant", "nope", "--no-video", "--out", str(tmp_path)]) == 2
+
+
+@pytest.mark.parametrize(
+    "setting", ["controller.switching.enabled=false", "controller.switching={enabled = true, xi = 0.01}"]
+)
+def test_compare_refuses_a_set_of_the_switching_it_sets_itself(
+    setting: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "cmp"
+    argv = ["compare", "paper", "--plant", "pointmass", "--no-video", "--no-plots", "--out", str(out)]
+    assert main([*argv, "--set", setting]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("mj-transport: --set: got 'controller.switching"), err
+    assert "compare sets controller.switching.enabled itself" in err[0]
+    assert not out.exists()  # nothing run or written
+
+
+def test_compare_keeps_the_other_switching_keys_of_a_set() -> None:
+    from mj_transport.compare import check_overrides
+
+    check_overrides({"controller.switching.xi": 0.01, "controller.switching": {"xi": 0.01}, "controller.u_max": 5})
