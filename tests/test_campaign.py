@@ -231,6 +231,14 @@ def test_attribution_reads_the_first_unsafe_state_and_what_came_before() -> None
     arrays["acbf_slack"][5, 1] = 0.0
     arrays["acbf_found"][6] = False  # at the unsafe step, not before it
     assert attribute(arrays)["attribution"] == "model"
+    # no safety filter: its columns are placeholders (found, no slack); neither explanation holds
+    got = attribute(arrays, safety_filter=False)
+    assert got["attribution"] == "no_filter" and got["first_unsafe_time"] == pytest.approx(0.6)
+    arrays["aclf_found"][2] = False
+    assert attribute(arrays, safety_filter=False)["attribution"] == "no_filter"
+    arrays["clearance"][:] = 1.0
+    x[6, 0], x[6, 6] = 5.0, 6.0
+    assert attribute(arrays, safety_filter=False)["attribution"] is None  # never unsafe
 
 
 def test_a_clearance_of_zero_is_a_touch_as_for_check_and_h_zero_is_safe() -> None:
@@ -380,7 +388,11 @@ def test_an_unsafe_campaign_reports_it_and_its_failures_replay_with_check(
     res = run_campaign(spec, CampaignOptions(workers=2, out=tmp_path / "out"))
     assert [r["outcome"] for r in res.records] == [outcome, outcome]
     rec = res.records[1]
-    assert rec["first_unsafe_time"] is not None and rec["attribution"] == "model"  # no filter, no slack
+    assert all(r["first_unsafe_time"] is not None for r in res.records)
+    assert [r["attribution"] for r in res.records] == ["no_filter", "no_filter"]  # the spec turns the filter off
+    assert res.summary["overall"]["attribution"] == {"authority": 0, "model": 0, "no_filter": 2}
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "0 with the QPs feasible" in report and "2 without the safety filter" in report
     failure = tmp_path / "out" / "failures" / "1"
     assert (failure / "log.npz").is_file()
     env = {**os.environ, "PYTHONPATH": str(ROOT)}

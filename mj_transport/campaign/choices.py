@@ -4,7 +4,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["BACKENDS", "CAMPAIGN_DIR", "FAILURES", "KEEP_LOGS", "OUTCOMES", "UNSAFE", "bundled_campaigns"]
+__all__ = [
+    "ATTRIBUTIONS",
+    "BACKENDS",
+    "CAMPAIGN_DIR",
+    "FAILURES",
+    "KEEP_LOGS",
+    "OUTCOMES",
+    "UNSAFE",
+    "bundled_campaigns",
+]
 
 CAMPAIGN_DIR = Path(__file__).resolve().parents[1] / "campaigns"
 """Where the bundled campaign files live."""
@@ -16,6 +25,8 @@ OUTCOMES = ("ok", "contact", "clearance", "deadlock", "no_arrival", "diverged", 
 FAILURES = tuple(o for o in OUTCOMES if o != "ok")
 """The outcomes a campaign counts as failures unless its ``failures`` key says otherwise."""
 UNSAFE = ("contact", "clearance")
+ATTRIBUTIONS = ("authority", "model", "no_filter")
+"""What an unsafe run is attributed to (see :func:`mj_transport.campaign.worker.attribute`)."""
 
 
 def bundled_campaigns() -> list[str]:

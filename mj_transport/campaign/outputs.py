@@ -25,6 +25,7 @@ from mj_transport.io import json_safe
 __all__ = [
     "COLUMNS",
     "RunsFile",
+    "attribution_line",
     "format_table",
     "provenance",
     "read_runs",
@@ -341,8 +342,7 @@ def write_report(
         format_table(summary),
         "```",
         "",
-        f"Unsafe runs by attribution: {ov['attribution']['authority']} after the filter needed slack or a QP "
-        f"failed (out of authority), {ov['attribution']['model']} with the QPs feasible (model or estimate wrong).",
+        attribution_line(ov["attribution"]),
         "",
     ]
     for p in plots:
@@ -358,3 +358,17 @@ def write_report(
         lines.append("")
     (out / "report.md").write_text("\n".join(lines))
     return plots
+
+
+def attribution_line(counts: Mapping[str, int]) -> str:
+    """The report's sentence on the unsafe runs by attribution (``counts`` by
+    :data:`~mj_transport.campaign.choices.ATTRIBUTIONS`; a summary written before ``no_filter``
+    existed lacks it)."""
+    line = (
+        f"Unsafe runs by attribution: {counts['authority']} after the filter needed slack or a QP failed "
+        f"(out of authority), {counts['model']} with the QPs feasible (model or estimate wrong)"
+    )
+    no_filter = counts.get("no_filter", 0)
+    if no_filter:
+        line += f", {no_filter} without the safety filter (controller.safety_filter = false: no ACBF-QP ran)"
+    return line + "."

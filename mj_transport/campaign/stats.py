@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from mj_transport.campaign.choices import FAILURES, OUTCOMES, UNSAFE
+from mj_transport.campaign.choices import ATTRIBUTIONS, FAILURES, OUTCOMES, UNSAFE
 
 __all__ = [
     "PERCENTILES",
@@ -123,10 +123,7 @@ def _group(records: Sequence[Mapping[str, Any]], fails: Sequence[str]) -> dict[s
         "min_h": percentiles([r.get("min_h") for r in records]),
         "arrival_time": percentiles([r.get("arrival_time") for r in records]),
         "final_goal_error": percentiles([r.get("final_goal_error") for r in records]),
-        "attribution": {
-            "authority": sum(1 for r in unsafe if r.get("attribution") == "authority"),
-            "model": sum(1 for r in unsafe if r.get("attribution") == "model"),
-        },
+        "attribution": {a: sum(1 for r in unsafe if r.get("attribution") == a) for a in ATTRIBUTIONS},
         "sim_time_s": float(sum(r.get("sim_time_s", 0.0) for r in records)),
         "wall_time_s": float(sum(r.get("wall_time_s", 0.0) for r in records)),
     }

@@ -22,7 +22,9 @@ Outcomes, first match wins:
 
 Attribution of an unsafe run (contact or clearance) reads the log: the first unsafe state, and
 whether any ACBF slack or any failed QP came before it (``authority``: the filter ran out of
-authority) or not (``model``: the model or the estimate was wrong while the QP was feasible).
+authority) or not (``model``: the model or the estimate was wrong while the QP was feasible);
+a run whose scenario turns the safety filter off (``controller.safety_filter = false``) is
+``no_filter``: no ACBF-QP ran, so neither explanation applies.
 """
 
 from __future__ import annotations
@@ -198,19 +200,26 @@ def classify(metrics: Mapping[str, Any]) -> str:
     return "ok"
 
 
-def attribute(arrays: Mapping[str, Any]) -> dict[str, Any]:
+def attribute(arrays: Mapping[str, Any], safety_filter: bool = True) -> dict[str, Any]:
     """When the run was first unsafe and what the QPs did before, from the log.
 
     State k is unsafe when a clearance of state k is negative, when h of the true state k is
     negative (:func:`mj_transport.metrics.true_barrier_h`), or when step k - 1 (from state k - 1
     to k) had a contact. Steps before the first unsafe state k* are those with index < k*.
 
+    Args:
+        arrays: the run's log arrays.
+        safety_filter: whether the run's scenario had the safety filter on
+            (``controller.safety_filter``); off, no ACBF-QP ran and the log's ACBF columns are
+            placeholders (found, zero slack).
+
     Returns:
         ``first_unsafe_time`` [s] (None when never unsafe), ``slack_before`` (an ACBF obstacle
         slack above the solver's tolerance at some step before), ``failed_before`` (an ACLF-QP or
-        ACBF-QP without solution before), ``attribution`` (``"authority"`` when either, else
-        ``"model"``; None when never unsafe, and the three None for a log without the QPs'
-        outcomes, a custom controller's).
+        ACBF-QP without solution before), ``attribution`` (``"no_filter"`` without the safety
+        filter, whatever came before; else ``"authority"`` when either, else ``"model"``; None
+        when never unsafe, and the three None for a log without the QPs' outcomes, a custom
+        controller's).
     """
     import numpy as np
 
@@ -247,11 +256,15 @@ def attribute(arrays: Mapping[str, Any]) -> dict[str, Any]:
     slack = np.asarray(arrays["acbf_slack"])[:k, 1:]
     slack_before = bool(slack.size and np.any(slack > SLACK_TOL))
     failed_before = bool(np.any(~np.asarray(arrays["aclf_found"])[:k]) or np.any(~np.asarray(arrays["acbf_found"])[:k]))
+    if not safety_filter:
+        attribution = "no_filter"
+    else:
+        attribution = "authority" if slack_before or failed_before else "model"
     return {
         "first_unsafe_time": float(t[k]),
         "slack_before": slack_before,
         "failed_before": failed_before,
-        "attribution": "authority" if slack_before or failed_before else "model",
+        "attribution": attribution,
     }
 
 
@@ -357,7 +370,7 @@ def run_job(job: Job) -> dict[str, Any]:
             "outcome": classify(run.metrics),
             "message": "",
             **_row(run.metrics),
-            **attribute(arrays),
+            **attribute(arrays, safety_filter=scenario.controller.safety_filter),
             "sim_time_s": float(arrays["t"][-1]),
             **_provenance(job, wall),
         }
