@@ -246,8 +246,10 @@ def _summary(m: dict[str, Any]) -> str:
     between = [] if "geometric_clearance" in m else m.get("min_swept_clearance", [])  # the point mass's sweep
     least = min([*m["min_clearance"], *between], default=None)
     sw = {True: "on", False: "off", None: "-"}[m.get("switching")]
+    # without the safety filter there is no rod row (nor ACBF rows): rod_constraint is not used
+    filt = f"rod {m['rod_constraint']}" if m.get("safety_filter", True) else "no safety filter (no ACBF, no rod row)"
     line = (
-        f"{m['scenario']} [{m['plant']}, switching {sw}, rod {m['rod_constraint']}]: "
+        f"{m['scenario']} [{m['plant']}, switching {sw}, {filt}]: "
         f"arrival {'none' if arr is None else f'{arr:.2f} s'}, "
         f"min clearance {'none (no obstacles)' if least is None else f'{least:.3f} m'}, "
         f"contacts {m['contacts']}"

@@ -399,3 +399,18 @@ def test_the_mujoco_gl_values_are_those_mujoco_accepts(monkeypatch: pytest.Monke
         runpy.run_path(gl_context.__file__)
     with pytest.raises(ScenarioError, match="MUJOCO_GL"):
         check_mujoco_gl()
+
+
+@pytest.mark.parametrize("safety_filter", [True, False])
+def test_the_run_summary_names_the_rod_row_only_with_the_safety_filter(
+    safety_filter: bool, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args = ["run", "paper", "--plant", "pointmass", "--duration", "0.05", "--no-video", "--no-plots"]
+    args += ["--set", f"controller.safety_filter={str(safety_filter).lower()}", "--out", str(tmp_path)]
+    assert main(args) == 0
+    summary = capsys.readouterr().out.splitlines()[0]
+    head = summary.split("]:")[0]
+    if safety_filter:
+        assert head.endswith("rod exact"), summary
+    else:
+        assert "rod exact" not in head and head.endswith("no safety filter (no ACBF, no rod row)"), summary
