@@ -770,3 +770,33 @@ def test_a_ray_address_that_does_not_answer_in_time_names_the_wait(monkeypatch: 
     with pytest.raises(ScenarioError, match=r"--address: got '10.0.0.5:6379'; .*\(no answer within 2 s\)"):
         check_address("10.0.0.5:6379", timeout_s=2.0)
     check_address("auto", timeout_s=2.0)  # Ray finds the cluster itself: nothing to try
+
+
+def test_a_fixed_obstacle_field_can_be_set_or_gridded_whole(tmp_path: Path) -> None:
+    """'obstacles' as a whole list in [set] or [grid] (an empty field, or one of several fixed
+    fields) is a scenario value like any other (`run --set obstacles=[]` took it; a campaign
+    refused it); a part of it, or beside the random [obstacles] table, is one line naming it."""
+    from mj_transport.campaign.spec import parse_spec
+    from mj_transport.scenario import parse_scenario
+
+    head = 'name = "f"\nbase = "paper"\nruns = 1\n[set]\n"plant.kind" = "pointmass"\n'
+    spec = load_spec(_spec(tmp_path, head + '"obstacles" = []\n', "empty.toml"))
+    assert parse_scenario(spec.scenario_raw(spec.cells[0], {}, None), spec.base_source).obstacles == ()
+    field = "[{ center = [0.0, 0.0, 0.0], radius = 0.5 }]"
+    grid = load_spec(_spec(tmp_path, head + f'[grid]\n"obstacles" = [[], {field}]\n', "grid.toml"))
+    radii = [
+        [o.radius for o in parse_scenario(grid.scenario_raw(c, {}, None), grid.base_source).obstacles]
+        for c in grid.cells
+    ]
+    assert radii == [[], [0.5]]
+    field_table = "[obstacles]\ncount = [1, 2]\nradius = [0.2, 0.3]\nregion = [[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]]\n"
+    import tomllib
+
+    for text, named in (
+        (head + '"obstacles" = []\n' + field_table, 'set."obstacles"'),
+        (head + '"obstacles.0.radius" = 1.0\n', 'set."obstacles.0.radius"'),
+        (head + '[sample]\n"obstacles" = { uniform = [0.0, 1.0] }\n', 'sample."obstacles"'),
+    ):
+        with pytest.raises(ScenarioError) as exc:
+            parse_spec(tomllib.loads(text), str(tmp_path / "x.toml"))
+        assert exc.value.field == named

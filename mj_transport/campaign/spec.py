@@ -95,8 +95,11 @@ def get_dotted(raw: Mapping[str, Any], dotted: str) -> Any:
     return node
 
 
-def _is_scenario_key(key: str, known: list[str]) -> bool:
-    if key == "obstacles" or key.startswith("obstacles."):
+def _is_scenario_key(key: str, known: list[str], whole_obstacles: bool = False) -> bool:
+    """A dotted scenario key (or table); ``obstacles``, the whole list, only if ``whole_obstacles``."""
+    if key == "obstacles":
+        return whole_obstacles
+    if key.startswith("obstacles."):
         return False
     return any(k == key or k.startswith(key + ".") or key.startswith(k + ".") for k in known)
 
@@ -170,8 +173,13 @@ def _keys_table(raw: Mapping[str, Any], table: str, known: list[str]) -> Mapping
     if not isinstance(t, Mapping):
         raise ScenarioError(table, t, "expected a table of dotted scenario keys")
     for key in t:
-        if not _is_scenario_key(key, known):
-            hint = "; a random obstacle field goes in the [obstacles] table" if key.startswith("obstacles") else ""
+        if not _is_scenario_key(key, known, whole_obstacles=table in ("set", "grid")):
+            hint = ""
+            if key.startswith("obstacles"):
+                hint = (
+                    "; a random obstacle field goes in the [obstacles] table, a fixed one in [set] or [grid] "
+                    'as the whole list "obstacles" = [{ center = [x, y, z], radius = r }, ...]'
+                )
             raise ScenarioError(f'{table}."{key}"', t[key], f"not a scenario key (see `mj-transport list`){hint}")
     return t
 
@@ -259,6 +267,13 @@ def parse_spec(raw: Mapping[str, Any], source: str = "<campaign>") -> CampaignSp
             raise ScenarioError(f'grid."{key}"', values, "expected a non-empty list of values")
         grid.append((key, tuple(values)))
     obstacles = parse_obstacle_field(raw["obstacles"]) if "obstacles" in raw else None
+    for table, keys in (("set", fixed), ("grid", grid_raw)):
+        if obstacles is not None and "obstacles" in keys:
+            raise ScenarioError(
+                f'{table}."obstacles"',
+                keys["obstacles"],
+                "the [obstacles] table draws the obstacle field this fixes: keep one of them",
+            )
     spec = CampaignSpec(
         name=name,
         base=base,
