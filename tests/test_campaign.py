@@ -800,3 +800,24 @@ def test_a_fixed_obstacle_field_can_be_set_or_gridded_whole(tmp_path: Path) -> N
         with pytest.raises(ScenarioError) as exc:
             parse_spec(tomllib.loads(text), str(tmp_path / "x.toml"))
         assert exc.value.field == named
+
+
+def test_long_cell_labels_are_wrapped_on_the_plot_axis_without_a_layout_warning(tmp_path: Path) -> None:
+    """A grid over whole obstacle fields gives cell labels hundreds of characters long: the
+    cells plot wraps them to at most three lines (matplotlib warned 'Tight layout not applied')."""
+    import warnings
+
+    from mj_transport.campaign.outputs import _tick_label
+
+    field = ", ".join(f"{{ center = [{i}.0, 9.0, 0.0], radius = 0.2 }}" for i in range(8))
+    text = (
+        'name = "long"\nbase = "paper"\nruns = 1\n[set]\n"plant.kind" = "pointmass"\nduration = 0.3\n'
+        f'"controller.estimation.models" = 11\n[grid]\n"obstacles" = [[], [{field}]]\n'
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        res = run_campaign(_spec(tmp_path, text), CampaignOptions(workers=1, out=tmp_path / "out"))
+    assert (tmp_path / "out" / "cells.png").is_file()
+    label = _tick_label(res.summary["cells"][1])
+    assert len(label.splitlines()) == 3 and label.endswith("(cell 1)")
+    assert all(len(line) <= 40 for line in label.splitlines())

@@ -187,6 +187,15 @@ def _cell_label(values: Mapping[str, Any]) -> str:
     return ", ".join(f"{k}={json.dumps(v)}" for k, v in values.items()) or "all runs"
 
 
+def _tick_label(cell: Mapping[str, Any], width: int = 40) -> str:
+    """A cell's label for a plot axis: wrapped, and cut to three lines (a long value, such as an
+    obstacle field, would push the plot off its figure; the table and report keep it whole)."""
+    import textwrap
+
+    lines = textwrap.wrap(_cell_label(cell["values"]), width) or [""]
+    return "\n".join(lines[:3] if len(lines) <= 3 else [*lines[:2], f"... (cell {cell['cell']})"])
+
+
 def format_table(summary: Mapping[str, Any]) -> str:
     """The outcome table: rows of cells (and overall), columns of outcomes that occurred."""
     groups = [("overall", summary["overall"])]
@@ -315,7 +324,7 @@ def write_report(
                 ax.bar(range(len(cells)), v, bottom=bottom, label=o)
                 bottom += v
                 drawn = True
-        ax.set_xticks(range(len(cells)), [_cell_label(c["values"]) for c in cells], rotation=20, ha="right")
+        ax.set_xticks(range(len(cells)), [_tick_label(c) for c in cells], rotation=20, ha="right")
         ax.set(ylabel="fraction of runs", title="outcomes per cell")
         if drawn:
             ax.legend(fontsize=8)
