@@ -4,6 +4,7 @@ the safety filter is a sampled choice and the obstacle sits on the straight line
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -176,3 +177,32 @@ def test_estimate_through_the_command_brackets_the_known_failure_rate(
     est, mc = summary["estimate"], summary["monte_carlo"]
     assert est["lo"] <= 0.5 <= est["hi"] and mc["lo"] <= 0.5 <= mc["hi"]
     assert est["reached"] and est["cost"] == mc["n"]
+
+
+def test_a_map_axis_over_a_normal_key_keeps_to_its_valid_values(tmp_path: Path) -> None:
+    """A normal key whose lower tail is invalid (a position noise below 0, which Monte Carlo
+    redraws): the map axis spans +-6 sigma cut to the valid stretch around the mean, so every
+    cell runs (before, half the cells of N(0.02, 0.01) lay below 0 and were NaN rows)."""
+    import math
+
+    from mj_transport.falsify.runner import _map_axis
+
+    text = KNOWN.replace(
+        '"plant.gust.intensity" = { uniform = [0.0, 0.2] }',
+        '"plant.sensor_noise.position" = { normal = [0.02, 0.01] }\n"controller.u_max" = { uniform = [10.0, 20.0] }',
+    )
+    spec = load_spec(_spec(tmp_path, text))
+    axis = _map_axis(spec, space_of(spec), "plant.sensor_noise.position", 5)
+    dist = {d.key: d for d in spec.sample}["plant.sensor_noise.position"]
+    values = [float(dist.ppf([u])) for u in axis]
+    assert values[0] >= 0.0 and values[0] < 0.002  # the first valid probe above 0
+    assert values[-1] == pytest.approx(0.02 + 6 * 0.01, rel=1e-6)  # the upper tail is all valid
+    assert all(b > a for a, b in itertools.pairwise(values))
+    res = run_falsify(
+        spec.source,
+        FalsifyOptions(
+            method="random", budget=1, workers=1, out=tmp_path / "out", worst=0, video=False, shrink=False,
+            map=("plant.sensor_noise.position", "controller.u_max"), map_size=3, map_reps=1,
+        ),
+    )  # fmt: skip
+    assert res.map is not None and not any(math.isnan(v) for v in res.map.min_score.ravel())

@@ -181,13 +181,40 @@ def _cdf(d: Distribution, value: Any) -> list[float] | None:
     return [min(max(x, 0.0), 1.0) for x in u]  # ppf(1) is the upper end exactly
 
 
-def _map_axis(space: Space, col: int, n: int) -> np.ndarray:
-    """A map axis on the cube: equal slices, or for a normal key points even in z over +-MAP_Z."""
+MAP_Z_PROBES = 241  # z values tried for the valid stretch of a normal key's map axis
+
+
+def _map_axis(spec: CampaignSpec, space: Space, key: str, n: int) -> np.ndarray:
+    """A map axis on the cube: equal slices, or for a normal key points even in z over +-MAP_Z,
+    cut to the stretch of z around the mean where the key's value is valid (a position noise
+    below 0 is no scenario: Monte Carlo redraws such values, and a map cell there had no run)."""
+    from mj_transport.campaign.source import check_draw
+
+    col = space.columns(key)[0]
     if space.dims[col].kind != "normal":
         return centres(n)
     from scipy import special
 
-    return np.asarray(special.ndtr(np.linspace(-MAP_Z, MAP_Z, n)))
+    dist = {d.key: d for d in spec.sample}[key]
+    z = np.linspace(-MAP_Z, MAP_Z, MAP_Z_PROBES)
+
+    def valid(zi: float) -> bool:
+        try:
+            check_draw(spec, {key: float(dist.ppf([float(special.ndtr(zi))]))}, None)
+        except ScenarioError:
+            return False
+        return True
+
+    ok = np.array([valid(float(zi)) for zi in z])
+    mid = MAP_Z_PROBES // 2  # z = 0: the mean
+    if not ok[mid]:
+        return np.asarray(special.ndtr(np.linspace(-MAP_Z, MAP_Z, n)))  # no valid mean: the cells say so
+    lo, hi = mid, mid
+    while lo > 0 and ok[lo - 1]:
+        lo -= 1
+    while hi < MAP_Z_PROBES - 1 and ok[hi + 1]:
+        hi += 1
+    return np.asarray(special.ndtr(np.linspace(z[lo], z[hi], n)))
 
 
 def _curves_csv(path: Path, traces: Mapping[str, SearchTrace]) -> None:
@@ -400,7 +427,7 @@ def run_falsify(spec: CampaignSpec | str | Path, options: FalsifyOptions | None 
             keys = o.map
             a, b = space.columns(keys[0])[0], space.columns(keys[1])[0]
             ev_map = evaluator(out / "map")
-            grids = [_map_axis(space, space.columns(k)[0], o.map_size) for k in keys]
+            grids = [_map_axis(spec, space, k, o.map_size) for k in keys]
             fm = failure_map(
                 stage("map", ev_map, o.map_size**2 * o.map_reps),
                 space.d,
