@@ -37,12 +37,16 @@ components and :math:`s \in \{0, 1\}` whether the slack is on,
     + s(\lambda - p),
 
 so the root is one division on the segment that holds it, found by walking the (at most seven)
-kinks in order. The QP being strictly convex, this is its unique minimiser, exact to rounding:
-no iteration limit, no tolerance, no warm start, whatever the slack (OSQP, which this replaces
-on the ACLF-QP, stalls at its iteration limit on some steps where the row and the box are nearly
-parallel). The OSQP duals follow from stationarity: box row k carries
+kinks in order; on a segment where the slack is on, the division gives :math:`\delta` itself,
+:math:`\delta = (\hat\beta - c - q\,p)/(q + 1)` with :math:`c = u_{max}\sum_{k\in S}|\hat a_k|`
+and :math:`q = \sum_{k\notin S}\hat a_k^2/h` (:math:`\lambda - p` would cancel for a large p).
+The QP being strictly convex, this is its unique minimiser, exact to rounding: no iteration
+limit, no tolerance, no warm start, whatever the slack (OSQP, which this replaces on the
+ACLF-QP, stalls at its iteration limit on some steps where the row and the box are nearly
+parallel).
+The OSQP duals follow from stationarity: box row k carries
 :math:`-h u_k - \lambda\hat a_k` (zero unless saturated), the slack's bound
-:math:`\lambda - p - \delta`.
+:math:`\lambda - p` while :math:`\delta = 0` (zero once it is positive).
 """
 
 from __future__ import annotations
@@ -91,7 +95,7 @@ def solve_one_row(a: list[float], b: float, h: float, p: float, u_max: float) ->
     saturated = [False] * 6
     slack_on = False
     lam_lo = 0.0
-    lam = 0.0
+    lam = delta = 0.0
     segments = 0
     for lam_hi, k in [*kinks, (float("inf"), -2)]:
         segments += 1
@@ -103,10 +107,13 @@ def solve_one_row(a: list[float], b: float, h: float, p: float, u_max: float) ->
                 else:
                     q += a[j] * a[j]
             q /= h
-            if slack_on:
-                c -= p
-                q += 1.0
-            if q > 0.0:
+            if slack_on:  # F = c + q (p + delta) + delta: solved for delta, which lam - p would cancel
+                delta = (beta - c - q * p) / (q + 1.0)
+                lam = p + delta
+                if lam <= lam_hi:
+                    lam, delta = (lam, delta) if lam >= lam_lo else (lam_lo, lam_lo - p)
+                    break
+            elif q > 0.0:
                 lam = (beta - c) / q
                 if lam <= lam_hi:
                     lam = max(lam, lam_lo)
@@ -124,5 +131,5 @@ def solve_one_row(a: list[float], b: float, h: float, p: float, u_max: float) ->
             box[j] = -h * u[j] - lam * a[j]
         else:
             u[j] = min(max(-lam * a[j] / h, -u_max), u_max)
-    slack = max(lam - p, 0.0) if slack_on else 0.0
+    slack = max(delta, 0.0) if slack_on else 0.0
     return OneRowSolution(u, slack, lam, box, segments)

@@ -250,7 +250,9 @@ class AclfQp(_FixedCost):
         # Closed form without the box: u = 0 if b >= 0, else the projection b a (multiplier -h b),
         # which needs the scaled row to be a unit one (a row shorter than ROW_FLOOR is not: OSQP).
         projects = norm >= ROW_FLOOR and -self.h_weight * b_unit <= self.slack_penalty
-        shortcut = self.closed_form and math.isfinite(norm + b)  # non-finite data: OSQP's path reports it
+        # Non-finite data (b_unit too: a row shorter than the floor scales b by up to 1e9) go to
+        # OSQP's path, which reports them.
+        shortcut = self.closed_form and math.isfinite(norm + b_unit)
         if shortcut and (b_unit >= 0.0 or projects):
             c = min(b_unit, 0.0)
             u_list = [c1 * s * c, c2 * s * c, c3 * s * c, c4 * s * c, c5 * s * c, c6 * s * c]
@@ -268,10 +270,11 @@ class AclfQp(_FixedCost):
 
     def _exact(self, sol: OneRowSolution, start: float) -> QpOutcome:
         r"""The outcome of the exact solution (:mod:`controllers.one_row`) in OSQP's layout:
-        multipliers :math:`\lambda_V` (CLF row), the box rows' and :math:`\lambda_V - p_V - \delta`
-        (the slack's lower bound, zero once the slack is positive)."""
+        multipliers :math:`\lambda_V` (CLF row), the box rows' and :math:`\lambda_V - p_V` (the
+        slack's lower bound, while the slack is zero; zero once it is positive)."""
         lam = sol.multiplier
-        duals = np.array([lam, *sol.box_duals, lam - self.slack_penalty - sol.slack])
+        bound = 0.0 if sol.slack > 0.0 else lam - self.slack_penalty  # the slack's bound: inactive once positive
+        duals = np.array([lam, *sol.box_duals, bound])
         x = np.array([*sol.u, sol.slack])
         elapsed = (time.perf_counter() - start) * 1e6
         slack = self._zero_slack if sol.slack == 0.0 else x[6:7]

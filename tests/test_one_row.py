@@ -42,7 +42,7 @@ def test_the_solution_meets_the_kkt_conditions_of_the_qp() -> None:
         assert lam * abs(residual) <= 1e-10 * scale * scale  # complementarity
         np.testing.assert_allclose(h * u + lam * an + y, 0.0, atol=1e-12 * scale)  # stationarity in u
         # In delta: d + p - lam + y_d = 0 with y_d <= 0 the bound's multiplier and y_d d = 0.
-        assert lam - p - d <= 1e-12 * scale and (d == 0.0 or lam - p - d == 0.0)
+        assert lam - p - d <= 1e-12 * scale and (d == 0.0 or abs(lam - p - d) <= 1e-12 * scale)
         at_upper, at_lower = u == u_max, u == -u_max
         assert np.all(y[~(at_upper | at_lower)] == 0.0)
         assert np.all(y[at_upper] >= -1e-12 * scale) and np.all(y[at_lower] <= 1e-12 * scale)
@@ -96,3 +96,16 @@ def test_the_aclf_qp_never_calls_osqp_for_finite_data() -> None:
         out = qp.solve(rng.normal(size=6) * 10 ** rng.uniform(-12, 3), -float(10 ** rng.uniform(-3, 3)))
         assert out.result.found and out.result.status in (CLOSED_FORM, DUAL_ROOT)
     assert qp._qp is None
+
+
+def test_a_huge_penalty_and_a_short_row_keep_the_answer_finite_and_the_slack_exact() -> None:
+    """Found by review: with p = 1e16 the slack was lam - p, which cancelled to 0 (the row
+    violated by 0.84); a row shorter than the floor scaled b = -1e300 to -inf and gave NaN inputs
+    reported as solved. Now the slack is solved for directly, and non-finite scaled data go to
+    OSQP's path, which refuses them (u = 0, not found)."""
+    for p in (100.0, 1e16, 1e300):
+        sol = solve_one_row([0.0] * 6, -0.84, 1.0, p, 2.0)
+        assert sol.slack == pytest.approx(0.84, rel=1e-15) and sol.u == [0.0] * 6
+    out = AclfQp(1.0, 100.0, 2.0, QpSettings()).solve(np.array([1e-12, 0, 0, 0, 0, 0]), -1e300)
+    assert np.all(np.isfinite(out.u)) and np.isfinite(out.slack).all()
+    assert not out.result.found and np.array_equal(out.u, np.zeros(6))
