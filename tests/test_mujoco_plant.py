@@ -206,3 +206,25 @@ def test_physics_steps_in_one_call_give_the_same_run_and_every_contact() -> None
         mujoco.mj_setState = real_set_state
     assert touched > 20  # both the obstacle and the floor were hit
     assert 0 < calls["redo"] <= touched  # a redo only where a physics step touched (each first such step)
+
+
+def test_a_redone_control_step_counts_its_warnings_once() -> None:
+    """A control step that touches (so it is redone one physics step at a time) and warns
+    (an input of 1e12 N): the message counts the warnings as the plant that always steps one at a
+    time does (the first pass's were counted as well before: x20 against x10)."""
+    s = load_scenario("paper", {"plant.kind": "mujoco"})
+    u = np.tile([3.5, 2.5, 2.0], 2)  # toward obstacle 2
+    probe = MujocoPlant(s)
+    first = next(k for k in range(300) if probe.step(u) is not None and probe.signals()["contact_steps"].sum())
+    messages = []
+    for always_one in (False, True):
+        plant = MujocoPlant(s)
+        for _ in range(first):
+            plant._dirty = plant._dirty or always_one
+            plant.step(u)
+        plant._dirty = plant._dirty or always_one
+        with pytest.raises(PlantDivergedError) as exc:
+            plant.step(np.full(6, 1e12))
+        messages.append(str(exc.value))
+    assert "mjWARN_BADCTRL x10" in messages[1]
+    assert messages[0] == messages[1]

@@ -227,6 +227,9 @@ class MujocoPlant:
             if d.maxuse_con == 0:
                 return self._end_step(u)
             mujoco.mj_setState(m, d, self._saved, _SAVED_STATE)
+            # The warnings as they were (a new one raises in _end_step, so they were the counts
+            # last checked): the redo's warnings are then counted once.
+            self._warning_view[:] = self._warning_counts
             mujoco.mj_step1(m, d)  # what the control step started from (its contacts were read then)
         self._physics(m, d, record=True)
         return self._end_step(u)
