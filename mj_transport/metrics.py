@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import math
+import logging
 from collections.abc import Mapping
 from typing import Any
 
@@ -23,8 +23,11 @@ __all__ = [
     "true_barrier_h",
 ]
 
-SWEEP_RESOLUTION = 1e-3  # [m] a step's sweep is sampled finely enough to be within half this of its minimum
-SWEEP_MAX_SAMPLES = 4096  # samples of one step's sweep at most (a diverged run's steps can be metres long)
+SWEEP_RESOLUTION = 1e-3  # [m] a step's sweep minimum is resolved to within half this
+SWEEP_CHUNK = 2048  # steps resolved together
+SWEEP_MAX_INTERVALS = 1_000_000  # live intervals at most (memory); beyond, a coarser value, logged
+
+_log = logging.getLogger(__name__)
 
 
 def arrival_time(t: np.ndarray, x: np.ndarray, goal: np.ndarray, tol: float) -> float | None:
@@ -109,14 +112,16 @@ def swept_clearances(
     :math:`S(s, \tau) = (1-\tau)S_k(s) + \tau S_{k+1}(s)`, :math:`s, \tau \in [0, 1]`. Its
     clearance to a sphere, :math:`d(\tau) = \min_s \|S(s, \tau) - o\| - r`, moves no faster
     than the segment's fastest point, so it is Lipschitz in :math:`\tau` with
-    :math:`L_k = \max(\|p_{1,k+1} - p_{1,k}\|, \|p_{2,k+1} - p_{2,k}\|)` and the step's
-    minimum is at least :math:`\min(d(0), d(1)) - L_k/2`. Where that bound is below ``floor``
-    the step is sampled at :math:`n = \lceil L_k/\text{SWEEP\_RESOLUTION}\rceil` equal
-    intervals of :math:`\tau` (at most :data:`SWEEP_MAX_SAMPLES`): the least sample is within
-    :math:`L_k/(2n)`, half the resolution, above the step's true minimum. Elsewhere the entry is
-    :math:`\min(d(0), d(1))`, an upper bound of a minimum known to be at least ``floor``. A sphere
-    the segment passes through between two states (which the states' own clearances miss) is
-    found this way.
+    :math:`L_k = \max(\|p_{1,k+1} - p_{1,k}\|, \|p_{2,k+1} - p_{2,k}\|)`: over an interval
+    :math:`[\tau_a, \tau_b]` it is at least :math:`\min(d(\tau_a), d(\tau_b)) -
+    L_k(\tau_b - \tau_a)/2`. A step whose bound over [0, 1] is below ``floor`` is resolved by
+    branch and bound: an interval is halved (``d`` measured at its midpoint) while its bound is
+    more than half of :data:`SWEEP_RESOLUTION` below the least value found in the step, so the
+    value returned is at most that much above the step's true minimum, whatever the step's length
+    (a search over the step's own intervals: the same step gives the same value for any
+    ``floor`` that makes it a candidate). Elsewhere the entry is :math:`\min(d(0), d(1))`, an
+    upper bound of a minimum known to be at least ``floor``. A sphere the segment passes through
+    between two states (which the states' own clearances miss) is found this way.
 
     Args:
         p1: one end of the segment per state, shape (K + 1, 3) [m].
@@ -136,22 +141,54 @@ def swept_clearances(
     out = ends.copy()
     floors = np.broadcast_to(np.asarray(floor, dtype=float), (centers.shape[0],))
     for i in range(centers.shape[0]):
-        candidates = np.flatnonzero(lower[:, i] < floors[i])
-        if candidates.size == 0:
-            continue
-        n = int(min(SWEEP_MAX_SAMPLES, max(1, math.ceil(float(move[candidates].max()) / SWEEP_RESOLUTION))))
-        if n < 2:  # no interior sample: the step is the states at its ends
-            continue
-        tau = np.linspace(0.0, 1.0, n + 1)[None, 1:-1, None]  # (1, n - 1, 1): the ends are in ``at``
-        chunk = max(1, 200_000 // n)  # steps sampled together, to bound the memory
-        for start in range(0, candidates.size, chunk):
-            steps = candidates[start : start + chunk]
-            a1, b1 = p1[steps][:, None, :], p1[steps + 1][:, None, :]
-            a2, b2 = p2[steps][:, None, :], p2[steps + 1][:, None, :]
-            q1 = (a1 + tau * (b1 - a1)).reshape(-1, 3)
-            q2 = (a2 + tau * (b2 - a2)).reshape(-1, 3)
-            inner = segment_clearances(q1, q2, centers[i : i + 1], radii[i : i + 1]).reshape(steps.size, -1)
-            out[steps, i] = np.minimum(ends[steps, i], inner.min(axis=1))
+        steps = np.flatnonzero(lower[:, i] < floors[i])
+        if steps.size:
+            out[steps, i] = _resolve_steps(p1, p2, centers[i], float(radii[i]), steps, at[:, i], move)
+    return out
+
+
+def _resolve_steps(
+    p1: np.ndarray,
+    p2: np.ndarray,
+    center: np.ndarray,
+    radius: float,
+    steps: np.ndarray,
+    at: np.ndarray,
+    move: np.ndarray,
+) -> np.ndarray:
+    """Branch and bound over the sweep of each of ``steps`` against one sphere (see
+    :func:`swept_clearances`): the least clearance found per step, within half of
+    :data:`SWEEP_RESOLUTION` above its minimum. Steps go :data:`SWEEP_CHUNK` at a time; a chunk
+    whose live intervals pass :data:`SWEEP_MAX_INTERVALS` (steps kilometres long that keep a
+    near-constant clearance) stops refining there, and the coarser bound is logged."""
+    out = np.empty(steps.size)
+    half = 0.5 * SWEEP_RESOLUTION
+    for start in range(0, steps.size, SWEEP_CHUNK):
+        chunk = steps[start : start + SWEEP_CHUNK]
+        best = np.minimum(at[chunk], at[chunk + 1])
+        owner = np.arange(chunk.size)  # the step (position in ``chunk``) of each live interval
+        k = chunk.copy()
+        ta, tb = np.zeros(chunk.size), np.ones(chunk.size)
+        da, db = at[chunk], at[chunk + 1]
+        while owner.size:
+            bound = np.minimum(da, db) - 0.5 * move[k] * (tb - ta)
+            live = bound < best[owner] - half
+            owner, k, ta, tb, da, db = owner[live], k[live], ta[live], tb[live], da[live], db[live]
+            if owner.size > SWEEP_MAX_INTERVALS:
+                gap = float(np.max(best[owner] - bound[live]))
+                _log.warning("swept clearance: %d steps resolved only to %.3g m (too long)", chunk.size, gap)
+                break
+            if owner.size == 0:
+                break
+            tm = 0.5 * (ta + tb)
+            q1 = p1[k] + tm[:, None] * (p1[k + 1] - p1[k])
+            q2 = p2[k] + tm[:, None] * (p2[k + 1] - p2[k])
+            dm = segment_clearances(q1, q2, center[None, :], np.array([radius]))[:, 0]
+            np.minimum.at(best, owner, dm)
+            owner, k = np.concatenate((owner, owner)), np.concatenate((k, k))
+            ta, tb = np.concatenate((ta, tm)), np.concatenate((tm, tb))
+            da, db = np.concatenate((da, dm)), np.concatenate((dm, db))
+        out[start : start + chunk.size] = best
     return out
 
 

@@ -99,3 +99,21 @@ def test_check_fails_on_the_point_mass_when_the_rod_passes_through_a_sphere_betw
     assert main(["check", str(spec), "--out", str(tmp_path / "out")]) == 1
     out = capsys.readouterr().out
     assert "VIOLATED" in out and "between the recorded states" in out
+
+
+def test_the_sweep_is_resolved_for_any_step_length_and_the_same_for_any_floor_that_needs_it() -> None:
+    """Found by review: the sampled sweep capped a step at 4096 samples (a 100 m step through a
+    1 cm sphere read +0.002 m) and sampled a step on a grid set by the longest candidate, so the
+    metrics (floor: the states' least clearance) and the attribution (floor 0) could disagree in
+    sign. Branch and bound resolves each step on its own: -0.01 to half the resolution, the same
+    value for both floors."""
+    from mj_transport.metrics import SWEEP_RESOLUTION, swept_clearances
+
+    p1 = np.array([[-50.0, 0.5, 0.0], [50.0, 0.5, 0.0]])
+    p2 = np.array([[-50.0, -0.5, 0.0], [50.0, -0.5, 0.0]])
+    centers, radii = np.array([[0.3, 0.1, 0.0]]), np.array([0.01])
+    for floor in (0.0, 10.0, np.array([49.0])):
+        swept = swept_clearances(p1, p2, centers, radii, floor)
+        assert -0.01 <= swept[0, 0] <= -0.01 + SWEEP_RESOLUTION / 2
+    values = {float(swept_clearances(p1, p2, centers, radii, f)[0, 0]) for f in (0.0, 10.0, 49.0)}
+    assert len(values) == 1
