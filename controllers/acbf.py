@@ -7,7 +7,10 @@ with
 .. math::
 
     \epsilon^* = \mathrm{clip}\Big(\frac{(o-x_2)^T x_{12}}{\|x_{12}\|^2}, 0, 1\Big),\quad
-    d = x_{\epsilon^*} - o,\quad n = d/\|d\|,\quad h = \|d\| - r .
+    d = x_{\epsilon^*} - o,\quad n = d/\|d\|,\quad h = \|d\| - r
+
+(:math:`\epsilon^* = 0` when the drones are at one point, :math:`x_{12} = 0`: the segment is
+that point, and :math:`\epsilon^*` is clamped, so its rate term below is zero).
 
 Because :math:`\epsilon^*` minimises :math:`\|x_\epsilon - o\|`, :math:`\dot h = n^Tv_\epsilon`
 exactly. The candidate ACBF (32)/(35) is :math:`h_1 = \dot h + \gamma h`, and with
@@ -162,7 +165,7 @@ class ObstacleBarriers:
         gamma = self.params.gamma
         W = self._centers_t - x2[:, None]  # o - x2, (3, n)
         s_ = a @ W
-        raw = s_ / q
+        raw = s_ / q if q > 0.0 else np.zeros_like(s_)  # drones at one point: eps = 0
         eps = np.minimum(np.maximum(raw, 0.0), 1.0)
         D = a[:, None] * eps - W  # x_eps - o
         dist = np.sqrt(np.einsum("ij,ij->j", D, D))
@@ -235,7 +238,7 @@ class ObstacleBarriers:
         for (cx, cy, cz), r in zip(self._centers, self._radii, strict=True):
             wx, wy, wz = cx - x2x, cy - x2y, cz - x2z  # o - x2
             s_ = wx * ax + wy * ay + wz * az
-            raw = s_ / q
+            raw = s_ / q if q > 0.0 else 0.0  # drones at one point: the segment is that point (eps = 0)
             eps = 0.0 if raw <= 0.0 else (1.0 if raw >= 1.0 else raw)
             dx, dy, dz = eps * ax - wx, eps * ay - wy, eps * az - wz  # x_eps - o
             dist = math.sqrt(dx * dx + dy * dy + dz * dz)

@@ -75,7 +75,7 @@ def barrier_table(
     for i in range(n):
         wx, wy, wz = centers[i, 0] - x2x, centers[i, 1] - x2y, centers[i, 2] - x2z
         s_ = wx * ax + wy * ay + wz * az
-        raw = s_ / q
+        raw = s_ / q if q > 0.0 else 0.0  # drones at one point: the segment is that point (eps = 0)
         eps = 0.0 if raw <= 0.0 else (1.0 if raw >= 1.0 else raw)
         dx, dy, dz = eps * ax - wx, eps * ay - wy, eps * az - wz
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)

@@ -306,3 +306,31 @@ def test_rod_params_accept_zero_gains() -> None:
 def test_clf_rate_margin_is_2_p12_over_p22_minus_c3() -> None:
     assert clf_rate_margin(AclfParams()) == pytest.approx(1.0)
     assert clf_rate_margin(AclfParams(c3=0.3, clf_matrix=((2.0, 0.6), (0.6, 0.8)))) == pytest.approx(1.2 / 0.8 - 0.3)
+
+
+def test_drones_at_one_point_give_finite_rows_on_every_path() -> None:
+    """x12 = 0 (a ControllerConfig built without a scenario, or a collapse mid-run): the closest
+    point is the drones' point (eps = 0), every path gives the same finite rows, and the barrier
+    is the distance from that point (before: ZeroDivisionError in the scalar loop and the
+    kernel, NaN in the vectorised path)."""
+    from controllers.acbf import AcbfParams, ObstacleBarriers
+    from controllers.kernels import compiled
+    from controllers.model import TransportModel
+
+    model = TransportModel((1.5, 1.5))
+    centers, radii = np.array([[2.0, 0.0, 0.0], [0.0, -3.0, 1.0]]), np.array([0.5, 1.0])
+    x = np.zeros(12)
+    x[0:3] = x[6:9] = (0.5, 0.2, -0.1)
+    x[3:6], x[9:12] = (0.3, -0.2, 0.1), (0.1, 0.4, 0.0)
+    theta, phi = np.full(6, 0.7), 1.5
+    scalar = ObstacleBarriers(model, AcbfParams(), centers, radii)
+    rows, G, b = scalar.constraints_at(x, theta, phi)
+    vec = scalar.rows_vectorised(x)
+    assert np.all(rows.eps == 0.0) and np.all(np.isfinite(G)) and np.all(np.isfinite(b))
+    np.testing.assert_allclose(rows.h, np.linalg.norm(centers - x[0:3], axis=1) - radii, rtol=1e-15)
+    np.testing.assert_allclose(vec.h, rows.h, rtol=1e-15)
+    np.testing.assert_allclose(vec.Lf, rows.Lf, rtol=1e-12)
+    pytest.importorskip("numba")
+    fast = ObstacleBarriers(model, AcbfParams(), centers, radii, compiled())
+    krows, kG, kb = fast.constraints_at(x, theta, phi)
+    assert np.array_equal(krows.h, rows.h) and np.array_equal(kb, b) and np.array_equal(kG, G)
