@@ -9,7 +9,7 @@ with ``time.perf_counter``; nothing here reaches into the controller):
 * ``aclf_qp``, ``acbf_qp``: each QP's closed-form check or OSQP update and solve;
 * ``advance``: filters, update law, phi, index integral;
 * ``controller``: the whole controller step (the parts above plus the glue between them);
-* ``plant``: the plant step (MuJoCo: ten physics steps, contacts read after each);
+* ``plant``: the plant step (MuJoCo: ten physics steps, every one's contacts seen);
 * ``log``: disturbance model, plant signals and the log rows;
 * ``loop``: controller + plant + log, one control step of the loop.
 

@@ -1,7 +1,8 @@
 """CPU time of the MuJoCo plant step, replaying the recorded inputs of a ``paper`` run (open loop).
 
-Each control step is ten physics steps with the contacts read after each. The inputs of one run
-are fed to fresh plants ``--repeat`` times; steps are timed with ``time.process_time``.
+Each control step is ten physics steps, every one's contacts seen (MuJoCo's maxuse_con). The
+inputs of one run are fed to fresh plants ``--repeat`` times; steps are timed with
+``time.process_time``.
 Usage: ``python scripts/bench_plant.py [--repeat 5]``.
 """
 
