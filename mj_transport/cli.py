@@ -225,12 +225,19 @@ def video_options(args: argparse.Namespace) -> Any:
 
 def execute(scenario: Scenario, out: Path, args: argparse.Namespace | None) -> Run:
     """Runs and saves the run (metrics.json, log.npz, scenario.toml), then plots and video if asked."""
-    from mj_transport.experiment import simulate, write_products
+    from mj_transport.experiment import record_failure, simulate, write_products
 
     if args is not None and not getattr(args, "no_video", True):
         check_camera(scenario, args.camera)
     output_folder(out)  # made here, after the options are checked
-    run = simulate(scenario, progress=_progress(f"{scenario.name} [{scenario.plant.kind}]"))
+    try:
+        run = simulate(scenario, progress=_progress(f"{scenario.name} [{scenario.plant.kind}]"))
+    except MjTransportError as exc:  # diverged: the folder must not show an earlier run as this one
+        record_failure(scenario, out, str(exc))
+        raise
+    except KeyboardInterrupt:
+        record_failure(scenario, out, "interrupted")
+        raise
     run.save(out)
     if args is not None:
         video = None if getattr(args, "no_video", True) else video_options(args)

@@ -27,9 +27,11 @@ from mj_transport.io import PLOT_FILES, QUADROTOR_PLOT, VIDEO_FILE, json_safe
 from mj_transport.loop import ControllerFactory, RunLog
 from mj_transport.scenario import Scenario, parse_scenario, read_toml, scenario_to_dict
 
-__all__ = ["Run", "json_safe", "simulate", "violations", "write_scenario"]
+__all__ = ["FAILED_FILE", "Run", "json_safe", "record_failure", "simulate", "violations", "write_scenario"]
 
 METRICS_FILE, LOG_FILE, SCENARIO_FILE = "metrics.json", "log.npz", "scenario.toml"
+FAILED_FILE = "failed.txt"
+"""Written by :func:`record_failure` in place of a run that stopped: what stopped it."""
 
 
 @dataclass
@@ -67,6 +69,7 @@ class Run:
         """
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
+        (out / FAILED_FILE).unlink(missing_ok=True)  # an earlier attempt's note
         if (out / METRICS_FILE).is_file():
             for name in (VIDEO_FILE, QUADROTOR_PLOT, *PLOT_FILES, *(() if log else (LOG_FILE,))):
                 (out / name).unlink(missing_ok=True)
@@ -96,9 +99,13 @@ class Run:
         """Reads a folder written by :meth:`save`.
 
         Raises:
-            FileNotFoundError: a file is missing (the message names it).
+            FileNotFoundError: a file is missing (the message names it), or the folder holds a
+                run that stopped (:func:`record_failure`; the message gives why).
         """
         out = Path(out)
+        if (out / FAILED_FILE).is_file() and not (out / METRICS_FILE).is_file():
+            reason = (out / FAILED_FILE).read_text().strip()
+            raise FileNotFoundError(f"{out}: no saved run, the last one there stopped ({FAILED_FILE}): {reason}")
         for name in (METRICS_FILE, LOG_FILE, SCENARIO_FILE):
             if not (out / name).is_file():
                 raise FileNotFoundError(f"{out / name}: not a saved run (expected {name})")
@@ -106,6 +113,28 @@ class Run:
         log = RunLog.load(out / LOG_FILE, scenario)
         metrics = json.loads((out / METRICS_FILE).read_text())
         return cls(scenario, log, metrics)
+
+
+def record_failure(scenario: Scenario, out: Path | str, reason: str) -> Path:
+    """Marks ``out`` as the folder of a run that stopped before it finished.
+
+    An earlier run's files there (metrics, log, video, plots) are removed, so the folder does not
+    present them as this run's; the scenario is written (``mj-transport run DIR/scenario.toml``
+    repeats the attempt) and :data:`FAILED_FILE` holds ``reason``.
+
+    Returns:
+        The folder.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for name in (METRICS_FILE, LOG_FILE, VIDEO_FILE, QUADROTOR_PLOT, *PLOT_FILES):
+        (out / name).unlink(missing_ok=True)
+    try:
+        write_scenario(scenario, out / SCENARIO_FILE)
+    except (TypeError, ValueError):
+        (out / SCENARIO_FILE).unlink(missing_ok=True)
+    (out / FAILED_FILE).write_text(f"{scenario.name}: the run stopped before it finished: {reason}\n")
+    return out
 
 
 def write_scenario(scenario: Scenario, path: Path) -> None:

@@ -334,3 +334,24 @@ def test_a_finished_run_whose_scenario_toml_cannot_be_written_keeps_its_metrics_
     assert json.loads((tmp_path / "metrics.json").read_text())["arrival_time"] == run.metrics["arrival_time"]
     with np.load(tmp_path / "log.npz") as z:
         assert z["x"].shape == run["x"].shape
+
+
+def test_a_run_that_stops_leaves_no_earlier_run_in_its_folder(tmp_path: Path) -> None:
+    """Found by review: a diverged run left the folder's earlier run (metrics, log, scenario of
+    another duration and step) for render and Run.load to present as this one. Now the folder
+    holds this attempt's scenario and failed.txt with the reason, and a finished run there
+    removes the note again."""
+    from mj_transport.cli import main
+    from mj_transport.experiment import FAILED_FILE, Run
+
+    out = tmp_path / "run"
+    base = ["run", "paper", "--plant", "pointmass", "--no-video", "--no-plots", "--out", str(out)]
+    assert main([*base, "--duration", "1"]) == 0
+    assert main([*base, "--dt", "0.5", "--duration", "10"]) == 1
+    assert sorted(p.name for p in out.iterdir()) == [FAILED_FILE, "scenario.toml"]
+    assert "control_dt = 0.5" in (out / "scenario.toml").read_text()
+    assert "identification diverged" in (out / FAILED_FILE).read_text()
+    with pytest.raises(FileNotFoundError, match="stopped"):
+        Run.load(out)
+    assert main([*base, "--duration", "1"]) == 0
+    assert not (out / FAILED_FILE).exists() and Run.load(out).scenario.duration == 1.0
