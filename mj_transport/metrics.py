@@ -358,14 +358,16 @@ def _deadlock(run: RunLog, arrival: float | None, h_true: np.ndarray | None) -> 
     """``deadlock_time`` [s] and ``deadlocked`` (see :func:`deadlock_episodes`).
 
     ``deadlocked``: the run did not arrive and its last deadlock lasts until within T_w of the
-    end. Needs the paper's controller's log (``h``; ``acbf_active`` too where logged) and the
-    barrier values of the true states, ``h_true`` (:func:`true_barrier_h`).
+    end. Needs the barrier values of the true states, ``h_true`` (:func:`true_barrier_h`),
+    which every run with obstacles has, and reads ``acbf_active`` where the controller logs it
+    (a custom controller's run is judged by the same test: before, it needed the paper's ``h``
+    and a stalled baseline counted as no arrival).
     """
     a = run.arrays
-    if "h" not in a or h_true is None:
+    if h_true is None:
         return {}
     p = run.scenario.controller.deadlock
-    near = np.any(h_true[: len(a["h"])] < p.barrier_tol, axis=1)
+    near = np.any(h_true[: len(a["t"]) - 1] < p.barrier_tol, axis=1)
     if "acbf_active" in a:
         near |= np.any(a["acbf_active"], axis=1)
     t = a["t"]

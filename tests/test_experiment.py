@@ -147,6 +147,25 @@ def test_the_example_controller_runs_through_simulate() -> None:
     assert np.linalg.norm(run["x"][-1, 0:3] - goal[0]) < start_err - 1.0  # it made progress toward the goal
 
 
+def test_a_custom_controller_that_stalls_at_a_barrier_is_deadlocked_too() -> None:
+    """The deadlock metric reads the true states' barrier values, which every run has: the
+    example controller stalled in front of `deadlock`'s sphere is deadlocked like the paper's
+    stack (before: no deadlock keys without the paper's log of h, and a campaign outcome of
+    no_arrival for the baseline)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("plain_cbf", ROOT / "examples" / "plain_cbf.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    sc = load_scenario("deadlock", {"plant.kind": "pointmass", "controller.deadlock.enabled": False, "duration": 12.0})
+    paper, plain = simulate(sc), simulate(sc, controller=mod.PlainCbf)
+    assert "h" not in plain.log.arrays  # the example logs no barrier values of its own
+    for run in (paper, plain):
+        assert run.metrics["arrival_time"] is None
+        assert run.metrics["deadlocked"] and run.metrics["deadlock_time"] > 2.0
+
+
 def test_a_point_s_gives_a_finite_bound_ratio_and_valid_json(tmp_path: Path) -> None:
     """theta_min = theta_max = the truth: phi = 0 and every estimate exact, so Lemma 1's ratio is 0
     (0/0 defined as the bound holding), and metrics.json is strict JSON."""
