@@ -225,7 +225,7 @@ def video_options(args: argparse.Namespace) -> Any:
 
 def execute(scenario: Scenario, out: Path, args: argparse.Namespace | None) -> Run:
     """Runs and saves the run (metrics.json, log.npz, scenario.toml), then plots and video if asked."""
-    from mj_transport.experiment import record_failure, simulate, write_products
+    from mj_transport.experiment import clear_run, record_failure, simulate, write_products
 
     if args is not None and not getattr(args, "no_video", True):
         check_camera(scenario, args.camera)
@@ -235,8 +235,8 @@ def execute(scenario: Scenario, out: Path, args: argparse.Namespace | None) -> R
     except MjTransportError as exc:  # diverged: the folder must not show an earlier run as this one
         record_failure(scenario, out, str(exc))
         raise
-    except KeyboardInterrupt:
-        record_failure(scenario, out, "interrupted")
+    except KeyboardInterrupt:  # an earlier run's files must not pass for this one's either
+        clear_run(out)
         raise
     run.save(out)
     if args is not None:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["MjTransportError", "RunDivergedError", "ScenarioError"]
+__all__ = ["ControllerError", "MjTransportError", "RunDivergedError", "ScenarioError"]
 
 
 class MjTransportError(Exception):
@@ -12,6 +12,13 @@ class MjTransportError(Exception):
 class RunDivergedError(MjTransportError, RuntimeError):
     """A run stopped because the plant or the controller produced non-finite numbers; the message
     says when and what to change (:class:`~mj_transport.plants.PlantDivergedError` is one kind)."""
+
+
+class ControllerError(MjTransportError, TypeError, ValueError):
+    """A custom controller's step returned what the loop cannot apply (no input, the wrong shape,
+    a non-finite one, or a logged field that comes and goes); the message says when and what
+    came back. The controller's fault, not the plant's (a campaign counts it as ``error``, not
+    ``diverged``). A TypeError and a ValueError too, as these were before."""
 
 
 class ScenarioError(MjTransportError, ValueError):

@@ -27,7 +27,16 @@ from mj_transport.io import PLOT_FILES, QUADROTOR_PLOT, VIDEO_FILE, json_safe
 from mj_transport.loop import ControllerFactory, RunLog
 from mj_transport.scenario import Scenario, parse_scenario, read_toml, scenario_to_dict
 
-__all__ = ["FAILED_FILE", "Run", "json_safe", "record_failure", "simulate", "violations", "write_scenario"]
+__all__ = [
+    "FAILED_FILE",
+    "Run",
+    "clear_run",
+    "json_safe",
+    "record_failure",
+    "simulate",
+    "violations",
+    "write_scenario",
+]
 
 METRICS_FILE, LOG_FILE, SCENARIO_FILE = "metrics.json", "log.npz", "scenario.toml"
 FAILED_FILE = "failed.txt"
@@ -115,6 +124,15 @@ class Run:
         return cls(scenario, log, metrics)
 
 
+def clear_run(out: Path | str) -> Path:
+    """Removes a saved run's files from ``out`` (metrics, log, scenario, video, plots, a failure
+    note), leaving anything else; returns the folder."""
+    out = Path(out)
+    for name in (METRICS_FILE, LOG_FILE, SCENARIO_FILE, FAILED_FILE, VIDEO_FILE, QUADROTOR_PLOT, *PLOT_FILES):
+        (out / name).unlink(missing_ok=True)
+    return out
+
+
 def record_failure(scenario: Scenario, out: Path | str, reason: str) -> Path:
     """Marks ``out`` as the folder of a run that stopped before it finished.
 
@@ -125,10 +143,8 @@ def record_failure(scenario: Scenario, out: Path | str, reason: str) -> Path:
     Returns:
         The folder.
     """
-    out = Path(out)
+    out = clear_run(out)
     out.mkdir(parents=True, exist_ok=True)
-    for name in (METRICS_FILE, LOG_FILE, VIDEO_FILE, QUADROTOR_PLOT, *PLOT_FILES):
-        (out / name).unlink(missing_ok=True)
     try:
         write_scenario(scenario, out / SCENARIO_FILE)
     except (TypeError, ValueError):

@@ -32,7 +32,7 @@ from controllers import (
     initial_estimates,
 )
 from mj_transport.disturbances import Disturbances
-from mj_transport.errors import RunDivergedError, ScenarioError
+from mj_transport.errors import ControllerError, RunDivergedError, ScenarioError
 from mj_transport.plants import Plant, make_plant
 from mj_transport.scenario import Scenario, segment_clearances
 
@@ -221,14 +221,12 @@ def _run(
         except IdentificationDivergedError as exc:
             raise RunDivergedError(f"t = {k * dt:.3f} s: {exc}") from exc
         t1 = clock()
-        if type(s) in (list, tuple):  # a plain sequence of six numbers is an input too (not a NamedTuple)
-            s = np.asarray(s, dtype=float)
-        u = s if isinstance(s, np.ndarray) else getattr(s, "u", None)
-        if u is None:
-            raise TypeError(
-                f"the controller's step returned a {type(s).__name__}: expected an input (six numbers) or an "
-                "object with the input as attribute u"
-            )
+        if type(s) is ControlStep:
+            u = s.u
+        else:  # a custom controller's: checked here, before the plant sees it
+            u = _custom_input(s, k * dt)
+            if type(s) in (list, tuple):  # a plain sequence of six numbers (not a NamedTuple) is logged as u
+                s = u
         x = plant.step(u)
         t2 = clock()
         xs[k + 1] = x
@@ -379,6 +377,32 @@ class _BoundRatio:
         self._held = 0
 
 
+def _custom_input(s: Any, t: float) -> FloatArray:
+    """The input in what a custom controller's step returned at time ``t``: the result itself
+    (an array, list or tuple of six numbers) or its attribute ``u``.
+
+    Raises:
+        ControllerError: no input, not six numbers, or not finite (the controller's fault, so
+            not a plant divergence).
+    """
+    value = s if type(s) in (list, tuple) or isinstance(s, np.ndarray) else getattr(s, "u", None)
+    if value is None:
+        raise ControllerError(
+            f"t = {t:.3f} s: the controller's step returned a {type(s).__name__}: expected an input (six numbers) "
+            "or an object with the input as attribute u"
+        )
+    try:
+        u = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ControllerError(f"t = {t:.3f} s: the controller's input is not six numbers ({exc})") from None
+    if u.shape != (6,) or not np.all(np.isfinite(u)):
+        raise ControllerError(
+            f"t = {t:.3f} s: the controller's input must be six finite accelerations [m/s^2], got "
+            f"{np.array2string(u, precision=3, threshold=12)} (shape {u.shape})"
+        )
+    return u
+
+
 def parameter_truth(dist: Disturbances, k: int, n_param: int) -> FloatArray:
     """The truth a bank of ``n_param`` parameters estimates at step k, shape (n_param,).
 
@@ -404,24 +428,24 @@ def _step_arrays(steps: list[Any]) -> dict[str, np.ndarray]:
     """The per-step log arrays of the fields the controller's steps returned (see STEP_FIELDS)."""
     if not steps:
         return {}
-    if isinstance(steps[0], np.ndarray):
+    if all(isinstance(s, np.ndarray) for s in steps):
         return {"u": np.array(steps, dtype=float)}
     out: dict[str, np.ndarray] = {}
-    for name, dtype in STEP_FIELDS.items():
-        values = [getattr(s, name, None) for s in steps]
+    for name, dtype in STEP_FIELDS.items():  # a bare input (an array) among objects is their u
+        values = [s if name == "u" and isinstance(s, np.ndarray) else getattr(s, name, None) for s in steps]
         given = [v is not None for v in values]
         if not any(given):
             continue
         if not all(given):
             k = given.index(not given[0])
-            raise ValueError(
+            raise ControllerError(
                 f"controller step field {name!r} is {'set' if given[0] else 'None'} at step 0 but "
                 f"{'None' if given[0] else 'set'} at step {k}: return each logged field at every step or never"
             )
         try:
             out[name] = np.array(values, dtype=dtype)
         except ValueError as exc:
-            raise ValueError(f"controller step field {name!r} changes shape between steps ({exc})") from exc
+            raise ControllerError(f"controller step field {name!r} changes shape between steps ({exc})") from exc
     return out
 
 

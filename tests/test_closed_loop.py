@@ -147,12 +147,12 @@ def test_bound_ratio_chunks_equal_the_definition(n_param: int) -> None:
 
 
 def test_custom_controllers_that_break_the_protocol_get_a_message_naming_what() -> None:
-    """A NaN or a wrong shape from a controller stops the point-mass run like the MuJoCo plant's;
-    a field logged at some steps only is named; a plain list is an input; a frozen step object
-    is not written to."""
+    """A NaN or a wrong shape from a controller stops the run as the controller's error (not the
+    plant's divergence); a field logged at some steps only is named; a plain list is an input; a
+    frozen step object is not written to."""
     import dataclasses
 
-    from mj_transport.plants import PlantDivergedError
+    from mj_transport.errors import ControllerError
 
     scenario = load_scenario("paper", {"plant.kind": "pointmass", "duration": 0.2})
 
@@ -167,9 +167,9 @@ def test_custom_controllers_that_break_the_protocol_get_a_message_naming_what() 
     def factory(out: object):  # type: ignore[no-untyped-def]
         return lambda config, x0, dt: Constant(out)
 
-    with pytest.raises(PlantDivergedError, match="6 finite accelerations"):
+    with pytest.raises(ControllerError, match="six finite accelerations"):
         simulate(scenario, controller=factory(lambda k: np.full(6, np.nan if k > 5 else 0.0)))
-    with pytest.raises(PlantDivergedError, match="6 finite accelerations"):
+    with pytest.raises(ControllerError, match="six finite accelerations"):
         simulate(scenario, controller=factory(np.ones(1)))
 
     @dataclasses.dataclass(frozen=True)

@@ -5,8 +5,10 @@ from __future__ import annotations
 import ast
 import dataclasses
 import json
+import re
 import tomllib
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -164,6 +166,55 @@ def test_a_custom_controller_that_stalls_at_a_barrier_is_deadlocked_too() -> Non
     for run in (paper, plain):
         assert run.metrics["arrival_time"] is None
         assert run.metrics["deadlocked"] and run.metrics["deadlock_time"] > 2.0
+
+
+class _Odd:
+    """A custom controller returning ``make(step)`` at each step."""
+
+    make: Any = None
+
+    def __init__(self, config: ControllerConfig, x0: np.ndarray, dt: float) -> None:
+        self.k = 0
+
+    def step(self, x: np.ndarray) -> Any:
+        self.k += 1
+        return type(self).make(self.k)
+
+
+@pytest.mark.parametrize(
+    ("make", "words"),
+    [
+        (lambda k: np.zeros(5), "shape (5,)"),
+        (lambda k: np.array([np.nan, 0, 0, 0, 0, 0]) if k > 3 else np.zeros(6), "t = 0.030 s"),
+        (lambda k: np.zeros((2, 3)), "shape (2, 3)"),
+        (lambda k: None, "returned a NoneType"),
+        (lambda k: {"u": np.zeros(6)}, "returned a dict"),
+    ],
+)
+def test_a_custom_controllers_bad_input_is_its_error_not_a_plant_divergence(make: Any, words: str) -> None:
+    """Before, a wrong shape or a NaN from a custom controller reached the plant and was a
+    PlantDivergedError (a campaign's 'diverged'); now it is a ControllerError naming the time
+    and what came back, which a campaign counts as 'error'."""
+    from mj_transport.errors import ControllerError, RunDivergedError
+
+    ctl = type("Odd", (_Odd,), {"make": staticmethod(make)})
+    with pytest.raises(ControllerError, match=re.escape(words)) as exc:
+        simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 0.2}), controller=ctl)
+    assert not isinstance(exc.value, RunDivergedError)
+
+
+def test_a_custom_controller_may_mix_bare_inputs_and_step_objects() -> None:
+    """An array at some steps and an object with u at others: logged as one input series (was
+    numpy's 'inhomogeneous shape' after the run)."""
+    from types import SimpleNamespace
+
+    ctl = type(
+        "Mixed",
+        (_Odd,),
+        {"make": staticmethod(lambda k: np.full(6, 0.1) if k % 2 else SimpleNamespace(u=np.full(6, 0.1)))},
+    )
+    run = simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 0.2}), controller=ctl)
+    assert run["u"].shape == (20, 6) and np.all(run["u"] == 0.1)
 
 
 def test_a_point_s_gives_a_finite_bound_ratio_and_valid_json(tmp_path: Path) -> None:
