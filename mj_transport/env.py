@@ -229,6 +229,8 @@ def _check_modelled(scenario: Scenario) -> None:
 def load(scenario: Scenario | str, init_noise: float = 0.0, random: Any = None) -> control.Environment:
     """The dm_control environment of a scenario (a bundled name, a ``.toml`` path or a Scenario).
 
+    An episode is ``scenario.steps`` control steps (``duration / control_dt``), as a run of the plant.
+
     Args:
         scenario: the scenario or its name/path.
         init_noise: see :class:`TransportTask` [m/s, rad/s].
@@ -259,4 +261,8 @@ def load(scenario: Scenario | str, init_noise: float = 0.0, random: Any = None) 
         physics = TransportPhysics.from_xml_string(scene_xml(scenario))
     task = TransportTask(scenario, init_noise=init_noise, random=random)
     n_sub = round(scenario.control_dt / scenario.plant.physics_dt)
-    return control.Environment(physics, task, time_limit=scenario.duration, n_sub_steps=n_sub)
+    # dm_control ends the episode once step_count >= time_limit / (timestep * n_sub); the duration
+    # itself can give 7.000000000000001 for 7 steps (one step too many): half a step below
+    # ``scenario.steps`` ends it after exactly that many steps, as the plant runs.
+    time_limit = (scenario.steps - 0.5) * physics.timestep() * n_sub
+    return control.Environment(physics, task, time_limit=time_limit, n_sub_steps=n_sub)

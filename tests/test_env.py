@@ -76,17 +76,22 @@ def test_no_noise_starts_at_rest() -> None:
     np.testing.assert_array_equal(x, _rollout(6, init_noise=0.0))
 
 
-def test_time_limit_ends_the_episode() -> None:
-    s = load_scenario("paper", {"plant.kind": "mujoco", "duration": 0.05})
+@pytest.mark.parametrize(
+    ("kind", "duration"),
+    [("mujoco", 0.05), ("mujoco", 0.07), ("mujoco", 0.14), ("mujoco", 0.56), ("quadrotor", 0.07)],
+)
+def test_time_limit_ends_the_episode_after_the_scenarios_steps(kind: str, duration: float) -> None:
+    # 0.07 / 0.01 is 7.000000000000001: dm_control's own time limit ran 8 steps (0.14: 15, 0.56: 57)
+    s = load_scenario("paper", {"plant.kind": kind, "duration": duration})
     env = load(s)
-    env.reset()
-    steps = 0
-    ts = env.step(np.zeros(6))
-    steps += 1
-    while not ts.last():
-        ts = env.step(np.zeros(6))
-        steps += 1
-    assert steps == 5
+    for _ in range(2):  # and again after a reset
+        ts = env.reset()
+        steps = 0
+        while not ts.last():
+            ts = env.step(np.zeros(6))
+            steps += 1
+        assert steps == s.steps
+        assert env.physics.data.time == pytest.approx(s.duration)
 
 
 def test_quadrotor_kind_flies_the_quadrotor_scene_as_the_plant_does() -> None:
