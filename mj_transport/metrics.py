@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -13,6 +13,9 @@ from controllers.model import VEL_INDEX, TransportModel
 from controllers.safety_filter import SLACK_TOL
 from mj_transport.loop import RunLog
 from mj_transport.scenario import segment_clearances
+
+if TYPE_CHECKING:
+    from mj_transport.experiment import Run
 
 __all__ = [
     "SWEEP_RESOLUTION",
@@ -211,8 +214,24 @@ def _f(v: Any) -> Any:
     return float(v)
 
 
-def compute_metrics(run: RunLog) -> dict[str, Any]:
-    """The metrics of the run (the keys listed in the README)."""
+def compute_metrics(run: RunLog | Run) -> dict[str, Any]:
+    """The metrics of the run (the keys listed in the README).
+
+    Args:
+        run: the recording, a :class:`~mj_transport.loop.RunLog`, or a
+            :class:`~mj_transport.experiment.Run` (from ``simulate`` or ``Run.load``), whose log is
+            read.
+
+    Raises:
+        TypeError: ``run`` is neither.
+    """
+    if not isinstance(run, RunLog):
+        log = getattr(run, "log", None)
+        if not isinstance(log, RunLog):
+            raise TypeError(
+                f"compute_metrics: got {type(run).__name__}; expected a Run (from simulate or Run.load) or a RunLog"
+            )
+        run = log
     s = run.scenario
     a = run.arrays
     t, x, goal = a["t"], a["x"], a["goal"]

@@ -425,3 +425,21 @@ def test_a_run_that_stops_leaves_no_earlier_run_in_its_folder(tmp_path: Path) ->
         Run.load(out)
     assert main([*base, "--duration", "1"]) == 0
     assert not (out / FAILED_FILE).exists() and Run.load(out).scenario.duration == 1.0
+
+
+def test_compute_metrics_takes_a_run_or_its_log_and_refuses_anything_else(tmp_path: Path) -> None:
+    from mj_transport import compute_metrics
+
+    run = simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 1.0}))
+    run.save(tmp_path / "r")
+    timing = {"wall_time", "realtime_factor"}
+    for given in (run, Run.load(tmp_path / "r")):
+        m = compute_metrics(given)  # was AttributeError: 'Run' object has no attribute 'arrays'
+        assert set(m) == set(run.metrics)
+        same = {k: v for k, v in m.items() if k not in timing and "_us_" not in k}
+        assert json.dumps(same, default=str) == json.dumps({k: run.metrics[k] for k in same}, default=str), (
+            "metrics of a Run differ from simulate's"
+        )
+        assert compute_metrics(given.log)["arrival_time"] == m["arrival_time"]
+    with pytest.raises(TypeError, match="compute_metrics: got dict; expected a Run"):
+        compute_metrics({"arrays": {}})  # type: ignore[arg-type]
