@@ -915,11 +915,30 @@ def load_scenario(name_or_path: str, overrides: Mapping[str, Any] | None = None)
     """Loads and validates a scenario; ``overrides`` maps dotted keys to values set before checking.
 
     Example: ``load_scenario("paper", {"plant.kind": "pointmass", "controller.switching.enabled": False})``.
+
+    A value may hold numpy arrays and scalars and tuples: they are read as the lists, numbers and
+    booleans they hold (:func:`_override_value`). A table (a mapping) given for a key replaces the
+    file's table there whole: keys it leaves out take their defaults, not the file's values (give
+    dotted keys, ``"plant.gust.intensity"``, to change one value and keep the rest).
     """
     raw, source = read_scenario_toml(name_or_path)
     for key, value in (overrides or {}).items():
-        _set_path(raw, key, value)
+        _set_path(raw, key, _override_value(value))
     return parse_scenario(raw, source)
+
+
+def _override_value(value: Any) -> Any:
+    """An override as TOML would give it: numpy arrays and tuples to lists, numpy scalars to Python
+    numbers and booleans, recursively through lists and mappings (a mapping stays a table)."""
+    if isinstance(value, np.ndarray):
+        return _override_value(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Mapping):
+        return {k: _override_value(v) for k, v in value.items()}
+    if isinstance(value, tuple | list):
+        return [_override_value(v) for v in value]
+    return value
 
 
 def _plain(value: Any) -> Any:

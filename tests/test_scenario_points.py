@@ -190,3 +190,32 @@ def test_a_rod_just_over_1_mm_is_accepted_and_its_drones_never_coincide() -> Non
     with pytest.raises(ScenarioError) as err:  # one point for both: more than 1 mm off 1.1 mm
         load_scenario("paper", {"transport.rod_length": 0.0011, "transport.start": [[0.0, 0.0, 0.0]] * 2})
     assert err.value.field == "transport.start"
+
+
+def test_numpy_and_tuple_overrides_are_read_as_plain_values_and_a_table_replaces_the_files() -> None:
+    plain = load_scenario(
+        "wind",
+        {
+            "plant.drag": [1.0] * 6,
+            "plant.wind": [0.1, 0, 0],
+            "plant.seed": 3,
+            "controller.switching.enabled": False,
+            "controller.model.drone_mass": [1.2, 0.9],
+        },
+    )
+    given = load_scenario(
+        "wind",
+        {
+            "plant.drag": np.full(6, 1.0),  # were refused: "got [1.0, ...]; expected a list of 6 numbers"
+            "plant.wind": (0.1, 0, 0),
+            "plant.seed": np.int64(3),  # "got 3; expected a non-negative integer"
+            "controller.switching": {"enabled": np.bool_(False)},
+            "controller.model": {"drone_mass": (np.float64(1.2), np.array(0.9))},
+        },
+    )
+    assert given == plain
+    assert type(given.plant.seed) is int
+    # a table replaces the file's table whole: wind.toml's plant.wind is dropped, drag is required
+    with pytest.raises(ScenarioError, match=r"^plant\.drag: got None; missing"):
+        load_scenario("wind", {"plant": {"kind": np.str_("mujoco")}})
+    assert load_scenario("wind", {"plant": {"kind": "mujoco", "drag": np.ones(6)}}).plant.wind == (0.0, 0.0, 0.0)
