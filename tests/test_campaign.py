@@ -696,7 +696,9 @@ def test_a_campaign_leaves_the_processs_matplotlib_alone(tmp_path: Path) -> None
     assert got.stdout.strip().splitlines()[-1] == "False" and (tmp_path / "o" / "distributions.png").is_file()
 
 
-def test_runs_that_end_in_error_are_counted_and_their_message_printed(tmp_path: Path, monkeypatch, capsys) -> None:
+def test_runs_that_end_in_error_are_counted_and_a_campaign_of_errors_only_exits_1(
+    tmp_path: Path, monkeypatch, capsys
+) -> None:
     (tmp_path / "boom_controller.py").write_text(
         "class Boom:\n"
         "    def __init__(self, config, x0, dt):\n        pass\n"
@@ -706,9 +708,17 @@ def test_runs_that_end_in_error_are_counted_and_their_message_printed(tmp_path: 
     spec = _spec(tmp_path, SMALL.format(runs=1))
     argv = ["campaign", str(spec), "--workers", "1", "--controller", "boom_controller:Boom"]
     argv += ["--out", str(tmp_path / "o")]
-    assert main(argv) == 0
-    out = capsys.readouterr().out
-    assert "2 runs ended in error; the most common message (2): RuntimeError: boom at the first step" in out
+    assert main(argv) == 1  # every run raised: was 0
+    got = capsys.readouterr()
+    assert "2 runs ended in error; the most common message (2): RuntimeError: boom at the first step" in got.out
+    raised = [line for line in got.err.splitlines() if "raised" in line]  # besides the progress lines
+    assert raised == [
+        "mj-transport campaign: every run (2) raised; the first, run 0: RuntimeError: boom at the first step"
+    ]
+    for name in ("runs.jsonl", "results.csv", "summary.json", "table.txt", "report.md"):
+        assert (tmp_path / "o" / name).is_file(), name
+    assert main([*argv, "--only", "1"]) == 1  # a re-run of one that raised
+    assert "every run (1) raised; the first, run 1: RuntimeError" in capsys.readouterr().err
 
 
 def test_an_unreachable_ray_address_is_one_line_and_exit_2_without_a_cluster(tmp_path: Path, capsys) -> None:

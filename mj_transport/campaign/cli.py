@@ -1,6 +1,7 @@
 """``mj-transport campaign SPEC ...``: parses the options, calls :func:`run_campaign`, prints the table.
 
-Exit codes: 0 when the campaign finished (whatever its runs' outcomes), 2 for a bad spec or
+Exit codes: 0 when the campaign finished (whatever its runs' outcomes, unless every run ended in
+``error``: 1, with one line on stderr naming the first run's message), 2 for a bad spec or
 option (one line naming it), 130 when Ctrl-C stopped it (the message says how to resume).
 """
 
@@ -133,7 +134,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             )
             print(f"run {r['index']}: {r['outcome']}, least clearance {r.get('min_clearance')}{check}")
         print(f"wrote {result.out}/")
-        return 0
+        return _every_run_raised(result.records)
     print(format_table(result.summary))
     errors = Counter(r.get("message", "") for r in result.records if r["outcome"] == "error")
     if errors:  # the table counts them; the message says what to fix
@@ -147,7 +148,22 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         again = " ".join(shlex.quote(a) for a in _resume_command(args, result.out))
         print(f"interrupted after {len(result.records)} runs; resume with: {again}", file=sys.stderr)
         return EXIT_INTERRUPTED
-    return 0
+    return _every_run_raised(result.records)
+
+
+def _every_run_raised(records: list[dict[str, Any]]) -> int:
+    """1, with one line on stderr naming the first record's message, when every run ended in
+    ``error`` (nothing was measured: a controller or plant that raises, a scenario the runs
+    refuse); 0 otherwise. The outputs are written either way."""
+    if not records or any(r["outcome"] != "error" for r in records):
+        return 0
+    first = min(records, key=lambda r: r["index"])
+    print(
+        f"mj-transport campaign: every run ({len(records)}) raised; the first, run {first['index']}: "
+        f"{first.get('message', '')}",
+        file=sys.stderr,
+    )
+    return 1
 
 
 def _resume_command(args: argparse.Namespace, out: Path) -> list[str]:
