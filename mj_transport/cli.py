@@ -7,6 +7,7 @@ it. Bad input prints one line naming the field, the value and what is allowed, a
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import math
@@ -32,6 +33,7 @@ __all__ = ["main"]
 log = logging.getLogger("mj_transport")
 
 EXIT_OK, EXIT_VIOLATION, EXIT_USAGE = 0, 1, 2
+EXIT_INTERRUPTED = 130  # Ctrl-C, as the shell reports a SIGINT (and as `campaign` returns)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -229,14 +231,18 @@ def execute(scenario: Scenario, out: Path, args: argparse.Namespace | None) -> R
 
     if args is not None and not getattr(args, "no_video", True):
         check_camera(scenario, args.camera)
+    made = not out.exists()
     output_folder(out)  # made here, after the options are checked
     try:
         run = simulate(scenario, progress=_progress(f"{scenario.name} [{scenario.plant.kind}]"))
     except MjTransportError as exc:  # diverged: the folder must not show an earlier run as this one
         record_failure(scenario, out, str(exc))
         raise
-    except KeyboardInterrupt:  # an earlier run's files must not pass for this one's either
+    except KeyboardInterrupt:  # an earlier run's files must not pass for this one's; no empty folder of ours
         clear_run(out)
+        if made:
+            with contextlib.suppress(OSError):  # something else wrote there meanwhile: keep it
+                out.rmdir()
         raise
     run.save(out)
     if args is not None:
@@ -462,6 +468,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # the reader went away (`mj-transport list | head`): not an error
         sys.stderr.close()
         return EXIT_OK
+    except KeyboardInterrupt:  # Ctrl-C: one line, no traceback (`campaign` handles its own, to resume)
+        print("mj-transport: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except ScenarioError as exc:
         print(f"mj-transport: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -414,3 +414,29 @@ def test_the_run_summary_names_the_rod_row_only_with_the_safety_filter(
         assert head.endswith("rod exact"), summary
     else:
         assert "rod exact" not in head and head.endswith("no safety filter (no ACBF, no rod row)"), summary
+
+
+@pytest.mark.parametrize("command", ["run", "check"])
+def test_ctrl_c_is_one_line_exit_130_and_leaves_no_empty_folder(tmp_path: Path, command: str) -> None:
+    import signal
+    import time
+
+    out = tmp_path / "r"
+    argv = [sys.executable, "-m", "mj_transport.cli", command, "paper", "--set", "plant.kind=pointmass"]
+    argv += ["--duration", "600", "--out", str(out)]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        deadline = time.monotonic() + 60.0
+        while not out.is_dir() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)  # the folder is made just before the loop starts
+        assert out.is_dir(), "the run did not start"
+        time.sleep(1.0)
+        assert proc.poll() is None, "the run finished before Ctrl-C"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130
+    assert "Traceback" not in err
+    assert err.strip().splitlines()[-1] == "mj-transport: interrupted"
+    assert not out.exists()
