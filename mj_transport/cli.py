@@ -314,6 +314,19 @@ def cmd_check(args: argparse.Namespace) -> int:
 RENDERED_SERIES = ("t", "x", "goal")  # what every video and the trajectory plots read from a log
 
 
+def _unregistered_kind(run_dir: Path) -> str | None:
+    """The ``plant.kind`` of the run's ``scenario.toml`` when no such kind is registered, else None."""
+    from mj_transport.experiment import SCENARIO_FILE
+    from mj_transport.scenario import read_toml
+
+    try:
+        plant = read_toml(run_dir / SCENARIO_FILE).get("plant")
+    except ScenarioError:
+        return None
+    kind = plant.get("kind") if isinstance(plant, dict) else None
+    return kind if isinstance(kind, str) and kind not in registry.names() else None
+
+
 def cmd_render(args: argparse.Namespace) -> int:
     """``mj-transport render RUN_DIR``: the video and plots of a saved run, without simulating."""
     from mj_transport.experiment import Run, write_products
@@ -322,6 +335,19 @@ def cmd_render(args: argparse.Namespace) -> int:
         run = Run.load(args.run_dir)
     except FileNotFoundError as exc:
         raise ScenarioError("RUN_DIR", str(args.run_dir), f"{exc}; give a folder written by run") from None
+    except ScenarioError as exc:
+        kind = _unregistered_kind(Path(args.run_dir))
+        if kind is None:
+            raise ScenarioError(
+                "RUN_DIR", str(args.run_dir), f"its scenario.toml is refused ({exc}); run it again"
+            ) from None
+        raise ScenarioError(
+            "RUN_DIR",
+            str(args.run_dir),
+            f"its plant kind {kind!r} is not registered here (registered: {', '.join(registry.names())}); "
+            f"name the module that registers it in {PLUGINS_VARIABLE} "
+            f"({PLUGINS_VARIABLE}=my_module mj-transport render ...), its folder on PYTHONPATH",
+        ) from None
     except (ValueError, OSError, zipfile.BadZipFile) as exc:  # a torn or foreign metrics.json or log.npz
         raise ScenarioError(
             "RUN_DIR", str(args.run_dir), f"its files cannot be read ({type(exc).__name__}: {exc}); run it again"
@@ -458,8 +484,40 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+PLUGINS_VARIABLE = "MJ_TRANSPORT_PLUGINS"
+
+
+def import_plugins(environ: Mapping[str, str] | None = None) -> None:
+    """Imports the modules named in ``MJ_TRANSPORT_PLUGINS`` (comma separated), in order: a module
+    that registers a plant kind (:func:`mj_transport.plants.register`) makes it usable by every
+    command; a campaign hands the kinds so registered to its workers.
+
+    Raises:
+        ScenarioError: naming the variable and the first module that cannot be imported.
+    """
+    import importlib
+
+    value = (os.environ if environ is None else environ).get(PLUGINS_VARIABLE, "")
+    for name in (part.strip() for part in value.split(",")):
+        if not name:
+            continue
+        try:
+            importlib.import_module(name)
+        except Exception as exc:  # whatever the module raised: one line, not its traceback
+            raise ScenarioError(
+                PLUGINS_VARIABLE,
+                value,
+                f"module {name!r} cannot be imported ({type(exc).__name__}: {exc}); put its folder on PYTHONPATH",
+            ) from None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``mj-transport``."""
+    try:
+        import_plugins()  # before the parser, which lists the plant kinds
+    except ScenarioError as exc:
+        print(f"mj-transport: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
     try:

@@ -1,0 +1,70 @@
+"""MJ_TRANSPORT_PLUGINS: a plant kind of the user's own module, from the command line and in campaign workers."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+KIND_MODULE = """
+from mj_transport.plants import PlantKind, register
+from mj_transport.plants.pointmass import PointMassPlant
+
+
+class HeavierPlant(PointMassPlant):
+    kind = "heavier"
+
+
+register(PlantKind(name="heavier", factory="heavier_kind:HeavierPlant", description="the point mass, renamed"))
+"""
+
+
+def _cli(tmp_path: Path, *argv: str, plugins: str | None = "heavier_kind") -> subprocess.CompletedProcess[str]:
+    (tmp_path / "heavier_kind.py").write_text(KIND_MODULE)
+    env = {k: v for k, v in os.environ.items() if k != "MJ_TRANSPORT_PLUGINS"}
+    env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), str(ROOT), env.get("PYTHONPATH", "")])
+    if plugins is not None:
+        env["MJ_TRANSPORT_PLUGINS"] = plugins
+    cmd = [sys.executable, "-m", "mj_transport.cli", *argv]
+    return subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
+
+
+def test_a_plugin_module_registers_a_kind_for_run_and_render(tmp_path: Path) -> None:
+    out = tmp_path / "r"
+    got = _cli(tmp_path, "run", "paper", "--set", 'plant.kind="heavier"', "--duration", "1", "--no-video", "--no-plots",
+               "--out", str(out))  # fmt: skip
+    assert got.returncode == 0, got.stderr  # was 2: plant.kind 'heavier' unknown
+    assert json.loads((out / "metrics.json").read_text())["plant"] == "heavier"
+    bare = _cli(tmp_path, "render", str(out), "--no-video", plugins=None)
+    assert bare.returncode == 2
+    (line,) = bare.stderr.strip().splitlines()
+    assert "plant kind 'heavier' is not registered" in line and "MJ_TRANSPORT_PLUGINS" in line
+    assert "run it again" not in line
+    again = _cli(tmp_path, "render", str(out), "--no-video")
+    assert again.returncode == 0, again.stderr
+    assert (out / "trajectory_3d.png").is_file()
+
+
+def test_a_plugin_that_cannot_be_imported_is_one_line_naming_the_variable_and_exit_2(tmp_path: Path) -> None:
+    got = _cli(tmp_path, "list", plugins="heavier_kind, no_such_plugin_module")
+    assert got.returncode == 2
+    (line,) = got.stderr.strip().splitlines()
+    assert line.startswith("mj-transport: MJ_TRANSPORT_PLUGINS: ")
+    assert "module 'no_such_plugin_module' cannot be imported (ModuleNotFoundError" in line
+
+
+def test_a_kind_registered_by_a_plugin_reaches_the_spawned_campaign_workers(tmp_path: Path) -> None:
+    spec = tmp_path / "spec.toml"
+    spec.write_text(
+        'name = "plug"\nbase = "paper"\nruns = 2\nseed = 1\n[set]\n"plant.kind" = "heavier"\nduration = 1.0\n'
+        '"controller.estimation.models" = 11\n[sample]\n"plant.drag" = { uniform = [0.2, 1.8] }\n'
+    )
+    got = _cli(tmp_path, "campaign", str(spec), "--workers", "1", "--out", str(tmp_path / "o"))
+    assert got.returncode == 0, got.stderr
+    records = [json.loads(line) for line in (tmp_path / "o" / "runs.jsonl").read_text().splitlines()]
+    assert len(records) == 2
+    assert all(r["outcome"] != "error" for r in records), [r.get("message") for r in records]
