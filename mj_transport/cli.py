@@ -151,10 +151,21 @@ def add_set_option(p: argparse.ArgumentParser) -> None:
 
 
 def add_run_options(
-    p: argparse.ArgumentParser, video: bool = True, switching: bool = True, out: str = "renders/<scenario>"
+    p: argparse.ArgumentParser,
+    video: bool = True,
+    switching: bool = True,
+    out: str = "renders/<scenario>",
+    controller: bool = False,
 ) -> None:
-    """The options shared by ``run``, ``check`` and ``compare`` (``out``: the default output folder)."""
+    """The options shared by ``run``, ``check`` and ``compare`` (``out``: the default output folder;
+    ``controller``: also ``--controller``)."""
     p.add_argument("scenario", help="bundled scenario name or path to a .toml file")
+    if controller:
+        p.add_argument(
+            "--controller",
+            metavar="MODULE:ATTR",
+            help="a controller factory (config, x0, dt) to run instead of the paper's stack (as for campaign)",
+        )
     p.add_argument("--plant", help=f"override plant.kind ({' | '.join(registry.names())})")
     if switching:
         p.add_argument("--no-switching", action="store_true", help="keep model 1 (switching.enabled = false)")
@@ -225,8 +236,11 @@ def video_options(args: argparse.Namespace) -> Any:
     )
 
 
-def execute(scenario: Scenario, out: Path, args: argparse.Namespace | None) -> Run:
-    """Runs and saves the run (metrics.json, log.npz, scenario.toml), then plots and video if asked."""
+def execute(
+    scenario: Scenario, out: Path, args: argparse.Namespace | None, controller: Callable[..., Any] | None = None
+) -> Run:
+    """Runs and saves the run (metrics.json, log.npz, scenario.toml), then plots and video if asked
+    (``controller``: a factory to run instead of the paper's stack)."""
     from mj_transport.experiment import clear_run, record_failure, simulate, write_products
 
     if args is not None and not getattr(args, "no_video", True):
@@ -234,7 +248,7 @@ def execute(scenario: Scenario, out: Path, args: argparse.Namespace | None) -> R
     made = not out.exists()
     output_folder(out)  # made here, after the options are checked
     try:
-        run = simulate(scenario, progress=_progress(f"{scenario.name} [{scenario.plant.kind}]"))
+        run = simulate(scenario, progress=_progress(f"{scenario.name} [{scenario.plant.kind}]"), controller=controller)
     except MjTransportError as exc:  # diverged: the folder must not show an earlier run as this one
         record_failure(scenario, out, str(exc))
         raise
@@ -280,8 +294,11 @@ def _summary(m: dict[str, Any]) -> str:
 def cmd_run(args: argparse.Namespace) -> int:
     """``mj-transport run``."""
     scenario = _scenario(args)
+    from mj_transport.experiment import controller_factory
+
+    factory = controller_factory(args.controller)
     out = args.out or Path("renders") / scenario.name
-    run = execute(scenario, out, args)
+    run = execute(scenario, out, args, factory)
     print(_summary(run.metrics))
     print(f"wrote {out}/")
     return EXIT_OK
@@ -289,11 +306,12 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_check(args: argparse.Namespace) -> int:
     """``mj-transport check``: exit 0 when nothing touched an obstacle, 1 otherwise."""
-    from mj_transport.experiment import violations
+    from mj_transport.experiment import controller_factory, violations
 
     scenario = _scenario(args)
+    factory = controller_factory(args.controller)
     out = args.out or Path("renders") / f"{scenario.name}-check"
-    run = execute(scenario, out, None)
+    run = execute(scenario, out, None, factory)
     bad = violations(run.metrics, scenario)
     print(_summary(run.metrics))
     if bad:
@@ -449,10 +467,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-v", "--verbose", action="store_true", help="log progress")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     r = sub.add_parser("run", help="run a scenario; write metrics.json, log.npz, plots and video")
-    add_run_options(r)
+    add_run_options(r, controller=True)
     r.set_defaults(func=cmd_run)
     c = sub.add_parser("check", help="run a scenario; exit 1 on any contact or non-positive clearance")
-    add_run_options(c, video=False, out="renders/<scenario>-check")
+    add_run_options(c, video=False, out="renders/<scenario>-check", controller=True)
     c.set_defaults(func=cmd_check)
     ls = sub.add_parser("list", help="the bundled scenarios")
     ls.set_defaults(func=cmd_list)

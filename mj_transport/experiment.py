@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from mj_transport.errors import MjTransportError
+from mj_transport.errors import MjTransportError, ScenarioError
 from mj_transport.io import PLOT_FILES, QUADROTOR_PLOT, VIDEO_FILE, json_safe
 from mj_transport.loop import ControllerFactory, RunLog
 from mj_transport.scenario import Scenario, parse_scenario, read_toml, scenario_to_dict
@@ -31,6 +31,7 @@ __all__ = [
     "FAILED_FILE",
     "Run",
     "clear_run",
+    "controller_factory",
     "json_safe",
     "record_failure",
     "simulate",
@@ -122,6 +123,29 @@ class Run:
         log = RunLog.load(out / LOG_FILE, scenario)
         metrics = json.loads((out / METRICS_FILE).read_text())
         return cls(scenario, log, metrics)
+
+
+def controller_factory(path: str | None) -> ControllerFactory | None:
+    """The controller factory ``(config, x0, dt)`` that ``MODULE:ATTR`` names (``--controller`` of
+    run, check and campaign); None for None (the paper's stack).
+
+    Raises:
+        ScenarioError: naming ``--controller``, when it is not an importable callable.
+    """
+    from mj_transport.plants.registry import resolve
+
+    if path is None:
+        return None
+    allowed = "expected MODULE:ATTR naming an importable controller factory (config, x0, dt)"
+    if ":" not in path:
+        raise ScenarioError("--controller", path, allowed)
+    try:
+        factory = resolve(path)
+    except (ImportError, AttributeError) as exc:
+        raise ScenarioError("--controller", path, f"{allowed} ({exc})") from None
+    if not callable(factory):
+        raise ScenarioError("--controller", path, allowed)
+    return factory
 
 
 def clear_run(out: Path | str) -> Path:

@@ -443,3 +443,31 @@ def test_compute_metrics_takes_a_run_or_its_log_and_refuses_anything_else(tmp_pa
         assert compute_metrics(given.log)["arrival_time"] == m["arrival_time"]
     with pytest.raises(TypeError, match="compute_metrics: got dict; expected a Run"):
         compute_metrics({"arrays": {}})  # type: ignore[arg-type]
+
+
+def test_run_and_check_take_a_controller_and_a_campaign_failure_says_which(tmp_path: Path) -> None:
+    """--controller on run and check (it was only on campaign), and the scenario.toml of a custom
+    controller's campaign failure heads itself with the --controller to give (it replayed the
+    paper's stack silently, found by review)."""
+    import sys
+
+    from mj_transport.campaign.worker import Job, run_job
+    from mj_transport.cli import main
+
+    sys.path.insert(0, str(ROOT / "examples"))
+    try:
+        base = ["paper", "--plant", "pointmass", "--duration", "1", "--controller", "plain_cbf:PlainCbf"]
+        assert main(["run", *base, "--no-video", "--no-plots", "--out", str(tmp_path / "run")]) == 0
+        plain = json.loads((tmp_path / "run" / "metrics.json").read_text())
+        paper = simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 1.0})).metrics
+        assert plain["final_goal_error"] != paper["final_goal_error"]  # another controller flew it
+        assert main(["check", *base, "--out", str(tmp_path / "check")]) == 0
+        assert main(["run", "paper", "--controller", "no_such_module:X", "--out", str(tmp_path / "x")]) == 2
+        raw = tomllib.loads((ROOT / "mj_transport" / "scenarios" / "collision.toml").read_text()) | {"duration": 4.0}
+        raw["plant"] = {**raw["plant"], "kind": "pointmass"}
+        job = Job(0, 0, 0, 1, 0, raw, "collision", controller="plain_cbf:PlainCbf", keep="all")
+        files = run_job(job)["files"]
+        head = files["scenario.toml"].decode().splitlines()[:2]
+        assert "plain_cbf:PlainCbf" in head[0] and head[1].endswith("--controller plain_cbf:PlainCbf")
+    finally:
+        sys.path.remove(str(ROOT / "examples"))

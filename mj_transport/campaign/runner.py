@@ -137,17 +137,9 @@ def check_run_limits(run_timeout: float | None, backend: str, address: str | Non
 
 def check_controller(path: str) -> None:
     """Raises ScenarioError unless ``path`` names an importable callable ``module:attribute``."""
-    from mj_transport.plants.registry import resolve
+    from mj_transport.experiment import controller_factory
 
-    allowed = "expected MODULE:ATTR naming an importable controller factory (config, x0, dt)"
-    if ":" not in path:
-        raise ScenarioError("--controller", path, allowed)
-    try:
-        factory = resolve(path)
-    except (ImportError, AttributeError) as exc:
-        raise ScenarioError("--controller", path, f"{allowed} ({exc})") from None
-    if not callable(factory):
-        raise ScenarioError("--controller", path, allowed)
+    controller_factory(path)
 
 
 def _check_options(o: CampaignOptions, spec: CampaignSpec) -> None:

@@ -304,10 +304,18 @@ def _files(job: Job, run: Run | None, outcome: str) -> dict[str, bytes] | None:
     if run is None:
         import tomli_w
 
-        return {"scenario.toml": tomli_w.dumps(job.raw).encode()}
-    with tempfile.TemporaryDirectory(prefix="mj-campaign-") as tmp:
-        folder = run.save(tmp, log=recording)
-        return {p.name: p.read_bytes() for p in sorted(Path(folder).iterdir()) if p.is_file()}
+        files = {"scenario.toml": tomli_w.dumps(job.raw).encode()}
+    else:
+        with tempfile.TemporaryDirectory(prefix="mj-campaign-") as tmp:
+            folder = run.save(tmp, log=recording)
+            files = {p.name: p.read_bytes() for p in sorted(Path(folder).iterdir()) if p.is_file()}
+    if job.controller is not None:  # the scenario alone would replay the paper's stack
+        note = (
+            f"# This run flew the controller {job.controller} (campaign --controller), not the paper's stack:\n"
+            f"# repeat it with  mj-transport run scenario.toml --controller {job.controller}\n"
+        )
+        files["scenario.toml"] = note.encode() + files["scenario.toml"]
+    return files
 
 
 def _ids(job: Job) -> dict[str, Any]:
