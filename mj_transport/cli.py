@@ -104,9 +104,10 @@ def check_mujoco_gl(environ: Mapping[str, str] | None = None) -> None:
     """Raises a ScenarioError naming ``MUJOCO_GL`` when MuJoCo would refuse its value: its import
     raises a RuntimeError (a traceback, or every campaign run an error) wherever it comes."""
     value = (os.environ if environ is None else environ).get("MUJOCO_GL")
-    if value is None or value.strip().lower() in mujoco_gl_values():
+    accepted = mujoco_gl_values()
+    if value is None or value.strip().lower() in accepted:
         return
-    backends = mujoco_gl_values()[: mujoco_gl_values().index("glfw") + 1]
+    backends = accepted[: accepted.index("glfw") + 1]
     raise ScenarioError(
         "MUJOCO_GL",
         value,

@@ -195,15 +195,15 @@ def _resolve_steps(
     return out
 
 
-def _swept(t: np.ndarray, x: np.ndarray, s: Any) -> dict[str, Any]:
+def _swept(t: np.ndarray, x: np.ndarray, s: Any, clearance: np.ndarray) -> dict[str, Any]:
     """``min_swept_clearance`` per obstacle [m] (:func:`swept_clearances`, resolved wherever a
-    step can fall below the states' own least clearance) and the start of its step [s]."""
+    step can fall below the states' own least clearance, the log's ``clearance``) and the start
+    of its step [s]."""
     if not s.obstacles or len(t) < 2:
         return {"min_swept_clearance": [], "min_swept_clearance_time": []}
     centers = np.array([o.center for o in s.obstacles], dtype=float)
     radii = np.array([o.radius for o in s.obstacles], dtype=float)
-    floor = segment_clearances(x[:, 0:3], x[:, 6:9], centers, radii).min(axis=0)
-    swept = swept_clearances(x[:, 0:3], x[:, 6:9], centers, radii, floor)
+    swept = swept_clearances(x[:, 0:3], x[:, 6:9], centers, radii, clearance.min(axis=0))
     return {"min_swept_clearance": _f(swept.min(axis=0)), "min_swept_clearance_time": _f(t[swept.argmin(axis=0)])}
 
 
@@ -259,7 +259,7 @@ def compute_metrics(run: RunLog | Run) -> dict[str, Any]:
         "final_goal_error": _f(final_err),
         "min_clearance": _f(a["clearance"].min(axis=0)) if a["clearance"].size else [],
         "min_clearance_time": _f(t[a["clearance"].argmin(axis=0)]) if a["clearance"].size else [],
-        **_swept(t, x, s),
+        **_swept(t, x, s, a["clearance"]),
         "collision_radius": run.collision_radius,
         "safety_margin": ctl.acbf.margin,
         "contacts": 0,
