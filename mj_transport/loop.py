@@ -102,7 +102,9 @@ class Controller(Protocol):
     when present. The paper's :class:`controllers.TransportController` is the default. The loop
     keeps the returned objects until the run ends and logs their fields then, so a step must
     return a new object (with new arrays) every step and not modify an earlier step's output
-    afterwards (a bare array is copied); a logged field must be given at every step or never.
+    afterwards (a bare array is copied); a logged field must be given at every step or never, and
+    the per-obstacle fields (``h``, ``h1``, ``eps``, ``acbf_active``; ``acbf_slack`` with the
+    rod's slack first) with one value per obstacle of the scenario.
     """
 
     def step(self, x: FloatArray) -> Any:
@@ -253,7 +255,7 @@ def _run(
         arrays["x_measured"] = ys
     arrays["rod_length"] = np.linalg.norm(xs[:, 0:3] - xs[:, 6:9], axis=1)
     arrays["clearance"] = segment_clearances(xs[:, 0:3], xs[:, 6:9], centers, radii)
-    arrays.update(_step_arrays(steps))
+    arrays.update(_step_arrays(steps, len(radii)))
     arrays.update(timing)
     ratio = bound.ratios()
     if len(ratio):
@@ -424,8 +426,19 @@ def parameter_truths(dist: Disturbances, n_param: int) -> FloatArray:
     return np.hstack((theta, np.broadcast_to(force, (len(theta), force.size))))
 
 
-def _step_arrays(steps: list[Any]) -> dict[str, np.ndarray]:
-    """The per-step log arrays of the fields the controller's steps returned (see STEP_FIELDS)."""
+# Step fields with one column per obstacle (the columns the metrics and plots name obstacle by
+# obstacle), and how many more: the slacks start with the rod's.
+_PER_OBSTACLE: dict[str, int] = {"h": 0, "h1": 0, "eps": 0, "acbf_active": 0, "acbf_slack": 1}
+
+
+def _step_arrays(steps: list[Any], n_obs: int) -> dict[str, np.ndarray]:
+    """The per-step log arrays of the fields the controller's steps returned (see STEP_FIELDS).
+
+    Raises:
+        ControllerError: a field is given at some steps only, changes shape, or a per-obstacle
+            field (``h``, ``h1``, ``eps``, ``acbf_active``; ``acbf_slack`` with the rod's first)
+            does not have one column per obstacle of the scenario.
+    """
     if not steps:
         return {}
     if all(isinstance(s, np.ndarray) for s in steps):
@@ -446,6 +459,13 @@ def _step_arrays(steps: list[Any]) -> dict[str, np.ndarray]:
             out[name] = np.array(values, dtype=dtype)
         except ValueError as exc:
             raise ControllerError(f"controller step field {name!r} changes shape between steps ({exc})") from exc
+        extra = _PER_OBSTACLE.get(name)
+        if extra is not None and out[name].shape[1:] != (n_obs + extra,):
+            rod = " (the rod's slack first)" if extra else ""
+            raise ControllerError(
+                f"controller step field {name!r} has shape {out[name].shape[1:]} per step: expected "
+                f"({n_obs + extra},), one value per obstacle of the scenario{rod}"
+            )
     return out
 
 

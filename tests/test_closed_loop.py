@@ -184,3 +184,38 @@ def test_custom_controllers_that_break_the_protocol_get_a_message_naming_what() 
     assert log["phi"].shape == (20,) and "bound_ratio" in log
     with pytest.raises(ValueError, match="field 'phi' is set at step 0 but None at step 1"):
         simulate(scenario, controller=factory(lambda k: Step(np.zeros(6), 1.0 if k == 1 else None)))
+
+
+def test_a_custom_controllers_per_obstacle_fields_must_have_a_column_per_obstacle() -> None:
+    """h (and the other per-obstacle fields) of the wrong width would give metrics and plots
+    naming obstacles that do not exist, or missing some: the run says so instead."""
+    import dataclasses
+
+    from mj_transport.errors import ControllerError
+
+    scenario = load_scenario("paper", {"plant.kind": "pointmass", "duration": 0.1})
+    n = len(scenario.obstacles)
+    assert n == 4
+
+    @dataclasses.dataclass
+    class Step:
+        u: np.ndarray
+        h: np.ndarray
+        acbf_slack: np.ndarray
+
+    class Fixed:
+        def __init__(self, h_width: int, slack_width: int) -> None:
+            self.widths = h_width, slack_width
+
+        def step(self, x: np.ndarray) -> Step:
+            return Step(np.zeros(6), np.ones(self.widths[0]), np.zeros(self.widths[1]))
+
+    def run(h_width: int, slack_width: int) -> dict[str, np.ndarray]:
+        return simulate(scenario, controller=lambda c, x0, dt: Fixed(h_width, slack_width)).arrays
+
+    log = run(n, n + 1)
+    assert log["h"].shape == (10, n) and log["acbf_slack"].shape == (10, n + 1)
+    with pytest.raises(ControllerError, match=r"field 'h' has shape \(2,\) per step: expected \(4,\)"):
+        run(2, n + 1)
+    with pytest.raises(ControllerError, match=r"'acbf_slack' .* expected \(5,\).*rod's slack first"):
+        run(n, n)
