@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any, NoReturn
 from mj_transport.errors import MjTransportError, ScenarioError
 from mj_transport.io import output_file, output_folder
 from mj_transport.plants import registry
+from mj_transport.plants.registry import PLUGINS_VARIABLE
 from mj_transport.scenario import Scenario, bundled_scenarios, load_scenario
 
 if TYPE_CHECKING:
@@ -501,9 +502,6 @@ def build_parser() -> argparse.ArgumentParser:
     add_campaign_parser(sub)
     add_falsify_parser(sub)
     return p
-
-
-PLUGINS_VARIABLE = "MJ_TRANSPORT_PLUGINS"
 
 
 def import_plugins(environ: Mapping[str, str] | None = None) -> None:

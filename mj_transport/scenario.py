@@ -726,7 +726,13 @@ def _parse_plant(pl: Mapping[str, Any], control_dt: float, duration: float, sour
     _check_keys(pl, {*PLANT_KEYS, *tables}, "plant")
     kind = pl.get("kind", "pointmass")
     if kind not in registry.names():
-        raise ScenarioError("plant.kind", kind, f"expected one of {', '.join(registry.names())}")
+        raise ScenarioError(
+            "plant.kind",
+            kind,
+            f"expected one of {', '.join(registry.names())}, or a kind its module registers "
+            "(mj_transport.plants.registry.register; for mj-transport, name the module in "
+            f"{registry.PLUGINS_VARIABLE})",
+        )
     spec = registry.get(kind)
     drag = _vector(pl, "drag", "plant", 6, unit=" [N s/m]")
     physics_dt = _float(pl, "physics_dt", "plant", 0.001, positive=True, unit=" [s]")

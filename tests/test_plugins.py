@@ -49,6 +49,17 @@ def test_a_plugin_module_registers_a_kind_for_run_and_render(tmp_path: Path) -> 
     assert (out / "trajectory_3d.png").is_file()
 
 
+def test_an_unknown_kind_in_run_names_the_plugin_variable(tmp_path: Path) -> None:
+    """Without the variable, the kind is unknown, and the line says how to make it known."""
+    got = _cli(tmp_path, "run", "paper", "--set", 'plant.kind="heavier"', "--no-video", "--no-plots",
+               "--out", str(tmp_path / "r"), plugins=None)  # fmt: skip
+    assert got.returncode == 2
+    (line,) = got.stderr.strip().splitlines()
+    assert "plant.kind: got 'heavier'; expected one of pointmass, mujoco, quadrotor" in line
+    assert "registry.register" in line and "MJ_TRANSPORT_PLUGINS" in line
+    assert not (tmp_path / "r").exists()
+
+
 def test_a_plugin_that_cannot_be_imported_is_one_line_naming_the_variable_and_exit_2(tmp_path: Path) -> None:
     got = _cli(tmp_path, "list", plugins="heavier_kind, no_such_plugin_module")
     assert got.returncode == 2

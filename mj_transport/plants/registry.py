@@ -18,7 +18,11 @@ if TYPE_CHECKING:
     from mj_transport.plants.base import Plant
     from mj_transport.scenario import Scenario
 
-__all__ = ["PlantKind", "added_kinds", "get", "names", "register", "resolve"]
+__all__ = ["PLUGINS_VARIABLE", "PlantKind", "added_kinds", "get", "names", "register", "resolve"]
+
+PLUGINS_VARIABLE = "MJ_TRANSPORT_PLUGINS"
+"""The environment variable whose modules (comma separated) the command line imports before any
+command, so a kind they register can be used from ``mj-transport`` (the library never reads it)."""
 
 
 @dataclass(frozen=True)
