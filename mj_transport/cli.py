@@ -152,22 +152,29 @@ def add_set_option(p: argparse.ArgumentParser) -> None:
     )
 
 
+RUN_CONTROLLER_HELP = (
+    "a controller factory (config, x0, dt) to run instead of the paper's stack (as for campaign); "
+    "the run's scenario.toml names it"
+)
+COMPARE_CONTROLLER_HELP = (
+    "a controller factory (config, x0, dt) to compare with the paper's stack on the same scenario: the arms "
+    "are then paper/ (the paper's stack, switching as the scenario sets it; --set may set it) and custom/ "
+    "(this controller) instead of switching on/ and off/, which are internals of the paper's stack"
+)
+
+
 def add_run_options(
     p: argparse.ArgumentParser,
     video: bool = True,
     switching: bool = True,
     out: str = "renders/<scenario>",
-    controller: bool = False,
+    controller: str | None = None,
 ) -> None:
     """The options shared by ``run``, ``check`` and ``compare`` (``out``: the default output folder;
-    ``controller``: also ``--controller``)."""
+    ``controller``: the help of ``--controller``, None for no such option)."""
     p.add_argument("scenario", help="bundled scenario name or path to a .toml file")
-    if controller:
-        p.add_argument(
-            "--controller",
-            metavar="MODULE:ATTR",
-            help="a controller factory (config, x0, dt) to run instead of the paper's stack (as for campaign)",
-        )
+    if controller is not None:
+        p.add_argument("--controller", metavar="MODULE:ATTR", help=controller)
     p.add_argument("--plant", help=f"override plant.kind ({' | '.join(registry.names())})")
     if switching:
         p.add_argument("--no-switching", action="store_true", help="keep model 1 (switching.enabled = false)")
@@ -238,21 +245,25 @@ def video_options(args: argparse.Namespace) -> Any:
     )
 
 
-def execute(
-    scenario: Scenario, out: Path, args: argparse.Namespace | None, controller: Callable[..., Any] | None = None
-) -> Run:
+def execute(scenario: Scenario, out: Path, args: argparse.Namespace | None, controller: str | None = None) -> Run:
     """Runs and saves the run (metrics.json, log.npz, scenario.toml), then plots and video if asked
-    (``controller``: a factory to run instead of the paper's stack)."""
-    from mj_transport.experiment import clear_run, record_failure, simulate, write_products
+    (``controller``: the ``MODULE:ATTR`` of a factory to run instead of the paper's stack, which
+    heads the scenario.toml written).
 
+    Raises:
+        ScenarioError: a bad ``--camera`` or ``--controller``, before the folder is made.
+    """
+    from mj_transport.experiment import clear_run, controller_factory, record_failure, simulate, write_products
+
+    factory = controller_factory(controller)
     if args is not None and not getattr(args, "no_video", True):
         check_camera(scenario, args.camera)
     made = not out.exists()
     output_folder(out)  # made here, after the options are checked
     try:
-        run = simulate(scenario, progress=_progress(f"{scenario.name} [{scenario.plant.kind}]"), controller=controller)
+        run = simulate(scenario, progress=_progress(f"{scenario.name} [{scenario.plant.kind}]"), controller=factory)
     except MjTransportError as exc:  # diverged: the folder must not show an earlier run as this one
-        record_failure(scenario, out, str(exc))
+        record_failure(scenario, out, str(exc), controller)
         raise
     except KeyboardInterrupt:  # an earlier run's files must not pass for this one's; no empty folder of ours
         clear_run(out)
@@ -260,7 +271,7 @@ def execute(
             with contextlib.suppress(OSError):  # something else wrote there meanwhile: keep it
                 out.rmdir()
         raise
-    run.save(out)
+    run.save(out, controller=controller)
     if args is not None:
         video = None if getattr(args, "no_video", True) else video_options(args)
         done = write_products(run, out, plots=not getattr(args, "no_plots", True), video=video)
@@ -296,11 +307,8 @@ def _summary(m: dict[str, Any]) -> str:
 def cmd_run(args: argparse.Namespace) -> int:
     """``mj-transport run``."""
     scenario = _scenario(args)
-    from mj_transport.experiment import controller_factory
-
-    factory = controller_factory(args.controller)
     out = args.out or Path("renders") / scenario.name
-    run = execute(scenario, out, args, factory)
+    run = execute(scenario, out, args, args.controller)
     print(_summary(run.metrics))
     print(f"wrote {out}/")
     return EXIT_OK
@@ -308,12 +316,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_check(args: argparse.Namespace) -> int:
     """``mj-transport check``: exit 0 when nothing touched an obstacle, 1 otherwise."""
-    from mj_transport.experiment import controller_factory, violations
+    from mj_transport.experiment import violations
 
     scenario = _scenario(args)
-    factory = controller_factory(args.controller)
     out = args.out or Path("renders") / f"{scenario.name}-check"
-    run = execute(scenario, out, None, factory)
+    run = execute(scenario, out, None, args.controller)
     bad = violations(run.metrics, scenario)
     print(_summary(run.metrics))
     if bad:
@@ -390,19 +397,26 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    """``mj-transport compare``: exit 0 once everything is written."""
+    """``mj-transport compare``: exit 0 once everything is written (switching on and off, or with
+    ``--controller`` the paper's stack and that controller; see :mod:`mj_transport.compare`)."""
     from mj_transport.compare import KEY_METRICS, check_overrides, run_compare
+    from mj_transport.experiment import controller_factory
 
     video = None if args.no_video else video_options(args)
     name = Path(args.scenario).stem if args.scenario.endswith(".toml") else args.scenario
-    check_overrides(overrides(args))  # before the output folder is made
+    check_overrides(overrides(args), args.controller)  # before the output folder is made
+    controller_factory(args.controller)  # likewise: a bad path is one line, nothing written
     out = output_folder(args.out or Path("renders") / f"{name}-compare")
     if video is not None:
         check_camera(_scenario(args), args.camera)
-    result = run_compare(args.scenario, out, overrides(args), plots=not args.no_plots, video=video)
-    for key in ("on", "off"):
+    result = run_compare(
+        args.scenario, out, overrides(args), plots=not args.no_plots, video=video, controller=args.controller
+    )
+    labels: dict[str, str] = result["labels"]
+    width = max(len(label) for label in labels.values())
+    for key, label in labels.items():
         r = result["runs"][key]
-        print(f"switching {key:3s}: " + ", ".join(f"{k} {_fmt(r[k])}" for k in KEY_METRICS))
+        print(f"{label:{width}s}: " + ", ".join(f"{k} {_fmt(r[k])}" for k in KEY_METRICS if k in r))
     print(f"wrote {out}/")
     return EXIT_OK
 
@@ -469,10 +483,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-v", "--verbose", action="store_true", help="log progress")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     r = sub.add_parser("run", help="run a scenario; write metrics.json, log.npz, plots and video")
-    add_run_options(r, controller=True)
+    add_run_options(r, controller=RUN_CONTROLLER_HELP)
     r.set_defaults(func=cmd_run)
     c = sub.add_parser("check", help="run a scenario; exit 1 on any contact or non-positive clearance")
-    add_run_options(c, video=False, out="renders/<scenario>-check", controller=True)
+    add_run_options(c, video=False, out="renders/<scenario>-check", controller=RUN_CONTROLLER_HELP)
     c.set_defaults(func=cmd_check)
     ls = sub.add_parser("list", help="the bundled scenarios")
     ls.set_defaults(func=cmd_list)
@@ -485,9 +499,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_set_option(b)
     b.set_defaults(func=cmd_bench)
     cmp = sub.add_parser(
-        "compare", help="run a scenario with switching on and off; overlay plots and a side-by-side video"
+        "compare",
+        help="run a scenario with switching on and off (with --controller: the paper's stack and that "
+        "controller); overlay plots and a side-by-side video",
     )
-    add_run_options(cmp, switching=False, out="renders/<scenario>-compare")
+    add_run_options(cmp, switching=False, out="renders/<scenario>-compare", controller=COMPARE_CONTROLLER_HELP)
     cmp.set_defaults(func=cmd_compare)
     rd = sub.add_parser("render", help="re-render the video and plots of a saved run (no simulation)")
     rd.add_argument(

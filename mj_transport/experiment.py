@@ -32,6 +32,7 @@ __all__ = [
     "Run",
     "clear_run",
     "controller_factory",
+    "controller_note",
     "json_safe",
     "record_failure",
     "simulate",
@@ -62,12 +63,14 @@ class Run:
         """A recorded series, ``run["u"]`` for ``run.log.arrays["u"]``."""
         return self.log.arrays[key]
 
-    def save(self, out: Path | str, log: bool = True) -> Path:
+    def save(self, out: Path | str, log: bool = True, controller: str | None = None) -> Path:
         """Writes ``metrics.json``, ``scenario.toml`` and (unless ``log`` is False) ``log.npz``.
 
         A folder that held an earlier run loses that run's video, plots and (with ``log`` False)
         log first, so that what it holds is this run's alone (they are written again from this
-        run when asked for).
+        run when asked for). ``controller``: the ``MODULE:ATTR`` of the custom controller that
+        flew the run, which heads ``scenario.toml`` (:func:`controller_note`); None: the paper's
+        stack.
 
         Returns:
             The folder.
@@ -85,7 +88,7 @@ class Run:
                 (out / name).unlink(missing_ok=True)
         unwritten: Exception | None = None
         try:
-            write_scenario(self.scenario, out / SCENARIO_FILE)
+            write_scenario(self.scenario, out / SCENARIO_FILE, controller)
         except (TypeError, ValueError) as exc:  # the run is finished: keep what it measured
             (out / SCENARIO_FILE).unlink(missing_ok=True)
             unwritten = exc
@@ -127,7 +130,7 @@ class Run:
 
 def controller_factory(path: str | None) -> ControllerFactory | None:
     """The controller factory ``(config, x0, dt)`` that ``MODULE:ATTR`` names (``--controller`` of
-    run, check and campaign); None for None (the paper's stack).
+    run, check, compare, campaign and falsify); None for None (the paper's stack).
 
     Raises:
         ScenarioError: naming ``--controller``, when it is not an importable callable.
@@ -148,6 +151,15 @@ def controller_factory(path: str | None) -> ControllerFactory | None:
     return factory
 
 
+def controller_note(controller: str) -> str:
+    """The comment lines that head the ``scenario.toml`` of a run the custom controller
+    ``controller`` (``MODULE:ATTR``) flew: the file alone would replay the paper's stack."""
+    return (
+        f"# This run flew the controller {controller} (--controller), not the paper's stack:\n"
+        f"# repeat it with  mj-transport run scenario.toml --controller {controller}\n"
+    )
+
+
 def clear_run(out: Path | str) -> Path:
     """Removes a saved run's files from ``out`` (metrics, log, scenario, video, plots, a failure
     note), leaving anything else; returns the folder."""
@@ -157,12 +169,13 @@ def clear_run(out: Path | str) -> Path:
     return out
 
 
-def record_failure(scenario: Scenario, out: Path | str, reason: str) -> Path:
+def record_failure(scenario: Scenario, out: Path | str, reason: str, controller: str | None = None) -> Path:
     """Marks ``out`` as the folder of a run that stopped before it finished.
 
     An earlier run's files there (metrics, log, video, plots) are removed, so the folder does not
     present them as this run's; the scenario is written (``mj-transport run DIR/scenario.toml``
-    repeats the attempt) and :data:`FAILED_FILE` holds ``reason``.
+    repeats the attempt, with ``--controller`` where ``controller`` names a custom one: the file
+    says so) and :data:`FAILED_FILE` holds ``reason``.
 
     Returns:
         The folder.
@@ -170,18 +183,20 @@ def record_failure(scenario: Scenario, out: Path | str, reason: str) -> Path:
     out = clear_run(out)
     out.mkdir(parents=True, exist_ok=True)
     try:
-        write_scenario(scenario, out / SCENARIO_FILE)
+        write_scenario(scenario, out / SCENARIO_FILE, controller)
     except (TypeError, ValueError):
         (out / SCENARIO_FILE).unlink(missing_ok=True)
     (out / FAILED_FILE).write_text(f"{scenario.name}: the run stopped before it finished: {reason}\n")
     return out
 
 
-def write_scenario(scenario: Scenario, path: Path) -> None:
-    """Writes the fully resolved scenario as TOML (runnable with ``mj-transport run``)."""
+def write_scenario(scenario: Scenario, path: Path, controller: str | None = None) -> None:
+    """Writes the fully resolved scenario as TOML (runnable with ``mj-transport run``), headed by
+    :func:`controller_note` when ``controller`` names the custom controller that flew it."""
     import tomli_w
 
-    header = "# Resolved scenario written by mj_transport: every default is written out.\n"
+    header = "" if controller is None else controller_note(controller)
+    header += "# Resolved scenario written by mj_transport: every default is written out.\n"
     bound = scenario.input_bound
     if bound is not None:
         header += (

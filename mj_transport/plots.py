@@ -558,16 +558,21 @@ def _overlay_clearance(runs: Mapping[str, RunLog], path: Path) -> Path:
 
 
 def _overlay_estimates(runs: Mapping[str, RunLog], path: Path) -> Path:
+    """The estimates and ``phi`` of the runs that log them (a custom controller may log neither:
+    it is named in the title); a KeyError when none does."""
+    everyone = _run_styles(runs)
+    styles = [s for s in everyone if "theta_hat" in s[1] and "phi" in s[1]]
+    if not styles:
+        raise KeyError("theta_hat")
     fig = _figure(8.0, 7.0)
     axes: Any = fig.subplots(4, 2, sharex=True).ravel()
-    styles = _run_styles(runs)
     for i in range(6):
         ax: Axes = axes[i]
         for label, run, color in styles:
             ax.plot(_step_times(run), run["theta_hat"][:, i], color=color, lw=1.1, label=label)
         ax.step(
-            _step_times(styles[0][1]),
-            styles[0][1]["theta_true"][:, i],
+            _step_times(everyone[0][1]),
+            everyone[0][1]["theta_true"][:, i],
             where="post",
             color="k",
             ls="--",
@@ -587,7 +592,11 @@ def _overlay_estimates(runs: Mapping[str, RunLog], path: Path) -> Path:
     axp.set_xlabel("time [s]")
     axp.grid(alpha=0.3)
     axp.legend(fontsize=7)
-    fig.suptitle(f"Fig. 10: selected estimate and error bound, {' vs '.join(runs)}", fontsize=10)
+    title = f"Fig. 10: selected estimate and error bound, {' vs '.join(s[0] for s in styles)}"
+    silent = [s[0] for s in everyone if s not in styles]
+    if silent:
+        title += f" ({', '.join(silent)}: no estimate logged)"
+    fig.suptitle(title, fontsize=10)
     return _save(fig, path)
 
 
@@ -600,7 +609,8 @@ def write_overlay_plots(runs: Mapping[str, RunLog], out_dir: Path) -> list[Path]
         out_dir: folder to write into (created if missing).
 
     Returns:
-        The written files, in the order of :data:`OVERLAY_FILES`.
+        The written files, in the order of :data:`OVERLAY_FILES`; the estimates are drawn for
+        the runs that log them (a custom controller may not), and skipped when none does.
 
     Raises:
         ValueError: ``runs`` is empty.
@@ -610,4 +620,10 @@ def write_overlay_plots(runs: Mapping[str, RunLog], out_dir: Path) -> list[Path]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     fns = (_overlay_trajectory, _overlay_goal_distance, _overlay_clearance, _overlay_estimates)
-    return [fn(runs, out_dir / name) for fn, name in zip(fns, OVERLAY_FILES, strict=True)]
+    written = []
+    for fn, name in zip(fns, OVERLAY_FILES, strict=True):
+        try:
+            written.append(fn(runs, out_dir / name))
+        except KeyError as exc:  # a series no run logs (custom controllers): no such plot
+            log.info("%s skipped: no run has the %s series", name, exc)
+    return written

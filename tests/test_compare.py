@@ -87,3 +87,40 @@ def test_compare_keeps_the_other_switching_keys_of_a_set() -> None:
     from mj_transport.compare import check_overrides
 
     check_overrides({"controller.switching.xi": 0.01, "controller.switching": {"xi": 0.01}, "controller.u_max": 5})
+
+
+def test_compare_with_a_controller_flies_it_against_the_papers_stack(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--controller``: the arms are the paper's stack (paper/) and the custom controller
+    (custom/) on one scenario; the switching key is then the user's to set (compare sets none)."""
+    import numpy as np
+
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "examples"))
+    out, mine = tmp_path / "cmp", "plain_cbf:PlainCbf"
+    argv = ["compare", "paper", "--plant", "pointmass", "--duration", "0.5", "--no-video", "--out", str(out)]
+    assert main([*argv, "--controller", mine, "--set", "controller.switching.enabled=false"]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    assert printed[0].startswith("paper's stack") and printed[1].startswith(mine)
+    summary = json.loads((out / "comparison.json").read_text())
+    assert summary["controller"] == mine and set(summary["runs"]) == {"paper", "custom"}
+    assert summary["runs"]["paper"]["switch_count"] == 0  # the --set reached the paper's stack
+    assert "switch_count" not in summary["runs"]["custom"]  # the plain CBF-QP has no switching to count
+    with np.load(out / "paper" / "log.npz") as paper, np.load(out / "custom" / "log.npz") as custom:
+        assert "j_star" in paper.files and "j_star" not in custom.files  # another controller flew custom/
+        assert np.array_equal(paper["x"][0], custom["x"][0]) and not np.allclose(paper["u"], custom["u"])
+    assert (out / "custom" / "scenario.toml").read_text().splitlines()[1].endswith(f"--controller {mine}")
+    assert not (out / "paper" / "scenario.toml").read_text().startswith("# This run flew")
+    for name in OVERLAY_FILES:  # the estimates drawn for the arm that logs them
+        assert (out / name).is_file()
+
+
+@pytest.mark.parametrize("path", ["no_such_module:Factory", "mj_transport:no_such_factory", "plain_cbf"])
+def test_compare_refuses_a_controller_it_cannot_import(
+    path: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "cmp"
+    assert main(["compare", "paper", "--no-video", "--out", str(out), "--controller", path]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"mj-transport: --controller: got {path!r}; expected MODULE:ATTR")
+    assert not out.exists()  # nothing run or written

@@ -461,6 +461,8 @@ def test_run_and_check_take_a_controller_and_a_campaign_failure_says_which(tmp_p
         plain = json.loads((tmp_path / "run" / "metrics.json").read_text())
         paper = simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 1.0})).metrics
         assert plain["final_goal_error"] != paper["final_goal_error"]  # another controller flew it
+        # its scenario.toml says so: alone, the file would replay the paper's stack
+        assert (tmp_path / "run" / "scenario.toml").read_text().splitlines()[1].endswith(base[-1])
         assert main(["check", *base, "--out", str(tmp_path / "check")]) == 0
         assert main(["run", "paper", "--controller", "no_such_module:X", "--out", str(tmp_path / "x")]) == 2
         raw = tomllib.loads((ROOT / "mj_transport" / "scenarios" / "collision.toml").read_text()) | {"duration": 4.0}

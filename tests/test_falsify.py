@@ -56,6 +56,9 @@ def test_a_spec_with_nothing_to_sample_is_a_clear_error(tmp_path: Path, capsys: 
         (["--map", "plant.gust.intensity,controller.u_max", "--map-reps", "0"], "--map-reps"),
         (["--run-timeout", "-1"], "--run-timeout"),
         (["--run-timeout", "nan"], "--run-timeout"),
+        (["--controller", "no_such_module:Factory"], "--controller"),  # cannot be imported
+        (["--controller", "mj_transport:no_such_factory"], "--controller"),  # no such attribute
+        (["--controller", "plain_cbf"], "--controller"),  # no MODULE:ATTR
     ],
 )
 def test_a_bad_falsify_option_is_one_line_before_any_run(
@@ -206,3 +209,32 @@ def test_a_map_axis_over_a_normal_key_keeps_to_its_valid_values(tmp_path: Path) 
         ),
     )  # fmt: skip
     assert res.map is not None and not any(math.isnan(v) for v in res.map.min_score.ravel())
+
+
+def test_falsify_flies_a_custom_controller_and_its_records_and_failures_name_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--controller`` flies every evaluation (on the spawned workers too): with the filter off,
+    where the paper's stack enters the obstacle (the known failure set above), the example's
+    plain CBF-QP, which always filters, stays out. The records, ``falsify.json`` and the failures'
+    ``scenario.toml`` name it, and a replay must give it."""
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "examples"))  # the workers' sys.path
+    spec, out, mine = str(_spec(tmp_path, KNOWN)), tmp_path / "f", "plain_cbf:PlainCbf"
+    argv = ["falsify", spec, "--method", "random", "--budget", "2", "--batch", "2", "--workers", "2"]
+    assert main([*argv, "--no-baseline", "--no-video", "--worst", "1", "--out", str(out), "--controller", mine]) == 0
+    records = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+    assert len(records) == 2 and all(r["outcome"] != "error" and r["controller"] == mine for r in records), records
+    assert any(r["values"]["controller.safety_filter"] is False for r in records)  # the paper's stack fails these
+    assert all(r["score"] > 0.0 for r in records)  # ... and the plain CBF-QP does not: it flew them
+    assert json.loads((out / "falsify.json").read_text())["controller"] == mine
+    failed = sorted((out / "failures").glob("*/scenario.toml"))  # no_arrival counts here: 4 s is short
+    assert failed and all(f.read_text().splitlines()[1].endswith(f"--controller {mine}") for f in failed)
+    worst = next(iter((out / "only").glob("*/scenario.toml")))  # the replay flew it too
+    assert worst.read_text().startswith(f"# This run flew the controller {mine}")
+    capsys.readouterr()
+    index = worst.parent.name
+    assert main(["campaign", spec, "--out", str(out), "--only", index]) == 2  # the paper's stack: refused
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"give --controller {mine}" in err[0], err
+    assert main(["campaign", spec, "--out", str(out), "--only", index, "--controller", mine]) == 0
+    assert "same as the campaign's record" in capsys.readouterr().out

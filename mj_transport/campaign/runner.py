@@ -267,6 +267,21 @@ def _same_campaign(spec: CampaignSpec, o: CampaignOptions, meta_path: Path, opti
             )
 
 
+def _same_controller(o: CampaignOptions, records: Sequence[Mapping[str, Any]], out: Path) -> None:
+    """Refuses to replay a record with another controller than the one that flew it: a record
+    names its custom controller (``controller``), a record without one the paper's stack flew."""
+    for r in records:
+        flew = r.get("controller")
+        if flew != o.controller:
+            give = f"--controller {flew}" if flew is not None else "no --controller"
+            who = f"the controller {flew}" if flew is not None else "the paper's stack"
+            raise ScenarioError(
+                "--controller",
+                o.controller,
+                f"record {r['index']} of {out}/runs.jsonl was flown by {who}; give {give} to replay it",
+            )
+
+
 def _run_only(spec: CampaignSpec, o: CampaignOptions, out: Path, t0: float) -> CampaignResult:
     assert o.only is not None
     n_cells = len(spec.cells)
@@ -279,6 +294,8 @@ def _run_only(spec: CampaignSpec, o: CampaignOptions, out: Path, t0: float) -> C
         raise ScenarioError(
             "--only", missing, f"no such records in {out}/runs.jsonl (indices 0..{max(earlier)} are there)"
         )
+    if not (out / "campaign.json").is_file():  # a falsification's folder: its records say who flew them
+        _same_controller(o, [earlier[i] for i in o.only if i in earlier], out)
     for index in dict.fromkeys(o.only):  # each index once, in the order given
         if index < 0:
             raise ScenarioError("--only", index, "expected non-negative record indices")

@@ -304,17 +304,15 @@ def _files(job: Job, run: Run | None, outcome: str) -> dict[str, bytes] | None:
     if run is None:
         import tomli_w
 
-        files = {"scenario.toml": tomli_w.dumps(job.raw).encode()}
+        from mj_transport.experiment import controller_note
+
+        # the scenario alone would replay the paper's stack
+        note = "" if job.controller is None else controller_note(job.controller)
+        files = {"scenario.toml": (note + tomli_w.dumps(job.raw)).encode()}
     else:
         with tempfile.TemporaryDirectory(prefix="mj-campaign-") as tmp:
-            folder = run.save(tmp, log=recording)
+            folder = run.save(tmp, log=recording, controller=job.controller)
             files = {p.name: p.read_bytes() for p in sorted(Path(folder).iterdir()) if p.is_file()}
-    if job.controller is not None:  # the scenario alone would replay the paper's stack
-        note = (
-            f"# This run flew the controller {job.controller} (campaign --controller), not the paper's stack:\n"
-            f"# repeat it with  mj-transport run scenario.toml --controller {job.controller}\n"
-        )
-        files["scenario.toml"] = note.encode() + files["scenario.toml"]
     return files
 
 
@@ -324,14 +322,18 @@ def _ids(job: Job) -> dict[str, Any]:
 
 
 def _provenance(job: Job, wall: float) -> dict[str, Any]:
-    """The record's last keys: wall time and what was drawn (for replay and a search)."""
-    return {
+    """The record's last keys: wall time and what was drawn (for replay and a search), and the
+    custom controller that flew the run (``controller``, only when one did)."""
+    out: dict[str, Any] = {
         "wall_time_s": wall,
         "n_obstacles": job.n_obstacles,
         "values": job.values,
         "obstacles": job.obstacles,
         "u": job.u,
     }
+    if job.controller is not None:
+        out["controller"] = job.controller
+    return out
 
 
 def failed_record(job: Job, outcome: str, message: str, wall: float = 0.0) -> dict[str, Any]:
@@ -349,7 +351,8 @@ def run_job(job: Job) -> dict[str, Any]:
 
     The record has ``index, run, cell, seed, redraws, outcome, message``, the row columns
     (``arrival_time, min_clearance, min_h, contacts, ...``), the attribution, ``sim_time_s``,
-    ``wall_time_s``, ``n_obstacles`` and ``values``.
+    ``wall_time_s``, ``n_obstacles`` and ``values`` (and ``controller``, the ``MODULE:ATTR`` of a
+    custom controller, when one flew the run).
     """
     from mj_transport.errors import RunDivergedError
     from mj_transport.plants import registry

@@ -49,6 +49,13 @@ def add_falsify_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--until-failure", action="store_true", help="stop the search after the batch with its first failure"
     )
+    p.add_argument(
+        "--controller",
+        metavar="MODULE:ATTR",
+        help="a controller factory (config, x0, dt) to fly every evaluation instead of the paper's stack "
+        "(importable by the workers; the records and failures name it, and a replay with campaign --only "
+        "must give it too)",
+    )
     p.set_defaults(func=cmd_falsify)
     return p
 
@@ -105,6 +112,7 @@ def cmd_falsify(args: argparse.Namespace) -> int:
         map_reps=args.map_reps,
         run_timeout=args.run_timeout,
         until_failure=args.until_failure,
+        controller=args.controller,
         progress=_Lines(),
     )
     r = run_falsify(spec, o)
@@ -112,6 +120,11 @@ def cmd_falsify(args: argparse.Namespace) -> int:
     if s.get("interrupted"):
         print(f"interrupted; the runs so far are in {r.out}/ (runs.jsonl of each stage)", file=sys.stderr)
         return 130
+    if args.controller is not None:
+        print(
+            f"controller {args.controller} flew every evaluation; replay record I with: mj-transport campaign "
+            f"{args.spec} --out {r.out} --only I --controller {args.controller}"
+        )
     print(
         f"{args.method}: least {args.score} {s['least_score']:.4g}, {s['failures']} failures in {len(r.trace.scores)}, "
         f"first failure: {_first(s['first_failure'], args.budget)}"

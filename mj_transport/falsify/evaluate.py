@@ -88,6 +88,9 @@ class CampaignEvaluator:
         run_timeout: per-run limit [s].
         keep_logs: recordings kept, as for a campaign.
         shared: run on this backend instead of starting one (it is not closed here).
+        controller: ``"module:attribute"`` of a controller factory ``(config, x0, dt)`` that
+            flies every run instead of the paper's stack (importable by the workers; its
+            records and failures name it), or None.
     """
 
     def __init__(
@@ -101,6 +104,7 @@ class CampaignEvaluator:
         run_timeout: float | None = None,
         keep_logs: str = "failures",
         shared: Backend | None = None,
+        controller: str | None = None,
     ) -> None:
         if score not in SCORES:
             raise ScenarioError("--score", score, f"expected one of {', '.join(SCORES)}")
@@ -110,6 +114,7 @@ class CampaignEvaluator:
         self.score = score
         self.run_timeout = run_timeout
         self.keep_logs = keep_logs
+        self.controller = controller
         if (out / "runs.jsonl").exists():
             raise ScenarioError("--out", str(out), "holds runs already; choose another --out")
         self._runs = RunsFile(out / "runs.jsonl")
@@ -143,7 +148,8 @@ class CampaignEvaluator:
 
     def run_draws(self, draws: Sequence[Draw], keep: str | None = None) -> list[float]:
         """Runs the draws (every grid cell), returns each draw's least score over its cells."""
-        jobs = [j for d in draws for j in jobs_for(self.spec, d, None, self.run_timeout, keep or self.keep_logs)]
+        keep = keep or self.keep_logs
+        jobs = [j for d in draws for j in jobs_for(self.spec, d, None, self.run_timeout, keep, self.controller)]
         by_run: dict[int, float] = {d.run: math.inf for d in draws}
         for rec in self.backend.run(jobs):
             files = rec.pop("files", None)

@@ -31,7 +31,7 @@ import numpy as np
 
 from mj_transport.campaign.backends import Backend, make_backend
 from mj_transport.campaign.distributions import Distribution
-from mj_transport.campaign.runner import check_run_limits
+from mj_transport.campaign.runner import check_controller, check_run_limits
 from mj_transport.campaign.spec import CampaignSpec, get_dotted, load_spec
 from mj_transport.errors import ScenarioError
 from mj_transport.falsify.boundary import FailureMap, centres, failure_map
@@ -77,6 +77,11 @@ class FalsifyOptions:
         run_timeout: per-run time limit [s].
         until_failure: stop the search (and the random baseline) after the batch with its first
             failure: evaluations to the first failure for less than the budget.
+        controller: ``"module:attribute"`` of a controller factory ``(config, x0, dt)`` that flies
+            every evaluation (search, baseline, replays, shrinking, estimate, map) instead of the
+            paper's stack; importable by the workers. Each record names it (``controller``), each
+            failure's ``scenario.toml`` heads itself with the ``--controller`` to give, and a
+            replay (``campaign --only``) of the folder must give it. None: the paper's stack.
         progress: called as ``progress(stage, done, total)``.
     """
 
@@ -101,6 +106,7 @@ class FalsifyOptions:
     map_reps: int = 2
     run_timeout: float | None = None
     until_failure: bool = False
+    controller: str | None = None
     progress: Callable[[str, int, int], None] | None = field(default=None, repr=False)
 
 
@@ -136,6 +142,8 @@ def _check(o: FalsifyOptions, spec: CampaignSpec, space: Space) -> None:
         if o.estimate_final < 2:
             raise ScenarioError("--estimate-final", o.estimate_final, "expected at least 2 draws")
     check_run_limits(o.run_timeout, o.backend, o.address)
+    if o.controller is not None:
+        check_controller(o.controller)
     if o.map is not None:
         scalar = [d.key for d in spec.sample if d.dim == 1 and d.kind != "choice"]
         for key in o.map:
@@ -311,7 +319,9 @@ def run_falsify(spec: CampaignSpec | str | Path, options: FalsifyOptions | None 
     opened: list[CampaignEvaluator] = []
 
     def evaluator(folder: Path) -> CampaignEvaluator:
-        opened.append(CampaignEvaluator(spec, folder, o.score, shared=backend, run_timeout=o.run_timeout))
+        opened.append(
+            CampaignEvaluator(spec, folder, o.score, shared=backend, run_timeout=o.run_timeout, controller=o.controller)
+        )
         return opened[-1]
 
     def stage(name: str, ev: CampaignEvaluator, total: int) -> Callable[[np.ndarray], list[float | None]]:
@@ -333,6 +343,7 @@ def run_falsify(spec: CampaignSpec | str | Path, options: FalsifyOptions | None 
         "seed": o.seed,
         "batch": batch,
         "dimensions": space.d,
+        "controller": o.controller,
     }
     try:
         ev = evaluator(out)
@@ -391,6 +402,7 @@ def run_falsify(spec: CampaignSpec | str | Path, options: FalsifyOptions | None 
                     backend=o.backend,
                     address=o.address,
                     run_timeout=o.run_timeout,  # the same limit, or a run that timed out replays to its end
+                    controller=o.controller,  # the same controller, or the replay is another experiment
                 ),
             )
             same = {r["index"]: r.get("same_as_campaign") for r in replay.records}
