@@ -18,6 +18,7 @@ headed with the ``--controller`` that repeats it). ``DIR`` gets the overlay plot
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 from collections.abc import Mapping
@@ -25,8 +26,8 @@ from pathlib import Path
 from typing import Any
 
 from mj_transport.errors import ScenarioError
-from mj_transport.experiment import controller_factory, simulate
-from mj_transport.io import json_safe
+from mj_transport.experiment import clear_run, controller_factory, simulate
+from mj_transport.io import COMPARISON_FILE, OVERLAY_FILES, SIDE_BY_SIDE_FILE, json_safe
 from mj_transport.loop import ControllerFactory, RunLog
 from mj_transport.scenario import Scenario, load_scenario
 
@@ -134,6 +135,7 @@ def run_compare(
     else:  # one scenario, two controllers
         scenarios = dict.fromkeys(labels, load_scenario(name, base))
     first = next(iter(scenarios.values()))
+    _clear_comparison(out)
     runs: dict[str, RunLog] = {}
     result: dict[str, Any] = {"scenario": first.name, "plant": first.plant.kind}
     if controller is not None:
@@ -153,7 +155,22 @@ def run_compare(
     if video is not None:
         from mj_transport.render import render_side_by_side
 
-        result["video"] = render_side_by_side(runs, out / "side_by_side.mp4", video)
+        result["video"] = render_side_by_side(runs, out / SIDE_BY_SIDE_FILE, video)
     # a custom controller logs no estimate: its theta_error is NaN, which JSON writes as null
-    (out / "comparison.json").write_text(json.dumps(json_safe(result), indent=2, allow_nan=False))
+    (out / COMPARISON_FILE).write_text(json.dumps(json_safe(result), indent=2, allow_nan=False))
     return result
+
+
+def _clear_comparison(out: Path) -> None:
+    """Removes an earlier comparison's products from ``out`` (its ``comparison.json``, overlay
+    plots, side-by-side video, and the runs of both kinds of arms, ``on/``/``off/`` and
+    ``paper/``/``custom/``), so that what the folder holds is this comparison's alone: a
+    ``--no-video`` run, or one of the other kind, left the earlier files beside the new ones."""
+    for name in (COMPARISON_FILE, SIDE_BY_SIDE_FILE, *OVERLAY_FILES):
+        (out / name).unlink(missing_ok=True)
+    for arm in (*LABELS, *CONTROLLER_ARMS):
+        folder = out / arm
+        if folder.is_dir():
+            clear_run(folder)
+            with contextlib.suppress(OSError):  # anything else there is not ours: kept
+                folder.rmdir()

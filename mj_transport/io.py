@@ -9,7 +9,18 @@ from typing import Any
 
 from mj_transport.errors import ScenarioError
 
-__all__ = ["PLOT_FILES", "QUADROTOR_PLOT", "VIDEO_FILE", "folder_name", "json_safe", "output_file", "output_folder"]
+__all__ = [
+    "COMPARISON_FILE",
+    "OVERLAY_FILES",
+    "PLOT_FILES",
+    "QUADROTOR_PLOT",
+    "SIDE_BY_SIDE_FILE",
+    "VIDEO_FILE",
+    "folder_name",
+    "json_safe",
+    "output_file",
+    "output_folder",
+]
 
 PLOT_FILES = (
     "trajectory_3d.png",
@@ -24,6 +35,15 @@ PLOT_FILES = (
 QUADROTOR_PLOT = "quadrotor.png"
 """Written besides :data:`PLOT_FILES` for runs whose log holds the quadrotor plant's signals."""
 VIDEO_FILE = "video.mp4"
+OVERLAY_FILES = (
+    "overlay_trajectory_3d.png",
+    "overlay_goal_distance.png",
+    "overlay_clearance.png",
+    "overlay_estimates.png",
+)
+"""The overlay plots of a comparison (:func:`mj_transport.plots.write_overlay_plots`), in its order."""
+SIDE_BY_SIDE_FILE = "side_by_side.mp4"
+COMPARISON_FILE = "comparison.json"
 
 
 def json_safe(value: Any) -> Any:

@@ -20,19 +20,20 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from mj_transport.io import PLOT_FILES, QUADROTOR_PLOT
+from mj_transport.io import OVERLAY_FILES, PLOT_FILES, QUADROTOR_PLOT
 from mj_transport.loop import RunLog
 
-__all__ = ["PLOT_FILES", "QUADROTOR_PLOT", "plot_quadrotor", "subplots", "write_overlay_plots", "write_plots"]
+__all__ = [
+    "OVERLAY_FILES",
+    "PLOT_FILES",
+    "QUADROTOR_PLOT",
+    "plot_quadrotor",
+    "subplots",
+    "write_overlay_plots",
+    "write_plots",
+]
 
 log = logging.getLogger(__name__)
-
-OVERLAY_FILES = (
-    "overlay_trajectory_3d.png",
-    "overlay_goal_distance.png",
-    "overlay_clearance.png",
-    "overlay_estimates.png",
-)
 
 DPI = 120
 

@@ -113,6 +113,13 @@ def test_compare_with_a_controller_flies_it_against_the_papers_stack(
     assert not (out / "paper" / "scenario.toml").read_text().startswith("# This run flew")
     for name in OVERLAY_FILES:  # the estimates drawn for the arm that logs them
         assert (out / name).is_file()
+    # the same folder again, the switching comparison without plots: none of the earlier
+    # comparison's products stay beside this one's (paper/ and custom/ and the overlays stayed)
+    (out / "custom" / "mine.txt").write_text("not compare's")
+    assert main([*argv, "--no-plots"]) == 0
+    assert {p.name for p in out.iterdir()} == {"on", "off", "comparison.json", "custom"}
+    assert [p.name for p in (out / "custom").iterdir()] == ["mine.txt"]  # the user's file is kept
+    assert set(json.loads((out / "comparison.json").read_text())["runs"]) == {"on", "off"}
 
 
 @pytest.mark.parametrize("path", ["no_such_module:Factory", "mj_transport:no_such_factory", "plain_cbf"])
