@@ -288,8 +288,11 @@ def _summary(m: dict[str, Any]) -> str:
     sw = {True: "on", False: "off", None: "-"}[m.get("switching")]
     # without the safety filter there is no rod row (nor ACBF rows): rod_constraint is not used
     filt = f"rod {m['rod_constraint']}" if m.get("safety_filter", True) else "no safety filter (no ACBF, no rod row)"
+    # switching and the rod variant are settings of the paper's stack; a custom controller is named
+    stack = m.get("controller", "paper")
+    tags = f"switching {sw}, {filt}" if stack == "paper" else f"controller {stack}"
     line = (
-        f"{m['scenario']} [{m['plant']}, switching {sw}, {filt}]: "
+        f"{m['scenario']} [{m['plant']}, {tags}]: "
         f"arrival {'none' if arr is None else f'{arr:.2f} s'}, "
         f"min clearance {'none (no obstacles)' if least is None else f'{least:.3f} m'}, "
         f"contacts {m['contacts']}"
@@ -298,7 +301,10 @@ def _summary(m: dict[str, Any]) -> str:
     )
     if "switch_count" in m:
         line += f"switches {m['switch_count']}, model {m.get('selected_model')}, "
-    line += f"theta error {_fmt(m['theta_error'])}, controller {m['controller_step_us_median']:.0f} us/step"
+    theta = m["theta_error"]
+    if theta is not None and math.isfinite(theta):  # a custom controller may log no estimate
+        line += f"theta error {_fmt(theta)}, "
+    line += f"controller {m['controller_step_us_median']:.0f} us/step"
     if "u_max_requested" in m:
         line += f"\nu_max lowered from {m['u_max_requested']:g} to {m['u_max']:g} m/s^2: {m['u_max_reason']}"
     return line

@@ -37,10 +37,12 @@ from mj_transport.plants import Plant, make_plant
 from mj_transport.scenario import Scenario, segment_clearances
 
 __all__ = [
+    "PAPER_CONTROLLER",
     "STEP_FIELDS",
     "Controller",
     "ControllerFactory",
     "RunLog",
+    "controller_name",
     "parameter_truth",
     "parameter_truths",
     "simulate",
@@ -114,6 +116,20 @@ class Controller(Protocol):
 
 ControllerFactory = Callable[[ControllerConfig, FloatArray, float], Controller]
 """``factory(config, x0, dt) -> Controller``: builds a controller for what it may know."""
+
+PAPER_CONTROLLER = "paper"  # the log's ``controller`` for the paper's TransportController
+
+
+def controller_name(factory: ControllerFactory) -> str:
+    """What the log names the controller by: ``"paper"`` for the paper's stack, else the
+    factory's ``module:qualified name`` (a ``functools.partial`` by its function)."""
+    if factory is TransportController:
+        return PAPER_CONTROLLER
+    target = getattr(factory, "func", factory)
+    module = getattr(target, "__module__", None) or type(target).__module__
+    name = getattr(target, "__qualname__", None) or type(target).__qualname__
+    return f"{module}:{name}"
+
 
 # ControlStep fields logged per step: name -> dtype of the log array.
 STEP_FIELDS: dict[str, Any] = {
@@ -275,6 +291,7 @@ def _run(
     arrays["goal"] = np.asarray(scenario.transport.goal, dtype=float)
     arrays["collision_radius"] = np.asarray(plant.collision_radius)
     arrays["wall_time"] = np.asarray(wall)
+    arrays["controller"] = np.asarray(controller_name(factory))
     for name, value in _controller_totals(ctl).items():
         arrays[name] = value
     log.info("ran %s on %s: %d steps in %.2f s", scenario.name, scenario.plant.kind, K, wall)

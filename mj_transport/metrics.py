@@ -248,6 +248,7 @@ def compute_metrics(run: RunLog | Run) -> dict[str, Any]:
     m: dict[str, Any] = {
         "scenario": s.name,
         "plant": s.plant.kind,
+        "controller": str(a["controller"]) if "controller" in has else "paper",
         "switching": ctl.switching.enabled,
         "rod_constraint": ctl.rod.variant,
         "safety_filter": ctl.safety_filter,

@@ -144,6 +144,9 @@ def test_the_example_controller_runs_through_simulate() -> None:
     spec.loader.exec_module(mod)
     run = simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 3.0}), controller=mod.PlainCbf)
     assert min(run.metrics["min_clearance"]) > 0.0
+    assert str(run["controller"]) == run.metrics["controller"] == "plain_cbf:PlainCbf"  # the log names it
+    paper = simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 0.1}))
+    assert paper.metrics["controller"] == "paper"
     goal = np.asarray(run.scenario.transport.goal)
     start_err = np.linalg.norm(run["x"][0, 0:3] - goal[0])
     assert np.linalg.norm(run["x"][-1, 0:3] - goal[0]) < start_err - 1.0  # it made progress toward the goal
@@ -445,7 +448,9 @@ def test_compute_metrics_takes_a_run_or_its_log_and_refuses_anything_else(tmp_pa
         compute_metrics({"arrays": {}})  # type: ignore[arg-type]
 
 
-def test_run_and_check_take_a_controller_and_a_campaign_failure_says_which(tmp_path: Path) -> None:
+def test_run_and_check_take_a_controller_and_a_campaign_failure_says_which(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """--controller on run and check (it was only on campaign), and the scenario.toml of a custom
     controller's campaign failure heads itself with the --controller to give (it replayed the
     paper's stack silently, found by review)."""
@@ -459,6 +464,13 @@ def test_run_and_check_take_a_controller_and_a_campaign_failure_says_which(tmp_p
         base = ["paper", "--plant", "pointmass", "--duration", "1", "--controller", "plain_cbf:PlainCbf"]
         assert main(["run", *base, "--no-video", "--no-plots", "--out", str(tmp_path / "run")]) == 0
         plain = json.loads((tmp_path / "run" / "metrics.json").read_text())
+        # the summary names the controller, not the paper stack's switching and rod settings, and
+        # has no theta error for a controller that logs no estimate (it printed 'switching on' and 'nan')
+        summary = capsys.readouterr().out.splitlines()[0]
+        assert "[pointmass, controller plain_cbf:PlainCbf]" in summary, summary
+        assert "switching" not in summary and "nan" not in summary and "theta error" not in summary
+        assert plain["controller"] == "plain_cbf:PlainCbf"
+        assert Run.load(tmp_path / "run").metrics["controller"] == "plain_cbf:PlainCbf"
         paper = simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 1.0})).metrics
         assert plain["final_goal_error"] != paper["final_goal_error"]  # another controller flew it
         # its scenario.toml says so: alone, the file would replay the paper's stack
