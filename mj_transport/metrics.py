@@ -22,6 +22,7 @@ __all__ = [
     "arrival_time",
     "compute_metrics",
     "deadlock_episodes",
+    "quantile",
     "swept_clearances",
     "true_barrier_h",
 ]
@@ -214,6 +215,27 @@ def _f(v: Any) -> Any:
     return float(v)
 
 
+def quantile(values: np.ndarray, q: float) -> float | None:
+    r"""The q-quantile of ``values`` by numpy's default (``linear``) method, None when empty.
+
+    With the values sorted, :math:`x_{(0)} \le \dots \le x_{(n-1)}`, and :math:`p = q (n - 1)`,
+    :math:`i = \lfloor p \rfloor`, :math:`t = p - i`: :math:`x_{(i)} + t (x_{(i+1)} - x_{(i)})`
+    (written from the upper end for :math:`t \ge 1/2`, as numpy does). ``np.median`` and
+    ``np.percentile`` give the same numbers but import ``numpy.ma`` on first use, 7-10 ms of
+    every run's start-up for three timing figures.
+    """
+    x = np.sort(np.asarray(values, dtype=float).ravel())
+    if x.size == 0:
+        return None
+    p = q * (x.size - 1)
+    i = min(int(p), x.size - 1)
+    t = p - i
+    if t == 0.0:
+        return float(x[i])
+    a, b = float(x[i]), float(x[i + 1])
+    return a + (b - a) * t if t < 0.5 else b - (b - a) * (1.0 - t)
+
+
 def compute_metrics(run: RunLog | Run) -> dict[str, Any]:
     """The metrics of the run (the keys listed in the README).
 
@@ -322,10 +344,10 @@ def compute_metrics(run: RunLog | Run) -> dict[str, Any]:
     m.update(
         {
             "u_max_abs": float(np.abs(a["u"]).max()),
-            "controller_step_us_median": float(np.median(a["controller_us"])),
-            "controller_step_us_p99": float(np.percentile(a["controller_us"], 99)),
-            "plant_step_us_median": float(np.median(a["plant_us"])),
-            "loop_step_us_median": float(np.median(a["controller_us"] + a["plant_us"])),
+            "controller_step_us_median": quantile(a["controller_us"], 0.5),
+            "controller_step_us_p99": quantile(a["controller_us"], 0.99),
+            "plant_step_us_median": quantile(a["plant_us"], 0.5),
+            "loop_step_us_median": quantile(a["controller_us"] + a["plant_us"], 0.5),
             "wall_time": run.wall_time,
             "realtime_factor": s.duration / run.wall_time if run.wall_time > 0 else None,
         }

@@ -189,6 +189,7 @@ def test_a_run_without_video_or_plots_imports_only_what_it_uses(tmp_path: Path) 
         "osqp",
         "osqp.ext_builtin",
         "scipy",
+        "numpy.ma",
     )
     code = (
         "import sys; from mj_transport.cli import main;"

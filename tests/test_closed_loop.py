@@ -10,7 +10,7 @@ import pytest
 
 from mj_transport.cli import main
 from mj_transport.loop import simulate
-from mj_transport.metrics import arrival_time, compute_metrics
+from mj_transport.metrics import arrival_time, compute_metrics, quantile
 from mj_transport.scenario import load_scenario
 
 
@@ -45,6 +45,18 @@ def test_same_seed_same_run() -> None:
     s = load_scenario("paper", {"plant.kind": "pointmass", "duration": 3.0, "controller.estimation.init": "random"})
     a, b = simulate(s), simulate(s)
     assert np.array_equal(a["x"], b["x"]) and np.array_equal(a["theta_hat"], b["theta_hat"])
+
+
+def test_quantile_is_numpys_linear_quantile() -> None:
+    """The timing figures' quantile (written out to spare every run numpy.ma's import) against
+    np.percentile's default method, on sizes and quantiles that hit every branch."""
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 3, 10, 3000):
+        x = rng.lognormal(3.0, 1.0, n)
+        for q in (0.0, 0.25, 0.5, 0.75, 0.99, 1.0):
+            assert quantile(x, q) == pytest.approx(float(np.percentile(x, 100 * q)), rel=1e-14, abs=0), (n, q)
+    assert quantile(np.array([4.0, 1.0, 3.0]), 0.5) == 3.0 and quantile(np.array([1.0, 2.0]), 0.5) == 1.5
+    assert quantile(np.zeros(0), 0.5) is None
 
 
 def test_arrival_time_definition() -> None:
