@@ -217,7 +217,26 @@ def overrides(args: argparse.Namespace) -> dict[str, Any]:
 def _scenario(args: argparse.Namespace, extra: dict[str, Any] | None = None) -> Scenario:
     o = overrides(args)
     o.update(extra or {})
-    return load_scenario(args.scenario, o)
+    scenario = load_scenario(args.scenario, o)
+    import_plant(scenario.plant.kind)
+    return scenario
+
+
+def import_plant(kind: str) -> None:
+    """Imports the module of plant kind ``kind`` ahead of its first use, its MuJoCo without OpenGL.
+
+    Nothing in this process draws: videos and stills come from spawned render workers, which
+    import MuJoCo with the backend :mod:`mj_transport.render.backend` chooses from ``MUJOCO_GL`` as
+    the user set it. MuJoCo loads its backend on its first import (EGL: 30-60 ms of a run's
+    start-up), so that import sees ``MUJOCO_GL=disable`` while it lasts, and the variable is then
+    as it was. A MuJoCo imported earlier (by a plugin module) keeps what it loaded.
+    """
+    if "mujoco" in sys.modules or kind not in registry.names():
+        return
+    from mj_transport.processes import environment
+
+    with environment({"MUJOCO_GL": MUJOCO_GL_OFF[0]}):
+        registry.resolve(registry.get(kind).factory)
 
 
 def _progress(label: str):  # type: ignore[no-untyped-def]
@@ -390,6 +409,7 @@ def cmd_render(args: argparse.Namespace) -> int:
         raise ScenarioError(
             "RUN_DIR", str(args.run_dir), f"its log.npz lacks the series {', '.join(missing)}; run it again"
         )
+    import_plant(run.scenario.plant.kind)
     if not args.no_video:
         check_camera(run.scenario, args.camera)
     out = output_folder(args.out or args.run_dir)
@@ -413,8 +433,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     check_overrides(overrides(args), args.controller)  # before the output folder is made
     controller_factory(args.controller)  # likewise: a bad path is one line, nothing written
     out = output_folder(args.out or Path("renders") / f"{name}-compare")
+    scenario = _scenario(args)
     if video is not None:
-        check_camera(_scenario(args), args.camera)
+        check_camera(scenario, args.camera)
     result = run_compare(
         args.scenario, out, overrides(args), plots=not args.no_plots, video=video, controller=args.controller
     )
@@ -456,6 +477,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.json is not None:
         output_file(args.json, "--json")  # before the benchmark: a bad path must not cost its figures
     if args.sweep:
+        import_plant(args.plant or "pointmass")
         rows = sweep(
             sweep_scenarios(args.scenario, args.plant or "pointmass", overrides=dict(args.settings)), args.repeat
         )
@@ -471,7 +493,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
         if args.plant is not None:
             overrides["plant.kind"] = args.plant
         overrides.update(args.settings)
-        result = bench(load_scenario(args.scenario, overrides), args.repeat)
+        scenario = load_scenario(args.scenario, overrides)
+        import_plant(scenario.plant.kind)
+        result = bench(scenario, args.repeat)
         for k, v in result.items():
             digits = ".3g" if k.startswith("wall_time") else ".1f"  # wall times are short: keep them
             print(f"{k:28s} {v:{digits}}" if isinstance(v, float) else f"{k:28s} {v}")

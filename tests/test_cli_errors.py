@@ -165,6 +165,22 @@ def test_pointmass_run_does_not_import_mujoco() -> None:
     assert proc.stdout.strip() == "False"
 
 
+def test_a_run_renders_its_video_without_opengl_in_its_own_process(tmp_path: Path) -> None:
+    """The render workers load MuJoCo's GL backend themselves (MUJOCO_GL as the user set it), so
+    the command's own MuJoCo is imported without it (30-60 ms of start-up) and the video is
+    still written; the variable is as it was afterwards."""
+    code = (
+        "import os, sys; from mj_transport.cli import main;"
+        f"code = main(['run', 'paper', '--duration', '0.1', '--out', {str(tmp_path)!r}]);"
+        "print(code, 'mujoco' in sys.modules, [m for m in ('OpenGL', 'mujoco.egl') if m in sys.modules],"
+        " os.environ['MUJOCO_GL'])"
+    )
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    assert proc.stdout.splitlines()[-1] == "0 True [] egl", proc.stdout + proc.stderr
+    assert (tmp_path / "video.mp4").stat().st_size > 1000
+
+
 def test_a_run_without_video_or_plots_imports_only_what_it_uses(tmp_path: Path) -> None:
     """Start-up (issue 9): plots, rendering, dm_control, campaigns, falsification and the escape
     planner's graph search are imported only by the commands that use them, and OSQP's Python
@@ -190,6 +206,8 @@ def test_a_run_without_video_or_plots_imports_only_what_it_uses(tmp_path: Path) 
         "osqp.ext_builtin",
         "scipy",
         "numpy.ma",
+        "OpenGL",  # MuJoCo's GL backend: this process draws nothing (cli.import_plant)
+        "mujoco.egl",
     )
     code = (
         "import sys; from mj_transport.cli import main;"
