@@ -130,7 +130,7 @@ class DeadlockMonitor:
         self.params = params
         self.goal = np.asarray(goal, dtype=float).reshape(2, 3)
         self._goal_list = self.goal.reshape(6).tolist()
-        self.rng = np.random.default_rng(params.seed)
+        self._rng: np.random.Generator | None = None  # made at the first perturbation (see rng)
         self.window_steps = max(1, math.ceil(params.window / dt - 1e-9))
         self.duration_steps = max(1, math.ceil(params.duration / dt - 1e-9))
         self._rest = 0
@@ -156,6 +156,14 @@ class DeadlockMonitor:
                 goal_mid,
                 0.5 * (x0[0:3] + x0[6:9]),
             )
+
+    def rng(self) -> np.random.Generator:
+        """The perturbations' generator, ``numpy.random.default_rng(seed)``, made at its first use
+        (the same stream as one made at start; numpy.random is imported only by a run that
+        perturbs)."""
+        if self._rng is None:
+            self._rng = np.random.default_rng(self.params.seed)
+        return self._rng
 
     @property
     def escaping(self) -> bool:
@@ -208,7 +216,7 @@ class DeadlockMonitor:
         self._rest = 0
         if self.planner is not None and self._start_route(x):
             return self._zero
-        direction = self.rng.normal(size=3)
+        direction = self.rng().normal(size=3)
         direction *= p.magnitude / np.linalg.norm(direction)
         self._push = np.concatenate((direction, direction))
         self._left = self.duration_steps - 1

@@ -123,13 +123,14 @@ class Disturbances:
         self.theta_steps = theta
         self.varying_drag = len(drag_schedule) > 0
         self.wind = np.asarray(wind, dtype=float)
-        gust_seq, noise_seq = np.random.SeedSequence(seed).spawn(2)
         force = np.tile(np.concatenate((self.wind, self.wind)), (steps, 1))
         self.gusty = gust.intensity > 0.0
+        self.noisy = sensor_noise.position > 0.0 or sensor_noise.velocity > 0.0
+        if self.gusty or self.noisy:  # numpy.random is imported only where it draws (start-up)
+            gust_seq, noise_seq = np.random.SeedSequence(seed).spawn(2)
         if self.gusty:
             force += _ornstein_uhlenbeck(np.random.default_rng(gust_seq), gust, dt, steps)
         self.force_steps = force
-        self.noisy = sensor_noise.position > 0.0 or sensor_noise.velocity > 0.0
         self.noise: FloatArray | None = None
         if self.noisy:
             scale = np.array([sensor_noise.position] * 3 + [sensor_noise.velocity] * 3)

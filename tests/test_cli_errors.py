@@ -206,6 +206,7 @@ def test_a_run_without_video_or_plots_imports_only_what_it_uses(tmp_path: Path) 
         "osqp.ext_builtin",
         "scipy",
         "numpy.ma",
+        "numpy.random",  # drawn from only with gusts, noise, random initial estimates, perturbations
         "OpenGL",  # MuJoCo's GL backend: this process draws nothing (cli.import_plant)
         "mujoco.egl",
     )
