@@ -334,3 +334,60 @@ def test_solutions_equal_osqps_public_wrapper_bit_for_bit() -> None:
         assert np.array_equal(got.x, want.x) and np.array_equal(got.duals, want.y)
         assert not any(np.shares_memory(got.x, old) or np.shares_memory(got.duals, old) for old in kept)
         kept += [got.x, got.duals]  # results are the caller's to keep: the next solve writes elsewhere
+
+
+def test_rod_projection_is_declined_when_its_multiplier_exceeds_the_penalty() -> None:
+    """The closed form onto the rod row holds only while its multiplier h |d0| stays below the
+    slack penalty p. Here u_ref = 0 lies d0 = 5 from the unit rod row, h = 1 and p = 1: the soft
+    QP min 1/2 s^2 + p delta + 1/2 delta^2 over u = -s a, delta = d0 - s has s = (p + d0) / (h + 1)
+    = 3 and a rod slack delta = 2 (by hand), not the projection s = 5 with a zero slack."""
+    h, p = 1.0, 1.0
+    qp = SafetyFilterQp(0, h, p, 20.0, S)
+    rod_a = np.array([1.0, 0.0, 0.0, -1.0, 0.0, 0.0])
+    a_unit = rod_a / np.linalg.norm(rod_a)
+    d0 = 5.0
+    rod_b = -d0 * np.linalg.norm(rod_a)  # unit row: a_unit^T u <= -d0 at equality
+    out = qp.solve(np.zeros(6), rod_a, rod_b, np.zeros((0, 6)), np.zeros(0))
+    s_star = (p + d0) / (h + 1.0)
+    assert out.result.found and out.result.status != "solved (closed form)"
+    np.testing.assert_allclose(out.u, -s_star * a_unit, atol=1e-3)
+    assert out.slack[0] == pytest.approx(d0 - s_star, abs=1e-3)
+
+
+def test_rod_projection_that_misses_an_acbf_row_by_a_little_is_not_returned() -> None:
+    """The closed form is returned only when it meets every ACBF row exactly: u_ref on the rod row
+    breaks u_{1,y} <= -5e-4 by 5e-4, so the answer is u_ref with u_{1,y} = -5e-4 (the projection
+    onto both rows, by hand), and it meets the row."""
+    qp = SafetyFilterQp(1, 1.0, 1e2, 20.0, S)
+    rod_a = np.array([1.0, 0.0, 0.0, -1.0, 0.0, 0.0])
+    u_ref = np.array([1.0, 0.0, 0.0, 1.0, 0.0, 0.0])  # on the rod row: a^T u_ref = 0 = b
+    G, b = np.array([[0.0, 1.0, 0.0, 0.0, 0.0, 0.0]]), np.array([-5e-4])
+    out = qp.solve(u_ref, rod_a, 0.0, G, b)
+    assert out.result.found and out.result.status != "solved (closed form)"
+    assert np.all(G @ out.u <= b + 1e-12)
+    np.testing.assert_allclose(out.u, [1.0, -5e-4, 0.0, 1.0, 0.0, 0.0], atol=1e-9)
+
+
+def test_held_input_after_an_osqp_answer_outside_the_box_is_clipped(monkeypatch: pytest.MonkeyPatch) -> None:
+    """OSQP meets the box only to its tolerance: an OSQP answer 0.3 past u_max, then a failure, holds
+    that answer clipped to the box (module docstring of controllers.safety_filter)."""
+    qp = SafetyFilterQp(1, 1.0, 1e2, 20.0, S, closed_form=False)
+    rod_a = np.array([1.0, 0, 0, -1.0, 0, 0])
+    G = np.array([[-1.0, 0, 0, 0, 0, 0]])
+    over = np.zeros(8)
+    over[0:6] = [20.3, -20.2, 1.0, 20.3, 0.0, -1.0]
+
+    def loose(q, A, lower, upper, fallback, P=None, warm=None):  # type: ignore[no-untyped-def]
+        return QpResult(True, over.copy(), "solved inaccurate (forced)", 10, 0.0, np.zeros(A.shape[0]))
+
+    monkeypatch.setattr(qp.qp, "solve", loose)
+    first = qp.solve(np.full(6, 50.0), rod_a, 0.0, G, np.array([-3.0]))
+    assert first.result.found and not first.fallback
+
+    def infeasible(q, A, lower, upper, fallback, P=None, warm=None):  # type: ignore[no-untyped-def]
+        return QpResult(False, np.array(fallback), "primal infeasible (forced)", 0, 0.0, np.zeros(A.shape[0]))
+
+    monkeypatch.setattr(qp.qp, "solve", infeasible)
+    held = qp.solve(np.zeros(6), rod_a, 0.0, G, np.array([-3.0]))
+    assert held.fallback
+    np.testing.assert_array_equal(held.u, [20.0, -20.0, 1.0, 20.0, 0.0, -1.0])
