@@ -236,3 +236,68 @@ def test_on_line_is_checked() -> None:
     field = {"count": [2, 4], "radius": [0.5, 1.0], "region": [[-1, -1, -1], [1, 1, 1]]}
     with pytest.raises(ScenarioError, match="on_line"):
         parse_obstacle_field({**field, "on_line": 3})
+
+
+def _rest_state(speed: float) -> np.ndarray:
+    """Both drones 5 m off the goal at the origin, moving at ``speed`` along x [m/s]."""
+    x = np.zeros(12)
+    x[0:3], x[6:9] = [-5.0, 0.5, 0.0], [-5.0, -0.5, 0.0]
+    x[3], x[9] = speed, speed
+    return x
+
+
+def _monitor(**kw: float) -> DeadlockMonitor:
+    goal = np.array([[0.0, 0.5, 0.0], [0.0, -0.5, 0.0]])
+    return DeadlockMonitor(DeadlockParams(**kw), goal, 0.01)  # type: ignore[arg-type]
+
+
+def test_a_barrier_is_near_when_a_row_is_active_or_a_clearance_is_below_h_tol() -> None:
+    """The detector's barrier condition: some h_l < h_tol, or some ACBF row active (either one)."""
+    monitor = _monitor(barrier_tol=0.1)
+    far, close = np.array([5.0, 3.0]), np.array([5.0, 0.05])
+    assert monitor.barrier_near(far, np.array([False, True]))
+    assert monitor.barrier_near(close, np.array([False, False]))
+    assert not monitor.barrier_near(far, np.array([False, False]))
+    assert not monitor.barrier_near(np.array([5.0, 0.1]), np.array([False, False]))  # h < h_tol, strictly
+
+
+def test_rest_is_a_speed_below_v_tol_and_the_push_lasts_t_p() -> None:
+    """At rest means every drone speed below v_tol: 0.05 m/s is not at rest for v_tol = 0.02 m/s
+    (so no deadlock in 3 s), 0.01 m/s is; then after T_w at rest the push (same for both drones,
+    norm a_p) is handed out for exactly T_p / dt steps."""
+    moving = _monitor(speed_tol=0.02, window=0.05, duration=0.2, magnitude=0.7)
+    for _ in range(300):
+        assert not moving.perturbation(_rest_state(0.05), True).any()
+    assert moving.count == 0 and not moving.stalled
+    monitor = _monitor(speed_tol=0.02, window=0.05, duration=0.2, magnitude=0.7)
+    active = []
+    for _ in range(28):  # one push, and less than T_w at rest after it
+        push = monitor.perturbation(_rest_state(0.01), True)
+        active.append(monitor.active)
+        if monitor.active:
+            assert np.array_equal(push[0:3], push[3:6]) and np.linalg.norm(push[0:3]) == pytest.approx(0.7)
+    first = active.index(True)
+    assert first == 4  # the fifth step at rest completes T_w = 5 steps
+    assert active[first : first + 20] == [True] * 20 and not active[first + 20]  # T_p = 20 steps
+    assert monitor.count == 1
+
+
+def test_the_carrot_never_goes_back_along_the_route() -> None:
+    """s, the arc length of the closest route point, never decreases: a midpoint pushed back keeps
+    the carrot where it was (lookahead 2 m ahead of the furthest point reached)."""
+    route = Route(np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]]), 2.0)
+    np.testing.assert_allclose(route.carrot(np.array([5.0, 0.3, 0.0])), [7.0, 0.0, 0.0])
+    np.testing.assert_allclose(route.carrot(np.array([1.0, 0.0, 0.0])), [7.0, 0.0, 0.0])
+    np.testing.assert_allclose(route.carrot(np.array([6.0, 0.0, 0.0])), [8.0, 0.0, 0.0])
+
+
+def test_segment_sphere_clearance_by_hand() -> None:
+    """The distance from the segment (0,0,0)-(1,0,0), not its line, to each sphere, minus the radius."""
+    a, b = np.zeros(3), np.array([1.0, 0.0, 0.0])
+    cases = [([1.5, 0.0, 0.0], 0.2, 0.3), ([-0.5, 0.0, 0.0], 0.2, 0.3), ([0.5, 1.0, 0.0], 0.5, 0.5)]
+    cases.append(([2.0, 1.0, 0.0], 0.1, np.sqrt(2.0) - 0.1))
+    for center, radius, expected in cases:
+        got = segment_sphere_clearance(a, b, np.array([center]), np.array([radius]))
+        assert got == pytest.approx(expected, rel=1e-12)
+    both = segment_sphere_clearance(a, b, np.array([[1.5, 0, 0], [0.5, 0.4, 0]]), np.array([0.2, 0.2]))
+    assert both == pytest.approx(0.2)  # the least over the spheres
