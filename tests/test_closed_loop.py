@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -67,6 +68,60 @@ def test_arrival_time_definition() -> None:
     assert arrival_time(t, x, goal, 0.05) == 3.0
     x[-1, 0] = 1.0
     assert arrival_time(t, x, goal, 0.05) is None
+
+
+def _short_run_with(**arrays: np.ndarray) -> dict[str, Any]:
+    """The metrics of a 2.5 s point-mass run of ``paper`` whose recorded series are replaced by these."""
+    run = simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 2.5}))
+    run.arrays.update(arrays)
+    return compute_metrics(run)
+
+
+def test_deadlock_time_counts_a_rest_with_an_active_row_and_no_clearance_below_h_tol() -> None:
+    """A state at rest 7 m off the goal with every barrier far (h > h_tol) is stalled exactly when
+    an ACBF row is active: the metric's barrier test is the detector's (some h < h_tol or a row
+    active). Held over the whole run: deadlock_time is the run's length, and it is deadlocked."""
+    from mj_transport.metrics import true_barrier_h
+
+    base = simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 2.5}))
+    x = np.tile(base["x"][0], (base["x"].shape[0], 1))  # the start, at rest
+    assert true_barrier_h({**base.arrays, "x": x}).min() > 0.1  # no barrier near by clearance
+    K, n_obs = base["acbf_active"].shape
+    on = _short_run_with(x=x, acbf_active=np.ones((K, n_obs), dtype=bool))
+    assert on["arrival_time"] is None
+    assert on["deadlock_time"] == pytest.approx(2.5) and on["deadlocked"]
+    off = _short_run_with(x=x, acbf_active=np.zeros((K, n_obs), dtype=bool))
+    assert off["deadlock_time"] == 0.0 and not off["deadlocked"]
+
+
+def test_slack_step_counts_keep_the_rod_slack_apart_from_the_obstacle_slacks() -> None:
+    """acbf_slack holds the rod slack first, then one column per obstacle: a rod slack on every step
+    counts in rod_slack_steps only; obstacle slacks on 3 steps make acbf_slack_steps 3."""
+    run = simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 2.5}))
+    slack = np.zeros_like(run["acbf_slack"])
+    slack[:, 0] = 1.0
+    slack[[3, 10, 11], 2] = 2e-5  # above SLACK_TOL = 1e-5
+    slack[20, 1] = 5e-6  # below it
+    m = _short_run_with(acbf_slack=slack)
+    assert m["rod_slack_steps"] == slack.shape[0] and m["acbf_slack_steps"] == 3
+
+
+def test_reconvergence_time_is_from_the_jump_to_where_the_error_stays_below_the_tolerance() -> None:
+    """A drag jump at t = 0.5 s (step 50) and a selected estimate that reaches the new truth to 0.05
+    at step 80 and stays: the error is >= 0.1 through step 79 and below from step 80, so the
+    reconvergence time is t_80 - t_50 = 0.3 s (README: the time until the error falls below
+    0.1 N s/m and stays below)."""
+    run = simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 2.5}))
+    K = run["theta_hat"].shape[0]
+    truth = np.ones((K, 6))
+    truth[50:] = 1.5
+    theta_hat = np.ones((K, 6))
+    theta_hat[80:] = 1.45
+    m = _short_run_with(theta_true=truth, theta_hat=theta_hat)
+    assert m["drag_jump_times"] == [pytest.approx(0.5)]
+    assert m["theta_reconvergence_time"] == [pytest.approx(0.3)]
+    theta_hat[K - 1] = 1.0  # off again at the last step: never reconverged
+    assert _short_run_with(theta_true=truth, theta_hat=theta_hat)["theta_reconvergence_time"] == [None]
 
 
 def test_run_command_writes_metrics_and_log(tmp_path: Path) -> None:
