@@ -41,6 +41,15 @@ def test_gust_is_stationary_with_the_given_intensity_and_correlation_time() -> N
     assert np.max(np.abs(c - np.eye(6))) < 0.05
 
 
+def test_gust_is_stationary_from_its_first_sample() -> None:
+    """g_0 ~ N(0, sigma^2 I): the first sample already has the stationary spread (over 12000
+    draws, six axes of 2000 seeds), as the second one has."""
+    first = np.array([_dist(gust=Gust(0.8, 0.5), seed=s, steps=2).force_steps for s in range(2000)])
+    assert np.std(first[:, 0]) == pytest.approx(0.8, rel=0.03)
+    assert np.std(first[:, 1]) == pytest.approx(0.8, rel=0.03)
+    assert abs(np.mean(first[:, 0])) < 0.05
+
+
 def test_same_seed_same_gusts_and_streams_are_independent() -> None:
     a = _dist(gust=Gust(0.3, 0.5), seed=4)
     b = _dist(gust=Gust(0.3, 0.5), seed=4, sensor_noise=SensorNoise(0.1, 0.1))

@@ -172,6 +172,18 @@ def test_summarize_no_contacts() -> None:
     }
 
 
+def test_summarize_contacts_by_hand() -> None:
+    """Physics steps in contact per control step: time in contact is their count times the physics
+    step (not the control step), the first contact the start of its control step."""
+    steps = np.array([[0, 3], [2, 0], [0, 1]])
+    pen = np.array([[0.0, 0.004], [0.001, 0.0], [0.0, 0.002]])
+    out = summarize_contacts(steps, pen, 0.01, 0.001)
+    assert out["contacts"] == 6 and out["contact_steps_per_obstacle"] == [2, 4]
+    assert out["contact_time"] == [pytest.approx(0.002), pytest.approx(0.004)]
+    assert out["first_contact_time"] == [pytest.approx(0.01), pytest.approx(0.0)]
+    assert out["max_penetration"] == [pytest.approx(0.001), pytest.approx(0.004)]
+
+
 def test_physics_steps_in_one_call_give_the_same_run_and_every_contact() -> None:
     """The control step's middle physics steps run as one call, and a step in which any physics
     step had a contact (MuJoCo's maxuse_con) is redone one physics step at a time from its saved
