@@ -831,3 +831,20 @@ def test_long_cell_labels_are_wrapped_on_the_plot_axis_without_a_layout_warning(
     label = _tick_label(res.summary["cells"][1])
     assert len(label.splitlines()) == 3 and label.endswith("(cell 1)")
     assert all(len(line) <= 40 for line in label.splitlines())
+
+
+def test_the_failure_rate_of_a_discrete_key_is_plotted_at_each_of_its_values() -> None:
+    """failure_vs_keys.png: a choice of u_max 3, 6 or 20 is drawn at 3, 6 and 20, one point each
+    (quantile bins drew it at their middles, 4.1, 6.9 and 13.9, a boolean at 0.375 and 0.875,
+    and could put two values in one bin); a continuous key keeps bins of equal counts."""
+    from mj_transport.campaign.outputs import rate_by_value
+
+    x = np.array([3.0, 3.0, 6.0, 6.0, 6.0, 6.0, 6.0, 20.0])
+    pos, rates = rate_by_value(x, np.array([1.0, 0, 1, 0, 0, 0, 0, 0]))
+    assert pos.tolist() == [3.0, 6.0, 20.0] and rates.tolist() == [0.5, 0.2, 0.0]
+    x = np.array([3.0] * 500 + [6.0] + [20.0] * 499)  # one run at 6: binned, it joined the 20s
+    pos, rates = rate_by_value(x, (x == 6.0).astype(float))
+    assert pos.tolist() == [3.0, 6.0, 20.0] and rates.tolist() == [0.0, 1.0, 0.0]
+    x = np.linspace(0.0, 1.0, 800)
+    pos, rates = rate_by_value(x, (x > 0.5).astype(float))
+    assert len(pos) == 8 and rates[0] == 0.0 and rates[-1] == 1.0 and np.all(np.diff(pos) > 0)

@@ -19,6 +19,7 @@ from typing import IO, Any
 import numpy as np
 
 from mj_transport.campaign.choices import FAILURES, OUTCOMES, UNSAFE
+from mj_transport.campaign.distributions import Distribution
 from mj_transport.campaign.spec import CampaignSpec
 from mj_transport.io import json_safe
 
@@ -28,6 +29,7 @@ __all__ = [
     "attribution_line",
     "format_table",
     "provenance",
+    "rate_by_value",
     "read_runs",
     "value_columns",
     "write_files",
@@ -254,6 +256,38 @@ def _numeric_keys(records: Sequence[Mapping[str, Any]], keys: Sequence[str]) -> 
     return out
 
 
+BINS = 8  # bins of equal counts of a sampled key's failure-rate curve; fewer distinct values are plotted each
+
+
+def rate_by_value(x: np.ndarray, flag: np.ndarray, bins: int = BINS) -> tuple[np.ndarray, np.ndarray]:
+    """The rate of ``flag`` (0 or 1 per run) against a sampled key's values ``x``: ``(positions, rates)``.
+
+    A key with at most ``bins`` distinct values (a ``choice``, a boolean, a handful of runs) gets
+    one point per value, at the value itself. Otherwise the runs are cut into ``bins`` bins of
+    equal counts (quantile edges, the last bin closed), each at its middle.
+    """
+    x = np.asarray(x, dtype=float)
+    flag = np.asarray(flag, dtype=float)
+    values = np.unique(x)
+    if values.size <= bins:
+        return values, np.asarray([flag[x == v].mean() for v in values])
+    edges = np.unique(np.quantile(x, np.linspace(0, 1, bins + 1)))
+    idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
+    mids = np.asarray([(edges[i] + edges[i + 1]) / 2 for i in range(len(edges) - 1)])
+    rates = np.asarray([flag[idx == i].mean() if np.any(idx == i) else math.nan for i in range(len(edges) - 1)])
+    return mids, rates
+
+
+def _value_ticks(ax: Any, dist: Distribution | None, x: np.ndarray) -> None:
+    """Ticks at the values of a key plotted value by value: a boolean's false and true, a
+    numeric choice's values (other keys keep matplotlib's ticks)."""
+    values = np.unique(x)
+    if dist is not None and dist.choices and all(isinstance(c, bool) for c in dist.choices):
+        ax.set_xticks(values, ["true" if v else "false" for v in values])
+    elif dist is not None and dist.choices and values.size <= BINS:
+        ax.set_xticks(values, [f"{v:g}" for v in values])
+
+
 def write_report(
     out: Path,
     spec: CampaignSpec,
@@ -302,14 +336,14 @@ def write_report(
         fail_label = "failure (not ok)" if spec.failures == FAILURES else f"failure ({', '.join(spec.failures)})"
         n = len(sampled)
         fig, axes = subplots(1, n, figsize=(3.6 * n, 3.2), squeeze=False)
+        dists = {d.key: d for d in spec.sample}
         for ax, (key, x) in zip(axes[0], sampled.items(), strict=True):
-            edges = np.unique(np.quantile(x, np.linspace(0, 1, 9)))
-            idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
-            mids = [(edges[i] + edges[i + 1]) / 2 for i in range(len(edges) - 1)]
             for flag, label in ((fail, fail_label), (unsafe, f"unsafe ({', '.join(UNSAFE)})")):
-                rates = [flag[idx == i].mean() if np.any(idx == i) else math.nan for i in range(len(edges) - 1)]
-                ax.plot(mids, rates, "o-", label=label)
-            ax.set(xlabel=key, ylabel="rate", ylim=(-0.02, 1.02))
+                ax.plot(*rate_by_value(x, flag), "o-", label=label)
+            vector = any(isinstance(r.get("values", {}).get(key), list) for r in records)
+            if not vector:
+                _value_ticks(ax, dists.get(key), x)
+            ax.set(xlabel=f"{key} (mean of components)" if vector else key, ylabel="rate", ylim=(-0.02, 1.02))
             ax.legend(fontsize=7)
         save(fig, "failure_vs_keys.png")
 
