@@ -100,6 +100,9 @@ def test_mcnemar_exact_matches_the_binomial_tail() -> None:
         ('[sample]\n"plant.drag" = { gamma = [1.0, 1.0] }', 'sample."plant.drag"'),
         ('[set]\n"controller.u_max" = "fast"', 'set."controller.u_max"'),
         ('[grid]\n"controller.switching.enabled" = []', 'grid."controller.switching.enabled"'),
+        ('[grid]\n"controller.u_max" = [5.0, 10, 5]', 'grid."controller.u_max": got [5.0, 10, 5]; expected distinct'),
+        ('[grid]\n"plant.wind" = [[0.5, 0, 0], [0.5, 0.0, 0.0]]', 'grid."plant.wind"'),
+        ('[grid]\n"obstacles" = [[], []]', 'grid."obstacles"'),
         ("[obstacles]\ncount = [2, 1]\nradius = [0.5, 1.0]\nregion = [[0, 0, 0], [1, 1, 1]]", "obstacles.count"),
         ("runz = 3", "runz"),
         ('failures = ["ok"]', "failures"),
@@ -848,3 +851,11 @@ def test_the_failure_rate_of_a_discrete_key_is_plotted_at_each_of_its_values() -
     x = np.linspace(0.0, 1.0, 800)
     pos, rates = rate_by_value(x, (x > 0.5).astype(float))
     assert len(pos) == 8 and rates[0] == 0.0 and rates[-1] == 1.0 and np.all(np.diff(pos) > 0)
+
+
+def test_grid_values_that_differ_as_booleans_and_numbers_are_distinct() -> None:
+    from mj_transport.campaign.spec import _same_value
+
+    assert _same_value(5, 5.0) and _same_value([1, {"a": 2}], [1.0, {"a": 2.0}])
+    assert not _same_value(True, 1) and not _same_value([0], [False]) and not _same_value("5", 5)
+    assert not _same_value([1, 2], [1, 2, 3]) and not _same_value({"a": 1}, {"b": 1})

@@ -265,6 +265,13 @@ def parse_spec(raw: Mapping[str, Any], source: str = "<campaign>") -> CampaignSp
     for key, values in grid_raw.items():
         if not isinstance(values, list) or not values:
             raise ScenarioError(f'grid."{key}"', values, "expected a non-empty list of values")
+        for i, value in enumerate(values):
+            if any(_same_value(value, earlier) for earlier in values[:i]):
+                raise ScenarioError(
+                    f'grid."{key}"',
+                    values,
+                    f"expected distinct values; {_plain_value(value)} is given twice (two cells of the same runs)",
+                )
         grid.append((key, tuple(values)))
     obstacles = parse_obstacle_field(raw["obstacles"]) if "obstacles" in raw else None
     for table, keys in (("set", fixed), ("grid", grid_raw)):
@@ -377,6 +384,20 @@ _PROBES = (0.05, 0.5, 0.95)
 def _cell_text(cell: Mapping[str, Any]) -> str:
     """``grid cell k1 = v1, k2 = v2`` (for messages)."""
     return "grid cell " + ", ".join(f"{k} = {v!r}" for k, v in cell.items())
+
+
+def _same_value(a: Any, b: Any) -> bool:
+    """Two grid values that give one scenario: equal, numbers as numbers (5 and 5.0), but a
+    boolean never equal to a number (``true`` is not 1), also inside lists and tables."""
+    if isinstance(a, bool) or isinstance(b, bool):
+        return isinstance(a, bool) and isinstance(b, bool) and a == b
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same_value(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, Mapping) and isinstance(b, Mapping):
+        return a.keys() == b.keys() and all(_same_value(a[k], b[k]) for k in a)
+    if isinstance(a, int | float) and isinstance(b, int | float):
+        return a == b
+    return type(a) is type(b) and a == b
 
 
 def _plain_value(value: Any) -> str:
