@@ -859,3 +859,15 @@ def test_grid_values_that_differ_as_booleans_and_numbers_are_distinct() -> None:
     assert _same_value(5, 5.0) and _same_value([1, {"a": 2}], [1.0, {"a": 2.0}])
     assert not _same_value(True, 1) and not _same_value([0], [False]) and not _same_value("5", 5)
     assert not _same_value([1, 2], [1, 2, 3]) and not _same_value({"a": 1}, {"b": 1})
+
+
+def test_only_names_each_record_with_its_run_and_cell(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--only takes record indices (run * cells + cell): record 1 of a two-cell grid is run 0's
+    second cell, which the command printed as 'run 1'."""
+    text = (
+        'name = "two"\nbase = "paper"\nruns = 1\n[set]\n"plant.kind" = "pointmass"\nduration = 0.3\n'
+        '"controller.estimation.models" = 11\n[grid]\n"controller.switching.enabled" = [true, false]\n'
+    )
+    assert main(["campaign", str(_spec(tmp_path, text)), "--out", str(tmp_path / "out"), "--only", "1"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("record 1 (run 0, cell 1): ") and "run 1:" not in out

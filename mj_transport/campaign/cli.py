@@ -132,7 +132,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             check = (
                 "" if same is None else (", same as the campaign's record" if same else ", DIFFERS from the campaign's")
             )
-            print(f"run {r['index']}: {r['outcome']}, least clearance {r.get('min_clearance')}{check}")
+            where = f"record {r['index']} (run {r['run']}, cell {r['cell']})"
+            print(f"{where}: {r['outcome']}, least clearance {r.get('min_clearance')}{check}")
         print(f"wrote {result.out}/")
         return _every_run_raised(result.records)
     print(format_table(result.summary))
