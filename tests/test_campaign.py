@@ -871,3 +871,36 @@ def test_only_names_each_record_with_its_run_and_cell(tmp_path: Path, capsys: py
     assert main(["campaign", str(_spec(tmp_path, text)), "--out", str(tmp_path / "out"), "--only", "1"]) == 0
     out = capsys.readouterr().out
     assert out.startswith("record 1 (run 0, cell 1): ") and "run 1:" not in out
+
+
+def test_unquoted_dotted_keys_set_sample_and_grid_those_keys_and_keep_the_bases_others(tmp_path: Path) -> None:
+    """TOML reads `controller.u_max = 10.0` (no quotes) under [set] as the table
+    `controller = { u_max = 10.0 }`, which replaced the base's whole controller table: on
+    `collision` its `safety_filter = false` silently went back to true. A table at a scenario
+    table's key is now read as the dotted keys it holds, in [set], [sample] and [grid] alike."""
+    import tomllib
+
+    from mj_transport.campaign.spec import parse_spec
+
+    head = 'name = "unquoted"\nbase = "collision"\nruns = 1\n'
+    text = (
+        head + '[set]\nplant.kind = "pointmass"\nduration = 1.0\ncontroller.u_max = 10.0\n'
+        "[sample]\nplant.gust.intensity = { uniform = [0.0, 0.5] }\n"
+        "[grid]\ncontroller.acbf.margin = [0.05, 0.1]\n"
+    )
+    spec = parse_spec(tomllib.loads(text), str(tmp_path / "x.toml"))
+    assert spec.fixed == {"plant.kind": "pointmass", "duration": 1.0, "controller.u_max": 10.0}
+    assert [d.key for d in spec.sample] == ["plant.gust.intensity"]
+    assert spec.grid == (("controller.acbf.margin", (0.05, 0.1)),)
+    raw = spec.scenario_raw(spec.cells[1], {"plant.gust.intensity": 0.2}, None)
+    assert raw["controller"]["safety_filter"] is False and raw["controller"]["u_max"] == 10.0
+    assert raw["plant"]["drag"] == [1.0] * 6 and raw["plant"]["gust"] == {"intensity": 0.2}
+    # a pose stays a value; a key given both ways is one line naming it
+    pose = '[set]\n"transport.goal" = { center = [3.5, 4.0, 4.0], direction = [1.0, 0.0, 0.0] }\n'
+    assert parse_spec(tomllib.loads(head + pose), "x.toml").fixed["transport.goal"]["direction"] == [1.0, 0.0, 0.0]
+    with pytest.raises(ScenarioError) as exc:
+        parse_spec(tomllib.loads(head + '[set]\n"controller.u_max" = 5.0\ncontroller.u_max = 6.0\n'), "x.toml")
+    assert exc.value.field == 'set."controller.u_max"'
+    with pytest.raises(ScenarioError) as exc:
+        parse_spec(tomllib.loads(head + "[set]\ncontroller.u_maxx = 6.0\n"), "x.toml")
+    assert exc.value.field == 'set."controller.u_maxx"'

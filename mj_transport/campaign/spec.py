@@ -18,6 +18,8 @@ A campaign names a base scenario and what varies around it::
     region = [[-3, -3, -3], [3, 3, 3]]
     keep_clear = 0.3
 
+Keys may be quoted or not: TOML reads the unquoted ``plant.kind = ...`` as a table, and a table
+at a scenario table's key is read as the dotted keys it holds (the base's other keys stay).
 Scenario keys are treated generically: any key that :func:`mj_transport.scenario.scenario_keys`
 lists (or a field under one of its tables) may be set, sampled or gridded, and the drawn scenario
 goes through the scenario parser. Where neither the base nor the campaign sets
@@ -43,7 +45,13 @@ from typing import Any
 import numpy as np
 
 from mj_transport.campaign.choices import CAMPAIGN_DIR, FAILURES, bundled_campaigns
-from mj_transport.campaign.distributions import Distribution, ObstacleField, parse_distribution, parse_obstacle_field
+from mj_transport.campaign.distributions import (
+    KINDS,
+    Distribution,
+    ObstacleField,
+    parse_distribution,
+    parse_obstacle_field,
+)
 from mj_transport.errors import ScenarioError
 from mj_transport.io import folder_name
 from mj_transport.scenario import parse_scenario, read_scenario_toml, read_toml, scenario_keys, scenario_to_dict
@@ -168,10 +176,42 @@ class CampaignSpec:
         return raw
 
 
+def _dotted(table: str, t: Mapping[str, Any], known: list[str]) -> dict[str, Any]:
+    """The entries of ``[set]``, ``[sample]`` or ``[grid]`` by dotted key. A table given at a key
+    that is a scenario table is read as the dotted keys it holds: TOML reads the unquoted
+    ``controller.u_max = 5.0`` as ``controller = { u_max = 5.0 }``, which replaced the base's whole
+    ``controller`` table (its other keys silently back to their defaults). A key whose value may
+    itself be a table (a pose ``transport.start``), a distribution in ``[sample]``, and a list (of
+    tables, in ``[grid]``) are values.
+
+    Raises:
+        ScenarioError: a key given twice, quoted (``"plant.kind"``) and inside a table.
+    """
+    out: dict[str, Any] = {}
+
+    def walk(key: str, value: Any) -> None:
+        table_key = key not in known and any(k.startswith(key + ".") for k in known)
+        distribution = table == "sample" and isinstance(value, Mapping) and bool(set(value) & {*KINDS, "size"})
+        if table_key and isinstance(value, Mapping) and value and not distribution:
+            for sub, v in value.items():
+                walk(f"{key}.{sub}", v)
+            return
+        if key in out:
+            raise ScenarioError(
+                f'{table}."{key}"', value, "given twice (as a quoted dotted key and in a table); keep one"
+            )
+        out[key] = value
+
+    for key, value in t.items():
+        walk(key, value)
+    return out
+
+
 def _keys_table(raw: Mapping[str, Any], table: str, known: list[str]) -> Mapping[str, Any]:
     t = raw.get(table, {})
     if not isinstance(t, Mapping):
         raise ScenarioError(table, t, "expected a table of dotted scenario keys")
+    t = _dotted(table, t, known)
     for key in t:
         if not _is_scenario_key(key, known, whole_obstacles=table in ("set", "grid")):
             hint = ""
