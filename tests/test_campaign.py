@@ -118,6 +118,8 @@ def test_mcnemar_exact_matches_the_binomial_tail() -> None:
         ('[sample]\n"plant.drag" = { uniform = [0.2, 1.8], size = 3 }', 'sample."plant.drag": got [1.0, 1.0, 1.0]'),
         ('[sample]\n"controller.switching.enabled" = { uniform = [0, 1] }', 'sample."controller.switching.enabled"'),
         ('[sample]\n"plant.seed" = { uniform = [0, 100] }', 'sample."plant.seed"'),
+        ('[sample]\n"plant.input_delay" = { uniform = [0.0, 0.1] }', 'sample."plant.input_delay": got 0.05'),
+        ("[sample]\nduration = { uniform = [2.0, 3.0] }", 'sample."duration": got 2.501; no draw can be valid but'),
         ('[set]\n"plant.drag.x" = 1.0', 'set."plant.drag.x"'),
         (
             '[sample]\n"plant.input_delay" = { choice = [0.0, 0.01, 0.02] }\n[grid]\ncontrol_dt = [0.01, 0.02]',

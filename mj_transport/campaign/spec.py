@@ -37,7 +37,7 @@ import hashlib
 import importlib.util
 import itertools
 import json
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -396,17 +396,7 @@ def _check_values(spec: CampaignSpec) -> None:
             continue
         # A value of the wrong type or shape fails at every point of the distribution; a range that
         # is partly invalid fails at some only (those draws are redrawn and counted). Probe three.
-        errors: list[tuple[Any, ScenarioError]] = []
-        for q in _PROBES:
-            value = dist.ppf([q] * dist.dim)
-            try:
-                parse_scenario(spec.scenario_raw(spec.cells[0], {dist.key: value}, None), spec.base_source)
-            except ScenarioError as probe_error:
-                if not _names(probe_error.field, dist.key):
-                    break
-                errors.append((value, probe_error))
-            else:
-                break
+        errors = _key_errors(spec, dist, _PROBES)
         if len(errors) == len(_PROBES):
             median, error = errors[1]
             wants_list = dist.size is None and not dist.choices and "expected a list" in str(error)
@@ -416,9 +406,40 @@ def _check_values(spec: CampaignSpec) -> None:
                 median,
                 f"no draw can be valid (its 5 %, 50 % and 95 % points fail): {error}{hint}",
             ) from error
+        # A key valid on steps only (a duration or an input delay: whole control steps) passes at
+        # round points such as these and fails next to them: its draws would almost all be redrawn,
+        # and those kept would favour the values whose tolerance is widest.
+        near = _key_errors(spec, dist, tuple(q + _NEAR for q in _PROBES))
+        if len(near) == len(_PROBES):
+            value, error = near[1]
+            raise ScenarioError(
+                f'sample."{dist.key}"',
+                value,
+                f"no draw can be valid but at isolated values (its 5 %, 50 % and 95 % points pass, the "
+                f"points {_NEAR} further on the unit cube fail): {error}; draw such a key with a choice of its values",
+            ) from error
+
+
+def _key_errors(spec: CampaignSpec, dist: Distribution, points: Sequence[float]) -> list[tuple[Any, ScenarioError]]:
+    """The value and the error of the key at each point of ``points`` (its unit-cube coordinate in
+    every component), in order, up to the first point whose value is valid or whose error is not
+    about the key: all of them failed on the key itself when the list is as long as ``points``."""
+    errors: list[tuple[Any, ScenarioError]] = []
+    for q in points:
+        value = dist.ppf([q] * dist.dim)
+        try:
+            parse_scenario(spec.scenario_raw(spec.cells[0], {dist.key: value}, None), spec.base_source)
+        except ScenarioError as probe_error:
+            if not _names(probe_error.field, dist.key):
+                break
+            errors.append((value, probe_error))
+        else:
+            break
+    return errors
 
 
 _PROBES = (0.05, 0.5, 0.95)
+_NEAR = 1e-3  # [unit cube] the neighbours of the probes that tell a key on steps
 
 
 def _cell_text(cell: Mapping[str, Any]) -> str:
