@@ -142,6 +142,16 @@ def test_bad_command_line_values(argv: list[str], field: str, capsys: pytest.Cap
     assert field in err and err.count(argv[-2] if argv[-2].startswith("--") else field) == 1, err
 
 
+def test_python_dash_m_mj_transport_runs_the_command(tmp_path: Path) -> None:
+    """``python -m mj_transport`` is the ``mj-transport`` command (the package had no ``__main__``)."""
+    proc = subprocess.run([sys.executable, "-m", "mj_transport", "list"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert "paper" in proc.stdout
+    bad = write(tmp_path, replace("radius = 1.0", "radius = -1.0"))
+    proc = subprocess.run([sys.executable, "-m", "mj_transport", "run", bad], capture_output=True, text=True)
+    assert proc.returncode == 2 and proc.stderr.startswith("mj-transport: ") and "obstacles[0].radius" in proc.stderr
+
+
 def test_console_script_reports_without_traceback(tmp_path: Path) -> None:
     bad = write(tmp_path, replace("radius = 1.0", "radius = -1.0"))
     proc = subprocess.run([sys.executable, "-m", "mj_transport.cli", "run", bad], capture_output=True, text=True)

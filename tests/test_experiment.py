@@ -95,8 +95,8 @@ def test_a_custom_controller_meets_the_same_plant_and_metrics() -> None:
 
 def test_nothing_imports_the_cli() -> None:
     for path in (ROOT / "mj_transport").rglob("*.py"):
-        if path.name == "cli.py":
-            continue
+        if path.name == "cli.py" or path.relative_to(ROOT).as_posix() == "mj_transport/__main__.py":
+            continue  # python -m mj_transport: the command itself
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom) and node.module:
