@@ -234,31 +234,32 @@ def simulate(
 
 def violations(metrics: dict[str, Any], scenario: Scenario) -> list[str]:
     """What a run violated (contacts with obstacles or the floor, non-positive clearances), with
-    where and when: the verdict of ``check``."""
+    where and when: the verdict of ``check``. Obstacles are named O1, O2, ... as in the plots and
+    the video (``obstacles[i]`` of the scenario is O(i + 1))."""
     found = []
     for i, c in enumerate(metrics["min_clearance"]):
         if not _positive(c):
             found.append(
-                f"obstacle {i}: segment clearance {_metres(c)} at t = {metrics['min_clearance_time'][i]:.2f} s"
+                f"obstacle O{i + 1}: segment clearance {_metres(c)} at t = {metrics['min_clearance_time'][i]:.2f} s"
             )
     if "geometric_clearance" not in metrics:  # no physics referee between the states: their straight-line sweep
         for i, c in enumerate(metrics.get("min_swept_clearance", [])):
             if not _positive(c) and _positive(metrics["min_clearance"][i]):
                 found.append(
-                    f"obstacle {i}: segment clearance {_metres(c)} between the recorded states, in the step from "
+                    f"obstacle O{i + 1}: segment clearance {_metres(c)} between the recorded states, in the step from "
                     f"t = {metrics['min_swept_clearance_time'][i]:.2f} s (the transport passed through it)"
                 )
     for i, c in enumerate(metrics.get("geometric_clearance", [])):
         if not _positive(c):
-            found.append(f"obstacle {i}: geometric clearance (MuJoCo) {_metres(c)}")
+            found.append(f"obstacle O{i + 1}: geometric clearance (MuJoCo) {_metres(c)}")
     for i, n in enumerate(metrics.get("contact_steps_per_obstacle", [])):
         if n > 0:
             first = metrics.get("first_contact_time", [None] * (i + 1))[i]
             pen = metrics.get("max_penetration", [0.0] * (i + 1))[i]
             where = scenario.obstacles[i].center
             found.append(
-                f"obstacle {i} at {list(where)}: {n} physics steps in contact, first at t = {_seconds(first)}, "
-                f"max penetration {pen:.4f} m"
+                f"obstacle O{i + 1} (obstacles[{i}], at {list(where)}): {n} physics steps in contact, "
+                f"first at t = {_seconds(first)}, max penetration {pen:.4f} m"
             )
     other = metrics.get("other_contact_steps", 0) or 0
     if other > 0:

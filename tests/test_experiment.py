@@ -257,6 +257,25 @@ def test_a_run_into_a_used_folder_leaves_none_of_the_earlier_runs_products(tmp_p
     assert sorted(p.name for p in tmp_path.iterdir()) == ["log.npz", "metrics.json", "notes.txt", "scenario.toml"]
 
 
+def test_check_names_obstacles_as_the_plots_and_the_video_do() -> None:
+    """check's lines name an obstacle O1, O2, ... as every plot, the video's HUD and the README do
+    (they said "obstacle 0" for the plots' O1, so a researcher looked at the wrong sphere)."""
+    from mj_transport.experiment import violations
+
+    s = load_scenario("paper", {"plant.kind": "mujoco"})
+    metrics = {
+        "min_clearance": [0.4, 0.4, -0.1, 0.4],
+        "min_clearance_time": [1.0, 2.0, 3.0, 4.0],
+        "geometric_clearance": [0.3, 0.3, -0.2, 0.3],
+        "contact_steps_per_obstacle": [0, 0, 5, 0],
+        "first_contact_time": [None, None, 3.0, None],
+        "max_penetration": [0.0, 0.0, 0.01, 0.0],
+    }
+    found = violations(metrics, s)
+    assert len(found) == 3 and all(re.match(r"obstacle O3\b", line) for line in found), found
+    assert "obstacles[2]" in found[-1] and str(list(s.obstacles[2].center)) in found[-1]
+
+
 def test_check_counts_a_floor_contact_as_a_violation() -> None:
     from mj_transport.experiment import violations
 

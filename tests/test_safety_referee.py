@@ -43,7 +43,7 @@ def test_check_passes_on_paper(tmp_path: Path, capsys: pytest.CaptureFixture[str
 def test_check_fails_when_the_filter_is_off(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["check", "collision", "--out", str(tmp_path)]) == 1
     out = capsys.readouterr().out
-    assert "VIOLATED" in out and "obstacle 0" in out and "physics steps in contact" in out
+    assert "VIOLATED" in out and "obstacle O1 " in out and "physics steps in contact" in out
 
 
 TUNNEL = """name = "tunnel"
