@@ -429,13 +429,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from mj_transport.experiment import controller_factory
 
     video = None if args.no_video else video_options(args)
-    name = Path(args.scenario).stem if args.scenario.endswith(".toml") else args.scenario
     check_overrides(overrides(args), args.controller)  # before the output folder is made
     controller_factory(args.controller)  # likewise: a bad path is one line, nothing written
-    out = output_folder(args.out or Path("renders") / f"{name}-compare")
-    scenario = _scenario(args)
+    scenario = _scenario(args)  # the file and every override checked before a folder is made
     if video is not None:
         check_camera(scenario, args.camera)
+    out = output_folder(args.out or Path("renders") / f"{scenario.name}-compare")  # run's renders/<name>/
     result = run_compare(
         args.scenario, out, overrides(args), plots=not args.no_plots, video=video, controller=args.controller
     )

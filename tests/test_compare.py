@@ -131,3 +131,25 @@ def test_compare_refuses_a_controller_it_cannot_import(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"mj-transport: --controller: got {path!r}; expected MODULE:ATTR")
     assert not out.exists()  # nothing run or written
+
+
+def test_compare_checks_the_scenario_before_it_makes_a_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A bad scenario or override exits 2 and leaves no empty ``renders/<name>-compare/`` behind
+    (the folder was made before the scenario was read)."""
+    monkeypatch.chdir(tmp_path)
+    bad = tmp_path / "bad.toml"
+    bad.write_text('base = "paper"\nduration = 1.0\n[plant]\nkindd = "pointmass"\n')
+    assert main(["compare", str(bad), "--no-video", "--no-plots"]) == 2
+    assert main(["compare", "paper", "--plant", "nope", "--no-video", "--no-plots"]) == 2
+    assert not (tmp_path / "renders").exists()
+
+
+def test_compare_default_folder_is_the_scenario_name(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``renders/<name>-compare/`` with the scenario's ``name``, as run's ``renders/<name>/`` (it
+    took the file's stem)."""
+    monkeypatch.chdir(tmp_path)
+    path = tmp_path / "file_stem.toml"
+    path.write_text('base = "paper"\nname = "given_name"\nduration = 0.05\n[plant]\nkind = "pointmass"\n')
+    assert main(["compare", str(path), "--no-video", "--no-plots"]) == 0
+    assert sorted(p.name for p in (tmp_path / "renders").iterdir()) == ["given_name-compare"]
+    assert (tmp_path / "renders" / "given_name-compare" / "comparison.json").is_file()
