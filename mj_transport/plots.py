@@ -48,6 +48,9 @@ DRONE_COLORS = ("tab:blue", "tab:orange")
 OBSTACLE_COLORS = ("tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
 RUN_COLORS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown")
 SLACK_FLOOR = 1e-12  # slacks below this are drawn at this value on the log axis
+LEGEND_OBSTACLES = 10  # past this many obstacles a legend names only the nearest (or the slack-taking) ones
+MAX_OBSTACLE_TICKS = 10  # at most this many obstacle labels on the ACBF-activity axis
+SUPTITLE_INCHES = 0.3  # kept free above the panels for a figure title [in]
 
 
 def _obstacle_color(i: int) -> str:
@@ -70,10 +73,21 @@ def _figure(width: float = 8.0, height: float = 5.0) -> Figure:
     return fig
 
 
-def _save(fig: Figure, path: Path) -> Path:
-    fig.tight_layout()
+def _save(fig: Figure, path: Path, title_inches: float = 0.0) -> Path:
+    """Lays out and writes the figure; ``title_inches`` keeps that much free above the panels for a
+    ``suptitle`` (``tight_layout`` alone draws a tall figure's title over its first row)."""
+    height = float(fig.get_figheight())
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - title_inches / height) if title_inches else None)
     fig.savefig(path, dpi=DPI)
     return path
+
+
+def _labelled(least: np.ndarray, limit: int = LEGEND_OBSTACLES) -> set[int]:
+    """The obstacles a legend names: all of them up to ``limit``, else the ``limit`` of least
+    ``least`` (clearance), so that a field of many spheres keeps the plot readable."""
+    if least.size <= limit:
+        return set(range(least.size))
+    return {int(i) for i in np.argsort(least, kind="stable")[:limit]}
 
 
 def _step_times(run: RunLog) -> np.ndarray:
@@ -191,10 +205,15 @@ def plot_clearance(run: RunLog, path: Path) -> Path:
     fig = _figure()
     ax = fig.add_subplot()
     t, c = run["t"], run["clearance"]
+    named = _labelled(c.min(axis=0)) if c.size else set()
     for i in range(c.shape[1]):
         k = int(np.argmin(c[:, i]))
-        ax.plot(t, c[:, i], color=_obstacle_color(i), label=f"$d_{{o{i + 1}}}$ (min {c[k, i]:.3f} m)")
+        label = f"$d_{{o{i + 1}}}$ (min {c[k, i]:.3f} m)" if i in named else None
+        ax.plot(t, c[:, i], color=_obstacle_color(i), lw=1.5 if i in named else 0.7, label=label)
         ax.plot(t[k], c[k, i], "v", color=_obstacle_color(i), ms=5)
+    if c.shape[1] > len(named):
+        rest = [i for i in range(c.shape[1]) if i not in named]
+        ax.plot([], [], color="0.5", lw=0.7, label=f"{len(rest)} more, each min >= {float(c[:, rest].min()):.3f} m")
     ax.axhline(0.0, color="k", lw=1.0, label="contact (0 m)")
     m = _margin(run)
     ax.axhline(m, color="k", lw=0.8, ls="--", label=f"safety bound {m:.3f} m")
@@ -334,10 +353,17 @@ def plot_qp_activity(run: RunLog, path: Path) -> Path:
     ax[0].semilogy(ts, np.maximum(run["aclf_slack"], SLACK_FLOOR), color="k", lw=1.0, label="ACLF slack")
     sl = run["acbf_slack"]
     ax[0].semilogy(ts, np.maximum(sl[:, 0], SLACK_FLOOR), color="0.5", lw=1.0, label="rod-row slack")
-    for i in range(sl.shape[1] - 1):
-        ax[0].semilogy(
-            ts, np.maximum(sl[:, i + 1], SLACK_FLOOR), color=_obstacle_color(i), lw=0.9, label=f"ACBF O{i + 1}"
-        )
+    n_obs = sl.shape[1] - 1
+    # past LEGEND_OBSTACLES rows, name only the (largest) ones that took a slack
+    peak = sl[:, 1:].max(axis=0) if sl.shape[0] else np.zeros(n_obs)
+    named = _labelled(-peak)
+    if n_obs > LEGEND_OBSTACLES:
+        named &= {int(i) for i in np.flatnonzero(peak > SLACK_TOL)}
+    for i in range(n_obs):
+        label = f"ACBF O{i + 1}" if i in named else None
+        ax[0].semilogy(ts, np.maximum(sl[:, i + 1], SLACK_FLOOR), color=_obstacle_color(i), lw=0.9, label=label)
+    if n_obs > len(named):
+        ax[0].plot([], [], color="0.5", lw=0.9, label=f"ACBF, {n_obs - len(named)} more rows")
     ax[0].axhline(SLACK_TOL, color="k", ls=":", lw=0.8, label=f"tolerance {SLACK_TOL:g}")
     ax[0].set_ylabel("QP slack [m/s$^2$]")
     ax[0].legend(ncol=4, fontsize=7, loc="center right")
@@ -346,7 +372,8 @@ def plot_qp_activity(run: RunLog, path: Path) -> Path:
     n = act.shape[1]
     for i in range(n):
         ax[1].fill_between(ts, i + 0.1, i + 0.9, where=act[:, i], step="post", color=_obstacle_color(i), linewidth=0)
-    ax[1].set_yticks(np.arange(n) + 0.5, [f"O{i + 1}" for i in range(n)])
+    every = max(1, int(np.ceil(n / MAX_OBSTACLE_TICKS)))  # one label per `every` obstacles
+    ax[1].set_yticks(np.arange(0, n, every) + 0.5, [f"O{i + 1}" for i in range(0, n, every)])
     ax[1].set_ylim(0, max(n, 1))
     ax[1].set_ylabel("ACBF active")
     du = np.linalg.norm(run["u"] - run["u_ref"], axis=1)
@@ -554,8 +581,10 @@ def _overlay_clearance(runs: Mapping[str, RunLog], path: Path) -> Path:
     fig.suptitle(
         f"Fig. 8: rod clearance per obstacle (dashed: safety bound {_margin(first):.3f} m), {' vs '.join(runs)}",
         fontsize=10,
+        y=1.0 - 0.08 / fig.get_figheight(),  # a fixed distance from the top, not 2 % of a tall figure
+        va="top",
     )
-    return _save(fig, path)
+    return _save(fig, path, title_inches=SUPTITLE_INCHES)
 
 
 def _overlay_estimates(runs: Mapping[str, RunLog], path: Path) -> Path:
