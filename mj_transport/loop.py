@@ -203,6 +203,16 @@ def _run(
     dist = plant.disturbances
     x = plant.reset()
     config = scenario.controller_config(scenario.believed_masses(), plant.collision_radius)
+    reach = 2.0 * float(plant.collision_radius)
+    if scenario.transport.rod_length < reach:  # drone-drone pairs are never tested for contact
+        log.warning(
+            "%s: rod_length %g m is less than twice the drones' collision radius, %.3f m: the two drones' "
+            "geometry overlaps, and contact between the drones is not simulated; use a rod of at least %.3f m",
+            scenario.name,
+            scenario.transport.rod_length,
+            reach,
+            reach,
+        )
     y = dist.measure(x, 0)
     try:
         ctl = factory(config, y, dt)

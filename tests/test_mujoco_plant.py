@@ -240,3 +240,34 @@ def test_a_redone_control_step_counts_its_warnings_once() -> None:
         messages.append(str(exc.value))
     assert "mjWARN_BADCTRL x10" in messages[1]
     assert messages[0] == messages[1]
+
+
+@pytest.mark.parametrize(("kind", "short"), [("mujoco", 0.25), ("quadrotor", 0.5)])
+def test_a_rod_shorter_than_the_drones_says_their_geometry_overlaps(
+    kind: str, short: float, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Drone-drone contact is never tested (only the transport against obstacles and floor), so a rod
+    shorter than twice the drones' collision radius flew two drones through each other without a
+    word; now one warning line says so. The paper's 1 m rod warns on neither plant."""
+    from mj_transport.loop import simulate
+
+    pose = {"center": [-3.5, -5.0, -5.0], "direction": [1.0, 0.0, 0.0]}
+    goal = {"center": [3.5, 4.0, 4.0], "direction": [1.0, 0.0, 0.0]}
+    for length, warned in ((short, True), (1.0, False)):
+        caplog.clear()
+        s = load_scenario(
+            "paper",
+            {
+                "plant.kind": kind,
+                "duration": 0.01,
+                "transport.rod_length": length,
+                "transport.start": pose,
+                "transport.goal": goal,
+            },
+        )
+        with caplog.at_level("WARNING", logger="mj_transport"):
+            run = simulate(s)
+        lines = [r.getMessage() for r in caplog.records if "overlap" in r.getMessage()]
+        assert len(lines) == int(warned), lines
+        if warned:
+            assert f"{length:g} m" in lines[0] and f"{2 * run.collision_radius:.3f} m" in lines[0], lines
