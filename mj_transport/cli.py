@@ -273,10 +273,12 @@ def execute(scenario: Scenario, out: Path, args: argparse.Namespace | None, cont
         ScenarioError: a bad ``--camera`` or ``--controller``, before the folder is made.
     """
     from mj_transport.experiment import clear_run, controller_factory, record_failure, simulate, write_products
+    from mj_transport.loop import check_memory
 
     factory = controller_factory(controller)
     if args is not None and not getattr(args, "no_video", True):
         check_camera(scenario, args.camera)
+    check_memory(scenario)  # a recording that cannot fit: refused before the folder is made
     made = not out.exists()
     output_folder(out)  # made here, after the options are checked
     try:

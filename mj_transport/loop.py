@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import time
 import zipfile
 from collections.abc import Callable
@@ -37,11 +38,13 @@ from mj_transport.plants import Plant, make_plant
 from mj_transport.scenario import Scenario, segment_clearances
 
 __all__ = [
+    "LOG_BYTES_PER_STEP",
     "PAPER_CONTROLLER",
     "STEP_FIELDS",
     "Controller",
     "ControllerFactory",
     "RunLog",
+    "check_memory",
     "controller_name",
     "parameter_truth",
     "parameter_truths",
@@ -181,6 +184,7 @@ def simulate(
         RunDivergedError: the controller's identification diverged (the message says when and why).
         ScenarioError: the start or goal lies in an obstacle inflated by the plant's size.
     """
+    check_memory(scenario)
     plant = make_plant(scenario)
     # With the paper's controller numpy's overflow and invalid-value warnings would only precede
     # the error that names the cause: a non-finite estimate or bound stops the run
@@ -193,6 +197,54 @@ def simulate(
             return _run(scenario, plant, progress, controller or TransportController)
     finally:
         plant.close()
+
+
+LOG_BYTES_PER_STEP = (3500, 16, 80)
+"""[B] what a run keeps of each control step, fixed, per model, per obstacle: an upper estimate
+(measured with tracemalloc: 3.2 kB with 11 models and no obstacle, 4.2 kB with 101 and 4,
+6.5 kB with 11 and 40, 14.7 kB with 1001 and 4)."""
+
+
+def check_memory(scenario: Scenario) -> None:
+    """Refuses a run whose recording would not fit in the memory available now.
+
+    The loop keeps every step (the log is the contract), so a tiny ``control_dt`` (1e-9 s) or a
+    long ``duration`` asks for gigabytes, and the machine would kill the process before any
+    message. The estimate is :data:`LOG_BYTES_PER_STEP`; where the available memory cannot be
+    read, nothing is checked.
+
+    Raises:
+        ScenarioError: naming ``control_dt``, with the steps, the estimate and what is available.
+    """
+    available = _available_memory()
+    if available is None:
+        return
+    fixed, per_model, per_obstacle = LOG_BYTES_PER_STEP
+    per_step = fixed + per_model * scenario.controller.estimation.models + per_obstacle * len(scenario.obstacles)
+    need = scenario.steps * per_step
+    if need > available:
+        raise ScenarioError(
+            "control_dt",
+            scenario.control_dt,
+            f"the run keeps each of its {scenario.steps:,} steps (duration {scenario.duration:g} s / control_dt) in "
+            f"memory, about {need / 1e9:.3g} GB, more than the {available / 1e9:.3g} GB available here: lengthen "
+            "control_dt or shorten duration",
+        )
+
+
+def _available_memory() -> int | None:
+    """Memory available to a new allocation [B]: Linux's MemAvailable, else the free pages, else None."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, OSError, ValueError):
+        return None
 
 
 def _run(

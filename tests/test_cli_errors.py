@@ -470,3 +470,33 @@ def test_ctrl_c_is_one_line_exit_130_and_leaves_no_empty_folder(tmp_path: Path, 
     assert "Traceback" not in err
     assert err.strip().splitlines()[-1] == "mj-transport: interrupted"
     assert not out.exists()
+
+
+def test_a_run_too_large_for_the_memory_is_refused_before_anything_is_written(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A typo such as control_dt = 1e-9 asked for 10^8 steps of log (hundreds of GB): the process
+    grew until the machine killed it, without a message. Now it is one line naming control_dt,
+    exit 2, no folder; the estimate is checked against the memory available, here and by
+    simulate itself."""
+    from mj_transport import loop
+    from mj_transport.errors import ScenarioError
+    from mj_transport.scenario import load_scenario
+
+    out = tmp_path / "r"
+    argv = ["run", "paper", "--plant", "pointmass", "--set", "control_dt=1e-9", "--duration", "0.1"]
+    assert main([*argv, "--no-video", "--no-plots", "--out", str(out)]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith("mj-transport: control_dt: got 1e-09; the run keeps each of its 100,000,000 steps")
+    assert "lengthen control_dt or shorten duration" in line
+    assert not out.exists()
+    paper = load_scenario("paper", {"plant.kind": "pointmass"})
+    fixed, per_model, per_obstacle = loop.LOG_BYTES_PER_STEP
+    need = paper.steps * (fixed + per_model * 101 + per_obstacle * 4)
+    monkeypatch.setattr(loop, "_available_memory", lambda: need)
+    loop.check_memory(paper)  # fits exactly
+    monkeypatch.setattr(loop, "_available_memory", lambda: need - 1)
+    with pytest.raises(ScenarioError, match="control_dt"):
+        loop.simulate(paper)
+    monkeypatch.setattr(loop, "_available_memory", lambda: None)  # unknown: not checked
+    loop.check_memory(load_scenario("paper", {"plant.kind": "pointmass", "control_dt": 1e-9, "duration": 0.1}))
