@@ -211,6 +211,92 @@ def test_update_law_contracts_the_error_as_lemma_1_says() -> None:
     assert np.all(e1 < e0)
 
 
+HAND_DT = 0.05  # [s] a coarse step: the filters move far in three steps
+
+
+def hand_case(
+    disturbance: bool, rho: float
+) -> tuple[TransportModel, EstimationParams, list[np.ndarray], list[np.ndarray]]:
+    """A model (p = 6 or 12), a bank of 4 random estimates and 4 random states with 3 random inputs."""
+    rng = np.random.default_rng(21)
+    model = TransportModel((1.3, 0.8), disturbance)
+    params = EstimationParams(models=4, init="random", seed=3, rho=rho, mu=1.7, a0=-1.3, disturbance=disturbance)
+    xs = [rng.normal(scale=2.0, size=12) for _ in range(4)]
+    us = [rng.normal(scale=3.0, size=6) for _ in range(3)]
+    return model, params, xs, us
+
+
+def filters_by_hand(
+    model: TransportModel, params: EstimationParams, x0: np.ndarray, xs: list[np.ndarray], us: list[np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Omega_0 and Omega^T after forward-Euler steps of (3)-(4) at the states xs with the inputs us.
+
+    Full matrices, nothing of the bank's structure: Omega_0(0) = x_0, Omega^T(0) = 0, and per step
+    M = A0 - mu Y Y^T P with A0 = a0 I, P = I / (-2 a0) (P A0 + A0^T P = -I), then
+    Omega_0 += dt (M (Omega_0 - x) + f(x) + g(x) u) and Omega^T += dt (M Omega^T + Y(x)).
+    """
+    A0 = params.a0 * np.eye(12)
+    P = np.eye(12) / (-2.0 * params.a0)
+    omega0, omega_t = x0.copy(), np.zeros((12, model.n_param))
+    for x, u in zip(xs, us, strict=True):
+        Y = model.Y(x)
+        M = A0 - params.mu * Y @ Y.T @ P
+        omega0, omega_t = (
+            omega0 + HAND_DT * (M @ (omega0 - x) + model.f(x) + model.g(x) @ u),
+            omega_t + HAND_DT * (M @ omega_t + Y),
+        )
+    return omega0, omega_t
+
+
+@pytest.mark.parametrize("disturbance", [False, True])
+@pytest.mark.parametrize("rho", [0.0, 0.8])
+def test_update_law_step_is_10_written_out_on_hand_built_filters(disturbance: bool, rho: float) -> None:
+    r"""Three Euler steps of (10): theta_j += dt Omega omega_j / (1 + rho ||Omega||_F^2), all by hand.
+
+    Omega and omega_j of every step are built by hand (:func:`filters_by_hand`, (5) written out)
+    and advance gets those velocity errors, so the update law alone is under test (the bank's
+    filters must also equal the hand-built ones, or the later steps differ). ||Omega||_F^2, the
+    sum of all squared entries, is well above lambda_max(Omega Omega^T) here: a normalisation by
+    lambda_max fails with rho > 0.
+    """
+    model, params, xs, us = hand_case(disturbance, rho)
+    bank = IdentificationBank(model, params, xs[0])
+    moved = 0.0
+    for k in range(3):
+        omega0, omega_t = filters_by_hand(model, params, xs[0], xs[:k], us[:k])
+        theta = bank.theta_hat.copy()
+        omega = xs[k][None, :] - omega0[None, :] - theta @ omega_t.T  # (5), model by model
+        bank.advance(xs[k], us[k], HAND_DT, omega[:, VEL_INDEX].T)
+        fro = float(np.sum(omega_t * omega_t))
+        expected = theta + HAND_DT * (omega @ omega_t) / (1.0 + rho * fro)  # row j: (Omega omega_j)^T
+        np.testing.assert_allclose(bank.theta_hat, expected, rtol=1e-12, atol=1e-13)
+        if k > 0:
+            assert fro > 2.0 * np.linalg.eigvalsh(omega_t.T @ omega_t)[-1]
+        moved = max(moved, float(np.abs(bank.theta_hat - theta).max()))
+    assert moved > 0.01  # the steps moved the estimates
+
+
+@pytest.mark.parametrize("disturbance", [False, True])
+def test_squared_errors_are_the_norms_of_5_written_out(disturbance: bool) -> None:
+    r""":meth:`squared_errors` against (5), :math:`\|x - \Omega_0 - \Omega^T\hat\theta_j\|^2` of hand-built filters.
+
+    The position part of x - Omega_0 is far from zero here (x jumps to a random state), so a wrong
+    component in it changes the norms; the velocity part (6, N) is checked as well.
+    """
+    model, params, xs, us = hand_case(disturbance, 0.3)
+    bank = IdentificationBank(model, params, xs[0])
+    for k in range(3):
+        bank.advance(xs[k], us[k], HAND_DT, bank.errors(xs[k])[:, VEL_INDEX].T)
+    omega0, omega_t = filters_by_hand(model, params, xs[0], xs[:3], us)
+    x = xs[3]
+    omega = x[None, :] - omega0[None, :] - bank.theta_hat @ omega_t.T  # (5), (N, 12)
+    sq, ev = bank.squared_errors(x)
+    np.testing.assert_allclose(sq, np.sum(omega * omega, axis=1), rtol=1e-12)
+    np.testing.assert_allclose(ev, omega[:, VEL_INDEX].T, rtol=1e-12, atol=1e-12)
+    position = np.r_[0:3, 6:9]
+    assert np.sum((x - omega0)[position] ** 2) > 1.0  # the position part weighs in
+
+
 # --- switching -----------------------------------------------------------------------------------
 
 
