@@ -171,6 +171,41 @@ def test_the_float_loop_is_the_vectorised_controller_and_mixer() -> None:
     assert 50 < saturated < 550  # both branches ran
 
 
+def test_the_float_loop_moments_are_lees_law_and_cancel_the_gyroscopic_torque() -> None:
+    """The moments the float loop's rotor thrusts make (A T, unsaturated) are Lee's law written out,
+    M = -k_R e_R - k_W W + W x J W with W = R^T omega (body rates of the world-frame angular velocity).
+
+    And at R = R_d (e_R = 0) Euler's equation J W' = M - W x J W leaves J W' = -k_W W: the moment
+    cancels the gyroscopic torque of a spinning body exactly, no cross-axis coupling is left.
+    """
+    inertia = (0.02, 0.03, 0.05)  # all different: every component of W x J W is non-zero
+    k_r, k_w = 0.6, 0.05
+    ctl = GeometricAttitudeController(AttitudeParams(inertia=inertia, k_r=k_r, k_omega=k_w), [1.5, 1.2], 9.81, 32.0)
+    mixer = RotorMixer(XY, 3.0 * YAW, TMAX)  # a stiffer yaw: the test's yaw moments stay unsaturated
+    loop = AttitudeLoop(ctl, mixer)
+    Jv = np.array(inertia)
+    rng = np.random.default_rng(11)
+    for tilt in (0.25, 0.0):  # an attitude error, then R = R_d
+        for _ in range(20):
+            F, Rd, _ = loop.desired(rng.normal(size=6).tolist())
+            Rd_m = np.reshape(Rd, (2, 3, 3))
+            R = np.stack([Rd_m[k] @ _rot(rng.normal(size=3), tilt) for k in range(2)])
+            omega = rng.normal(size=(2, 3)) * 2.5  # [rad/s], world frame
+            T, saturated = loop.update(F, Rd, R.ravel().tolist(), omega.ravel().tolist())
+            assert saturated == [False, False]
+            M = mixer.wrench(np.reshape(T, (2, 4)))[:, 1:]
+            for k in range(2):
+                W = R[k].T @ omega[k]
+                E = Rd_m[k].T @ R[k]
+                e_R = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+                gyro = np.cross(W, Jv * W)
+                assert np.linalg.norm(gyro) > 1e-3  # far above the tolerance: its sign is seen
+                np.testing.assert_allclose(M[k], -k_r * e_R - k_w * W + gyro, rtol=1e-9, atol=1e-12)
+                if tilt == 0.0:
+                    W_dot = (M[k] - gyro) / Jv  # Euler's equation
+                    np.testing.assert_allclose(W_dot, -k_w * W / Jv, rtol=1e-9, atol=1e-9)
+
+
 def test_allocation_round_trips_within_limits() -> None:
     mixer = RotorMixer(XY, YAW, TMAX)
     rng = np.random.default_rng(0)
