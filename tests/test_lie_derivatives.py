@@ -15,9 +15,14 @@ RADII = np.array([1.0, 0.8, 0.6])
 
 
 def random_state(rng: np.random.Generator) -> np.ndarray:
+    """A random state with the drones a random distance in [0.6, 1.8] m apart.
+
+    Not 1 m: q = ||x12||^2 = 1 would hide every misplaced factor of q (the eps-rate term
+    divides by q^2).
+    """
     x = rng.normal(scale=2.0, size=12)
     direction = rng.normal(size=3)
-    x[6:9] = x[0:3] - direction / np.linalg.norm(direction)  # rod of length 1
+    x[6:9] = x[0:3] - rng.uniform(0.6, 1.8) * direction / np.linalg.norm(direction)
     return x
 
 
@@ -116,6 +121,59 @@ def test_h1_with_frozen_eps_matches_derivative_at_fixed_eps() -> None:
             assert rows.Lf[i] + rows.LY[i] @ theta + rows.Lg[i] @ u == pytest.approx(fd, rel=1e-5, abs=1e-5)
             checked_interior += int(0 < eps < 1)
     assert checked_interior > 5  # the interior case, where eps* moves, was exercised
+
+
+def h1_by_hand(x: np.ndarray, centers: np.ndarray, radii: np.ndarray, gamma: float) -> np.ndarray:
+    """h1 = hdot + gamma h of (30)-(32) from the definitions, per obstacle, shape (n,).
+
+    eps* = clip((o - x2)^T x12 / ||x12||^2, 0, 1), x_eps = eps* x1 + (1 - eps*) x2, d = x_eps - o,
+    h = ||d|| - r and hdot = d^T v_eps / ||d|| (eps* minimises ||x_eps - o||).
+    """
+    x1, v1, x2, v2 = x[0:3], x[3:6], x[6:9], x[9:12]
+    eps = np.clip((centers - x2) @ (x1 - x2) / np.sum((x1 - x2) ** 2), 0.0, 1.0)[:, None]
+    d = eps * x1 + (1 - eps) * x2 - centers
+    v = eps * v1 + (1 - eps) * v2
+    dist = np.linalg.norm(d, axis=1)
+    return np.sum(d * v, axis=1) / dist + gamma * (dist - radii)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_vectorised_h1_lie_derivatives_match_finite_differences_of_h1_by_hand(seed: int) -> None:
+    """The array path (VECTOR_MIN obstacles and more) with the eps-rate term: h1 is (32) by hand and
+    L_f h1, each column of L_g h1 and of L_Y h1 are its derivatives along f, the columns of g and Y.
+
+    The drones are 0.6 to 1.8 m apart and most obstacles sit beside the rod (eps* inside (0, 1),
+    where the eps-rate term, with P_n x12 in it, is non-zero).
+    """
+    rng = np.random.default_rng(500 + seed)
+    n = VECTOR_MIN + 4
+    x = random_state(rng)
+    x12 = x[0:3] - x[6:9]
+    side = rng.normal(size=(n, 3))
+    side -= (side @ x12)[:, None] * x12 / (x12 @ x12)  # perpendicular to the rod: eps* is the drawn fraction
+    centers = (
+        x[6:9]
+        + rng.uniform(-0.2, 1.2, (n, 1)) * x12
+        + rng.uniform(1.2, 3.0, (n, 1)) * side / np.linalg.norm(side, axis=1, keepdims=True)
+    )
+    radii = rng.uniform(0.3, 1.0, n)
+    params = AcbfParams(gamma=1.3, include_eps_rate=True)
+    barriers = ObstacleBarriers(MODEL, params, centers, radii)
+    rows = barriers.rows(x)
+    assert barriers.count >= VECTOR_MIN  # rows() takes the array path
+    interior = (rows.eps > 0.0) & (rows.eps < 1.0)
+    assert interior.sum() >= n // 2 and (~interior).sum() >= 1
+
+    def h1(z: np.ndarray) -> np.ndarray:
+        return h1_by_hand(z, centers, radii, params.gamma)
+
+    np.testing.assert_allclose(rows.h1, h1(x), rtol=1e-12, atol=1e-12)
+    tol = {"rtol": 1e-6, "atol": 1e-6}
+    np.testing.assert_allclose(rows.Lf, directional(h1, x, MODEL.f(x)), **tol)
+    g, Y = MODEL.g(x), MODEL.Y(x)
+    for i in range(6):
+        np.testing.assert_allclose(rows.Lg[:, i], directional(h1, x, g[:, i]), **tol)
+        np.testing.assert_allclose(rows.LY[:, i], directional(h1, x, Y[:, i]), **tol)
 
 
 def test_closest_point_is_the_minimiser() -> None:
