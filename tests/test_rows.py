@@ -16,6 +16,7 @@ A wrong sign anywhere in a row (of :math:`L_Y\\hat\\theta`, of the robust term, 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -190,6 +191,33 @@ def test_acbf_rows_with_frozen_eps_hold_along_the_model_where_eps_is_clamped() -
             assert b[i] - G[i] @ u == pytest.approx(h1dot + params.alpha * rows.h1[i], rel=1e-6, abs=1e-6)
             checked += 1
     assert checked > 20
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_fused_acbf_rows_on_python_floats_are_36_written_out(seed: int) -> None:
+    r"""``constraints_at`` on the Python path (no kernels, fewer than VECTOR_MIN obstacles, no force
+    columns: b of (36) summed in the scalar loop) against (36) written out and along the model.
+
+    b = L_f h1 + L_Y h1 theta_hat - ||L_Y h1|| phi + alpha h1 with ||L_Y h1|| the Euclidean norm
+    (phi > 0, and ||L_Y h1|| far from 1, so the robust term's sign and its square root both show),
+    and b - G u = h1dot(theta_w) + alpha h1 under the worst theta of the ball.
+    """
+    rng = np.random.default_rng(90 + seed)
+    params = AcbfParams(alpha=4.0, gamma=1.5, include_eps_rate=True)
+    barriers = ObstacleBarriers(MODEL, params, CENTERS, RADII)  # kernels=None: the Python loop
+    x, theta_hat, phi = random_state(rng), rng.uniform(0, 2, 6), 0.9
+    rows, G, b = barriers.constraints_at(x, theta_hat, phi)
+    for i in range(len(RADII)):
+        LY = rows.LY[i]
+        norm = math.sqrt(sum(c * c for c in LY))
+        assert abs(norm - 1.0) > 0.05 and norm * phi > 0.05  # the robust term is large and not its square
+        assert b[i] == pytest.approx(rows.Lf[i] + LY @ theta_hat - norm * phi + params.alpha * rows.h1[i], rel=1e-12)
+        np.testing.assert_array_equal(G[i], -rows.Lg[i])
+        theta_w = theta_hat - phi * LY / norm
+        for _ in range(2):
+            u = rng.normal(scale=5.0, size=6)
+            h1dot = rate(lambda z, i=i: float(barriers.rows(z).h1[i]), x, theta_w, u)
+            assert b[i] - G[i] @ u == pytest.approx(h1dot + params.alpha * rows.h1[i], rel=1e-6, abs=1e-6)
 
 
 def approach_state() -> np.ndarray:
