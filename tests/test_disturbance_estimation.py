@@ -47,9 +47,10 @@ WIND = [0.4, -0.3, 0.2]  # [N], inside the default force box
 
 
 def random_state(rng: np.random.Generator) -> np.ndarray:
+    """A random state with the drones 0.6 to 1.8 m apart (not 1: q = ||x12||^2 = 1 hides q factors)."""
     x = rng.normal(scale=2.0, size=12)
     direction = rng.normal(size=3)
-    x[6:9] = x[0:3] - direction / np.linalg.norm(direction)  # rod of length 1
+    x[6:9] = x[0:3] - rng.uniform(0.6, 1.8) * direction / np.linalg.norm(direction)
     return x
 
 
