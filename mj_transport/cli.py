@@ -362,7 +362,20 @@ def cmd_check(args: argparse.Namespace) -> int:
             f"note: min h = {h:.4f} < 0: the transport entered an obstacle's safety margin without touching "
             "it (campaigns and falsify count this as the outcome 'clearance')"
         )
+    stretch = run.metrics["rod_length_max_rel_error"]
+    if stretch > ROD_STRETCH_NOTE:  # the point mass: no rod in the physics, only the controller's row
+        m = run.metrics
+        print(
+            f"note: the rod's length ranged over [{m['rod_length_min']:.3f}, {m['rod_length_max']:.3f}] m, "
+            f"{100 * stretch:.0f} % off {scenario.transport.rod_length:g} m: this plant holds the drones together "
+            "only through the controller's rod row, and check counts contacts and clearances, not the rod"
+        )
     return EXIT_OK
+
+
+ROD_STRETCH_NOTE = 0.05
+"""[-] the rod length's largest relative error beyond which ``check`` adds a note (the point mass's
+``exact`` rod row keeps it below 1 % on ``paper``; MuJoCo's rod is rigid)."""
 
 
 RENDERED_SERIES = ("t", "x", "goal")  # what every video and the trajectory plots read from a log

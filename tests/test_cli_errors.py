@@ -500,3 +500,16 @@ def test_a_run_too_large_for_the_memory_is_refused_before_anything_is_written(
         loop.simulate(paper)
     monkeypatch.setattr(loop, "_available_memory", lambda: None)  # unknown: not checked
     loop.check_memory(load_scenario("paper", {"plant.kind": "pointmass", "control_dt": 1e-9, "duration": 0.1}))
+
+
+def test_check_notes_a_point_mass_rod_that_stretched(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """check's verdict is contacts and clearances; a point-mass run whose rod stretched 4.6x (the
+    literal row (38)) passed without a word about it. It still passes, with a note."""
+    base = ["check", "paper", "--plant", "pointmass", "--duration", "5", "--out", str(tmp_path / "c")]
+    assert main([*base, "--rod-constraint", "literal"]) == 0
+    out = capsys.readouterr().out
+    assert "OK: no contact" in out
+    (note,) = [line for line in out.splitlines() if line.startswith("note: the rod's length ranged over [1.000, ")]
+    assert "only through the controller's rod row" in note
+    assert main(base) == 0  # the exact row: within 1 %, no note
+    assert "rod's length" not in capsys.readouterr().out
