@@ -172,7 +172,9 @@ class MujocoPlant:
         d = self.data
         self._warning_view = d.warning.number
         self._warning_counts = self._warning_view.copy()
-        self._warning_norm = 0
+        # The counts as bytes: a new warning changes them (comparing 32 bytes costs a quarter of
+        # the dot product of the counts that it replaces, about 0.2 against 0.8 us a step).
+        self._warning_bytes = self._warning_counts.tobytes()
         self._dirty = True
         self._ctrl_view = d.ctrl[self._act_slice]
         self._state_view = d.sensordata[self._state_slice]
@@ -191,7 +193,7 @@ class MujocoPlant:
         mujoco.mj_resetDataKeyframe(m, d, self._key)
         mujoco.mj_step1(m, d)  # positions, velocities, sensors and contacts of the start state
         self._warning_counts[:] = self._warning_view
-        self._warning_norm = int(self._warning_view.dot(self._warning_view))
+        self._warning_bytes = self._warning_counts.tobytes()
         self._reset_step_signals()
         self._step_index = 0  # control steps taken; MuJoCo's own clock restarts when it resets
         self.disturbances.reset()
@@ -332,7 +334,7 @@ class MujocoPlant:
 
     def _end_step(self, u: FloatArray) -> FloatArray:
         """Raises on new MuJoCo warnings or a non-finite state, advances the clock, returns the state."""
-        if self._warning_view.dot(self._warning_view) != self._warning_norm or not math.isfinite(
+        if self._warning_view.tobytes() != self._warning_bytes or not math.isfinite(
             self._state_view.dot(self._state_view)
         ):
             self._raise_diverged(u)
@@ -377,7 +379,7 @@ class MujocoPlant:
         when = f"the control step from t = {t0:.3f} s to {t0 + dt:.3f} s"
         new = self._warning_view - self._warning_counts
         self._warning_counts[:] = self._warning_view
-        self._warning_norm = int(self._warning_view.dot(self._warning_view))
+        self._warning_bytes = self._warning_counts.tobytes()
         if new.any():
             raise PlantDivergedError(
                 f"MuJoCo warned during {when} "
