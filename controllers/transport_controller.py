@@ -275,7 +275,9 @@ class TransportController:
         theta_models = self.bank.theta_hat  # replaced, never written in place, by bank.advance
         theta_hat = theta_models[j].copy()
         phi = self.bound.phi
-        if not math.isfinite(phi + float(theta_hat.sum())):  # no NaN or inf reaches the QPs or the log
+        # No NaN or inf reaches the QPs or the log. The sum on Python floats: numpy's sum of the
+        # six values costs about 1.5 us more (a reduction's set-up).
+        if not math.isfinite(phi + sum(theta_hat.tolist())):
             raise IdentificationDivergedError(self.bank.divergence_message(x, self.dt, j))
         if phi > self._phi_limit:  # the Euler step of (10) expanded the error past the width of S
             raise IdentificationDivergedError(
