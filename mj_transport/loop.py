@@ -291,6 +291,7 @@ def _run(
     plant_series = _Series(K)
     for name, value in plant.initial_signals().items():
         plant_series.add(name, value, per_state=True)
+    step_signals = getattr(plant, "log_signals", plant.signals)  # the optional method of the Plant protocol
     report_every = max(1, K // 100)
     clock = time.perf_counter
     wall0 = clock()
@@ -315,7 +316,7 @@ def _run(
             ys[k + 1] = y
         if applied is not None:
             applied[k] = dist.last_applied
-        plant_series.write(plant.signals())
+        plant_series.write(step_signals())
         if getattr(s, "theta_models", None) is not None and getattr(s, "phi", None) is not None:
             bound.add(k, s.theta_models, s.phi)
             if isinstance(s, ControlStep):  # copied into the chunk; the N x p estimates of every step are not kept

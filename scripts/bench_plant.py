@@ -1,8 +1,8 @@
 """CPU time of the MuJoCo plant step, replaying the recorded inputs of a ``paper`` run (open loop).
 
 Each control step is ten physics steps, every one's contacts seen (MuJoCo's maxuse_con). The
-inputs of one run are fed to fresh plants ``--repeat`` times; steps are timed with
-``time.process_time``.
+inputs of one run are fed to fresh plants ``--repeat`` times; steps, and the signals the loop logs
+after each (``log_signals``, where the plant has it), are timed with ``time.process_time``.
 Usage: ``python scripts/bench_plant.py [--repeat 5]``.
 """
 
@@ -31,12 +31,13 @@ def main() -> None:
         plant = MujocoPlant(sc)
         plant.reset()
         t, s = np.empty(len(us)), np.empty(len(us))
+        signals = getattr(plant, "log_signals", plant.signals)  # what the loop logs
         clock = time.process_time
         for k, u in enumerate(us):
             t0 = clock()
             plant.step(u)
             t1 = clock()
-            plant.signals()
+            signals()
             t[k], s[k] = t1 - t0, clock() - t1
         step_med.append(float(np.median(t)) * 1e6)
         sig_med.append(float(np.median(s)) * 1e6)

@@ -335,6 +335,16 @@ def test_rod_axial_load_equals_the_vector_form() -> None:
         np.testing.assert_allclose(rod_axial_load(state, f1, f2, act), expected, rtol=1e-12, atol=1e-12)
 
 
+def test_rod_axial_loads_equal_the_per_step_form_bit_for_bit() -> None:
+    """:func:`rod_axial_loads` (the run's loads in one pass) equals :func:`rod_axial_load` row by row."""
+    from mj_transport.plants.mujoco_plant import rod_axial_load, rod_axial_loads
+
+    rng = np.random.default_rng(11)
+    states, f_int, f_act = rng.normal(size=(500, 12)), rng.normal(size=(500, 2, 3)) * 30, rng.normal(size=(500, 6)) * 30
+    rows = [rod_axial_load(x, f[0], f[1], a) for x, f, a in zip(states, f_int, f_act, strict=True)]
+    np.testing.assert_array_equal(rod_axial_loads(states, f_int, f_act), np.array(rows))
+
+
 def test_loop_series_rows_equal_the_stacked_values() -> None:
     """The loop's preallocated signal rows hold exactly the values handed in (views copied at once)."""
     from mj_transport.loop import _Series

@@ -102,6 +102,27 @@ def test_rod_axial_load_sign(paper_plant: MujocoPlant) -> None:
         np.testing.assert_allclose(load, [sign * 2.0, sign * 2.0], rtol=1e-6)
 
 
+def test_the_logged_rod_load_equals_the_per_step_signal_bit_for_bit() -> None:
+    """log_signals keeps the forces and run_signals computes every step's rod load in one pass:
+    the same bits as signals()' load of each step (also past the rows made for the scenario's
+    steps, and from a reset on), and log_signals gives signals() less the load."""
+    s = load_scenario("paper", {"plant.kind": "mujoco", "duration": 0.05})
+    plant = MujocoPlant(s)
+    rng = np.random.default_rng(3)
+    for steps in (s.steps + 3, 4):  # the rows grow; a reset starts them again
+        xs, loads = [plant.reset()], []
+        for _ in range(steps):
+            xs.append(plant.step(rng.uniform(-8.0, 8.0, size=6)))
+            full, logged = plant.signals(), plant.log_signals()
+            assert list(logged) == [name for name in full if name != "rod_axial_load"]
+            assert all(np.array_equal(logged[name], full[name]) for name in logged)
+            loads.append(full["rod_axial_load"].copy())
+        series = {"x": np.array(xs), "qpos": np.zeros((steps + 1, plant.model.nq))}
+        np.testing.assert_array_equal(plant.run_signals(series)["rod_axial_load"], np.array(loads))
+    plant.reset()
+    assert "rod_axial_load" not in plant.run_signals(series)  # no step logged since the reset
+
+
 def test_contact_with_obstacle_is_counted() -> None:
     s = load_scenario("paper", {"plant.kind": "mujoco"})
     plant = MujocoPlant(s)

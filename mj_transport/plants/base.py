@@ -52,6 +52,12 @@ class Plant(Protocol):
         collision_radius: how far the transport's collision geometry reaches beyond the rod
             segment between the drone centres [m] (0 for point masses).
         disturbances: the true parameters and disturbances of every step.
+
+    A plant may also offer ``log_signals() -> dict[str, FloatArray]``, which the loop then calls
+    after every step instead of :meth:`signals`: the same signals less those the plant computes
+    after the run, in :meth:`run_signals`, from what it kept at each of these calls since
+    :meth:`reset` (the MuJoCo plant's rod load: one pass over the run instead of a computation
+    per step). Without it the loop logs :meth:`signals`.
     """
 
     kind: str

@@ -55,7 +55,13 @@ from mj_transport.mjcf_model import (
 from mj_transport.plants.base import PlantDivergedError, checked_input
 from mj_transport.scenario import Scenario
 
-__all__ = ["MujocoPlant", "obstacle_geom_ids", "rod_axial_load", "transport_geom_ids"]  # the ids from contacts
+__all__ = [  # the geom ids from contacts
+    "MujocoPlant",
+    "obstacle_geom_ids",
+    "rod_axial_load",
+    "rod_axial_loads",
+    "transport_geom_ids",
+]
 
 _log = logging.getLogger(__name__)
 
@@ -103,6 +109,23 @@ def rod_axial_load(state: FloatArray, f_int1: FloatArray, f_int2: FloatArray, f_
     t2 = -(ax * (g2x - a2x) + ay * (g2y - a2y) + az * (g2z - a2z))
     norm = math.sqrt(ax * ax + ay * ay + az * az)
     return np.array((t1 / norm, t2 / norm))
+
+
+def rod_axial_loads(states: FloatArray, f_int: FloatArray, f_act: FloatArray) -> FloatArray:
+    """:func:`rod_axial_load` of n steps at once, the same operations in the same order on
+    arrays, so the same bits (each is one IEEE operation per element), shape (n, 2) [N].
+
+    Args:
+        states: ``[x1, v1, x2, v2]`` of each step, shape (n, 12) [m, m/s].
+        f_int: force part of ``cfrc_int`` of ``drone1`` and ``drone2``, shape (n, 2, 3) [N].
+        f_act: ``actuator_force`` of the six drone actuators, shape (n, 6) [N].
+    """
+    ax, ay, az = states[:, 6] - states[:, 0], states[:, 7] - states[:, 1], states[:, 8] - states[:, 2]
+    g1, g2 = f_int[:, 0], f_int[:, 1]
+    t1 = ax * (g1[:, 0] - f_act[:, 0]) + ay * (g1[:, 1] - f_act[:, 1]) + az * (g1[:, 2] - f_act[:, 2])
+    t2 = -(ax * (g2[:, 0] - f_act[:, 3]) + ay * (g2[:, 1] - f_act[:, 4]) + az * (g2[:, 2] - f_act[:, 5]))
+    norm = np.sqrt(ax * ax + ay * ay + az * az)
+    return np.stack((t1 / norm, t2 / norm), axis=1)
 
 
 class MujocoPlant:
@@ -181,6 +204,11 @@ class MujocoPlant:
         b1, b2 = (int(b) for b in self._drone_bodies)
         self._cfrc_drones = (d.cfrc_int[b1, 3:6], d.cfrc_int[b2, 3:6])
         self._act_force = d.actuator_force[self._act_slice]
+        # What log_signals keeps of each step for the rod load (rod_axial_loads after the run):
+        # both drones' interaction forces and the actuator forces, rows grown as needed.
+        self._load_f_int = np.empty((scenario.steps, 2, 3))
+        self._load_f_act = np.empty((scenario.steps, 6))
+        self._load_rows = 0
         self._qpos, self._qvel = d.qpos, d.qvel
         self._saved = np.empty(mujoco.mj_stateSize(m, _SAVED_STATE))  # the control step's start
         self.reset()
@@ -196,6 +224,7 @@ class MujocoPlant:
         self._warning_bytes = self._warning_counts.tobytes()
         self._reset_step_signals()
         self._step_index = 0  # control steps taken; MuJoCo's own clock restarts when it resets
+        self._load_rows = 0
         self.disturbances.reset()
         self._set_drag(np.asarray(self.scenario.plant.drag, dtype=float))
         return self._state()
@@ -290,19 +319,49 @@ class MujocoPlant:
             "other_contact_steps": self._other_steps,
         }
 
+    def log_signals(self) -> dict[str, FloatArray]:
+        """:meth:`signals` for the loop's log, less ``rod_axial_load``: its forces are kept (three
+        row copies) and :meth:`run_signals` computes every step's load in one pass, the same
+        bits. Computed here, on Python floats, the load cost 2-2.4 us a step, the copies
+        about 0.6 us (timeit, in a slow hour).
+        """
+        i = self._load_rows
+        if i == len(self._load_f_act):  # more steps than the scenario's (the loop takes exactly those)
+            more = max(i, 1)
+            self._load_f_int = np.concatenate((self._load_f_int, np.empty((more, 2, 3))))
+            self._load_f_act = np.concatenate((self._load_f_act, np.empty((more, 6))))
+        self._load_f_int[i, 0] = self._cfrc_drones[0]
+        self._load_f_int[i, 1] = self._cfrc_drones[1]
+        self._load_f_act[i] = self._act_force
+        self._load_rows = i + 1
+        return {
+            "qpos": self._qpos,
+            "qvel": self._qvel,
+            "contact_steps": self._contact_steps,
+            "penetration": self._penetration,
+            "other_contact_steps": self._other_steps,
+        }
+
     def initial_signals(self) -> dict[str, FloatArray]:
         """``qpos`` (nq,) and ``qvel`` (nv,) at the start."""
         return {"qpos": self.data.qpos.copy(), "qvel": self.data.qvel.copy()}
 
     def run_signals(self, series: dict[str, FloatArray]) -> dict[str, FloatArray]:
         """``geometric_clearance`` (K + 1, n_obs) [m]: for every recorded ``qpos``, the least distance
-        ``mj_geomDistance`` measures between the transport's collision geoms and each obstacle.
+        ``mj_geomDistance`` measures between the transport's collision geoms and each obstacle;
+        with the steps since :meth:`reset` logged through :meth:`log_signals`, their
+        ``rod_axial_load`` (K, 2) [N] (see :meth:`signals`), from the states ``x`` (K + 1, 12)
+        after each step and the forces kept.
         """
-        return {
+        out = {
             "geometric_clearance": geometric_clearance(
                 self.model, series["qpos"], self.obstacle_geoms, self.transport_geoms
             )
         }
+        n = self._load_rows
+        if n:
+            out["rod_axial_load"] = rod_axial_loads(series["x"][1 : n + 1], self._load_f_int[:n], self._load_f_act[:n])
+        return out
 
     def close(self) -> None:
         """Nothing to release (MuJoCo's memory goes with the objects)."""

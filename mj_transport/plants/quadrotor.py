@@ -481,6 +481,11 @@ class QuadrotorPlant(MujocoPlant):
             out[f"{name}_limited"] = np.array(self._limited[j :: len(LIMITS)], dtype=float)
         return out
 
+    def log_signals(self) -> dict[str, FloatArray]:
+        """:meth:`signals`, the rod load included: with the rotors' thrust in it, it is computed
+        at every step (:meth:`MujocoPlant.log_signals` keeps only the drag actuators' forces)."""
+        return self.signals()
+
     def rod_axial_load(self) -> FloatArray:
         """Axial force of the rod at each end in the last physics step [N], tension positive, (2,).
 
