@@ -379,6 +379,7 @@ ROD_STRETCH_NOTE = 0.05
 
 
 RENDERED_SERIES = ("t", "x", "goal")  # what every video and the trajectory plots read from a log
+VIDEO_SERIES = ("clearance",)  # what a video reads beyond RENDERED_SERIES (the HUD and the obstacles' colours)
 
 
 def _unregistered_kind(run_dir: Path) -> str | None:
@@ -419,7 +420,8 @@ def cmd_render(args: argparse.Namespace) -> int:
         raise ScenarioError(
             "RUN_DIR", str(args.run_dir), f"its files cannot be read ({type(exc).__name__}: {exc}); run it again"
         ) from None
-    missing = [name for name in RENDERED_SERIES if name not in run.log.arrays]
+    needed = RENDERED_SERIES if args.no_video else RENDERED_SERIES + VIDEO_SERIES
+    missing = [name for name in needed if name not in run.log.arrays]
     if missing:
         raise ScenarioError(
             "RUN_DIR", str(args.run_dir), f"its log.npz lacks the series {', '.join(missing)}; run it again"

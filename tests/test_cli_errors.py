@@ -513,3 +513,20 @@ def test_check_notes_a_point_mass_rod_that_stretched(tmp_path: Path, capsys: pyt
     assert "only through the controller's rod row" in note
     assert main(base) == 0  # the exact row: within 1 %, no note
     assert "rod's length" not in capsys.readouterr().out
+
+
+def test_render_of_a_log_without_clearance_is_one_line_for_the_video(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The video's HUD and obstacle colours read ``clearance``; its absence was a KeyError traceback."""
+    out = tmp_path / "r"
+    assert main(["run", "paper", "--plant", "pointmass", "--duration", "0.05", "--no-video", "--no-plots",
+                 "--out", str(out)]) == 0  # fmt: skip
+    with np.load(out / "log.npz") as z:
+        kept = {k: z[k] for k in z.files if k != "clearance"}
+    np.savez(out / "log.npz", **kept)
+    capsys.readouterr()
+    assert main(["render", str(out), "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "lacks the series clearance" in err
+    assert not (out / "video.mp4").exists()
