@@ -26,6 +26,7 @@ FONT_FILE = "DejaVuSansMono-Bold.ttf"
 TEXT_RGB = (235, 235, 235)
 ALERT_RGB = (255, 90, 80)
 LABEL_RGB = (255, 255, 255)
+CONTACT_PREFIX = "contact: "  # the HUD's status line, drawn in ALERT_RGB while a contact lasts
 
 
 def _font_path() -> Path | None:
@@ -118,9 +119,9 @@ class Overlay:
         else:
             least = "no obstacles"
         if contact:
-            status = "contact: " + ", ".join(f"O{i + 1}" for i in np.nonzero(p.contact[f])[0])
+            status = CONTACT_PREFIX + ", ".join(f"O{i + 1}" for i in np.nonzero(p.contact[f])[0])
         else:
-            status = "contact: none"
+            status = CONTACT_PREFIX + "none"
         active = [f"O{i + 1}" for i in np.nonzero(p.active[f])[0]]
         head = f"t = {p.time[f]:6.2f} s"
         if p.j_star is not None:
@@ -146,7 +147,8 @@ class Overlay:
         box_h = min(frame.shape[0], line_h * len(lines) + 2 * pad)
         _darken(frame, 0, 0, box_w, box_h)
         for n, s in enumerate(lines):
-            font.draw(frame, pad, pad + n * line_h, s, ALERT_RGB if (n == 3 and contact) else TEXT_RGB)
+            alert = contact and s.startswith(CONTACT_PREFIX)  # the status line, wherever it falls
+            font.draw(frame, pad, pad + n * line_h, s, ALERT_RGB if alert else TEXT_RGB)
         if label:
             lf = self.label_font
             w = min(lf.width(label) + 2 * pad, frame.shape[1])
