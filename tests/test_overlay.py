@@ -51,3 +51,22 @@ def test_the_contact_line_is_the_one_drawn_in_the_alert_colour(short_run: RunLog
     assert contact and ALERT_RGB[0] > 150
     status = next(n for n, s in enumerate(lines) if s.startswith("contact: O1"))
     assert _alert_rows(overlay, p) == [status]
+
+
+@pytest.mark.parametrize("size", [(240, 180), (360, 640), (480, 640), (640, 480)])
+def test_every_hud_line_fits_a_narrow_frame(short_run: RunLog, size: tuple[int, int]) -> None:
+    """The font followed the height only: a 240 px side-by-side panel or a portrait video cut
+    theta_j* and phi off at the right edge (``phi = 4.8`` for 4.81x)."""
+    arrays = dict(short_run.arrays)
+    steps = len(arrays["t"]) - 1
+    arrays["tilt_max"] = np.full((steps, 2), 0.5)  # the quadrotor's tilt line, the widest
+    arrays["rotor_saturation"] = np.ones((steps, 2))
+    run = RunLog(short_run.scenario, arrays, short_run.collision_radius, short_run.wall_time)
+    p = panel(run, frame_times(0.2, 10), "x")
+    width, height = size
+    overlay = Overlay(width, height)
+    lines, _ = overlay.lines(p, 0)
+    pad = overlay.font.size // 2
+    assert len(lines) == 5
+    assert all(overlay.font.width(s) + 2 * pad <= width for s in lines), (overlay.font.size, lines)
+    assert overlay.font.size >= 8

@@ -26,6 +26,8 @@ FONT_FILE = "DejaVuSansMono-Bold.ttf"
 TEXT_RGB = (235, 235, 235)
 ALERT_RGB = (255, 90, 80)
 LABEL_RGB = (255, 255, 255)
+HUD_CHARS = 46  # the widest fixed-format HUD line (the quadrotor's tilt line; theta_j* has 42)
+MIN_FONT_SIZE = 8  # [px] the HUD font shrinks no further to fit a narrow frame
 CONTACT_PREFIX = "contact: "  # the HUD's status line, drawn in ALERT_RGB while a contact lasts
 
 
@@ -102,11 +104,24 @@ class Overlay:
     """Text and contact border for frames of one size."""
 
     def __init__(self, width: int, height: int) -> None:
-        self.font = GlyphFont(max(10, round(height / 34)))
+        self.font = self._fitting_font(width, max(10, round(height / 34)))
         self.label_font = GlyphFont(max(11, round(height / 26)))
         self.big_size = max(14, round(height / 12))
         self._big: Any = None
         self.border = max(3, round(height / 80))
+
+    @staticmethod
+    def _fitting_font(width: int, size: int) -> GlyphFont:
+        """The HUD font: ``size``, or smaller (down to MIN_FONT_SIZE) until HUD_CHARS fit in ``width``.
+
+        The size follows the frame's height; on a narrow frame (a side-by-side panel, a portrait
+        video) the widest fixed-format lines would be cut off at the right edge.
+        """
+        font = GlyphFont(size)
+        while size > MIN_FONT_SIZE and font.width("M" * HUD_CHARS) + 2 * (size // 2) > width:
+            size -= 1
+            font = GlyphFont(size)
+        return font
 
     @staticmethod
     def lines(p: Panel, f: int) -> tuple[list[str], bool]:
