@@ -426,6 +426,14 @@ def cmd_render(args: argparse.Namespace) -> int:
         raise ScenarioError(
             "RUN_DIR", str(args.run_dir), f"its log.npz lacks the series {', '.join(missing)}; run it again"
         )
+    shape: tuple[int, ...] = getattr(run.log.arrays.get("clearance"), "shape", ())  # (states, obstacles)
+    n_obstacles = len(run.scenario.obstacles)
+    if not args.no_video and len(shape) == 2 and shape[1] != n_obstacles:  # the HUD reads one column each
+        raise ScenarioError(
+            "RUN_DIR",
+            str(args.run_dir),
+            f"its log.npz has the clearance of {shape[1]} obstacles, its scenario.toml {n_obstacles}; run it again",
+        )
     import_plant(run.scenario.plant.kind)
     if not args.no_video:
         check_camera(run.scenario, args.camera)

@@ -530,3 +530,19 @@ def test_render_of_a_log_without_clearance_is_one_line_for_the_video(
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "lacks the series clearance" in err
     assert not (out / "video.mp4").exists()
+
+
+def test_render_of_a_scenario_with_more_obstacles_than_its_log_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An obstacle added to a saved scenario.toml was an IndexError in the render workers (exit 1)."""
+    out = tmp_path / "r"
+    assert main(["run", "paper", "--plant", "pointmass", "--duration", "0.05", "--no-video", "--no-plots",
+                 "--out", str(out)]) == 0  # fmt: skip
+    with (out / "scenario.toml").open("a") as f:
+        f.write("\n[[obstacles]]\ncenter = [9.0, 9.0, 9.0]\nradius = 0.5\n")
+    capsys.readouterr()
+    assert main(["render", str(out), "--no-plots", "--resolution", "64x48"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "clearance of 4 obstacles" in err and "5" in err
+    assert not (out / "video.mp4").exists()
