@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -79,3 +82,41 @@ def test_a_kind_registered_by_a_plugin_reaches_the_spawned_campaign_workers(tmp_
     records = [json.loads(line) for line in (tmp_path / "o" / "runs.jsonl").read_text().splitlines()]
     assert len(records) == 2
     assert all(r["outcome"] != "error" for r in records), [r.get("message") for r in records]
+
+
+WRAPPER_MODULE = """
+from mj_transport.plants import PlantKind, register
+from mj_transport.plants.mujoco_plant import MujocoPlant
+
+
+class PushedPlant(MujocoPlant):
+    kind = "pushed"
+
+
+register(PlantKind(name="pushed", factory="pushed_kind:PushedPlant", physics_step=True, carries_rod=True))
+"""
+
+
+def test_a_kind_registered_in_process_reaches_the_spawned_render_workers(tmp_path: Path) -> None:
+    """A kind without options: nothing in the pickled job imports its module in the worker."""
+    from mj_transport.loop import simulate
+    from mj_transport.plants import registry
+    from mj_transport.render import RenderBackendError, VideoOptions, render_still
+    from mj_transport.scenario import load_scenario
+
+    small = VideoOptions(width=96, height=72, fps=10)
+    try:
+        render_still(simulate(load_scenario("paper", {"duration": 0.1})), 0.05, tmp_path / "gl.png", small)
+    except RenderBackendError as exc:
+        pytest.skip(f"no offscreen OpenGL backend starts on this machine: {exc}")
+    (tmp_path / "pushed_kind.py").write_text(WRAPPER_MODULE)
+    sys.path.insert(0, str(tmp_path))
+    try:
+        importlib.import_module("pushed_kind")
+        run = simulate(load_scenario("paper", {"plant.kind": "pushed", "duration": 0.1}))
+        # was RenderBackendError: "no offscreen OpenGL backend started (egl: KeyError: 'pushed'; ...)"
+        assert render_still(run, 0.05, tmp_path / "still.png", small).is_file()
+    finally:
+        sys.path.remove(str(tmp_path))
+        sys.modules.pop("pushed_kind", None)
+        registry._KINDS.pop("pushed", None)

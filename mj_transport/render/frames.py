@@ -17,6 +17,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mj_transport.plants import registry
+
 if TYPE_CHECKING:
     from mj_transport.scenario import Scenario
 
@@ -61,7 +63,13 @@ class Panel:
 
 @dataclass
 class Job:
-    """A render job: panels side by side, frame size, camera, look and how many frames."""
+    """A render job: panels side by side, frame size, camera, look and how many frames.
+
+    ``plant_kinds`` are the plant kinds registered in the parent beyond the built-in ones
+    (:func:`~mj_transport.plants.registry.added_kinds`, taken when the job is made): the spawned
+    workers start with the built-in kinds alone and register these before they rebuild a panel's
+    model, which reads the scenario's kind (its masses).
+    """
 
     panels: list[Panel]
     width: int
@@ -71,6 +79,7 @@ class Job:
     frames: int
     show_labels: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
+    plant_kinds: tuple[registry.PlantKind, ...] = field(default_factory=registry.added_kinds)
 
 
 def frame_times(duration: float, fps: float) -> FloatArray:

@@ -58,11 +58,14 @@ def _draw(renderers: list[Any], overlay: Any, job: Job, f: int) -> tuple[NDArray
 
 
 def _setup(job: Job, out: Any) -> tuple[list[Any], Any] | None:
+    from mj_transport.plants import registry
     from mj_transport.render.overlay import Overlay
     from mj_transport.render.scene import PanelRenderer
 
     renderers: list[Any] = []
     try:
+        for kind in job.plant_kinds:  # a spawned worker has only the built-in kinds
+            registry.register(kind)
         for p in job.panels:
             renderers.append(PanelRenderer(p, job))
         overlay = Overlay(job.width, job.height)
