@@ -97,18 +97,18 @@ def _ring(n: int, scenario: Scenario) -> tuple[Obstacle, ...]:
 
 def sweep_scenarios(
     base: str = "paper",
-    plant: str = "pointmass",
+    plant: str | None = "pointmass",
     spheres: Sequence[int] = (1, 4, 20, 60, 100),
     models: Sequence[int] = (11, 101, 1001),
     overrides: Mapping[str, Any] | None = None,
 ) -> list[tuple[str, Scenario]]:
     """The scenarios of :func:`sweep`: ``base`` (with ``overrides``, dotted keys) with its obstacles
     plus extra far spheres (to make ``spheres`` in all; fewer than ``base`` has keeps its first
-    ones), then with ``models`` models.
+    ones), then with ``models`` models. ``plant`` sets ``plant.kind``; None keeps ``base``'s own.
     """
     import dataclasses
 
-    common = {"plant.kind": plant, **(overrides or {})}
+    common = {**({} if plant is None else {"plant.kind": plant}), **(overrides or {})}
     sc = load_scenario(base, common)
     out: list[tuple[str, Scenario]] = []
     for n in spheres:

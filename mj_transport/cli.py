@@ -501,10 +501,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.json is not None:
         output_file(args.json, "--json")  # before the benchmark: a bad path must not cost its figures
     if args.sweep:
-        import_plant(args.plant or "pointmass")
-        rows = sweep(
-            sweep_scenarios(args.scenario, args.plant or "pointmass", overrides=dict(args.settings)), args.repeat
-        )
+        # the scenario's own plant.kind unless --plant gives one (as without --sweep)
+        scenarios = sweep_scenarios(args.scenario, args.plant, overrides=dict(args.settings))
+        import_plant(scenarios[0][1].plant.kind)
+        rows = sweep(scenarios, args.repeat)
         cols = ("controller", "bank", "rows", "aclf_qp", "acbf_qp", "advance", "plant", "log", "loop")
         print(f"{'':12s}" + "".join(f"{c:>12s}" for c in cols) + f"{'ctl p99':>10s}")
         for r in rows:

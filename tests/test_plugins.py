@@ -120,3 +120,13 @@ def test_a_kind_registered_in_process_reaches_the_spawned_render_workers(tmp_pat
         sys.path.remove(str(tmp_path))
         sys.modules.pop("pushed_kind", None)
         registry._KINDS.pop("pushed", None)
+
+
+def test_bench_sweep_keeps_the_plant_kind_of_the_scenario_file(tmp_path: Path) -> None:
+    """Without --plant, --sweep benches the file's kind, as bench without --sweep does."""
+    (tmp_path / "mine.toml").write_text('base = "paper"\nduration = 0.05\n[plant]\nkind = "heavier"\n')
+    got = _cli(tmp_path, "bench", "mine.toml", "--sweep", "--json", "sweep.json")
+    assert got.returncode == 0, got.stderr
+    rows = json.loads((tmp_path / "sweep.json").read_text())
+    assert len(rows) == 8
+    assert {r["plant"] for r in rows} == {"heavier"}  # was {"pointmass"}: --sweep set plant.kind to it
