@@ -259,7 +259,7 @@ def violations(metrics: dict[str, Any], scenario: Scenario) -> list[str]:
             where = scenario.obstacles[i].center
             found.append(
                 f"obstacle O{i + 1} (obstacles[{i}], at {list(where)}): {n} physics steps in contact, "
-                f"first at t = {_seconds(first)}, max penetration {pen:.4f} m"
+                f"first at t = {_seconds(first)}, max penetration {'not measured' if pen is None else f'{pen:.4f} m'}"
             )
     other = metrics.get("other_contact_steps", 0) or 0
     if other > 0:

@@ -480,18 +480,26 @@ def _reconvergence(t: np.ndarray, theta_hat: np.ndarray, theta_true: np.ndarray)
 
 
 def _mujoco_safety(run: RunLog) -> dict[str, Any]:
-    """MuJoCo's own verdict: contacts per obstacle, penetration, and geometric clearance.
+    """The plant's own verdict: contacts per obstacle, penetration, and geometric clearance.
 
-    The geometric clearance is measured by ``mj_geomDistance`` between the real collision geoms
-    (drone spheres, rod capsule) and each obstacle at every recorded state, independently of the
-    controller's segment model.
+    The MuJoCo plants log all three; the geometric clearance is measured by ``mj_geomDistance``
+    between the real collision geoms (drone spheres, rod capsule) and each obstacle at every
+    recorded state, independently of the controller's segment model. A plant of another kind may
+    log ``contact_steps`` alone: without ``penetration`` the ``max_penetration`` entries are None
+    (not measured), and without ``geometric_clearance`` those keys are left out, so that ``check``
+    falls back on the swept segment clearance between the recorded states.
     """
     from mj_transport.contacts import summarize_contacts
 
     s, a = run.scenario, run.arrays
-    out = summarize_contacts(a["contact_steps"], a["penetration"], s.control_dt, s.plant.physics_dt)
+    steps = a["contact_steps"]
+    pen = a["penetration"] if "penetration" in a else np.zeros_like(steps, dtype=float)
+    out = summarize_contacts(steps, pen, s.control_dt, s.plant.physics_dt)
+    if "penetration" not in a:
+        out["max_penetration"] = [None] * len(out["max_penetration"])
     out["other_contact_steps"] = int(np.sum(a["other_contact_steps"])) if "other_contact_steps" in a else 0
-    geo = a["geometric_clearance"]  # measured by the MuJoCo plant after the run
-    out["geometric_clearance"] = _f(geo.min(axis=0)) if geo.size else []
-    out["geometric_clearance_time"] = _f(a["t"][geo.argmin(axis=0)]) if geo.size else []
+    if "geometric_clearance" in a:  # measured by the MuJoCo plants after the run
+        geo = a["geometric_clearance"]
+        out["geometric_clearance"] = _f(geo.min(axis=0)) if geo.size else []
+        out["geometric_clearance_time"] = _f(a["t"][geo.argmin(axis=0)]) if geo.size else []
     return out

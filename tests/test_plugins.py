@@ -130,3 +130,65 @@ def test_bench_sweep_keeps_the_plant_kind_of_the_scenario_file(tmp_path: Path) -
     rows = json.loads((tmp_path / "sweep.json").read_text())
     assert len(rows) == 8
     assert {r["plant"] for r in rows} == {"heavier"}  # was {"pointmass"}: --sweep set plant.kind to it
+
+
+TOUCH_MODULE = """
+import numpy as np
+
+from mj_transport.plants import PlantKind, register
+from mj_transport.plants.pointmass import PointMassPlant
+from mj_transport.scenario import segment_clearances
+
+
+class TouchPlant(PointMassPlant):
+    kind = "touch"
+
+    def __init__(self, scenario):
+        super().__init__(scenario)
+        self.centers = np.array([o.center for o in scenario.obstacles], dtype=float).reshape(-1, 3)
+        self.radii = np.array([o.radius for o in scenario.obstacles], dtype=float)
+
+    def signals(self):
+        c = segment_clearances(self.x[None, 0:3], self.x[None, 6:9], self.centers, self.radii)[0]
+        return {"contact_steps": (c < 0).astype(float)}
+
+
+register(PlantKind(name="touch", factory="touch_kind:TouchPlant"))
+"""
+
+
+def test_a_kind_that_logs_contact_steps_alone_is_measured_and_refereed(tmp_path: Path) -> None:
+    """No penetration, no MuJoCo geometric clearance: metrics and check work from what is logged."""
+    from mj_transport.experiment import simulate, violations
+    from mj_transport.plants import registry
+    from mj_transport.scenario import load_scenario
+
+    (tmp_path / "touch_kind.py").write_text(TOUCH_MODULE)
+    sys.path.insert(0, str(tmp_path))
+    try:
+        importlib.import_module("touch_kind")
+        scenario = load_scenario("collision", {"plant.kind": "touch", "duration": 1.5})
+        run = simulate(scenario)  # was KeyError: 'geometric_clearance' (then 'penetration')
+    finally:
+        sys.path.remove(str(tmp_path))
+        sys.modules.pop("touch_kind", None)
+        registry._KINDS.pop("touch", None)
+    m = run.metrics
+    assert m["contacts"] > 0 and m["max_penetration"] == [None]
+    assert "geometric_clearance" not in m and m["min_swept_clearance"]
+    found = violations(m, scenario)
+    assert any("physics steps in contact" in v and "max penetration not measured" in v for v in found), found
+
+
+def test_a_campaign_of_a_kind_that_logs_no_penetration_records_its_runs(tmp_path: Path) -> None:
+    (tmp_path / "touch_kind.py").write_text(TOUCH_MODULE)
+    spec = tmp_path / "spec.toml"
+    spec.write_text(
+        'name = "touch"\nbase = "paper"\nruns = 1\nseed = 1\n[set]\n"plant.kind" = "touch"\nduration = 0.3\n'
+        '"controller.estimation.models" = 11\n'
+    )
+    got = _cli(tmp_path, "campaign", str(spec), "--workers", "1", "--out", str(tmp_path / "o"), plugins="touch_kind")
+    assert got.returncode == 0, got.stderr
+    (record,) = [json.loads(line) for line in (tmp_path / "o" / "runs.jsonl").read_text().splitlines()]
+    # was 'error': max() of the four obstacles' None penetrations (TypeError)
+    assert record["outcome"] != "error", record.get("message")

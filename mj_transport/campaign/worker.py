@@ -273,7 +273,8 @@ def _has_obstacles(arrays: Mapping[str, Any]) -> bool:
 
 
 def _row(metrics: Mapping[str, Any]) -> dict[str, Any]:
-    pen = metrics.get("max_penetration", [])
+    given = metrics.get("max_penetration", [])
+    pen = [p for p in given if p is not None]  # None: a plant that logs no penetration
     goal = metrics.get("final_goal_error")
     return {
         "arrival_time": metrics.get("arrival_time"),
@@ -281,7 +282,7 @@ def _row(metrics: Mapping[str, Any]) -> dict[str, Any]:
         "min_clearance": least_clearance(metrics),
         "min_h": metrics.get("min_h"),
         "contacts": int(metrics.get("contacts", 0)),
-        "max_penetration": max(pen) if pen else 0.0,
+        "max_penetration": max(pen) if pen else (None if given else 0.0),
         "slack_steps": int(metrics.get("acbf_slack_steps", 0)),
         "failed_qp_steps": int(metrics.get("aclf_failed_steps", 0) + metrics.get("acbf_failed_steps", 0)),
         "deadlock_perturbations": int(metrics.get("deadlock_perturbations", 0)),
