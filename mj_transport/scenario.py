@@ -112,7 +112,9 @@ def scenario_keys() -> list[str]:
     for name in registry.names():
         kind = registry.get(name)
         if kind.options_table:
-            keys += [f"plant.{kind.options_table}.{k}" for k in kind.keys]
+            keys += [
+                f"plant.{kind.options_table}.{k}" for k in kind.keys if f"plant.{kind.options_table}.{k}" not in keys
+            ]
     keys += [f"controller.{k}" for k in CONTROLLER_KEYS]
     keys += [f"controller.model.{k}" for k in CONTROLLER_MODEL_KEYS]
     for table, (cls, skip) in CONTROLLER_TABLES.items():
@@ -718,11 +720,11 @@ def _warn_unused_options(table: str, owner: str, kind: str, source: str) -> None
 
 
 def _parse_plant(pl: Mapping[str, Any], control_dt: float, duration: float, source: str = "") -> PlantConfig:
-    tables: dict[str, str] = {}
+    tables: dict[str, list[str]] = {}  # each table and the kinds that own it (a wrapper kind may share one)
     for n in registry.names():
         table = registry.get(n).options_table
         if table:
-            tables[table] = n
+            tables.setdefault(table, []).append(n)
     _check_keys(pl, {*PLANT_KEYS, *tables}, "plant")
     kind = pl.get("kind", "pointmass")
     if kind not in registry.names():
@@ -774,9 +776,10 @@ def _parse_plant(pl: Mapping[str, Any], control_dt: float, duration: float, sour
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ScenarioError("plant.seed", seed, "expected a non-negative integer")
     options = None
-    for table, owner in tables.items():
+    for table, owners in tables.items():
         if table in pl:
             sub = _table(pl, table, "plant")
+            owner = kind if kind in owners else owners[0]  # checked by the kind's own parser where it owns it
             parsed = registry.resolve(registry.get(owner).parse_options)(sub, f"plant.{table}")
             if owner == kind:
                 options = parsed

@@ -192,3 +192,32 @@ def test_a_campaign_of_a_kind_that_logs_no_penetration_records_its_runs(tmp_path
     (record,) = [json.loads(line) for line in (tmp_path / "o" / "runs.jsonl").read_text().splitlines()]
     # was 'error': max() of the four obstacles' None penetrations (TypeError)
     assert record["outcome"] != "error", record.get("message")
+
+
+def test_a_kind_that_shares_a_built_in_options_table_leaves_the_built_in_kind_its_options() -> None:
+    """A wrapper of the quadrotor reading [plant.quadrotor] as its own: both kinds get the table."""
+    from mj_transport.plants import PlantKind, register, registry
+    from mj_transport.scenario import load_scenario, scenario_keys
+
+    quad = registry.get("quadrotor")
+    keys = scenario_keys()
+    register(
+        PlantKind(
+            name="quad_wrapper",
+            factory="no_module:Plant",  # not built: only parsed here
+            options_table="quadrotor",
+            parse_options=quad.parse_options,
+            keys=quad.keys,
+            physics_step=True,
+            carries_rod=True,
+        )
+    )
+    try:
+        thrust = {"plant.quadrotor.max_thrust": 9.0}
+        # was 8.0 (the default), with "checked but unused: it holds the options of plant kind 'quad_wrapper'"
+        assert load_scenario("paper_quadrotor", thrust).plant.options.max_thrust == 9.0
+        wrapped = load_scenario("paper_quadrotor", {**thrust, "plant.kind": "quad_wrapper"})
+        assert wrapped.plant.options.max_thrust == 9.0
+        assert scenario_keys() == keys  # the shared table's keys listed once
+    finally:
+        registry._KINDS.pop("quad_wrapper", None)

@@ -33,7 +33,8 @@ class PlantKind:
         name: the value of ``plant.kind``.
         factory: ``factory(scenario) -> Plant``, or its ``"module:attribute"`` path.
         description: one line for ``mj-transport list`` and the README.
-        options_table: the ``[plant.<table>]`` sub-table this kind owns, or None.
+        options_table: the ``[plant.<table>]`` sub-table this kind owns, or None; kinds may share
+            one (a wrapper kind reading the quadrotor's), each reading it with its own parser.
         parse_options: ``parse_options(table, path) -> options`` reads that table (``path`` is the
             dotted prefix for error messages) into a frozen dataclass whose fields are the table's
             keys; or its ``"module:attribute"`` path. Its result is ``scenario.plant.options``. The
