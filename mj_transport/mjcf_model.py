@@ -48,6 +48,7 @@ __all__ = [
     "TRANSPORT_COLLISION_GEOMS",
     "ForceMap",
     "build_model",
+    "build_quadrotor_scene",
     "build_quadrotor_spec",
     "build_scene_model",
     "build_spec",
@@ -493,17 +494,30 @@ def build_quadrotor_spec(scenario: Scenario, options: QuadrotorOptions) -> mujoc
 
 
 def build_scene_model(scenario: Scenario) -> mujoco.MjModel:
-    """The compiled scene the scenario's plant simulates: quadrotors for plant kind ``quadrotor``
-    (its options from ``scenario.plant.options``), the point drones of :func:`build_model`
-    otherwise. Renders replay logged ``qpos`` in it."""
-    if scenario.plant.kind == "quadrotor":
-        from mj_transport.plants.quadrotor import QuadrotorOptions
+    """The compiled scene the scenario's plant simulates: the plant kind's ``scene``
+    (:class:`~mj_transport.plants.registry.PlantKind`; :func:`build_quadrotor_scene` for kind
+    ``quadrotor``), the point drones of :func:`build_model` for a kind without one. Renders replay
+    logged ``qpos`` in it."""
+    from mj_transport.plants import registry
 
-        options = scenario.plant.options
-        if not isinstance(options, QuadrotorOptions):
-            options = QuadrotorOptions()
-        return compile_spec(build_quadrotor_spec(scenario, options))
+    scene = registry.get(scenario.plant.kind).scene
+    if scene is not None:
+        model: mujoco.MjModel = registry.resolve(scene)(scenario)
+        return model
     return build_model(scenario)
+
+
+def build_quadrotor_scene(scenario: Scenario) -> mujoco.MjModel:
+    """The compiled scene of thrust-level quadrotors (:func:`build_quadrotor_spec`), with the
+    options of ``scenario.plant.options`` (the defaults where they are not
+    :class:`~mj_transport.plants.quadrotor.QuadrotorOptions`): the ``scene`` of kind ``quadrotor``,
+    and of a kind that wraps its plant."""
+    from mj_transport.plants.quadrotor import QuadrotorOptions
+
+    options = scenario.plant.options
+    if not isinstance(options, QuadrotorOptions):
+        options = QuadrotorOptions()
+    return compile_spec(build_quadrotor_spec(scenario, options))
 
 
 def camera_names(scenario: Scenario) -> list[str]:

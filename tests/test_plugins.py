@@ -221,3 +221,32 @@ def test_a_kind_that_shares_a_built_in_options_table_leaves_the_built_in_kind_it
         assert scenario_keys() == keys  # the shared table's keys listed once
     finally:
         registry._KINDS.pop("quad_wrapper", None)
+
+
+def test_a_kind_wrapping_the_quadrotor_renders_in_the_scene_it_declares() -> None:
+    """Renders replay qpos in the kind's own scene: the quadrotors, not the point drones."""
+    from mj_transport.mjcf_model import build_scene_model
+    from mj_transport.plants import PlantKind, register, registry
+    from mj_transport.scenario import load_scenario
+
+    quad = registry.get("quadrotor")
+    for name, scene in (("quad_scene", quad.scene), ("point_scene", None)):
+        register(
+            PlantKind(
+                name=name,
+                factory="no_module:Plant",  # not built: only the scene is
+                options_table="quadrotor",
+                parse_options=quad.parse_options,
+                physics_step=True,
+                carries_rod=True,
+                scene=scene,
+            )
+        )
+    try:
+        ngeom = {k: build_scene_model(load_scenario("paper_quadrotor", {"plant.kind": k})).ngeom for k in
+                 ("quadrotor", "quad_scene", "point_scene", "mujoco")}  # fmt: skip
+        # was: the point drones' scene for every kind but "quadrotor" (mjcf_model compared the name)
+        assert ngeom["quad_scene"] == ngeom["quadrotor"] != ngeom["point_scene"] == ngeom["mujoco"]
+    finally:
+        registry._KINDS.pop("quad_scene", None)
+        registry._KINDS.pop("point_scene", None)

@@ -51,6 +51,10 @@ class PlantKind:
             per-axis input bound the plant can realise, or None for none; where it is below
             ``controller.u_max`` the parser lowers ``controller.u_max`` to it and records both in
             ``scenario.input_bound`` (metrics, summary and the saved scenario say so); or its path.
+        scene: ``scene(scenario) -> mujoco.MjModel``: the compiled scene that videos and stills
+            replay this kind's logged ``qpos`` in, or its path; None: the rod and point drones of
+            :func:`mj_transport.mjcf_model.build_model`. A kind that wraps the quadrotor plant
+            gives ``"mj_transport.mjcf_model:build_quadrotor_scene"``, as ``quadrotor`` does.
     """
 
     name: str
@@ -63,6 +67,7 @@ class PlantKind:
     physics_step: bool = False
     carries_rod: bool = False
     input_bound: str | Callable[[Scenario], tuple[float, str] | None] | None = None
+    scene: str | Callable[[Scenario], Any] | None = None
 
     def model_masses(self, drone_mass: tuple[float, float], rod_mass: float) -> tuple[float, float]:
         """The masses model (24) uses on this kind of plant [kg]."""
@@ -145,6 +150,7 @@ register(
         physics_step=True,
         carries_rod=True,
         input_bound="mj_transport.plants.quadrotor:input_bound",
+        scene="mj_transport.mjcf_model:build_quadrotor_scene",
     )
 )
 

@@ -3,7 +3,7 @@
 A :class:`Panel` holds one run's arrays sampled at the frame times: the nearest recorded state,
 and per-step signals (selected model, estimate, :math:`\\phi`, barrier activity, contacts) from
 the step that starts there. Where the bodies go is decided in the worker against the model rebuilt
-from the scenario (:func:`frame_qpos`; for the ``quadrotor`` plant its scene of quadrotors): the
+from the scenario (:func:`frame_qpos`; the plant kind's ``scene``, quadrotors for ``quadrotor``): the
 logged ``qpos`` when the log has one of the model's width (MuJoCo runs), else the bodies placed
 from the logged drone positions (:func:`qpos_from_positions`, point-mass runs). Nothing here
 imports MuJoCo.
