@@ -236,7 +236,7 @@ def import_plant(kind: str) -> None:
     from mj_transport.processes import environment
 
     with environment({"MUJOCO_GL": MUJOCO_GL_OFF[0]}):
-        registry.resolve(registry.get(kind).factory)
+        registry.attribute(registry.get(kind), "factory")
 
 
 def _progress(label: str):  # type: ignore[no-untyped-def]

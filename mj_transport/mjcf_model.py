@@ -500,9 +500,9 @@ def build_scene_model(scenario: Scenario) -> mujoco.MjModel:
     logged ``qpos`` in it."""
     from mj_transport.plants import registry
 
-    scene = registry.get(scenario.plant.kind).scene
-    if scene is not None:
-        model: mujoco.MjModel = registry.resolve(scene)(scenario)
+    kind = registry.get(scenario.plant.kind)
+    if kind.scene is not None:
+        model: mujoco.MjModel = registry.attribute(kind, "scene")(scenario)
         return model
     return build_model(scenario)
 

@@ -684,9 +684,9 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     _check_free(scenario, controller.acbf.margin)
     kind = registry.get(plant.kind)
     if kind.check is not None:
-        registry.resolve(kind.check)(scenario)
+        registry.attribute(kind, "check")(scenario)
     if kind.input_bound is not None:
-        found = registry.resolve(kind.input_bound)(scenario)
+        found = registry.attribute(kind, "input_bound")(scenario)
         if found is not None and found[0] < u_max:
             bound = InputBound(u_max, found[0], found[1])
             lowered = dataclasses.replace(controller, u_max=bound.bound)
@@ -780,13 +780,13 @@ def _parse_plant(pl: Mapping[str, Any], control_dt: float, duration: float, sour
         if table in pl:
             sub = _table(pl, table, "plant")
             owner = kind if kind in owners else owners[0]  # checked by the kind's own parser where it owns it
-            parsed = registry.resolve(registry.get(owner).parse_options)(sub, f"plant.{table}")
+            parsed = registry.attribute(registry.get(owner), "parse_options")(sub, f"plant.{table}")
             if owner == kind:
                 options = parsed
             else:
                 _warn_unused_options(table, owner, kind, source)
     if options is None and spec.parse_options is not None:
-        options = registry.resolve(spec.parse_options)({}, f"plant.{spec.options_table}")
+        options = registry.attribute(spec, "parse_options")({}, f"plant.{spec.options_table}")
     if spec.options_table is not None:
         _check_options_written(spec, options)
     return PlantConfig(
@@ -999,7 +999,7 @@ def _check_options_written(kind: registry.PlantKind, options: Any) -> None:
                 "or tables",
             ) from exc
     try:
-        again = _plain(registry.resolve(kind.parse_options)(tomllib.loads(tomli_w.dumps(written)), path))
+        again = _plain(registry.attribute(kind, "parse_options")(tomllib.loads(tomli_w.dumps(written)), path))
     except ScenarioError as exc:
         raise ScenarioError(
             exc.field, exc.value, f"{exc.allowed} (reading back the {path} table plant kind {kind.name!r} wrote)"

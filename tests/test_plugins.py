@@ -250,3 +250,16 @@ def test_a_kind_wrapping_the_quadrotor_renders_in_the_scene_it_declares() -> Non
     finally:
         registry._KINDS.pop("quad_scene", None)
         registry._KINDS.pop("point_scene", None)
+
+
+def test_a_kind_whose_factory_path_does_not_resolve_is_one_line_and_exit_2(tmp_path: Path) -> None:
+    (tmp_path / "typo_kind.py").write_text(
+        "from mj_transport.plants import PlantKind, register\n\n"
+        'register(PlantKind(name="typo", factory="typo_kind:NoSuchPlant"))\n'
+    )
+    got = _cli(tmp_path, "run", "paper", "--set", 'plant.kind="typo"', "--duration", "0.1", "--no-video", "--no-plots",
+               "--out", str(tmp_path / "r"), plugins="typo_kind")  # fmt: skip
+    assert got.returncode == 2  # was 1, with the import machinery's traceback
+    (line,) = got.stderr.strip().splitlines()
+    assert line.startswith("mj-transport: plant.kind: got 'typo'; its PlantKind.factory 'typo_kind:NoSuchPlant'")
+    assert "AttributeError" in line

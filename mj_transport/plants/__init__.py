@@ -16,6 +16,6 @@ __all__ = ["Plant", "PlantDivergedError", "PlantKind", "make_plant", "register"]
 
 def make_plant(scenario: Scenario) -> Plant:
     """The plant of kind ``scenario.plant.kind``, at the scenario's start."""
-    factory = registry.resolve(registry.get(scenario.plant.kind).factory)
+    factory = registry.attribute(registry.get(scenario.plant.kind), "factory")
     plant: Plant = factory(scenario)
     return plant

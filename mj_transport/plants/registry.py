@@ -18,7 +18,7 @@ if TYPE_CHECKING:
     from mj_transport.plants.base import Plant
     from mj_transport.scenario import Scenario
 
-__all__ = ["PLUGINS_VARIABLE", "PlantKind", "added_kinds", "get", "names", "register", "resolve"]
+__all__ = ["PLUGINS_VARIABLE", "PlantKind", "added_kinds", "attribute", "get", "names", "register", "resolve"]
 
 PLUGINS_VARIABLE = "MJ_TRANSPORT_PLUGINS"
 """The environment variable whose modules (comma separated) the command line imports before any
@@ -84,6 +84,29 @@ def resolve(obj: Any) -> Any:
         return obj
     module, _, attr = obj.partition(":")
     return getattr(importlib.import_module(module), attr)
+
+
+def attribute(kind: PlantKind, field: str) -> Any:
+    """The kind's ``field`` (``factory``, ``parse_options``, ``check``, ``input_bound``, ``scene``),
+    resolved (:func:`resolve`).
+
+    Raises:
+        ScenarioError: naming ``plant.kind`` and the field, when its ``"module:attribute"`` path
+            cannot be imported or lacks the attribute (one line for the command line, not a
+            traceback from the import machinery).
+    """
+    from mj_transport.errors import ScenarioError
+
+    value = getattr(kind, field)
+    try:
+        return resolve(value)
+    except (ImportError, AttributeError) as exc:
+        raise ScenarioError(
+            "plant.kind",
+            kind.name,
+            f"its PlantKind.{field} {value!r} cannot be resolved ({type(exc).__name__}: {exc}); expected "
+            '"module:attribute" naming an importable attribute',
+        ) from exc
 
 
 def register(kind: PlantKind) -> None:
