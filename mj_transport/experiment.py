@@ -249,6 +249,17 @@ def violations(metrics: dict[str, Any], scenario: Scenario) -> list[str]:
                     f"obstacle O{i + 1}: segment clearance {_metres(c)} between the recorded states, in the step from "
                     f"t = {metrics['min_swept_clearance_time'][i]:.2f} s (the transport passed through it)"
                 )
+    radius = float(metrics.get("collision_radius") or 0.0)
+    if "geometric_clearance" not in metrics and radius > 0.0:  # the segment's clearance, less the plant's reach
+        swept = metrics.get("min_swept_clearance", [])
+        for i, c in enumerate(metrics["min_clearance"]):
+            least = min(c, swept[i]) if i < len(swept) and _positive(swept[i]) and _positive(c) else c
+            if _positive(least) and least <= radius:
+                found.append(
+                    f"obstacle O{i + 1}: segment clearance {_metres(least)}, within the plant's collision radius "
+                    f"{radius:.4f} m: its collision geometry reached {radius - least:.4f} m into the obstacle (the "
+                    "plant measures no geometric clearance)"
+                )
     for i, c in enumerate(metrics.get("geometric_clearance", [])):
         if not _positive(c):
             found.append(f"obstacle O{i + 1}: geometric clearance (MuJoCo) {_metres(c)}")

@@ -263,3 +263,40 @@ def test_a_kind_whose_factory_path_does_not_resolve_is_one_line_and_exit_2(tmp_p
     (line,) = got.stderr.strip().splitlines()
     assert line.startswith("mj-transport: plant.kind: got 'typo'; its PlantKind.factory 'typo_kind:NoSuchPlant'")
     assert "AttributeError" in line
+
+
+FAT_MODULE = """
+from mj_transport.plants import PlantKind, register
+from mj_transport.plants.pointmass import PointMassPlant
+
+
+class FatPlant(PointMassPlant):
+    kind = "fat"
+    collision_radius = 0.1
+
+
+register(PlantKind(name="fat", factory="fat_kind:FatPlant"))
+"""
+
+
+def test_check_counts_a_clearance_within_a_new_kinds_collision_radius(tmp_path: Path) -> None:
+    """No geometric clearance measured: the segment passing 0.05 m off, with 0.1 m of geometry, touched."""
+    from mj_transport.experiment import simulate, violations
+    from mj_transport.plants import registry
+    from mj_transport.scenario import load_scenario
+
+    (tmp_path / "fat_kind.py").write_text(FAT_MODULE)
+    sys.path.insert(0, str(tmp_path))
+    try:
+        importlib.import_module("fat_kind")
+        off = {"plant.kind": "fat", "duration": 2.0, "obstacles": [{"center": [0.0, 0.2425, -1.2425], "radius": 1.0}]}
+        scenario = load_scenario("collision", off)
+        run = simulate(scenario)
+    finally:
+        sys.path.remove(str(tmp_path))
+        sys.modules.pop("fat_kind", None)
+        registry._KINDS.pop("fat", None)
+    (c,) = run.metrics["min_clearance"]
+    assert 0.0 < c < 0.1 and run.metrics["contacts"] == 0
+    (line,) = violations(run.metrics, scenario)  # was none: "OK: no contact, every clearance positive"
+    assert "within the plant's collision radius 0.1000 m" in line
