@@ -112,9 +112,8 @@ def scenario_keys() -> list[str]:
     for name in registry.names():
         kind = registry.get(name)
         if kind.options_table:
-            keys += [
-                f"plant.{kind.options_table}.{k}" for k in kind.keys if f"plant.{kind.options_table}.{k}" not in keys
-            ]
+            own = kind.keys or _option_fields(kind)  # a kind that lists no keys: its options' fields
+            keys += [f"plant.{kind.options_table}.{k}" for k in own if f"plant.{kind.options_table}.{k}" not in keys]
     keys += [f"controller.{k}" for k in CONTROLLER_KEYS]
     keys += [f"controller.model.{k}" for k in CONTROLLER_MODEL_KEYS]
     for table, (cls, skip) in CONTROLLER_TABLES.items():
@@ -291,6 +290,18 @@ class Scenario:
             obstacle_radii=tuple(o.radius + inflate for o in self.obstacles),
             settings=self.controller,
         )
+
+
+def _option_fields(kind: registry.PlantKind) -> tuple[str, ...]:
+    """The keys of a kind that declares an options table but not its ``keys``: the fields of its
+    default options (its parser's reading of an empty table); none where that table is refused."""
+    try:
+        options = registry.attribute(kind, "parse_options")({}, f"plant.{kind.options_table}")
+    except ScenarioError:
+        return ()
+    if dataclasses.is_dataclass(options) and not isinstance(options, type):
+        return tuple(f.name for f in dataclasses.fields(options))  # None defaults included
+    return tuple(options) if isinstance(options, Mapping) else ()
 
 
 def segment_clearance(p1: ArrayLike, p2: ArrayLike, center: ArrayLike, radius: ArrayLike) -> Any:

@@ -300,3 +300,29 @@ def test_check_counts_a_clearance_within_a_new_kinds_collision_radius(tmp_path: 
     assert 0.0 < c < 0.1 and run.metrics["contacts"] == 0
     (line,) = violations(run.metrics, scenario)  # was none: "OK: no contact, every clearance positive"
     assert "within the plant's collision radius 0.1000 m" in line
+
+
+def test_a_kind_that_lists_no_keys_has_its_option_fields_as_scenario_keys(tmp_path: Path) -> None:
+    """keys is optional (the README's key table): a campaign still takes the options' fields."""
+    from dataclasses import dataclass
+
+    from mj_transport.campaign.spec import load_spec
+    from mj_transport.plants import PlantKind, register, registry
+    from mj_transport.scenario import scenario_keys
+
+    @dataclass(frozen=True)
+    class Fine:
+        substeps: int = 4
+        max_speed: float | None = None
+
+    def parse(table: dict[str, object], path: str) -> Fine:
+        return Fine(**table)  # type: ignore[arg-type]
+
+    register(PlantKind(name="fine", factory="no_module:Plant", options_table="fine", parse_options=parse))
+    try:
+        assert {"plant.fine.substeps", "plant.fine.max_speed"} <= set(scenario_keys())
+        spec = tmp_path / "spec.toml"
+        spec.write_text('name = "f"\nbase = "paper"\n[set]\n"plant.kind" = "fine"\n"plant.fine.substeps" = 2\n')
+        load_spec(str(spec))  # was ScenarioError: set."plant.fine.substeps": not a scenario key
+    finally:
+        registry._KINDS.pop("fine", None)

@@ -43,7 +43,9 @@ class PlantKind:
             naming the key, unless the same options come back: read a missing key as None.
         check: ``check(scenario)`` raises :class:`~mj_transport.errors.ScenarioError` on a bad
             combination of keys; or its path.
-        keys: the keys of ``options_table`` (without the prefix), for the README's key table.
+        keys: the keys of ``options_table`` (without the prefix), for the README's key table and
+            the keys a campaign may set, sample or grid; left empty, the fields of the kind's
+            default options (``parse_options({}, path)``) stand for them.
         physics_step: the plant integrates at ``plant.physics_dt``, which must divide ``control_dt``.
         carries_rod: the controller's model (24) uses the carried masses
             :math:`M_k = m_k + m_\\mathrm{rod}/2` (the rod is simulated); otherwise :math:`m_k`.
