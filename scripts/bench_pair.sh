@@ -36,6 +36,6 @@ for round in $(seq 1 "$ROUNDS"); do
   done
 done
 for T in "$A" "$B"; do
-  PYTHONPATH=$T $PY -m mj_transport.cli bench --sweep --json "$OUT/sweep_$(basename "$T").json" > "$OUT/sweep_$(basename "$T").txt" 2>&1
+  PYTHONPATH=$T $PY -m mj_transport.cli bench --sweep --plant pointmass --json "$OUT/sweep_$(basename "$T").json" > "$OUT/sweep_$(basename "$T").txt" 2>&1
 done
 echo "figures in $OUT"
