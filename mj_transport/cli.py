@@ -467,7 +467,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     width = max(len(label) for label in labels.values())
     for key, label in labels.items():
         r = result["runs"][key]
-        print(f"{label:{width}s}: " + ", ".join(f"{k} {_fmt(r[k])}" for k in KEY_METRICS if k in r))
+        shown = [k for k in KEY_METRICS if k in r and not (isinstance(r[k], float) and math.isnan(r[k]))]
+        print(f"{label:{width}s}: " + ", ".join(f"{k} {_fmt(r[k])}" for k in shown))  # no NaN: not logged
     print(f"wrote {out}/")
     return EXIT_OK
 

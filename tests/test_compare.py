@@ -102,6 +102,7 @@ def test_compare_with_a_controller_flies_it_against_the_papers_stack(
     assert main([*argv, "--controller", mine, "--set", "controller.switching.enabled=false"]) == 0
     printed = capsys.readouterr().out.splitlines()
     assert printed[0].startswith("paper's stack") and printed[1].startswith(mine)
+    assert "theta_error" in printed[0] and "nan" not in printed[1]  # the custom arm logs no estimate
     summary = json.loads((out / "comparison.json").read_text())
     assert summary["controller"] == mine and set(summary["runs"]) == {"paper", "custom"}
     assert summary["runs"]["paper"]["switch_count"] == 0  # the --set reached the paper's stack
