@@ -70,3 +70,20 @@ def test_every_hud_line_fits_a_narrow_frame(short_run: RunLog, size: tuple[int, 
     assert len(lines) == 5
     assert all(overlay.font.width(s) + 2 * pad <= width for s in lines), (overlay.font.size, lines)
     assert overlay.font.size >= 8
+
+
+def test_a_controller_that_logs_no_acbf_rows_gets_no_acbf_line(short_run: RunLog) -> None:
+    """'ACBF active: -' read as 'no row active' for a controller that logs none (a custom one, or
+    the paper's without its filter logging them): the HUD says nothing of rows it was not told."""
+    overlay = Overlay(640, 480)
+    logged, _ = overlay.lines(panel(short_run, frame_times(0.2, 10), "x"), 0)
+    assert any("ACBF active: " in line for line in logged)
+    bare = RunLog(
+        short_run.scenario,
+        {k: v for k, v in short_run.arrays.items() if k != "acbf_active"},
+        short_run.collision_radius,
+        short_run.wall_time,
+    )
+    lines, _ = overlay.lines(panel(bare, frame_times(0.2, 10), "x"), 0)
+    assert not any("ACBF" in line for line in lines)
+    assert any(line.startswith("contact: none") for line in lines)

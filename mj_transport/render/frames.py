@@ -51,7 +51,7 @@ class Panel:
     time: FloatArray  # (F,) [s] run time of each frame
     trails: FloatArray  # (F, 2, TRAIL_SAMPLES + 1, 3) [m]
     clearance: FloatArray  # (F, n_obs) [m]
-    active: NDArray[np.bool_]  # (F, n_obs); all False when the controller logged no ACBF activity
+    active: NDArray[np.bool_] | None  # (F, n_obs); None when the controller logged no ACBF activity
     contact: NDArray[np.bool_]  # (F, n_obs)
     j_star: NDArray[np.int32] | None  # (F,); None when the controller logged no selection (a custom one)
     theta: FloatArray | None  # (F, 6), or None as j_star
@@ -127,11 +127,7 @@ def panel(run: Any, times: FloatArray, label: str) -> Panel:
         time=t[k],
         trails=_trails(t, x, t[k]),
         clearance=clearance,
-        active=(
-            np.asarray(a["acbf_active"], dtype=bool)[s].reshape(F, n_obs)
-            if "acbf_active" in a
-            else np.zeros((F, n_obs), dtype=bool)
-        ),
+        active=np.asarray(a["acbf_active"], dtype=bool)[s].reshape(F, n_obs) if "acbf_active" in a else None,
         contact=np.asarray(contact, dtype=bool).reshape(F, n_obs),
         j_star=np.asarray(a["j_star"])[s].astype(np.int32) if "j_star" in a else None,
         theta=np.asarray(a["theta_hat"], dtype=float)[s][:, 0:6] if "theta_hat" in a else None,  # the drag part

@@ -137,7 +137,6 @@ class Overlay:
             status = CONTACT_PREFIX + ", ".join(f"O{i + 1}" for i in np.nonzero(p.contact[f])[0])
         else:
             status = CONTACT_PREFIX + "none"
-        active = [f"O{i + 1}" for i in np.nonzero(p.active[f])[0]]
         head = f"t = {p.time[f]:6.2f} s"
         if p.j_star is not None:
             head += f"    j* = {int(p.j_star[f]):3d}"
@@ -146,7 +145,11 @@ class Overlay:
         lines = [head]
         if p.theta is not None:
             lines.append("theta_j* = [" + " ".join(f"{v:4.2f}" for v in p.theta[f]) + "]")
-        lines += [least, f"{status}    ACBF active: {', '.join(active) if active else '-'}"]
+        if p.active is None:  # a controller that logs no ACBF rows: nothing to say of them
+            lines += [least, status]
+        else:
+            active = [f"O{i + 1}" for i in np.nonzero(p.active[f])[0]]
+            lines += [least, f"{status}    ACBF active: {', '.join(active) if active else '-'}"]
         if p.tilt is not None and p.saturated is not None:  # quadrotor plant
             sat = ", ".join(f"{d + 1}" for d in np.nonzero(p.saturated[f])[0]) or "-"
             lines.append(f"tilt {p.tilt[f, 0]:4.1f} / {p.tilt[f, 1]:4.1f} deg    rotors saturated: {sat}")

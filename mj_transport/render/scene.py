@@ -135,8 +135,9 @@ class PanelRenderer:
             scene.flags[flag] = v
         if self.fast and self._sky_hidden(scene):
             scene.flags[self._sky] = 0
+        active = p.active[f] if p.active is not None else np.zeros(len(self.obstacle_ids), dtype=bool)
         colours = {
-            gid: obstacle_rgba(float(p.clearance[f, i]), p.margin, bool(p.active[f, i]), bool(p.contact[f, i]))
+            gid: obstacle_rgba(float(p.clearance[f, i]), p.margin, bool(active[i]), bool(p.contact[f, i]))
             for i, gid in enumerate(self.obstacle_ids)
         }
         geom_type = int(mujoco.mjtObj.mjOBJ_GEOM)
