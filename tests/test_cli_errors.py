@@ -303,18 +303,23 @@ def test_an_unknown_camera_is_refused_before_the_run(tmp_path: Path, capsys: pyt
     assert not (tmp_path / "o").exists()  # refused before anything was simulated
 
 
-def test_render_of_a_torn_run_folder_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def _saved_short_run(tmp_path: Path) -> Path:
+    """A 0.05 s point-mass ``paper`` run saved without video or plots in ``tmp_path / "r"``."""
     out = tmp_path / "r"
     assert main(["run", "paper", "--plant", "pointmass", "--duration", "0.05", "--no-video", "--no-plots",
                  "--out", str(out)]) == 0  # fmt: skip
+    return out
+
+
+def test_render_of_a_torn_run_folder_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = _saved_short_run(tmp_path)
     (out / "metrics.json").write_text("{\n")
     capsys.readouterr()
     assert main(["render", str(out), "--no-video"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "RUN_DIR" in err and "cannot be read" in err
     # a log without a series every render reads
-    assert main(["run", "paper", "--plant", "pointmass", "--duration", "0.05", "--no-video", "--no-plots",
-                 "--out", str(out)]) == 0  # fmt: skip
+    _saved_short_run(tmp_path)  # again, into the same folder
     with np.load(out / "log.npz") as z:
         kept = {k: z[k] for k in z.files if k != "x"}
     np.savez(out / "log.npz", **kept)
@@ -519,9 +524,7 @@ def test_render_of_a_log_without_clearance_is_one_line_for_the_video(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """The video's HUD and obstacle colours read ``clearance``; its absence was a KeyError traceback."""
-    out = tmp_path / "r"
-    assert main(["run", "paper", "--plant", "pointmass", "--duration", "0.05", "--no-video", "--no-plots",
-                 "--out", str(out)]) == 0  # fmt: skip
+    out = _saved_short_run(tmp_path)
     with np.load(out / "log.npz") as z:
         kept = {k: z[k] for k in z.files if k != "clearance"}
     np.savez(out / "log.npz", **kept)
@@ -536,9 +539,7 @@ def test_render_of_a_scenario_with_more_obstacles_than_its_log_is_one_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """An obstacle added to a saved scenario.toml was an IndexError in the render workers (exit 1)."""
-    out = tmp_path / "r"
-    assert main(["run", "paper", "--plant", "pointmass", "--duration", "0.05", "--no-video", "--no-plots",
-                 "--out", str(out)]) == 0  # fmt: skip
+    out = _saved_short_run(tmp_path)
     with (out / "scenario.toml").open("a") as f:
         f.write("\n[[obstacles]]\ncenter = [9.0, 9.0, 9.0]\nradius = 0.5\n")
     capsys.readouterr()

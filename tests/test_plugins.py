@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
 import os
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -34,6 +36,23 @@ def _cli(tmp_path: Path, *argv: str, plugins: str | None = "heavier_kind") -> su
         env["MJ_TRANSPORT_PLUGINS"] = plugins
     cmd = [sys.executable, "-m", "mj_transport.cli", *argv]
     return subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
+
+
+@contextlib.contextmanager
+def _plugin_module(tmp_path: Path, module: str, source: str, kind: str) -> Iterator[None]:
+    """Imports ``source`` as module ``module`` from ``tmp_path`` (which registers plant kind
+    ``kind``), and undoes all of it afterwards: the path, the module and the kind."""
+    from mj_transport.plants import registry
+
+    (tmp_path / f"{module}.py").write_text(source)
+    sys.path.insert(0, str(tmp_path))
+    try:
+        importlib.import_module(module)
+        yield
+    finally:
+        sys.path.remove(str(tmp_path))
+        sys.modules.pop(module, None)
+        registry._KINDS.pop(kind, None)
 
 
 def test_a_plugin_module_registers_a_kind_for_run_and_render(tmp_path: Path) -> None:
@@ -100,7 +119,6 @@ register(PlantKind(name="pushed", factory="pushed_kind:PushedPlant", physics_ste
 def test_a_kind_registered_in_process_reaches_the_spawned_render_workers(tmp_path: Path) -> None:
     """A kind without options: nothing in the pickled job imports its module in the worker."""
     from mj_transport.loop import simulate
-    from mj_transport.plants import registry
     from mj_transport.render import RenderBackendError, VideoOptions, render_still
     from mj_transport.scenario import load_scenario
 
@@ -109,17 +127,10 @@ def test_a_kind_registered_in_process_reaches_the_spawned_render_workers(tmp_pat
         render_still(simulate(load_scenario("paper", {"duration": 0.1})), 0.05, tmp_path / "gl.png", small)
     except RenderBackendError as exc:
         pytest.skip(f"no offscreen OpenGL backend starts on this machine: {exc}")
-    (tmp_path / "pushed_kind.py").write_text(WRAPPER_MODULE)
-    sys.path.insert(0, str(tmp_path))
-    try:
-        importlib.import_module("pushed_kind")
+    with _plugin_module(tmp_path, "pushed_kind", WRAPPER_MODULE, "pushed"):
         run = simulate(load_scenario("paper", {"plant.kind": "pushed", "duration": 0.1}))
         # was RenderBackendError: "no offscreen OpenGL backend started (egl: KeyError: 'pushed'; ...)"
         assert render_still(run, 0.05, tmp_path / "still.png", small).is_file()
-    finally:
-        sys.path.remove(str(tmp_path))
-        sys.modules.pop("pushed_kind", None)
-        registry._KINDS.pop("pushed", None)
 
 
 def test_bench_sweep_keeps_the_plant_kind_of_the_scenario_file(tmp_path: Path) -> None:
@@ -160,19 +171,11 @@ register(PlantKind(name="touch", factory="touch_kind:TouchPlant"))
 def test_a_kind_that_logs_contact_steps_alone_is_measured_and_refereed(tmp_path: Path) -> None:
     """No penetration, no MuJoCo geometric clearance: metrics and check work from what is logged."""
     from mj_transport.experiment import simulate, violations
-    from mj_transport.plants import registry
     from mj_transport.scenario import load_scenario
 
-    (tmp_path / "touch_kind.py").write_text(TOUCH_MODULE)
-    sys.path.insert(0, str(tmp_path))
-    try:
-        importlib.import_module("touch_kind")
+    with _plugin_module(tmp_path, "touch_kind", TOUCH_MODULE, "touch"):
         scenario = load_scenario("collision", {"plant.kind": "touch", "duration": 1.5})
         run = simulate(scenario)  # was KeyError: 'geometric_clearance' (then 'penetration')
-    finally:
-        sys.path.remove(str(tmp_path))
-        sys.modules.pop("touch_kind", None)
-        registry._KINDS.pop("touch", None)
     m = run.metrics
     assert m["contacts"] > 0 and m["max_penetration"] == [None]
     assert "geometric_clearance" not in m and m["min_swept_clearance"]
@@ -282,20 +285,12 @@ register(PlantKind(name="fat", factory="fat_kind:FatPlant"))
 def test_check_counts_a_clearance_within_a_new_kinds_collision_radius(tmp_path: Path) -> None:
     """No geometric clearance measured: the segment passing 0.05 m off, with 0.1 m of geometry, touched."""
     from mj_transport.experiment import simulate, violations
-    from mj_transport.plants import registry
     from mj_transport.scenario import load_scenario
 
-    (tmp_path / "fat_kind.py").write_text(FAT_MODULE)
-    sys.path.insert(0, str(tmp_path))
-    try:
-        importlib.import_module("fat_kind")
+    with _plugin_module(tmp_path, "fat_kind", FAT_MODULE, "fat"):
         off = {"plant.kind": "fat", "duration": 2.0, "obstacles": [{"center": [0.0, 0.2425, -1.2425], "radius": 1.0}]}
         scenario = load_scenario("collision", off)
         run = simulate(scenario)
-    finally:
-        sys.path.remove(str(tmp_path))
-        sys.modules.pop("fat_kind", None)
-        registry._KINDS.pop("fat", None)
     (c,) = run.metrics["min_clearance"]
     assert 0.0 < c < 0.1 and run.metrics["contacts"] == 0
     (line,) = violations(run.metrics, scenario)  # was none: "OK: no contact, every clearance positive"
