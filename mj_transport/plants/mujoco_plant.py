@@ -195,9 +195,8 @@ class MujocoPlant:
         d = self.data
         self._warning_view = d.warning.number
         self._warning_counts = self._warning_view.copy()
-        # The counts as bytes: a new warning changes them (comparing 32 bytes costs a quarter of
-        # the dot product of the counts that it replaces, about 0.2 against 0.8 us a step).
-        self._warning_bytes = self._warning_counts.tobytes()
+        self._warning_bytes = b""
+        self._take_warnings()
         self._dirty = True
         self._ctrl_view = d.ctrl[self._act_slice]
         self._state_view = d.sensordata[self._state_slice]
@@ -220,8 +219,7 @@ class MujocoPlant:
         m, d = self.model, self.data
         mujoco.mj_resetDataKeyframe(m, d, self._key)
         mujoco.mj_step1(m, d)  # positions, velocities, sensors and contacts of the start state
-        self._warning_counts[:] = self._warning_view
-        self._warning_bytes = self._warning_counts.tobytes()
+        self._take_warnings()
         self._reset_step_signals()
         self._step_index = 0  # control steps taken; MuJoCo's own clock restarts when it resets
         self._load_rows = 0
@@ -430,6 +428,13 @@ class MujocoPlant:
         if not hit.all():
             self._other_steps += 1
 
+    def _take_warnings(self) -> None:
+        """MuJoCo's warning counts as they are now become those checked against, also as bytes: a
+        new warning changes them (comparing 32 bytes costs a quarter of the dot product of the
+        counts that it replaced, about 0.2 against 0.8 us a step)."""
+        self._warning_counts[:] = self._warning_view
+        self._warning_bytes = self._warning_counts.tobytes()
+
     def _raise_diverged(self, u: FloatArray) -> None:
         """Raises for new MuJoCo warnings (they also flag non-finite qpos, qvel, qacc) or a bad state."""
         d = self.data
@@ -437,8 +442,7 @@ class MujocoPlant:
         t0 = self._step_index * dt
         when = f"the control step from t = {t0:.3f} s to {t0 + dt:.3f} s"
         new = self._warning_view - self._warning_counts
-        self._warning_counts[:] = self._warning_view
-        self._warning_bytes = self._warning_counts.tobytes()
+        self._take_warnings()
         if new.any():
             raise PlantDivergedError(
                 f"MuJoCo warned during {when} "
