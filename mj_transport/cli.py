@@ -169,10 +169,12 @@ def add_run_options(
     switching: bool = True,
     out: str = "renders/<scenario>",
     controller: str | None = None,
+    scenario: str = "bundled scenario name or path to a .toml file",
 ) -> None:
     """The options shared by ``run``, ``check`` and ``compare`` (``out``: the default output folder;
-    ``controller``: the help of ``--controller``, None for no such option)."""
-    p.add_argument("scenario", help="bundled scenario name or path to a .toml file")
+    ``controller``: the help of ``--controller``, None for no such option; ``scenario``: the
+    positional argument's help)."""
+    p.add_argument("scenario", help=scenario)
     if controller is not None:
         p.add_argument("--controller", metavar="MODULE:ATTR", help=controller)
     p.add_argument("--plant", help=f"override plant.kind ({' | '.join(registry.names())})")
@@ -302,24 +304,28 @@ def execute(scenario: Scenario, out: Path, args: argparse.Namespace | None, cont
     return run
 
 
-def _summary(m: dict[str, Any]) -> str:
+def _physics_summary(m: dict[str, Any]) -> str:
+    """Arrival, least clearance, contacts and the rod's length range of the metrics ``m``."""
     arr = m["arrival_time"]
     between = [] if "geometric_clearance" in m else m.get("min_swept_clearance", [])  # the point mass's sweep
     least = min([*m["min_clearance"], *between], default=None)
+    return (
+        f"arrival {'none' if arr is None else f'{arr:.2f} s'}, "
+        f"min clearance {'none (no obstacles)' if least is None else f'{least:.3f} m'}, "
+        f"contacts {m['contacts']}"
+        + (f" (and the floor in {m['other_contact_steps']} physics steps)" if m.get("other_contact_steps") else "")
+        + f", rod length [{m['rod_length_min']:.4f}, {m['rod_length_max']:.4f}] m"
+    )
+
+
+def _summary(m: dict[str, Any]) -> str:
     sw = {True: "on", False: "off", None: "-"}[m.get("switching")]
     # without the safety filter there is no rod row (nor ACBF rows): rod_constraint is not used
     filt = f"rod {m['rod_constraint']}" if m.get("safety_filter", True) else "no safety filter (no ACBF, no rod row)"
     # switching and the rod variant are settings of the paper's stack; a custom controller is named
     stack = m.get("controller", "paper")
     tags = f"switching {sw}, {filt}" if stack == "paper" else f"controller {stack}"
-    line = (
-        f"{m['scenario']} [{m['plant']}, {tags}]: "
-        f"arrival {'none' if arr is None else f'{arr:.2f} s'}, "
-        f"min clearance {'none (no obstacles)' if least is None else f'{least:.3f} m'}, "
-        f"contacts {m['contacts']}"
-        + (f" (and the floor in {m['other_contact_steps']} physics steps)" if m.get("other_contact_steps") else "")
-        + f", rod length [{m['rod_length_min']:.4f}, {m['rod_length_max']:.4f}] m, "
-    )
+    line = f"{m['scenario']} [{m['plant']}, {tags}]: {_physics_summary(m)}, "
     if "switch_count" in m:
         line += f"switches {m['switch_count']}, model {m.get('selected_model')}, "
     theta = m["theta_error"]
@@ -342,9 +348,12 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    """``mj-transport check``: exit 0 when nothing touched an obstacle, 1 otherwise."""
+    """``mj-transport check``: exit 0 when nothing touched an obstacle, 1 otherwise; given a saved
+    run's folder, its replay (:func:`_audit`)."""
     from mj_transport.experiment import violations
 
+    if Path(args.scenario).is_dir():
+        return _audit(args)
     scenario = _scenario(args)
     out = args.out or Path("renders") / f"{scenario.name}-check"
     run = execute(scenario, out, None, args.controller)
@@ -373,6 +382,57 @@ def cmd_check(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _audit(args: argparse.Namespace) -> int:
+    """``mj-transport check RUN_DIR``: the saved run's logged inputs replayed through a fresh plant
+    (:func:`mj_transport.referee.audit`); exit 0 when the replay reproduces the recording and
+    nothing touched, 1 otherwise."""
+    from mj_transport.referee import audit
+
+    given = [f"--{name.replace('_', '-')}" for name in ("controller", "out") if getattr(args, name, None) is not None]
+    if overrides(args) or given:
+        what = ", ".join(
+            [*given, *(["--plant/--set/--dt/--duration/--rod-constraint/--no-switching"] if overrides(args) else [])]
+        )
+        raise ScenarioError(
+            "RUN_DIR",
+            args.scenario,
+            f"a saved run is replayed as it was recorded, without {what}; give a scenario to run it anew",
+        )
+    run = _load_run(Path(args.scenario))
+    import_plant(run.scenario.plant.kind)
+    result = audit(run)
+    steps, kind = run.scenario.steps, run.scenario.plant.kind
+    print(f"{run.scenario.name} [{kind}], replayed: {_physics_summary(result.replay.metrics)}")
+    print(
+        f"replayed the {steps} logged inputs through a fresh {kind} plant (no controller): "
+        + (
+            f"the {len(result.compared)} series compared are equal to the log's"
+            if result.reproduced
+            else f"{len(result.differences)} of the {len(result.compared)} series compared differ from the log's"
+        )
+    )
+    dt = run.scenario.control_dt
+    for d in result.differences:
+        where = "shape" if d.first_row is None else f"from row {d.first_row} (t = {d.first_row * dt:.2f} s)"
+        print(f"  {d.name}: differs by up to {d.max_abs:.3g} {where}")
+    if result.saved_violations != result.violations:
+        print(
+            f"the saved metrics.json's verdict differs: {len(result.saved_violations)} violation(s) there, "
+            f"{len(result.violations)} in the replay"
+        )
+    if result.violations:
+        print("VIOLATED:")
+        for line in result.violations:
+            print(f"  {line}")
+    if not result.reproduced:
+        print("NOT REPRODUCED: the recording does not come from this plant with these inputs (another version of")
+        print("  the plant or of MuJoCo, another machine, or an edited log or scenario.toml)")
+    if result.violations or not result.reproduced:
+        return EXIT_VIOLATION
+    print("OK: the recording is the plant's own; no contact, every clearance positive")
+    return EXIT_OK
+
+
 ROD_STRETCH_NOTE = 0.05
 """[-] the rod length's largest relative error beyond which ``check`` adds a note (the point mass's
 ``exact`` rod row keeps it below 1 % on ``paper``; MuJoCo's rod is rigid)."""
@@ -395,31 +455,42 @@ def _unregistered_kind(run_dir: Path) -> str | None:
     return kind if isinstance(kind, str) and kind not in registry.names() else None
 
 
-def cmd_render(args: argparse.Namespace) -> int:
-    """``mj-transport render RUN_DIR``: the video and plots of a saved run, without simulating."""
-    from mj_transport.experiment import Run, write_products
+def _load_run(run_dir: Path, command: str = "check") -> Run:
+    """The saved run in ``run_dir`` for ``render`` or ``check``.
+
+    Raises:
+        ScenarioError: naming RUN_DIR, with what to do, when it holds no readable run.
+    """
+    from mj_transport.experiment import Run
 
     try:
-        run = Run.load(args.run_dir)
+        return Run.load(run_dir)
     except FileNotFoundError as exc:
-        raise ScenarioError("RUN_DIR", str(args.run_dir), f"{exc}; give a folder written by run") from None
+        raise ScenarioError("RUN_DIR", str(run_dir), f"{exc}; give a folder written by run") from None
     except ScenarioError as exc:
-        kind = _unregistered_kind(Path(args.run_dir))
+        kind = _unregistered_kind(Path(run_dir))
         if kind is None:
             raise ScenarioError(
-                "RUN_DIR", str(args.run_dir), f"its scenario.toml is refused ({exc}); run it again"
+                "RUN_DIR", str(run_dir), f"its scenario.toml is refused ({exc}); run it again"
             ) from None
         raise ScenarioError(
             "RUN_DIR",
-            str(args.run_dir),
+            str(run_dir),
             f"its plant kind {kind!r} is not registered here (registered: {', '.join(registry.names())}); "
             f"name the module that registers it in {PLUGINS_VARIABLE} "
-            f"({PLUGINS_VARIABLE}=my_module mj-transport render ...), its folder on PYTHONPATH",
+            f"({PLUGINS_VARIABLE}=my_module mj-transport {command} ...), its folder on PYTHONPATH",
         ) from None
     except (ValueError, OSError, zipfile.BadZipFile) as exc:  # a torn or foreign metrics.json or log.npz
         raise ScenarioError(
-            "RUN_DIR", str(args.run_dir), f"its files cannot be read ({type(exc).__name__}: {exc}); run it again"
+            "RUN_DIR", str(run_dir), f"its files cannot be read ({type(exc).__name__}: {exc}); run it again"
         ) from None
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    """``mj-transport render RUN_DIR``: the video and plots of a saved run, without simulating."""
+    from mj_transport.experiment import write_products
+
+    run = _load_run(args.run_dir, "render")
     needed = RENDERED_SERIES if args.no_video else RENDERED_SERIES + VIDEO_SERIES
     missing = [name for name in needed if name not in run.log.arrays]
     if missing:
@@ -540,8 +611,19 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run a scenario; write metrics.json, log.npz, plots and video")
     add_run_options(r, controller=RUN_CONTROLLER_HELP)
     r.set_defaults(func=cmd_run)
-    c = sub.add_parser("check", help="run a scenario; exit 1 on any contact or non-positive clearance")
-    add_run_options(c, video=False, out="renders/<scenario>-check", controller=RUN_CONTROLLER_HELP)
+    c = sub.add_parser(
+        "check",
+        help="run a scenario, or replay a saved run's inputs without its controller; exit 1 on any contact or "
+        "non-positive clearance (or a replay that does not reproduce the recording)",
+    )
+    add_run_options(
+        c,
+        video=False,
+        out="renders/<scenario>-check",
+        controller=RUN_CONTROLLER_HELP,
+        scenario="bundled scenario name, path to a .toml file, or a folder written by run (its logged inputs "
+        "replayed through a fresh plant: nothing is written)",
+    )
     c.set_defaults(func=cmd_check)
     ls = sub.add_parser("list", help="the bundled scenarios")
     ls.set_defaults(func=cmd_list)
