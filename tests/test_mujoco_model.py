@@ -190,3 +190,26 @@ def test_scene_xml_round_trips(scenario) -> None:  # type: ignore[no-untyped-def
         ref.nsensor,
     )
     np.testing.assert_allclose(model.qpos0, ref.qpos0)
+
+
+@pytest.mark.parametrize("kind", ["mujoco", "quadrotor"])
+def test_the_simulated_model_has_no_textures_and_steps_to_the_same_bits(kind: str) -> None:
+    """The plants compile their scene without textures (pixels for the renderer, most of the
+    compile time); the drawn scene keeps them, and a textured model steps to the same bits."""
+    from mj_transport.mjcf_model import build_scene_model
+    from mj_transport.plants import make_plant
+
+    scenario = load_scenario("paper_quadrotor" if kind == "quadrotor" else "paper", {"plant.kind": kind})
+    plant = make_plant(scenario)
+    drawn = build_scene_model(scenario)
+    assert plant.model.ntex == 0 and (plant.model.mat_texid == -1).all()
+    assert drawn.ntex == 2 and (drawn.mat_texid >= 0).any()  # the sky and the floor's checker
+    assert (plant.model.nbody, plant.model.ngeom, plant.model.nu) == (drawn.nbody, drawn.ngeom, drawn.nu)
+    data = [mujoco.MjData(m) for m in (plant.model, drawn)]
+    for m, d in zip((plant.model, drawn), data, strict=True):
+        mujoco.mj_resetDataKeyframe(m, d, m.key("rest").id)
+        d.ctrl[:] = d.ctrl * 1.01  # a little above hover: the transport moves
+        mujoco.mj_step(m, d, 500)
+    assert data[0].time == data[1].time == pytest.approx(0.5)
+    for name in ("qpos", "qvel", "qacc", "act", "sensordata"):
+        assert np.array_equal(getattr(data[0], name), getattr(data[1], name)), name

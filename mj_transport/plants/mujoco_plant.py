@@ -148,11 +148,12 @@ class MujocoPlant:
 
         Args:
             scenario: the scenario; ``plant.physics_dt`` must divide ``control_dt``.
-            model: the compiled model to simulate (default: :func:`build_model` of the scenario);
+            model: the compiled model to simulate (default: :func:`build_model` of the scenario,
+                without its textures);
                 it must hold the transport's named bodies, sensors, actuators and keyframe.
         """
         self.scenario = scenario
-        self.model = build_model(scenario) if model is None else model
+        self.model = build_model(scenario, textures=False) if model is None else model
         self.data = mujoco.MjData(self.model)
         self.model_masses = carried_masses(scenario)
         self.collision_radius = collision_radius(self.model)
