@@ -730,6 +730,25 @@ def _warn_unused_options(table: str, owner: str, kind: str, source: str) -> None
     )
 
 
+def _warn_unused_physics_dt(physics_dt: float, kind: str, source: str) -> None:
+    """One warning line (once per source and kind in a process): ``plant.physics_dt`` was given,
+    but plant kind ``kind`` has no physics step (it integrates at ``control_dt``).
+
+    Only a value other than the default warns: the default (which every saved ``scenario.toml``
+    writes out, and which ``paper.toml`` states for its MuJoCo plant) changes nothing on any kind.
+    """
+    if (source, "physics_dt", kind) in _UNUSED_WARNED:
+        return
+    _UNUSED_WARNED.add((source, "physics_dt", kind))
+    _log.warning(
+        "plant.physics_dt: given (%g s) but unused: plant kind %r has no physics step (it integrates at "
+        "control_dt); remove the key, or set plant.kind to a kind with one (%s)",
+        physics_dt,
+        kind,
+        ", ".join(n for n in registry.names() if registry.get(n).physics_step),
+    )
+
+
 def _parse_plant(pl: Mapping[str, Any], control_dt: float, duration: float, source: str = "") -> PlantConfig:
     tables: dict[str, list[str]] = {}  # each table and the kinds that own it (a wrapper kind may share one)
     for n in registry.names():
@@ -748,7 +767,9 @@ def _parse_plant(pl: Mapping[str, Any], control_dt: float, duration: float, sour
         )
     spec = registry.get(kind)
     drag = _vector(pl, "drag", "plant", 6, unit=" [N s/m]")
-    physics_dt = _float(pl, "physics_dt", "plant", 0.001, positive=True, unit=" [s]")
+    physics_dt = _float(pl, "physics_dt", "plant", PlantConfig.physics_dt, positive=True, unit=" [s]")
+    if not spec.physics_step and "physics_dt" in pl and physics_dt != PlantConfig.physics_dt:
+        _warn_unused_physics_dt(physics_dt, kind, source)
     ratio = control_dt / physics_dt
     if spec.physics_step and (ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio):
         raise ScenarioError(

@@ -401,6 +401,24 @@ def test_run_paper_quadrotor_with_plant_mujoco_runs_and_warns_once(
     assert (tmp_path / "metrics.json").is_file()
 
 
+def test_a_physics_dt_given_to_a_kind_without_a_physics_step_warns_that_it_is_unused(
+    caplog: pytest.LogCaptureFixture, fresh_warnings: None
+) -> None:
+    """plant.physics_dt = 0.0005 on pointmass did nothing, without a word (only options tables
+    warned). Now one line names the key and the kind; the default, which every saved scenario.toml
+    writes and paper.toml states, says nothing, nor does any value on a kind with a physics step."""
+    with caplog.at_level(logging.WARNING, logger="mj_transport.scenario"):
+        load_scenario("paper", {"plant.kind": "pointmass"})  # physics_dt = 0.001 in the file: the default
+        load_scenario("deadlock")  # pointmass, no physics_dt
+        load_scenario("paper", {"plant.physics_dt": 0.0005})  # mujoco: used
+        assert not [r for r in caplog.records if "physics_dt" in r.getMessage()]
+        s = load_scenario("paper", {"plant.kind": "pointmass", "plant.physics_dt": 0.0005})
+    (line,) = [r for r in caplog.records if "physics_dt" in r.getMessage()]
+    assert line.levelno == logging.WARNING and s.plant.physics_dt == 0.0005
+    text = line.getMessage()
+    assert text.startswith("plant.physics_dt: given (0.0005 s) but unused") and "'pointmass'" in text
+
+
 def test_attitude_rate_below_the_physics_rate_runs_the_loop_less_often() -> None:
     s = _scenario(**{"plant.quadrotor.attitude_rate": 200.0})
     plant = QuadrotorPlant(s)
