@@ -15,12 +15,13 @@ import os
 import platform
 import re
 import sys
+import warnings
 import zipfile
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn, TextIO
 
-from mj_transport.errors import MjTransportError, ScenarioError
+from mj_transport.errors import MjTransportError, ScenarioError, UnusedScenarioKeyWarning
 from mj_transport.io import output_file, output_folder
 from mj_transport.plants import registry
 from mj_transport.plants.registry import PLUGINS_VARIABLE
@@ -681,6 +682,30 @@ def import_plugins(environ: Mapping[str, str] | None = None) -> None:
             ) from None
 
 
+def _warning_display(shown: Callable[..., None]) -> Callable[..., None]:
+    """A ``warnings.showwarning`` for one command: an
+    :class:`~mj_transport.errors.UnusedScenarioKeyWarning` is one ``WARNING`` line of the command's
+    log (not the library's file and line), each message once in the command however often the
+    scenario is parsed (a campaign parses it for every run); other warnings go to ``shown``."""
+    seen: set[str] = set()
+
+    def show(
+        message: Warning | str,
+        category: type[Warning],
+        filename: str,
+        lineno: int,
+        file: TextIO | None = None,
+        line: str | None = None,
+    ) -> None:
+        if not issubclass(category, UnusedScenarioKeyWarning):
+            shown(message, category, filename, lineno, file, line)
+        elif str(message) not in seen:
+            seen.add(str(message))
+            log.warning("%s", message)
+
+    return show
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``mj-transport``."""
     try:
@@ -692,7 +717,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
     try:
         check_mujoco_gl()  # before anything imports MuJoCo, here or in a worker
-        return int(args.func(args))
+        with warnings.catch_warnings():  # this command's own filters and display, undone after it
+            warnings.simplefilter("always", UnusedScenarioKeyWarning)  # each to the display, which shows it once
+            warnings.showwarning = _warning_display(warnings.showwarning)
+            return int(args.func(args))
     except BrokenPipeError:  # the reader went away (`mj-transport list | head`): not an error
         sys.stderr.close()
         return EXIT_OK

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["ControllerError", "MjTransportError", "RunDivergedError", "ScenarioError"]
+__all__ = ["ControllerError", "MjTransportError", "RunDivergedError", "ScenarioError", "UnusedScenarioKeyWarning"]
 
 
 class MjTransportError(Exception):
@@ -29,6 +29,17 @@ class ScenarioError(MjTransportError, ValueError):
         self.value = value
         self.allowed = allowed
         super().__init__(f"{field}: got {_plain(value)!r}; {allowed}")
+
+
+class UnusedScenarioKeyWarning(UserWarning):
+    """A scenario key or table was checked, but the scenario's plant kind does not read it (an
+    options table of another kind, ``plant.physics_dt`` on a kind without a physics step).
+
+    Given through :mod:`warnings`, so Python's filters decide how often it shows (by default once
+    per message in a process) and a user can silence it
+    (``warnings.simplefilter("ignore", UnusedScenarioKeyWarning)``) or see every one (``"always"``).
+    ``mj-transport`` shows each as one ``WARNING`` line, once per command.
+    """
 
 
 def _plain(value: object) -> object:

@@ -16,6 +16,7 @@ import logging
 import math
 import re
 import tomllib
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,7 +41,7 @@ from controllers import (
     clf_rate_margin,
 )
 from mj_transport.disturbances import Gust, SensorNoise
-from mj_transport.errors import ScenarioError
+from mj_transport.errors import ScenarioError, UnusedScenarioKeyWarning
 from mj_transport.io import folder_name
 from mj_transport.plants import registry
 
@@ -600,7 +601,7 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
         radius = _float(o, "radius", path, positive=True, unit=" [m]")
         obstacles.append(Obstacle((center[0], center[1], center[2]), radius))
 
-    plant = _parse_plant(_table(raw, "plant", "", required=True), control_dt, duration, source)
+    plant = _parse_plant(_table(raw, "plant", "", required=True), control_dt, duration)
 
     ctl = _table(raw, "controller", "")
     _check_keys(ctl, {*CONTROLLER_KEYS, *CONTROLLER_TABLES, "model"}, "controller")
@@ -705,51 +706,42 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     return scenario
 
 
-_UNUSED_WARNED: set[tuple[str, str, str]] = set()  # (source, table, kind) already warned about
+def _warn_unused(message: str) -> None:
+    """Gives ``message`` as an :class:`~mj_transport.errors.UnusedScenarioKeyWarning`.
 
-
-def _warn_unused_options(table: str, owner: str, kind: str, source: str) -> None:
-    """One warning line (once per source, table and kind in a process): ``[plant.<table>]`` is
-    checked, but plant kind ``kind`` does not read it.
-
-    Not an error, as an unknown key is: the table is valid and only idle under this kind. A
+    Not an error, as an unknown key is: the value is valid and only idle under this kind. A
     scenario switched to another kind (``--plant``, ``--set plant.kind``, a campaign's
     ``plant.kind``, a file whose ``base`` is ``paper_quadrotor``, which cannot remove the table it
-    inherits) runs, and the user is told which values do nothing.
+    inherits) runs, and the user is told which values do nothing. Python's warning filters, not
+    state of this module, decide how often a message shows (by default once per message in a
+    process: a campaign parsing its scenario for every run shows it once).
     """
-    if (source, table, kind) in _UNUSED_WARNED:
-        return
-    _UNUSED_WARNED.add((source, table, kind))
-    _log.warning(
-        "plant.%s: checked but unused: it holds the options of plant kind %r, and plant.kind is %r "
-        '(remove the table, or set plant.kind = "%s")',
-        table,
-        owner,
-        kind,
-        owner,
+    warnings.warn(message, UnusedScenarioKeyWarning, stacklevel=2)
+
+
+def _warn_unused_options(table: str, owner: str, kind: str) -> None:
+    """``[plant.<table>]`` is checked, but plant kind ``kind`` does not read it (:func:`_warn_unused`)."""
+    _warn_unused(
+        f"plant.{table}: checked but unused: it holds the options of plant kind {owner!r}, and plant.kind is "
+        f'{kind!r} (remove the table, or set plant.kind = "{owner}")'
     )
 
 
-def _warn_unused_physics_dt(physics_dt: float, kind: str, source: str) -> None:
-    """One warning line (once per source and kind in a process): ``plant.physics_dt`` was given,
-    but plant kind ``kind`` has no physics step (it integrates at ``control_dt``).
+def _warn_unused_physics_dt(physics_dt: float, kind: str) -> None:
+    """``plant.physics_dt`` was given, but plant kind ``kind`` has no physics step (it integrates at
+    ``control_dt``) (:func:`_warn_unused`).
 
     Only a value other than the default warns: the default (which every saved ``scenario.toml``
     writes out, and which ``paper.toml`` states for its MuJoCo plant) changes nothing on any kind.
     """
-    if (source, "physics_dt", kind) in _UNUSED_WARNED:
-        return
-    _UNUSED_WARNED.add((source, "physics_dt", kind))
-    _log.warning(
-        "plant.physics_dt: given (%g s) but unused: plant kind %r has no physics step (it integrates at "
-        "control_dt); remove the key, or set plant.kind to a kind with one (%s)",
-        physics_dt,
-        kind,
-        ", ".join(n for n in registry.names() if registry.get(n).physics_step),
+    with_step = ", ".join(n for n in registry.names() if registry.get(n).physics_step)
+    _warn_unused(
+        f"plant.physics_dt: given ({physics_dt:g} s) but unused: plant kind {kind!r} has no physics step (it "
+        f"integrates at control_dt); remove the key, or set plant.kind to a kind with one ({with_step})"
     )
 
 
-def _parse_plant(pl: Mapping[str, Any], control_dt: float, duration: float, source: str = "") -> PlantConfig:
+def _parse_plant(pl: Mapping[str, Any], control_dt: float, duration: float) -> PlantConfig:
     tables: dict[str, list[str]] = {}  # each table and the kinds that own it (a wrapper kind may share one)
     for n in registry.names():
         table = registry.get(n).options_table
@@ -769,7 +761,7 @@ def _parse_plant(pl: Mapping[str, Any], control_dt: float, duration: float, sour
     drag = _vector(pl, "drag", "plant", 6, unit=" [N s/m]")
     physics_dt = _float(pl, "physics_dt", "plant", PlantConfig.physics_dt, positive=True, unit=" [s]")
     if not spec.physics_step and "physics_dt" in pl and physics_dt != PlantConfig.physics_dt:
-        _warn_unused_physics_dt(physics_dt, kind, source)
+        _warn_unused_physics_dt(physics_dt, kind)
     ratio = control_dt / physics_dt
     if spec.physics_step and (ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio):
         raise ScenarioError(
@@ -816,7 +808,7 @@ def _parse_plant(pl: Mapping[str, Any], control_dt: float, duration: float, sour
             if owner == kind:
                 options = parsed
             else:
-                _warn_unused_options(table, owner, kind, source)
+                _warn_unused_options(table, owner, kind)
     if options is None and spec.parse_options is not None:
         options = registry.attribute(spec, "parse_options")({}, f"plant.{spec.options_table}")
     if spec.options_table is not None:

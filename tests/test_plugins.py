@@ -226,6 +226,7 @@ def test_a_kind_that_shares_a_built_in_options_table_leaves_the_built_in_kind_it
         registry._KINDS.pop("quad_wrapper", None)
 
 
+@pytest.mark.filterwarnings("ignore::mj_transport.errors.UnusedScenarioKeyWarning")  # mujoco reads no [plant.quadrotor]
 def test_a_kind_wrapping_the_quadrotor_renders_in_the_scene_it_declares() -> None:
     """Renders replay qpos in the kind's own scene: the quadrotors, not the point drones."""
     from mj_transport.mjcf_model import build_scene_model

@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from mj_transport.errors import ScenarioError
+from mj_transport.errors import ScenarioError, UnusedScenarioKeyWarning
 from mj_transport.loop import RunLog, simulate
 from mj_transport.metrics import compute_metrics
 from mj_transport.mjcf_model import build_quadrotor_spec, carried_masses, quadrotor_spec
@@ -344,78 +344,108 @@ def test_bad_quadrotor_keys_are_rejected(key: str, value: object, match: str) ->
     assert f"plant.quadrotor.{key}" in str(err.value)
 
 
-def _unused_lines(caplog: pytest.LogCaptureFixture) -> list[logging.LogRecord]:
-    return [r for r in caplog.records if "checked but unused" in r.getMessage()]
-
-
-@pytest.fixture()
-def fresh_warnings(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The unused-table warning is given once per source, table and kind in a process: start afresh."""
-    import mj_transport.scenario
-
-    monkeypatch.setattr(mj_transport.scenario, "_UNUSED_WARNED", set(), raising=False)
+def _unused(caught: list[warnings.WarningMessage]) -> list[str]:
+    return [str(w.message) for w in caught if issubclass(w.category, UnusedScenarioKeyWarning)]
 
 
 @pytest.mark.parametrize("kind", ["mujoco", "pointmass"])
-def test_a_quadrotor_table_under_another_kind_is_checked_and_a_warning_says_it_is_unused(
-    kind: str, caplog: pytest.LogCaptureFixture, fresh_warnings: None
-) -> None:
+def test_a_quadrotor_table_under_another_kind_is_checked_and_a_warning_says_it_is_unused(kind: str) -> None:
     """paper_quadrotor run with --plant mujoco (or pointmass): [plant.quadrotor] was validated,
-    then ignored without a word. It still runs, and one warning line names the table and the
-    kind; the table's values are still checked; a saved scenario holds only the kind's own table."""
+    then ignored without a word. It still runs, and one warning names the table and the kind;
+    the table's values are still checked; a saved scenario holds only the kind's own table."""
     from mj_transport.scenario import scenario_to_dict
 
-    with caplog.at_level(logging.WARNING, logger="mj_transport.scenario"):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", UnusedScenarioKeyWarning)
         s = load_scenario("paper_quadrotor", {"plant.kind": kind})
-        load_scenario("paper_quadrotor", {"plant.kind": kind})  # the same file again: no second line
     assert s.plant.kind == kind and s.plant.options is None and "quadrotor" not in scenario_to_dict(s)["plant"]
-    (line,) = _unused_lines(caplog)
-    assert line.levelno == logging.WARNING
-    text = line.getMessage()
+    (text,) = _unused(caught)
     assert text.startswith("plant.quadrotor: checked but unused") and f"plant.kind is {kind!r}" in text
     with pytest.raises(ScenarioError, match="in \\(0, 90\\)"):
         load_scenario("paper_quadrotor", {"plant.kind": kind, "plant.quadrotor.max_tilt": 95.0})
 
 
-def test_no_unused_warning_where_the_table_is_the_kinds_own_or_absent(
-    caplog: pytest.LogCaptureFixture, fresh_warnings: None
-) -> None:
-    with caplog.at_level(logging.WARNING, logger="mj_transport.scenario"):
+def test_the_unused_warning_is_python_s_to_filter_not_a_set_in_the_library() -> None:
+    """It was logged once per source, table and kind in a process, through a module-level set:
+    a notebook or a campaign worker never heard it again (and tests had to empty the set). Now
+    Python's filters decide: by default once per message, every time under "always", never
+    under "ignore"; the warning's own category is filtered, not all warnings."""
+    quad = {"plant.kind": "mujoco"}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("default", UnusedScenarioKeyWarning)
+        load_scenario("paper_quadrotor", quad)
+        load_scenario("paper_quadrotor", quad)  # the same message: once
+    assert len(_unused(caught)) == 1
+    for _ in range(2):  # a long-lived process, another session: heard again under a fresh filter
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", UnusedScenarioKeyWarning)
+            load_scenario("paper_quadrotor", quad)
+            load_scenario("paper_quadrotor", quad)
+        assert len(_unused(caught)) == 2
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        warnings.simplefilter("ignore", UnusedScenarioKeyWarning)
+        load_scenario("paper_quadrotor", quad)
+    assert _unused(caught) == []
+    assert issubclass(UnusedScenarioKeyWarning, UserWarning)
+
+
+def test_no_unused_warning_where_the_table_is_the_kinds_own_or_absent() -> None:
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", UnusedScenarioKeyWarning)
         assert load_scenario("paper_quadrotor").plant.options is not None
         load_scenario("paper", {"plant.kind": "mujoco"})
         load_scenario("paper", {"plant.kind": "quadrotor"})
-    assert _unused_lines(caplog) == []
+    assert _unused(caught) == []
 
 
 def test_run_paper_quadrotor_with_plant_mujoco_runs_and_warns_once(
     tmp_path,
-    caplog: pytest.LogCaptureFixture,
-    fresh_warnings: None,  # type: ignore[no-untyped-def]
+    caplog: pytest.LogCaptureFixture,  # type: ignore[no-untyped-def]
 ) -> None:
+    """One WARNING line of the command's log (not Python's file:line form), in each command."""
     from mj_transport.cli import main
 
     args = ["run", "paper_quadrotor", "--plant", "mujoco", "--duration", "0.05", "--no-video", "--no-plots"]
-    with caplog.at_level(logging.WARNING, logger="mj_transport.scenario"):
-        assert main([*args, "--out", str(tmp_path)]) == 0
-    assert len(_unused_lines(caplog)) == 1
-    assert (tmp_path / "metrics.json").is_file()
+    for i in range(2):  # a second command in the same process warns again
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="mj_transport"):
+            assert main([*args, "--out", str(tmp_path / str(i))]) == 0
+        lines = [r for r in caplog.records if "checked but unused" in r.getMessage()]
+        assert len(lines) == 1 and lines[0].levelno == logging.WARNING
+        assert lines[0].getMessage().startswith("plant.quadrotor: checked but unused")
+        assert (tmp_path / str(i) / "metrics.json").is_file()
 
 
-def test_a_physics_dt_given_to_a_kind_without_a_physics_step_warns_that_it_is_unused(
-    caplog: pytest.LogCaptureFixture, fresh_warnings: None
+def test_a_campaign_that_parses_its_scenario_for_every_run_warns_once(
+    tmp_path,
+    caplog: pytest.LogCaptureFixture,  # type: ignore[no-untyped-def]
 ) -> None:
+    from mj_transport.cli import main
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text(
+        'name = "w"\nbase = "paper_quadrotor"\nruns = 2\nseed = 1\n[set]\n"plant.kind" = "mujoco"\nduration = 0.05\n'
+    )
+    with caplog.at_level(logging.WARNING, logger="mj_transport"):
+        main(["campaign", str(spec), "--workers", "1", "--out", str(tmp_path / "o")])
+    assert len([r for r in caplog.records if "checked but unused" in r.getMessage()]) == 1
+
+
+def test_a_physics_dt_given_to_a_kind_without_a_physics_step_warns_that_it_is_unused() -> None:
     """plant.physics_dt = 0.0005 on pointmass did nothing, without a word (only options tables
-    warned). Now one line names the key and the kind; the default, which every saved scenario.toml
-    writes and paper.toml states, says nothing, nor does any value on a kind with a physics step."""
-    with caplog.at_level(logging.WARNING, logger="mj_transport.scenario"):
+    warned). Now one warning names the key and the kind; the default, which every saved
+    scenario.toml writes and paper.toml states, says nothing, nor does any value on a kind with a
+    physics step."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", UnusedScenarioKeyWarning)
         load_scenario("paper", {"plant.kind": "pointmass"})  # physics_dt = 0.001 in the file: the default
         load_scenario("deadlock")  # pointmass, no physics_dt
         load_scenario("paper", {"plant.physics_dt": 0.0005})  # mujoco: used
-        assert not [r for r in caplog.records if "physics_dt" in r.getMessage()]
+        assert _unused(caught) == []
         s = load_scenario("paper", {"plant.kind": "pointmass", "plant.physics_dt": 0.0005})
-    (line,) = [r for r in caplog.records if "physics_dt" in r.getMessage()]
-    assert line.levelno == logging.WARNING and s.plant.physics_dt == 0.0005
-    text = line.getMessage()
+    (text,) = _unused(caught)
+    assert s.plant.physics_dt == 0.0005
     assert text.startswith("plant.physics_dt: given (0.0005 s) but unused") and "'pointmass'" in text
 
 

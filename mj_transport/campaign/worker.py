@@ -35,6 +35,7 @@ import signal
 import tempfile
 import threading
 import time
+import warnings
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -355,7 +356,7 @@ def run_job(job: Job) -> dict[str, Any]:
     ``wall_time_s``, ``n_obstacles`` and ``values`` (and ``controller``, the ``MODULE:ATTR`` of a
     custom controller, when one flew the run).
     """
-    from mj_transport.errors import RunDivergedError
+    from mj_transport.errors import RunDivergedError, UnusedScenarioKeyWarning
     from mj_transport.plants import registry
     from mj_transport.scenario import parse_scenario
 
@@ -366,7 +367,9 @@ def run_job(job: Job) -> dict[str, Any]:
     wall0 = time.perf_counter()
     try:
         with _time_limit(job.timeout) as check:
-            scenario = parse_scenario(job.raw, job.source)
+            with warnings.catch_warnings():  # the campaign's own process warned, building the job
+                warnings.simplefilter("ignore", UnusedScenarioKeyWarning)
+                scenario = parse_scenario(job.raw, job.source)
             run = _simulate_one(scenario, job.controller, check)
     except RunTimeoutError as exc:
         return failed_record(job, "timeout", str(exc), time.perf_counter() - wall0)
