@@ -100,21 +100,24 @@ def summarize_contacts(
     contact_steps: ArrayLike,
     penetration: ArrayLike,
     control_dt: float,
-    physics_dt: float,
+    step_dt: float,
 ) -> dict[str, Any]:
     """Run metrics of the transport's contacts with the obstacles.
 
     Args:
-        contact_steps: physics steps in contact per control step and obstacle, shape (K, n_obs).
+        contact_steps: the plant's steps in contact per control step and obstacle, shape (K, n_obs).
         penetration: deepest penetration per control step and obstacle [m], shape (K, n_obs).
         control_dt: control step [s].
-        physics_dt: physics step [s].
+        step_dt: the duration of one counted step [s]
+            (:attr:`~mj_transport.scenario.Scenario.plant_step`): ``plant.physics_dt`` where the
+            plant counts physics steps (MuJoCo), ``control_dt`` where it counts control steps.
 
     Returns:
-        ``contacts`` (int, total physics steps in contact over all obstacles),
+        ``contacts`` (int, total counted steps in contact over all obstacles),
         ``contact_steps_per_obstacle`` (list of int), ``max_penetration`` (list of float [m]),
         ``first_contact_time`` (list of float [s] or None per obstacle: the start of the first
-        control step with a contact), ``contact_time`` (list of float [s]: time in contact).
+        control step with a contact), ``contact_time`` (list of float [s]: time in contact, the counted
+        steps times ``step_dt``).
     """
     steps = np.atleast_2d(np.asarray(contact_steps, dtype=float))
     pen = np.atleast_2d(np.asarray(penetration, dtype=float))
@@ -130,5 +133,5 @@ def summarize_contacts(
         "contact_steps_per_obstacle": [int(c) for c in per_obs],
         "max_penetration": [float(v) for v in (pen.max(axis=0) if pen.shape[0] else np.zeros(pen.shape[1]))],
         "first_contact_time": first,
-        "contact_time": [float(c * physics_dt) for c in per_obs],
+        "contact_time": [float(c * step_dt) for c in per_obs],
     }

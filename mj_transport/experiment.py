@@ -269,7 +269,8 @@ def violations(metrics: dict[str, Any], scenario: Scenario) -> list[str]:
             pen = metrics.get("max_penetration", [0.0] * (i + 1))[i]
             where = scenario.obstacles[i].center
             found.append(
-                f"obstacle O{i + 1} (obstacles[{i}], at {list(where)}): {n} physics steps in contact, "
+                f"obstacle O{i + 1} (obstacles[{i}], at {list(where)}): {n} {scenario.plant_step_name} steps in "
+                "contact, "
                 f"first at t = {_seconds(first)}, max penetration {'not measured' if pen is None else f'{pen:.4f} m'}"
             )
     other = metrics.get("other_contact_steps", 0) or 0

@@ -494,7 +494,7 @@ def _mujoco_safety(run: RunLog) -> dict[str, Any]:
     s, a = run.scenario, run.arrays
     steps = a["contact_steps"]
     pen = a["penetration"] if "penetration" in a else np.zeros_like(steps, dtype=float)
-    out = summarize_contacts(steps, pen, s.control_dt, s.plant.physics_dt)
+    out = summarize_contacts(steps, pen, s.control_dt, s.plant_step)  # the plant's counts, in its steps
     if "penetration" not in a:
         out["max_penetration"] = [None] * len(out["max_penetration"])
     out["other_contact_steps"] = int(np.sum(a["other_contact_steps"])) if "other_contact_steps" in a else 0

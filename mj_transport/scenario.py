@@ -256,6 +256,18 @@ class Scenario:
         return round(self.duration / self.control_dt)
 
     @property
+    def plant_step(self) -> float:
+        """The step of the plant's own per-step counts, such as ``contact_steps`` [s]:
+        ``plant.physics_dt`` on a kind with a physics step (the MuJoCo plants count physics steps),
+        ``control_dt`` on one without (``pointmass``, or a kind that counts per control step)."""
+        return self.plant.physics_dt if registry.get(self.plant.kind).physics_step else self.control_dt
+
+    @property
+    def plant_step_name(self) -> str:
+        """What one count of :attr:`plant_step` is, in words: ``"physics"`` or ``"control"`` steps."""
+        return "physics" if registry.get(self.plant.kind).physics_step else "control"
+
+    @property
     def believed(self) -> ControllerModel:
         """The masses the controller believes (the truth unless ``controller.model`` says otherwise)."""
         if self.controller_model is not None:

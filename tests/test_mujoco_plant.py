@@ -60,7 +60,8 @@ def test_agrees_with_point_mass_model_in_translation() -> None:
     mj = MujocoPlant(s)
     # The point-mass model of the same transport: drones carrying their share of the rod.
     same = {"plant.kind": "pointmass", "transport.drone_mass": list(mj.model_masses), "transport.rod_mass": 0.0}
-    pm = PointMassPlant(load_scenario("paper", {**overrides, **same}))
+    pm_overrides = {k: v for k, v in overrides.items() if k != "plant.physics_dt"}  # unused there: it warns
+    pm = PointMassPlant(load_scenario("paper", {**pm_overrides, **same}))
     x_mj, x_pm = mj.reset(), pm.reset()
     err = 0.0
     for k in range(round(1.0 / dt)):

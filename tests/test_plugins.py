@@ -176,11 +176,14 @@ def test_a_kind_that_logs_contact_steps_alone_is_measured_and_refereed(tmp_path:
     with _plugin_module(tmp_path, "touch_kind", TOUCH_MODULE, "touch"):
         scenario = load_scenario("collision", {"plant.kind": "touch", "duration": 1.5})
         run = simulate(scenario)  # was KeyError: 'geometric_clearance' (then 'penetration')
-    m = run.metrics
+        m = run.metrics
+        found = violations(m, scenario)
     assert m["contacts"] > 0 and m["max_penetration"] == [None]
     assert "geometric_clearance" not in m and m["min_swept_clearance"]
-    found = violations(m, scenario)
-    assert any("physics steps in contact" in v and "max penetration not measured" in v for v in found), found
+    # the kind counts control steps (it has no physics step): was contacts * physics_dt, 10x short
+    assert m["contact_time"] == [pytest.approx(m["contacts"] * scenario.control_dt)]
+    assert scenario.control_dt != scenario.plant.physics_dt
+    assert any("control steps in contact" in v and "max penetration not measured" in v for v in found), found
 
 
 def test_a_campaign_of_a_kind_that_logs_no_penetration_records_its_runs(tmp_path: Path) -> None:

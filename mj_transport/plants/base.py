@@ -80,7 +80,11 @@ class Plant(Protocol):
     def signals(self) -> dict[str, FloatArray]:
         """Per-control-step signals of the step just taken (name to array), for the log.
 
-        Every step gives the same names. The arrays may be views of the plant's own buffers,
+        Every step gives the same names. ``contact_steps`` (n_obs,), where a plant logs it, counts
+        the plant's own steps in contact with each obstacle: physics steps of ``plant.physics_dt``
+        on a kind with ``physics_step`` (the MuJoCo plants), control steps otherwise (0 or 1);
+        the metrics' ``contact_time`` multiplies it by that step
+        (:attr:`~mj_transport.scenario.Scenario.plant_step`). The arrays may be views of the plant's own buffers,
         valid until the next :meth:`step`: the loop copies each into its log row at once.
         """
         ...

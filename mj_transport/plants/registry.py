@@ -46,7 +46,9 @@ class PlantKind:
         keys: the keys of ``options_table`` (without the prefix), for the README's key table and
             the keys a campaign may set, sample or grid; left empty, the fields of the kind's
             default options (``parse_options({}, path)``) stand for them.
-        physics_step: the plant integrates at ``plant.physics_dt``, which must divide ``control_dt``.
+        physics_step: the plant integrates at ``plant.physics_dt``, which must divide ``control_dt``,
+            and counts its per-step signals (``contact_steps``) in those physics steps; without
+            it, ``plant.physics_dt`` is unused and the counts are of control steps.
         carries_rod: the controller's model (24) uses the carried masses
             :math:`M_k = m_k + m_\\mathrm{rod}/2` (the rod is simulated); otherwise :math:`m_k`.
         input_bound: ``input_bound(scenario) -> (bound [m/s^2], reason) | None``: the largest
