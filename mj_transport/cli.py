@@ -285,7 +285,8 @@ def execute(scenario: Scenario, out: Path, args: argparse.Namespace | None, cont
     made = not out.exists()
     output_folder(out)  # made here, after the options are checked
     try:
-        run = simulate(scenario, progress=_progress(f"{scenario.name} [{scenario.plant.kind}]"), controller=factory)
+        progress = _progress(f"{scenario.name} [{scenario.plant.kind}]")
+        run = simulate(scenario, progress=progress, controller=factory, memory_checked=True)  # checked above
     except MjTransportError as exc:  # diverged: the folder must not show an earlier run as this one
         record_failure(scenario, out, str(exc), controller)
         raise
@@ -532,9 +533,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if video is not None:
         check_camera(scenario, args.camera)
     out = output_folder(args.out or Path("renders") / f"{scenario.name}-compare")  # run's renders/<name>/
-    result = run_compare(
-        args.scenario, out, overrides(args), plots=not args.no_plots, video=video, controller=args.controller
-    )
+    result = run_compare(scenario, out, plots=not args.no_plots, video=video, controller=args.controller)
     labels: dict[str, str] = result["labels"]
     width = max(len(label) for label in labels.values())
     for key, label in labels.items():

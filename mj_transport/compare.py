@@ -19,6 +19,7 @@ headed with the ``--controller`` that repeats it). ``DIR`` gets the overlay plot
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import logging
 from collections.abc import Mapping
@@ -38,6 +39,7 @@ __all__ = [
     "PAPER_LABEL",
     "SWITCHING_KEY",
     "arm_labels",
+    "arm_scenarios",
     "check_overrides",
     "run_compare",
 ]
@@ -92,8 +94,26 @@ def _key(m: dict[str, Any]) -> dict[str, Any]:
     return {k: m[k] for k in KEY_METRICS if k in m}
 
 
+def arm_scenarios(scenario: Scenario, controller: str | None = None) -> dict[str, Scenario]:
+    """The scenario of each arm (folder name -> scenario), from the one scenario read once.
+
+    Without ``controller``, ``on`` and ``off`` are ``scenario`` with ``controller.switching.enabled``
+    true and false: what reading the file with :data:`SWITCHING_KEY` set gives (that key enters
+    no check of the scenario, tested); with one, both arms are ``scenario`` itself.
+    """
+    if controller is not None:
+        return dict.fromkeys(arm_labels(controller), scenario)
+    c = scenario.controller
+    return {
+        key: dataclasses.replace(
+            scenario, controller=dataclasses.replace(c, switching=dataclasses.replace(c.switching, enabled=key == "on"))
+        )
+        for key in LABELS
+    }
+
+
 def run_compare(
-    name: str,
+    name: str | Scenario,
     out: Path,
     overrides: dict[str, Any] | None = None,
     plots: bool = True,
@@ -103,10 +123,12 @@ def run_compare(
     """Runs the scenario's two arms and writes the comparison.
 
     Args:
-        name: bundled scenario name or path to a ``.toml`` file.
+        name: bundled scenario name or path to a ``.toml`` file, read once; or the scenario,
+            already read (the command line's, checked before its output folder was made).
         out: output folder.
-        overrides: scenario overrides applied to both runs; without ``controller`` none may set
-            :data:`SWITCHING_KEY`, which this function sets.
+        overrides: scenario overrides applied to both runs, with a name (a scenario given is taken
+            as it is: none then); without ``controller`` none may set :data:`SWITCHING_KEY`, which
+            this function sets.
         plots: write the overlay plots.
         video: a :class:`mj_transport.render.VideoOptions` for ``side_by_side.mp4``, or None.
         controller: ``"module:attribute"`` of a controller factory ``(config, x0, dt)``: the
@@ -120,6 +142,7 @@ def run_compare(
     Raises:
         ScenarioError: bad scenario or override, an override of :data:`SWITCHING_KEY` without
             ``controller``, or a ``controller`` that is not an importable callable.
+        ValueError: a scenario given with overrides.
     """
     out = Path(out)
     base = dict(overrides or {})
@@ -129,11 +152,12 @@ def run_compare(
     factories: dict[str, ControllerFactory | None] = {
         key: factory if key == CONTROLLER_ARMS[1] else None for key in labels
     }
-    scenarios: dict[str, Scenario]
-    if controller is None:
-        scenarios = {key: load_scenario(name, {**base, SWITCHING_KEY: key == "on"}) for key in labels}
-    else:  # one scenario, two controllers
-        scenarios = dict.fromkeys(labels, load_scenario(name, base))
+    if isinstance(name, Scenario):
+        if base:
+            raise ValueError("run_compare: overrides go with a scenario's name; a Scenario is taken as it is")
+        scenarios = arm_scenarios(name, controller)
+    else:
+        scenarios = arm_scenarios(load_scenario(name, base), controller)
     first = next(iter(scenarios.values()))
     _clear_comparison(out)
     runs: dict[str, RunLog] = {}

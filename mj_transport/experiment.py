@@ -210,6 +210,8 @@ def simulate(
     scenario: Scenario,
     controller: ControllerFactory | None = None,
     progress: Callable[[int, int], None] | None = None,
+    *,
+    memory_checked: bool = False,
 ) -> Run:
     """Runs one scenario and measures it.
 
@@ -217,6 +219,8 @@ def simulate(
         scenario: what to run.
         controller: builds the controller, ``controller(config, x0, dt)`` (default: the paper's).
         progress: called as ``progress(step, total)`` now and then.
+        memory_checked: the caller has just run :func:`mj_transport.loop.check_memory` (see
+            :func:`mj_transport.loop.simulate`).
 
     Returns:
         The run: scenario, recording and metrics.
@@ -228,7 +232,7 @@ def simulate(
     from mj_transport.loop import simulate as record
     from mj_transport.metrics import compute_metrics
 
-    log = record(scenario, progress, controller)
+    log = record(scenario, progress, controller, memory_checked=memory_checked)
     return Run(scenario, log, compute_metrics(log))
 
 

@@ -168,6 +168,8 @@ def simulate(
     scenario: Scenario,
     progress: Callable[[int, int], None] | None = None,
     controller: ControllerFactory | None = None,
+    *,
+    memory_checked: bool = False,
 ) -> RunLog:
     """Runs the scenario to its duration and returns the recording.
 
@@ -175,6 +177,8 @@ def simulate(
         scenario: what to run.
         progress: called as ``progress(step, total)`` now and then.
         controller: builds the controller (default: the paper's :class:`TransportController`).
+        memory_checked: the caller ran :func:`check_memory` on this scenario just before (the
+            command line does, before it makes the output folder): not checked again.
 
     Returns:
         The recorded run.
@@ -182,9 +186,11 @@ def simulate(
     Raises:
         PlantDivergedError: the plant diverged (the message says when).
         RunDivergedError: the controller's identification diverged (the message says when and why).
-        ScenarioError: the start or goal lies in an obstacle inflated by the plant's size.
+        ScenarioError: the start or goal lies in an obstacle inflated by the plant's size, or the
+            recording would not fit in memory (:func:`check_memory`).
     """
-    check_memory(scenario)
+    if not memory_checked:
+        check_memory(scenario)
     plant = make_plant(scenario)
     # With the paper's controller numpy's overflow and invalid-value warnings would only precede
     # the error that names the cause: a non-finite estimate or bound stops the run

@@ -547,3 +547,23 @@ def test_render_of_a_scenario_with_more_obstacles_than_its_log_is_one_line(
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "clearance of 4 obstacles" in err and "5" in err
     assert not (out / "video.mp4").exists()
+
+
+def test_run_checks_the_memory_once_before_the_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """execute checked the memory before making the folder, then loop.simulate checked it again."""
+    from mj_transport import loop
+
+    calls: list[int] = []
+
+    def available() -> int:
+        calls.append(1)
+        return 1 << 40
+
+    monkeypatch.setattr(loop, "_available_memory", available)
+    argv = ["run", "paper", "--plant", "pointmass", "--duration", "0.05", "--no-video", "--no-plots"]
+    assert main([*argv, "--out", str(tmp_path / "r")]) == 0
+    assert len(calls) == 1
+    from mj_transport.scenario import load_scenario
+
+    loop.simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 0.05}))  # the library checks
+    assert len(calls) == 2

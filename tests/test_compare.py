@@ -154,3 +154,37 @@ def test_compare_default_folder_is_the_scenario_name(tmp_path: Path, monkeypatch
     assert main(["compare", str(path), "--no-video", "--no-plots"]) == 0
     assert sorted(p.name for p in (tmp_path / "renders").iterdir()) == ["given_name-compare"]
     assert (tmp_path / "renders" / "given_name-compare" / "comparison.json").is_file()
+
+
+@pytest.mark.parametrize("controller", [None, "plain_cbf:PlainCbf"])
+def test_compare_reads_the_scenario_once(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, controller: str | None
+) -> None:
+    """The command line read (and checked) the file, then run_compare read it again for each
+    arm: three reads, two with a controller. Now once: the arms are made from that scenario."""
+    import mj_transport.scenario as scenario_module
+
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "examples"))
+    reads: list[str] = []
+    read = scenario_module.read_scenario_toml
+
+    def counted(name: str) -> tuple[dict[str, object], str]:
+        reads.append(name)
+        return read(name)
+
+    monkeypatch.setattr(scenario_module, "read_scenario_toml", counted)
+    argv = ["compare", "paper", "--plant", "pointmass", "--duration", "0.05", "--no-video", "--no-plots"]
+    assert main([*argv, "--out", str(tmp_path), *(["--controller", controller] if controller else [])]) == 0
+    assert reads == ["paper"]
+
+
+def test_the_arms_made_from_one_scenario_are_those_read_with_the_switching_set() -> None:
+    from mj_transport.compare import SWITCHING_KEY, arm_scenarios, run_compare
+
+    for name, o in (("paper", {}), ("deadlock", {"controller.switching.xi": 0.02, "plant.kind": "mujoco"})):
+        arms = arm_scenarios(load_scenario(name, o))
+        assert set(arms) == {"on", "off"}
+        for key, arm in arms.items():
+            assert arm == load_scenario(name, {**o, SWITCHING_KEY: key == "on"})
+    with pytest.raises(ValueError, match="overrides"):
+        run_compare(load_scenario("paper"), Path("unused"), {"duration": 1.0})
