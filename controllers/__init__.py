@@ -13,7 +13,7 @@ exact, certified solution of the QPs' hard form tried before OSQP),
 """
 
 from controllers.acbf import AcbfParams, BarrierRows, ObstacleBarriers
-from controllers.aclf import AclfParams, QuadraticClf, clf_rate_margin
+from controllers.aclf import AclfParams, ClfOverflowError, QuadraticClf, clf_rate_margin
 from controllers.combined_qp import CombinedQp
 from controllers.deadlock import DeadlockMonitor, DeadlockParams
 from controllers.error_bound import AxisErrorBound, ErrorBound, max_estimation_error
@@ -47,6 +47,7 @@ __all__ = [
     "AclfQp",
     "AxisErrorBound",
     "BarrierRows",
+    "ClfOverflowError",
     "CombinedQp",
     "ControlStep",
     "ControllerConfig",

@@ -51,7 +51,7 @@ from numpy.typing import NDArray
 from controllers.kernels import Kernels
 from controllers.model import TransportModel
 
-__all__ = ["AclfParams", "ClfRows", "QuadraticClf", "clf_rate_margin"]
+__all__ = ["AclfParams", "ClfOverflowError", "ClfRows", "QuadraticClf", "clf_overflow_message", "clf_rate_margin"]
 
 FloatArray = NDArray[np.float64]
 
@@ -82,6 +82,30 @@ class AclfParams:
             raise ValueError("clf_matrix must be a symmetric positive-definite 2x2 matrix")
         if self.c3 <= 0 or self.slack_penalty <= 0 or self.combined_slack_penalty <= 0:
             raise ValueError("c3, slack_penalty and combined_slack_penalty must be positive")
+
+
+class ClfOverflowError(RuntimeError):
+    r"""The CLF row (28) is not finite at the state: :math:`V = e^T P e` overflowed.
+
+    Double precision holds squares up to about :math:`10^{308}`, so a position error or a
+    velocity beyond about :math:`10^{154}` (in metres, metres per second) makes :math:`V`, and
+    with it the row's bound :math:`b`, infinite or NaN. The QP would refuse such a row (status
+    ``non-finite data``) at every step and the input fall back to zero without a word; the
+    controller raises this instead, naming the error and the velocity.
+    """
+
+
+def clf_overflow_message(x: FloatArray, goal: FloatArray) -> str:
+    """What :class:`ClfOverflowError` says at state ``x`` (shape (12,)) for ``goal`` (shape (2, 3))."""
+    x = np.asarray(x, dtype=float)
+    with np.errstate(over="ignore", invalid="ignore"):
+        e = np.abs(np.concatenate((x[0:3], x[6:9])) - np.asarray(goal, dtype=float).reshape(6))
+    v = np.abs(np.concatenate((x[3:6], x[9:12])))
+    return (
+        f"the CLF row (28) is not finite: V = e^T P e overflows at the largest position error {e.max():.3g} m "
+        f"and velocity {v.max():.3g} m/s (beyond about 1e154 their squares overflow double precision); "
+        "the goal (transport.goal) or the state is out of range"
+    )
 
 
 def clf_rate_margin(params: AclfParams) -> float:

@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controllers.acbf import AcbfParams, ObstacleBarriers
-from controllers.aclf import AclfParams, QuadraticClf
+from controllers.aclf import AclfParams, ClfOverflowError, QuadraticClf, clf_overflow_message
 from controllers.combined_qp import CombinedQp
 from controllers.deadlock import DeadlockMonitor, DeadlockParams
 from controllers.error_bound import AxisErrorBound, ErrorBound
@@ -258,6 +258,8 @@ class TransportController:
                 phi grew past its initial value (the width of S: each Euler step of (10) that
                 contracts keeps phi at or below it); the message gives the filters' Euler factor,
                 see :func:`~controllers.identification.filter_euler_factors`.
+            ClfOverflowError: the CLF row (28) is not finite (the state error is beyond about
+                1e154: V overflowed).
         """
         clock = time.perf_counter
         t0 = clock()
@@ -303,6 +305,8 @@ class TransportController:
         target = self.deadlock.target(x)
         clf = self.clf if target is None else QuadraticClf(self.model, st.aclf, target, self.kernels)
         a, b = clf.constraint(x, theta_hat, phi)
+        if not math.isfinite(b):  # V overflowed (a non-finite a makes b so): the QP would refuse it, u = 0
+            raise ClfOverflowError(clf_overflow_message(x, clf.goal))
         if self.combined_qp is not None:
             assert G is not None and bh is not None
             rod_a, rod_b = self.rod.row(x, theta_hat)

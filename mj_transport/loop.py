@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controllers import (
+    ClfOverflowError,
     ControllerConfig,
     ControlStep,
     EscapeGridError,
@@ -305,7 +306,7 @@ def _run(
         t0 = clock()
         try:
             s = ctl.step(y)
-        except IdentificationDivergedError as exc:
+        except (IdentificationDivergedError, ClfOverflowError) as exc:
             raise RunDivergedError(f"t = {k * dt:.3f} s: {exc}") from exc
         t1 = clock()
         if type(s) is ControlStep:

@@ -286,3 +286,19 @@ def test_a_custom_controllers_per_obstacle_fields_must_have_a_column_per_obstacl
         run(2, n + 1)
     with pytest.raises(ControllerError, match=r"'acbf_slack' .* expected \(5,\).*rod's slack first"):
         run(n, n)
+
+
+@pytest.mark.parametrize(("kernels", "structure"), [("python", "split"), ("numba", "split"), ("python", "combined")])
+def test_a_state_error_that_overflows_the_clf_stops_the_run_naming_it(kernels: str, structure: str) -> None:
+    """A goal 1e200 m away: V = e^T P e overflowed, the QP refused the non-finite row at every
+    step and the input fell back to zero for the whole run, with no error and no NaN in the log."""
+    from mj_transport.errors import RunDivergedError
+
+    pytest.importorskip("numba") if kernels == "numba" else None
+    far = {"center": [1e200, 0.0, 0.0], "direction": [0.0, 1.0, 0.0]}
+    o = {"plant.kind": "pointmass", "duration": 0.05, "transport.goal": far}
+    with pytest.raises(RunDivergedError, match=r"^t = 0\.000 s: the CLF row \(28\) is not finite") as err:
+        simulate(load_scenario("paper", {**o, "controller.kernels": kernels, "controller.structure": structure}))
+    assert "position error 1e+200 m" in str(err.value) and "transport.goal" in str(err.value)
+    near = simulate(load_scenario("paper", {**o, "transport.goal": {**far, "center": [1e100, 0.0, 0.0]}}))
+    assert np.abs(near.arrays["u"]).max() > 1.0  # V finite: the run flies toward the goal
