@@ -3,6 +3,7 @@ resume, the unsafe campaign replayed by `mj-transport check`, and --only bit for
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -10,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -742,6 +744,68 @@ def test_an_unreachable_ray_address_is_one_line_and_exit_2_without_a_cluster(tmp
             assert f"no Ray cluster answers at {address}" in err[0]
         assert time.perf_counter() - t0 < 10.0  # refused, not waited for
     assert not (tmp_path / "o").exists()  # before any run or output
+
+
+@contextlib.contextmanager
+def _tcp_server(answer: bytes | None) -> Iterator[str]:
+    """A TCP server on 127.0.0.1 that is not Ray: it reads what comes and sends ``answer`` (None:
+    says nothing and holds the connection; b"": closes it). Yields its ``host:port``."""
+    import socket
+    import threading
+
+    server = socket.create_server(("127.0.0.1", 0))
+    held: list[socket.socket] = []
+
+    def serve() -> None:
+        with contextlib.suppress(OSError):
+            while True:
+                conn, _ = server.accept()
+                held.append(conn)
+                conn.recv(64)
+                if answer is not None:
+                    conn.sendall(answer)
+                    if not answer:
+                        conn.close()
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    try:
+        yield f"127.0.0.1:{server.getsockname()[1]}"
+    finally:
+        server.close()
+        for conn in held:
+            conn.close()
+
+
+@pytest.mark.parametrize("answer", [b"HTTP/1.1 400 Bad Request\r\n\r\n", b"", None])
+def test_a_ray_address_where_another_service_listens_is_one_line_and_exit_2(
+    tmp_path: Path, capsys, monkeypatch: pytest.MonkeyPatch, answer: bytes | None
+) -> None:
+    """A port that accepts the connection but is not Ray's (an HTTP server, one that closes, one
+    that says nothing): the TCP probe passed and ray.init then waited more than 2 minutes,
+    repeating "Failed to connect to GCS". Now a gRPC server must answer the HTTP/2 preface."""
+    from mj_transport.campaign import backends
+
+    monkeypatch.setattr(backends, "CONNECT_TIMEOUT_S", 0.5)
+    spec = _spec(tmp_path, SMALL.format(runs=2))
+    with _tcp_server(answer) as address:
+        t0 = time.perf_counter()
+        argv = ["campaign", str(spec), "--backend", "ray", "--address", address, "--out", str(tmp_path / "o")]
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(f"mj-transport: --address: got '{address}'"), err
+        assert f"something accepts connections at {address} but is not a Ray cluster" in err[0]
+        assert time.perf_counter() - t0 < 5.0
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_ray_address_whose_server_speaks_http2_passes_the_probe() -> None:
+    """What Ray's head (a gRPC server) answers the preface with: a SETTINGS frame (type 4)."""
+    from mj_transport.campaign.backends import check_address
+
+    with _tcp_server(b"\x00\x00\x06\x04\x00\x00\x00\x00\x00\x00\x03\x00\x00\x00\x64") as address:
+        check_address(address, timeout_s=2.0)
+        check_address(f"ray://{address}", timeout_s=2.0)
 
 
 @pytest.mark.parametrize(

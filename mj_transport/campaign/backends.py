@@ -184,25 +184,69 @@ def ray_endpoint(address: str) -> tuple[str, int] | None:
     return host, port
 
 
-def check_address(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
-    """Raises a ScenarioError naming ``--address`` unless something accepts a TCP connection at
-    the host and port of the Ray ``address`` within ``timeout_s`` [s] (``auto`` and ``local``
-    are left to Ray). Called before ``ray.init``, which waits without end for an address that
-    does not answer."""
+HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
+"""What an HTTP/2 client sends first: the connection preface and an empty SETTINGS frame (length
+0, type 4, no flags, stream 0). Ray's head (GCS) and client server are gRPC servers, which speak
+HTTP/2 and answer with a SETTINGS frame of their own."""
+
+
+def check_address(address: str, timeout_s: float | None = None) -> None:
+    """Raises a ScenarioError naming ``--address`` unless a gRPC (HTTP/2) server answers at the
+    host and port of the Ray ``address`` within ``timeout_s`` [s] (``auto`` and ``local`` are left
+    to Ray). Called before ``ray.init``, which waits without end for an address that does not
+    answer, and for one that accepts the connection but is not Ray (another service on the port:
+    more than 2 minutes, measured, repeating "Failed to connect to GCS"): such a server answers
+    the HTTP/2 preface with no SETTINGS frame (its first frame header's fourth byte, the type, is
+    4), or closes, or says nothing. ``timeout_s`` None: :data:`CONNECT_TIMEOUT_S`, for the
+    connection and again for the answer."""
     endpoint = ray_endpoint(address)
     if endpoint is None:
         return
+    if timeout_s is None:
+        timeout_s = CONNECT_TIMEOUT_S
+    where = f"{endpoint[0]}:{endpoint[1]}"
     try:
-        with socket.create_connection(endpoint, timeout=timeout_s):
-            pass
+        with socket.create_connection(endpoint, timeout=timeout_s) as conn:
+            try:
+                conn.sendall(HTTP2_PREFACE)
+                reply = _read_at_most(conn, 9, time.monotonic() + timeout_s)
+            except OSError:
+                reply = b""
     except OSError as exc:
         reason = f"no answer within {timeout_s:g} s" if isinstance(exc, TimeoutError) else exc.strerror or exc
         raise ScenarioError(
             "--address",
             address,
-            f"no Ray cluster answers at {endpoint[0]}:{endpoint[1]} ({reason}); start one there "
+            f"no Ray cluster answers at {where} ({reason}); start one there "
             "(ray start --head), or leave --address out for a local cluster",
         ) from None
+    if len(reply) < 9 or reply[3] != 0x04:
+        said = "nothing" if not reply else f"{reply[:9]!r}"
+        raise ScenarioError(
+            "--address",
+            address,
+            f"something accepts connections at {where} but is not a Ray cluster (no gRPC answer to an HTTP/2 "
+            f"preface within {timeout_s:g} s: it sent {said}); give the port of the Ray head (6379 by default, "
+            "ray:// for the client server's 10001), or leave --address out for a local cluster",
+        )
+
+
+def _read_at_most(conn: socket.socket, n: int, deadline: float) -> bytes:
+    """Up to ``n`` bytes from ``conn``, until it closes or the monotonic clock passes ``deadline``."""
+    got = b""
+    while len(got) < n:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            break
+        conn.settimeout(left)
+        try:
+            chunk = conn.recv(n - len(got))
+        except TimeoutError:
+            break
+        if not chunk:
+            break
+        got += chunk
+    return got
 
 
 class RayBackend:
