@@ -149,6 +149,9 @@ class QpResult:
         iterations: ADMM iterations.
         solve_time_us: wall time of update + solve [us].
         duals: constraint multipliers (zeros when not found).
+        setup_us: OSQP's one-time set-up done in this call (the first solve of a QP that needs
+            OSQP: its matrices, and in a fresh process the import of ``scipy.sparse``) [us], 0
+            otherwise; never part of ``solve_time_us``.
     """
 
     found: bool
@@ -157,6 +160,7 @@ class QpResult:
     iterations: int
     solve_time_us: float
     duals: FloatArray = field(default_factory=lambda: np.zeros(0))
+    setup_us: float = 0.0
 
 
 class QpProblem:

@@ -191,8 +191,15 @@ class _FixedCost:
 
     def _osqp(self, fallback: FloatArray, warm: tuple[FloatArray, FloatArray] | None = None) -> QpResult:
         """OSQP on the QP's current numbers (``q``, ``A``, ``lower``, ``upper``), the cost matrix
-        handed over until a solve has taken it (a call refused for non-finite data has not)."""
-        res = self.qp.solve(self.q, self.A, self.lower, self.upper, fallback, None if self._P_sent else self.P, warm)
+        handed over until a solve has taken it (a call refused for non-finite data has not).
+        OSQP's set-up, where this call does it, is timed on its own (:attr:`QpResult.setup_us`)."""
+        setup_us = 0.0
+        if self._qp is None:
+            start = time.perf_counter()
+            self._qp = self.qp
+            setup_us = (time.perf_counter() - start) * 1e6
+        res = self._qp.solve(self.q, self.A, self.lower, self.upper, fallback, None if self._P_sent else self.P, warm)
+        res.setup_us = setup_us
         if res.status != NON_FINITE:
             self._P_sent = True
         return res
@@ -265,7 +272,7 @@ class AclfQp(_FixedCost):
         self.A[0, 0:6] = a * s
         self.upper[0] = b_unit
         res = self._osqp(self._fallback)
-        res.solve_time_us = (time.perf_counter() - start) * 1e6  # the shortcuts tried included
+        res.solve_time_us = (time.perf_counter() - start) * 1e6 - res.setup_us  # the shortcuts tried included
         return QpOutcome(res.x[0:6], res.x[6:7], res)
 
     def _exact(self, sol: OneRowSolution, start: float) -> QpOutcome:
@@ -410,7 +417,7 @@ class SafetyFilterQp(_FixedCost):
         self.A[r0 : r0 + n_obs, 0:6] = G
         self.upper[r0 : r0 + n_obs] = b
         res = self._osqp(self._last, self._start())
-        res.solve_time_us = (time.perf_counter() - start) * 1e6  # the shortcuts tried included
+        res.solve_time_us = (time.perf_counter() - start) * 1e6 - res.setup_us  # the shortcuts tried included
         self._warm = None
         if not res.found:  # hold the last input returned (module docstring), slacks unknown: zero
             self._working = []

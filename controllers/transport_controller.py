@@ -152,7 +152,7 @@ class ControlStep:
         escaping: an escape route is followed (the ACLF's goal is an intermediate one).
         fallback: the safety filter's (or the combined) QP failed and ``u`` is the held last input (see
             :mod:`controllers.safety_filter`).
-        aclf_us, acbf_us: QP update + solve time [us].
+        aclf_us, acbf_us: QP update + solve time [us], OSQP's one-time set-up excluded.
         theta_models: estimates of every model used at this step, shape (N, p), same layout
             as ``theta_hat`` (for checking Lemma 1 against the truth; the array is not modified
             afterwards).
@@ -161,6 +161,9 @@ class ControlStep:
         bank_us: identification errors, performance index and switching [us].
         rows_us: barrier rows, deadlock check, CLF row and rod row (the QPs' inputs) [us].
         advance_us: filters, update law, phi and the index integral advanced [us].
+        setup_us: OSQP's one-time set-up done in this step (the first step that needs OSQP, in
+            each QP) [us], 0 at the others; part of the step's time, not of ``aclf_us`` or
+            ``acbf_us`` (``mj-transport bench`` reports it apart from the per-step figures).
     """
 
     u: FloatArray
@@ -186,6 +189,7 @@ class ControlStep:
     bank_us: float = 0.0
     rows_us: float = 0.0
     advance_us: float = 0.0
+    setup_us: float = 0.0
     restarted: bool | None = None
     stalled: bool | None = None
     escaping: bool | None = None
@@ -320,6 +324,7 @@ class TransportController:
             acbf_slack = np.maximum(both.slack[1:], 0.0)
             active = both.result.duals[self.combined_qp.obstacle_rows] > ACTIVE_DUAL
             aclf_us, acbf_us = 0.0, both.result.solve_time_us
+            setup_us = both.result.setup_us
             fallback = both.fallback
         else:
             t2 = clock()
@@ -327,6 +332,7 @@ class TransportController:
             t3 = clock()
             u_ref = np.minimum(np.maximum(nominal.u + push, -u_max), u_max) if perturbed else nominal.u
             aclf_found, aclf_us = nominal.result.found, nominal.result.solve_time_us
+            setup_us = nominal.result.setup_us
             aclf_slack = float(max(nominal.slack[0], 0.0))
             if G is not None and bh is not None:
                 rod_a, rod_b = self.rod.row(x, theta_hat)
@@ -343,6 +349,7 @@ class TransportController:
                         acbf_slack = np.maximum(safe.slack, 0.0)
                     active = safe.result.duals[self.safety_qp.obstacle_rows] > ACTIVE_DUAL
                 acbf_found, acbf_us = safe.result.found, safe.result.solve_time_us
+                setup_us += safe.result.setup_us
                 fallback = safe.fallback
             else:
                 u = u_ref
@@ -388,6 +395,7 @@ class TransportController:
             bank_us=(t1 - t0) * 1e6,
             rows_us=(t2 - t1 + t4 - t3) * 1e6,
             advance_us=(t7 - t6) * 1e6,
+            setup_us=setup_us,
             restarted=restarted if self._reseed else None,
             stalled=self.deadlock.stalled,
             escaping=target is not None,

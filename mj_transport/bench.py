@@ -13,6 +13,12 @@ with ``time.perf_counter``; nothing here reaches into the controller):
 * ``log``: disturbance model, plant signals and the log rows;
 * ``loop``: controller + plant + log, one control step of the loop.
 
+OSQP is set up on the first step that needs it (in each QP, each run; in a fresh process that
+includes importing ``scipy.sparse``, about 0.3 s): a one-time cost, not a step's. The controller
+logs it (``setup_us``), and every per-step figure here leaves it out (``controller`` and ``loop``
+less it; ``aclf_qp`` and ``acbf_qp`` never hold it); ``osqp_setup_us_total`` and
+``osqp_setups`` report it apart. The wall time and the realtime factor include it.
+
 :func:`sweep` repeats it over obstacle counts and model counts (``mj-transport bench --sweep``).
 Figures are medians: on a shared machine they move by 10-20 % from run to run.
 """
@@ -50,7 +56,9 @@ def bench(scenario: Scenario, repeat: int = 1) -> dict[str, Any]:
         ``<part>_us_p99`` [us] (parts the run did not time are left out; the mean is what a run's
         wall time adds up, work done every few steps included, such as the loop's chunked
         measurement of Lemma 1's ratio); ``wall_time_s_median`` [s] and
-        ``realtime_factor`` (simulated seconds per wall second, median run).
+        ``realtime_factor`` (simulated seconds per wall second, median run); where the
+        controller logs ``setup_us``, ``osqp_setups`` (the steps that set OSQP up, over all runs)
+        and ``osqp_setup_us_total`` [us], which the per-step figures leave out.
     """
     from mj_transport.loop import simulate
 
@@ -70,11 +78,18 @@ def bench(scenario: Scenario, repeat: int = 1) -> dict[str, Any]:
     for part, key in PARTS.items():
         if all(key in r.arrays for r in runs):
             pooled[part] = np.concatenate([np.asarray(r[key], dtype=float) for r in runs])
+    setup = None
+    if "controller" in pooled and all("setup_us" in r.arrays for r in runs):
+        setup = np.concatenate([np.asarray(r["setup_us"], dtype=float) for r in runs])
+        pooled["controller"] = pooled["controller"] - setup  # one-time, not a step's: reported apart
     pooled["loop"] = np.sum([pooled[p] for p in ("controller", "plant", "log") if p in pooled], axis=0)
     for part, values in pooled.items():
         result[f"{part}_us_median"] = float(np.median(values))
         result[f"{part}_us_mean"] = float(np.mean(values))
         result[f"{part}_us_p99"] = float(np.percentile(values, 99))
+    if setup is not None:
+        result["osqp_setups"] = int(np.count_nonzero(setup))
+        result["osqp_setup_us_total"] = float(setup.sum())
     wall = float(np.median([r.wall_time for r in runs]))
     result["wall_time_s_median"] = wall
     result["realtime_factor"] = scenario.duration / wall if wall > 0 else float("inf")

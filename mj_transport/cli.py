@@ -582,7 +582,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         for r in rows:
             cells = "".join(f"{r.get(f'{c}_us_median', float('nan')):12.1f}" for c in cols)
             print(f"{r['label']:12s}{cells}{r['controller_us_p99']:10.1f}")
-        print("medians [us] per control step")
+        print("medians [us] per control step" + _setup_note(rows))
         result: Any = rows
     else:
         overrides: dict[str, Any] = {}
@@ -595,12 +595,24 @@ def cmd_bench(args: argparse.Namespace) -> int:
         for k, v in result.items():
             digits = ".3g" if k.startswith("wall_time") else ".1f"  # wall times are short: keep them
             print(f"{k:28s} {v:{digits}}" if isinstance(v, float) else f"{k:28s} {v}")
+        print("per-step figures [us]" + _setup_note([result]))
     if args.json is not None:
         try:
             args.json.write_text(json.dumps(result, indent=2))
         except OSError as exc:  # changed since the check (the figures are printed above)
             raise ScenarioError("--json", str(args.json), f"it cannot be written ({exc.strerror or exc})") from exc
     return EXIT_OK
+
+
+def _setup_note(rows: Sequence[Mapping[str, Any]]) -> str:
+    """What bench's output says of OSQP's one-time set-up, which its per-step figures leave out."""
+    if not any("osqp_setups" in r for r in rows):
+        return ""
+    n = sum(int(r.get("osqp_setups", 0)) for r in rows)
+    total = sum(float(r.get("osqp_setup_us_total", 0.0)) for r in rows)
+    if n == 0:
+        return "; OSQP was not set up (no step needed it)"
+    return f"; OSQP's one-time set-up ({n} in all, {total / 1e3:.1f} ms) left out of them (not of the wall time)"
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -162,6 +162,7 @@ STEP_FIELDS: dict[str, Any] = {
     "bank_us": float,
     "rows_us": float,
     "advance_us": float,
+    "setup_us": float,
 }
 
 

@@ -39,7 +39,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "eps rate, combined QP": {"controller.acbf.include_eps_rate": True, "controller.structure": "combined"},
     "escape, reseed": {"controller.deadlock.policy": "escape", "controller.switching.reseed": True},
 }
-TIMING = {"aclf_us", "acbf_us", "bank_us", "rows_us", "advance_us"}
+TIMING = {"aclf_us", "acbf_us", "bank_us", "rows_us", "advance_us", "setup_us"}
 
 
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
