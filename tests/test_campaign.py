@@ -970,3 +970,45 @@ def test_unquoted_dotted_keys_set_sample_and_grid_those_keys_and_keep_the_bases_
     with pytest.raises(ScenarioError) as exc:
         parse_spec(tomllib.loads(head + "[set]\ncontroller.u_maxx = 6.0\n"), "x.toml")
     assert exc.value.field == 'set."controller.u_maxx"'
+
+
+NEVER_PLACED = """
+name = "never"
+base = "paper"
+runs = 2
+seed = 1
+[set]
+"plant.kind" = "pointmass"
+[obstacles]
+count = [1, 1]
+radius = [50.0, 50.0]                          # covers the start wherever its centre is
+region = [[0.0, 0.0, 0.0], [0.1, 0.1, 0.1]]
+"""
+
+
+def test_a_campaign_whose_every_draw_is_invalid_is_one_line_exit_2_and_leaves_no_campaign_folder(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """No run can be made: one line naming the drawn table and the last draw's problem, exit 2,
+    and neither campaign.json nor an empty runs.jsonl left to claim a campaign; a folder that was
+    there keeps what it held (an earlier campaign.json byte for byte)."""
+    from mj_transport.campaign import source
+
+    monkeypatch.setattr(source, "MAX_REDRAWS", 5)  # the same refusal, 200 times sooner
+    spec = _spec(tmp_path, NEVER_PLACED)
+    fresh = tmp_path / "made" / "here"
+    assert main(["campaign", str(spec), "--workers", "1", "--out", str(fresh)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert err[0].startswith("mj-transport: obstacles: ") and "no run can be made" in err[0]
+    assert "transport.start" in err[0] and "inside obstacles[0]" in err[0]
+    assert not (tmp_path / "made").exists()  # the folders this call made are gone again
+
+    kept = tmp_path / "kept"
+    kept.mkdir()
+    (kept / "notes.txt").write_text("mine")
+    meta = json.dumps({"provenance": {"spec_hash": load_spec(spec).hash}, "options": {"runs": 9}})
+    (kept / "campaign.json").write_text(meta)  # a campaign stopped before its first run
+    assert main(["campaign", str(spec), "--workers", "1", "--out", str(kept), "--resume"]) == 2
+    assert sorted(p.name for p in kept.iterdir()) == ["campaign.json", "notes.txt"]
+    assert (kept / "campaign.json").read_text() == meta and (kept / "notes.txt").read_text() == "mine"

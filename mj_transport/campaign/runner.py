@@ -359,7 +359,9 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
     if not isinstance(spec, CampaignSpec):
         spec = load_spec(spec)
     _check_options(o, spec)
-    out = output_folder(Path(o.out) if o.out is not None else Path("renders") / "campaigns" / spec.name)
+    wanted = Path(o.out) if o.out is not None else Path("renders") / "campaigns" / spec.name
+    made = [p for p in (wanted, *wanted.parents) if not p.exists()]  # the folders this call makes
+    out = output_folder(wanted)
     o.out = out
     if o.only is not None:
         return _run_only(spec, o, out, t0)
@@ -370,6 +372,7 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
     if o.resume:
         _same_campaign(spec, o, meta_path, "--resume", bool(done))
     out.mkdir(parents=True, exist_ok=True)
+    before = _Before(meta_path, runs_path, made)
     meta_path.write_text(json.dumps(_meta(spec, o), indent=2, default=str))
 
     cells = spec.cells
@@ -427,6 +430,11 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
             target = min(o.max_runs, target + per_cell)
     except KeyboardInterrupt:
         interrupted = True
+    except ScenarioError:
+        if not new:  # no run could be made: leave no campaign folder claiming to hold one
+            runs_file.close()
+            before.restore()
+        raise
     finally:
         if backend is not None:
             backend.close()
@@ -439,6 +447,36 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
     )
     _write_outputs(result, o)
     return result
+
+
+class _Before:
+    """What the output folder held before a campaign started writing to it: ``campaign.json``
+    (its bytes, or None), whether ``runs.jsonl`` was there, and the folders the call made.
+
+    :meth:`restore` undoes what the call wrote when no run could be made (every draw of a run
+    invalid): it puts back the earlier ``campaign.json`` or removes the new one, removes a new
+    (empty) ``runs.jsonl`` and the folders the call made, if they are empty. Nothing that was
+    there before is touched, so a folder of finished work loses nothing.
+    """
+
+    def __init__(self, meta: Path, runs: Path, made: Sequence[Path]) -> None:
+        self.meta, self.runs, self.made = meta, runs, list(made)
+        self.meta_bytes = meta.read_bytes() if meta.is_file() else None
+        self.had_runs = runs.exists()
+
+    def restore(self) -> None:
+        """Undoes the call's writes (see the class)."""
+        if self.meta_bytes is not None:
+            self.meta.write_bytes(self.meta_bytes)
+        else:
+            self.meta.unlink(missing_ok=True)
+        if not self.had_runs and self.runs.is_file() and self.runs.stat().st_size == 0:
+            self.runs.unlink()
+        for folder in self.made:  # deepest first
+            try:
+                folder.rmdir()
+            except OSError:  # not empty (or gone): it holds something else
+                break
 
 
 def _write_outputs(result: CampaignResult, o: CampaignOptions) -> None:

@@ -198,10 +198,13 @@ class IndependentSource:
                 rejections.append(str(exc).splitlines()[0])
                 continue
             return Draw(draw.run, draw.seed, draw.u, draw.values, draw.obstacles, attempt, tuple(rejections))
+        drawn = " and ".join(
+            name for name, present in (("sample", spec.sample), ("obstacles", spec.obstacles)) if present
+        )
         raise ScenarioError(
-            "sample",
+            drawn or "sample",
             f"{MAX_REDRAWS} draws of run {run}",
-            f"every draw gave an invalid scenario; the last: {rejections[-1]}",
+            f"every draw gave an invalid scenario, so no run can be made; the last draw failed on {rejections[-1]}",
         )
 
     def ask(self, n: int) -> list[Draw]:
