@@ -218,15 +218,17 @@ def test_deadlock_fields_campaign_puts_two_spheres_on_the_straight_line() -> Non
 
     spec = load_spec("deadlock_fields")
     assert spec.obstacles is not None and spec.obstacles.on_line == 2
-    a, b = (np.asarray(p) for p in spec.obstacles.line)  # type: ignore[union-attr]
-    assert np.allclose(a, [-3.5, -5.0, -5.0]) and np.allclose(b, [3.5, 4.0, 4.0])
+    a, b = np.array([-3.5, -5.0, -5.0]), np.array([3.5, 4.0, 4.0])  # the rod's midpoints at start and goal
     draw = IndependentSource(spec).draw(0)
     assert draw.obstacles is not None and 6 <= len(draw.obstacles) <= 12
-    for o in draw.obstacles[:2]:  # on the segment, between a quarter and three quarters of the way
-        c = np.asarray(o["center"])
-        f = float((c - a) @ (b - a) / ((b - a) @ (b - a)))
-        assert np.allclose(c, a + f * (b - a)) and 0.25 <= f <= 0.75
-    cells = {(j.raw["controller"]["u_max"], j.raw["controller"]["deadlock"]["policy"]) for j in jobs_for(spec, draw)}
+    jobs = jobs_for(spec, draw)
+    for job in jobs:
+        assert job.obstacles == job.raw["obstacles"] and len(job.obstacles) == len(draw.obstacles)
+        for o in job.obstacles[:2]:  # on the segment, between a quarter and three quarters of the way
+            c = np.asarray(o["center"])
+            f = float((c - a) @ (b - a) / ((b - a) @ (b - a)))
+            assert np.allclose(c, a + f * (b - a)) and 0.25 <= f <= 0.75
+    cells = {(j.raw["controller"]["u_max"], j.raw["controller"]["deadlock"]["policy"]) for j in jobs}
     assert cells == {(u, p) for u in (3.0, 6.0, 20.0) for p in ("perturb", "escape")}
 
 
@@ -301,3 +303,34 @@ def test_segment_sphere_clearance_by_hand() -> None:
         assert got == pytest.approx(expected, rel=1e-12)
     both = segment_sphere_clearance(a, b, np.array([[1.5, 0, 0], [0.5, 0.4, 0]]), np.array([0.2, 0.2]))
     assert both == pytest.approx(0.2)  # the least over the spheres
+
+
+def test_on_line_spheres_sit_on_each_cells_own_start_goal_line(tmp_path) -> None:
+    """A grid over the start moves the line: every cell's on-line sphere is on its own line (they
+    were all on cell 0's), at the same fraction of the way, and its record keeps those centres,
+    so ``--only`` and ``scenario.toml`` replay the cell's own field."""
+    from mj_transport.campaign import IndependentSource, load_spec
+    from mj_transport.campaign.runner import jobs_for, replay_raw
+    from mj_transport.scenario import parse_scenario
+
+    starts = [[[-4.0, -5.0, -5.0], [-3.0, -5.0, -5.0]], [[-4.0, -2.0, -5.0], [-3.0, -2.0, -5.0]]]
+    text = (
+        'name = "lines"\nbase = "paper"\nruns = 1\nseed = 3\n[set]\n"plant.kind" = "pointmass"\n'
+        f'[grid]\n"transport.start" = {starts}\n'
+        "[obstacles]\ncount = [1, 1]\nradius = [0.3, 0.3]\non_line = 1\n"
+        "region = [[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]]\n"
+    )
+    (tmp_path / "lines.toml").write_text(text)
+    spec = load_spec(tmp_path / "lines.toml")
+    draw = IndependentSource(spec).draw(0)
+    fractions = []
+    for job in jobs_for(spec, draw):
+        t = parse_scenario(job.raw, spec.base_source).transport
+        a, b = np.mean(t.start, axis=0), np.mean(t.goal, axis=0)
+        c = np.asarray(job.obstacles[0]["center"])
+        f = float((c - a) @ (b - a) / ((b - a) @ (b - a)))
+        assert np.allclose(c, a + f * (b - a)), (job.cell, c, a, b)  # on this cell's line
+        fractions.append(f)
+        record = {"values": job.values, "obstacles": job.obstacles}
+        assert replay_raw(spec, record)["obstacles"] == job.raw["obstacles"]
+    assert len(fractions) == 2 and np.isclose(fractions[0], fractions[1]) and 0.25 <= fractions[0] <= 0.75

@@ -26,9 +26,19 @@ import numpy as np
 
 from mj_transport.errors import ScenarioError
 
-__all__ = ["KINDS", "Distribution", "ObstacleField", "parse_distribution", "parse_obstacle_field"]
+__all__ = [
+    "KINDS",
+    "LINE_KEY",
+    "Distribution",
+    "ObstacleField",
+    "on_line",
+    "parse_distribution",
+    "parse_obstacle_field",
+    "place_on_line",
+]
 
 KINDS = ("uniform", "loguniform", "normal", "choice")
+LINE_KEY = "line_fraction"  # a sphere given by its fraction of the run's start-goal line
 _U_EPS = 1e-12  # keeps the normal's inverse CDF finite at u = 0
 
 
@@ -150,15 +160,17 @@ def parse_distribution(key: str, raw: Any, base_value: Any, path: str = "sample"
 
 @dataclass(frozen=True)
 class ObstacleField:
-    """A random field of spheres that replaces the base scenario's obstacles.
+    r"""A random field of spheres that replaces the base scenario's obstacles.
 
     Each draw takes ``count`` uniform in ``[count_min, count_max]`` (integers), then centres
     uniform in the region and radii uniform in ``[radius_min, radius_max]``. A sphere whose
     inflated surface comes within ``keep_clear`` of the rod at its start or goal makes the whole
     draw invalid (it is redrawn and counted): the unit cube keeps ``1 + 4 count_max`` dimensions.
     The first ``on_line`` spheres are centred on the straight line between the start and goal
-    midpoints of the rod (``line``, set from the base scenario), at the fraction
-    ``0.25 + 0.5 u`` of the way, ``u`` the first of their three centre coordinates.
+    midpoints :math:`a, b` of the rod, at :math:`a + f\,(b - a)`, :math:`f = 0.25 + 0.5 u` of the
+    way, ``u`` the first of their three centre coordinates. The line is each run's own (a grid
+    or a draw may move the start or goal), so :meth:`ppf` gives such a sphere as its fraction
+    ``{"line_fraction": f, "radius": r}`` and :func:`place_on_line` centres it on a scenario's line.
 
     Attributes:
         count_min, count_max: number of spheres (inclusive).
@@ -166,7 +178,6 @@ class ObstacleField:
         region_lo, region_hi: corners of the box of centres [m].
         keep_clear: free distance from the rod at start and goal, beyond the inflated radius [m].
         on_line: spheres centred on the straight start-goal line (at most count_min).
-        line: start and goal midpoints of the rod [m] (needed when on_line > 0).
     """
 
     count_min: int
@@ -177,7 +188,6 @@ class ObstacleField:
     region_hi: tuple[float, float, float]
     keep_clear: float = 0.0
     on_line: int = 0
-    line: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
 
     @property
     def dim(self) -> int:
@@ -185,22 +195,21 @@ class ObstacleField:
         return 1 + 4 * self.count_max
 
     def ppf(self, u: Sequence[float]) -> list[dict[str, Any]]:
-        """The spheres at the point ``u`` of the unit cube, as ``[[obstacles]]`` tables."""
+        """The spheres at the point ``u`` of the unit cube, as ``[[obstacles]]`` tables (the first
+        ``on_line`` by their fraction of the way, ``{"line_fraction": f, "radius": r}``, for
+        :func:`place_on_line` to centre on the run's line)."""
         if len(u) != self.dim:
             raise ValueError(f"obstacles: expected {self.dim} coordinates, got {len(u)}")
         span = self.count_max - self.count_min + 1
         count = self.count_min + min(int(float(u[0]) * span), span - 1)
-        out = []
+        out: list[dict[str, Any]] = []
         for j in range(count):
             c = u[1 + 4 * j : 4 + 4 * j]
-            if j < self.on_line and self.line is not None:
-                f = 0.25 + 0.5 * float(c[0])
-                center = [a + f * (b - a) for a, b in zip(self.line[0], self.line[1], strict=True)]
-            else:
-                center = [
-                    lo + float(ci) * (hi - lo) for ci, lo, hi in zip(c, self.region_lo, self.region_hi, strict=True)
-                ]
             radius = self.radius_min + float(u[4 + 4 * j]) * (self.radius_max - self.radius_min)
+            if j < self.on_line:
+                out.append({LINE_KEY: 0.25 + 0.5 * float(c[0]), "radius": radius})
+                continue
+            center = [lo + float(ci) * (hi - lo) for ci, lo, hi in zip(c, self.region_lo, self.region_hi, strict=True)]
             out.append({"center": center, "radius": radius})
         return out
 
@@ -208,6 +217,29 @@ class ObstacleField:
         """Draws ``(u, obstacles)``."""
         u = [float(v) for v in rng.random(self.dim)]
         return u, self.ppf(u)
+
+
+def on_line(obstacles: Sequence[Mapping[str, Any]]) -> bool:
+    """Whether a sphere of ``obstacles`` is given by its fraction of the start-goal line."""
+    return any(LINE_KEY in o for o in obstacles)
+
+
+def place_on_line(
+    obstacles: Sequence[Mapping[str, Any]], a: Sequence[float], b: Sequence[float]
+) -> list[dict[str, Any]]:
+    r"""The spheres with each one given by its fraction :math:`f` of the line centred at
+    :math:`a + f\,(b - a)`, ``a`` and ``b`` the rod's start and goal midpoints [m]; the others as
+    they are (copies)."""
+    out = []
+    for o in obstacles:
+        if LINE_KEY in o:
+            f = float(o[LINE_KEY])
+            rest = {k: v for k, v in o.items() if k not in (LINE_KEY, "center", "radius")}
+            center = [float(ai) + f * (float(bi) - float(ai)) for ai, bi in zip(a, b, strict=True)]
+            out.append({"center": center, "radius": o["radius"], **rest})
+        else:
+            out.append(dict(o))
+    return out
 
 
 def _pair(raw: Mapping[str, Any], key: str, integer: bool = False) -> tuple[float, float]:

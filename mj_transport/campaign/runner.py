@@ -205,7 +205,8 @@ def jobs_for(
                 timeout=timeout,
                 keep=keep,
                 u=draw.u,
-                obstacles=draw.obstacles,
+                # The cell's own field: spheres on the line are centred on this run's start-goal line.
+                obstacles=None if draw.obstacles is None else raw["obstacles"],
                 controller=controller,
                 failures=spec.failures,
                 plant_kinds=kinds,

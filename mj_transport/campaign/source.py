@@ -48,7 +48,9 @@ class Draw:
         seed: the seed of the run's random disturbances (``plant.seed`` where the scenario has it).
         u: the unit-cube point per sampled key (and ``"obstacles"``), see :mod:`.distributions`.
         values: the sampled value per dotted key.
-        obstacles: the drawn sphere field as ``[[obstacles]]`` tables, or None for the base's.
+        obstacles: the drawn sphere field as ``[[obstacles]]`` tables, or None for the base's;
+            an ``on_line`` sphere is given by its fraction of the way (``line_fraction``), which
+            each cell's scenario centres on its own start-goal line.
         redraws: draws rejected before this one (invalid scenarios).
         rejections: the reason of each rejected draw (its first line).
     """

@@ -32,7 +32,6 @@ naming the campaign key, so the command line prints one line and exits 2.
 from __future__ import annotations
 
 import copy
-import dataclasses
 import hashlib
 import importlib.util
 import itertools
@@ -49,12 +48,21 @@ from mj_transport.campaign.distributions import (
     KINDS,
     Distribution,
     ObstacleField,
+    on_line,
     parse_distribution,
     parse_obstacle_field,
+    place_on_line,
 )
 from mj_transport.errors import ScenarioError
 from mj_transport.io import folder_name
-from mj_transport.scenario import parse_scenario, read_scenario_toml, read_toml, scenario_keys, scenario_to_dict
+from mj_transport.scenario import (
+    Scenario,
+    parse_scenario,
+    read_scenario_toml,
+    read_toml,
+    scenario_keys,
+    scenario_to_dict,
+)
 
 __all__ = [
     "CAMPAIGN_DIR",
@@ -173,6 +181,9 @@ class CampaignSpec:
             set_dotted(raw, KERNELS_KEY, CAMPAIGN_KERNELS)
         if obstacles is not None:
             raw["obstacles"] = copy.deepcopy(obstacles)
+            if on_line(obstacles):  # spheres on this run's own start-goal line
+                a, b = straight_line(parse_scenario({**raw, "obstacles": []}, self.base_source))
+                raw["obstacles"] = place_on_line(obstacles, a, b)
         return raw
 
 
@@ -338,13 +349,15 @@ def parse_spec(raw: Mapping[str, Any], source: str = "<campaign>") -> CampaignSp
         failures=_failures(raw),
     )
     _check_values(spec)
-    if obstacles is not None and obstacles.on_line:
-        # The straight line of the base scenario (resolved: pose forms and snapping applied).
-        t = parse_scenario(spec.scenario_raw(spec.cells[0], {}, None), spec.base_source).transport
-        a, b = np.asarray(t.start, dtype=float).mean(axis=0), np.asarray(t.goal, dtype=float).mean(axis=0)
-        line = ((float(a[0]), float(a[1]), float(a[2])), (float(b[0]), float(b[1]), float(b[2])))
-        spec = dataclasses.replace(spec, obstacles=dataclasses.replace(obstacles, line=line))
     return spec
+
+
+def straight_line(scenario: Scenario) -> tuple[list[float], list[float]]:
+    """The rod's midpoints at start and goal [m] (the scenario's, pose forms and snapping applied):
+    the straight line ``[obstacles] on_line`` spheres sit on."""
+    t = scenario.transport
+    a, b = np.asarray(t.start, dtype=float).mean(axis=0), np.asarray(t.goal, dtype=float).mean(axis=0)
+    return [float(v) for v in a], [float(v) for v in b]
 
 
 def _overlapping(key: str, others: Iterable[str]) -> str | None:
