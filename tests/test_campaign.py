@@ -260,6 +260,53 @@ def test_a_clearance_of_zero_is_a_touch_as_for_check_and_h_zero_is_safe() -> Non
     assert classify({**base, "min_clearance": [0.5, 1e-9], "min_h": 0.0}) == "ok"
 
 
+def test_a_plant_kinds_collision_radius_makes_a_segment_clearance_within_it_unsafe_as_for_check() -> None:
+    """A plant kind of one's own without geometric clearance but with a collision radius: `check`
+    calls a segment clearance within the radius a violation (its geometry touched), and so do
+    classify and attribute (they read clearance 0 as the limit, the point mass's: both said safe)."""
+    from mj_transport.campaign.worker import classify
+    from mj_transport.experiment import violations
+    from mj_transport.scenario import load_scenario
+
+    paper = load_scenario("paper")
+    metrics = {
+        "contacts": 0,
+        "min_clearance": [0.5],  # every state clear of the radius, and h >= 0 at them
+        "min_clearance_time": [1.0],
+        "min_swept_clearance": [0.1],  # within 0.2 m between two states
+        "min_swept_clearance_time": [1.5],
+        "min_h": 0.25,
+        "collision_radius": 0.2,
+        "arrival_time": 3.0,
+    }
+    assert violations(metrics, paper) and classify(metrics) == "clearance"  # was "ok"
+    clear = {**metrics, "min_swept_clearance": [0.3]}
+    assert not violations(clear, paper) and classify(clear) == "ok"
+    at_radius = {**metrics, "min_clearance": [0.2], "min_swept_clearance": [0.2], "min_h": 0.0}
+    assert violations(at_radius, paper) and classify(at_radius) == "clearance"  # c <= radius, as check
+    mujoco = {**metrics, "geometric_clearance": [0.1]}  # measured: the geometry's own clearance
+    assert classify(mujoco) == "ok"
+
+    K = 5  # the rod along y sweeps along x past a sphere 2.5 cm above its line, 1 cm clear at x = 0
+    x = np.zeros((K + 1, 12))
+    x[:, 0] = x[:, 6] = np.linspace(-0.1, 0.1, K + 1)
+    x[:, 1], x[:, 7] = 0.5, -0.5
+    arrays = {
+        "t": np.arange(K + 1) * 0.1,
+        "x": x,
+        "obstacle_centers": np.array([[0.0, 0.2, 0.025]]),  # passed between states 2 and 3
+        "obstacle_radii": np.array([0.015]),
+        "obstacle_radii_controller": np.array([0.0275]),  # the radius and the collision radius
+        "clearance": np.full((K + 1, 1), 0.017),  # states 2 and 3, the nearest, clear the radius
+        "collision_radius": np.asarray(0.0125),
+        "acbf_slack": np.zeros((K, 2)),
+        "aclf_found": np.ones(K, dtype=bool),
+        "acbf_found": np.ones(K, dtype=bool),
+    }
+    assert attribute(arrays)["first_unsafe_time"] == pytest.approx(0.3)  # was None
+    assert attribute({**arrays, "collision_radius": np.asarray(0.005)})["first_unsafe_time"] is None
+
+
 def test_a_run_that_raises_is_an_error_with_its_message_and_one_too_long_a_timeout(tmp_path: Path) -> None:
     spec = load_spec(_spec(tmp_path, SMALL.format(runs=1)))
     job = jobs_for(spec, IndependentSource(spec).draw(0))[0]

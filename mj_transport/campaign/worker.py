@@ -13,7 +13,9 @@ Outcomes, first match wins:
 * ``contact`` -- MuJoCo reported a contact of the transport with an obstacle or the floor;
 * ``clearance`` -- the least clearance (MuJoCo's geometric one where there is one, else the
   segment's) reached 0 or went negative, or the barrier h of the true state went negative,
-  without contact;
+  without contact; a plant that measures no geometric clearance but has a collision radius (a
+  plant kind of one's own) reaches it when the segment's clearance is at most that radius, its
+  collision geometry touching, as for ``check`` (:func:`mj_transport.experiment.violations`);
 * ``qp_failure`` -- some ACLF-QP or ACBF-QP found no solution, the run otherwise safe;
 * ``deadlock`` -- safe, not at the goal, and still at rest next to a barrier at the end (the
   metric ``deadlocked``: a stall of Sec. IV-C that the deadlock policy did not resolve);
@@ -57,6 +59,7 @@ __all__ = [
     "attribute",
     "classify",
     "failed_record",
+    "reach",
     "run_job",
 ]
 
@@ -184,6 +187,23 @@ def least_clearance(metrics: Mapping[str, Any]) -> float | None:
     return _min([*metrics.get("min_clearance", []), *metrics.get("min_swept_clearance", [])])
 
 
+def reach(measures: Mapping[str, Any]) -> float:
+    """How far the transport's collision geometry reaches beyond the segment where no geometric
+    clearance is measured [m]: the plant's ``collision_radius`` (0 for the point mass); 0 where
+    the geometric clearance is measured (it is the geometry's own). A segment clearance ``c`` is
+    unsafe when ``c <= reach`` (``check``'s rule, :func:`mj_transport.experiment.violations`).
+
+    Args:
+        measures: a run's metrics or its log arrays (both hold ``collision_radius`` and, from the
+            MuJoCo plants, ``geometric_clearance``).
+    """
+    if "geometric_clearance" in measures:
+        return 0.0
+    radius = measures.get("collision_radius")
+    radius = 0.0 if radius is None else float(radius)
+    return radius if radius > 0.0 else 0.0  # NaN or none: the segment itself
+
+
 def classify(metrics: Mapping[str, Any]) -> str:
     """The outcome of a run that finished (see the module docstring)."""
     if metrics.get("contacts", 0) > 0 or (metrics.get("other_contact_steps") or 0) > 0:  # obstacles or the floor
@@ -191,8 +211,9 @@ def classify(metrics: Mapping[str, Any]) -> str:
     clear = least_clearance(metrics)
     h = metrics.get("min_h")
     # a NaN clearance or barrier (a controller's NaN that reached the log) is no evidence of safety
-    # a clearance of 0 is a touch, as for `check` (experiment.violations); h = 0 is on the safe set's boundary
-    if (clear is not None and not clear > 0.0) or (h is not None and not h >= 0.0):
+    # a clearance of 0 (or of the collision radius, on a plant without geometric clearance) is a
+    # touch, as for `check` (experiment.violations); h = 0 is on the safe set's boundary
+    if (clear is not None and not clear > reach(metrics)) or (h is not None and not h >= 0.0):
         return "clearance"
     if metrics.get("aclf_failed_steps", 0) + metrics.get("acbf_failed_steps", 0) > 0:
         return "qp_failure"
@@ -204,7 +225,8 @@ def classify(metrics: Mapping[str, Any]) -> str:
 def attribute(arrays: Mapping[str, Any], safety_filter: bool = True) -> dict[str, Any]:
     """When the run was first unsafe and what the QPs did before, from the log.
 
-    State k is unsafe when a clearance of state k is negative, when h of the true state k is
+    State k is unsafe when a clearance of state k is negative (a segment clearance below the
+    plant's collision radius, :func:`reach`, where no geometric clearance is measured), when h of the true state k is
     negative (:func:`mj_transport.metrics.true_barrier_h`), or when step k - 1 (from state k - 1
     to k) had a contact. Steps before the first unsafe state k* are those with index < k*.
 
@@ -230,9 +252,10 @@ def attribute(arrays: Mapping[str, Any], safety_filter: bool = True) -> dict[str
     t = np.asarray(arrays["t"])
     n = len(t)
     unsafe = np.zeros(n, dtype=bool)
+    radius = reach(arrays)  # 0 with a geometric clearance, and for the point mass
     for name in ("clearance", "geometric_clearance"):
         if name in arrays and np.asarray(arrays[name]).size:
-            unsafe |= np.any(np.asarray(arrays[name]) < 0.0, axis=1)[:n]
+            unsafe |= np.any(np.asarray(arrays[name]) < radius, axis=1)[:n]
     if "obstacle_radii_controller" in arrays and np.asarray(arrays["obstacle_radii_controller"]).size:
         h_bad = np.any(true_barrier_h(arrays) < 0.0, axis=1)  # of the true states, whatever the controller logs
         unsafe[: len(h_bad)] |= h_bad
@@ -241,11 +264,11 @@ def attribute(arrays: Mapping[str, Any], safety_filter: bool = True) -> dict[str
         unsafe[1 : len(c_bad) + 1] |= c_bad
     elif "geometric_clearance" not in arrays and _has_obstacles(arrays):
         # No physics referee between the states: a segment that passed through a sphere during
-        # step k - 1 (its straight-line sweep below 0) makes state k unsafe.
+        # step k - 1 (its straight-line sweep below 0, or below the collision radius) makes state k unsafe.
         x = np.asarray(arrays["x"])
         centers = np.asarray(arrays["obstacle_centers"], dtype=float).reshape(-1, 3)
-        swept = swept_clearances(x[:, 0:3], x[:, 6:9], centers, np.asarray(arrays["obstacle_radii"]), 0.0)
-        s_bad = np.any(swept < 0.0, axis=1)
+        swept = swept_clearances(x[:, 0:3], x[:, 6:9], centers, np.asarray(arrays["obstacle_radii"]), radius)
+        s_bad = np.any(swept < radius, axis=1)
         unsafe[1 : len(s_bad) + 1] |= s_bad
     hits = np.flatnonzero(unsafe)
     if hits.size == 0:
