@@ -210,6 +210,7 @@ def simulate(
     scenario: Scenario,
     controller: ControllerFactory | None = None,
     progress: Callable[[int, int], None] | None = None,
+    warn: Callable[[str], None] | None = None,
     *,
     memory_checked: bool = False,
 ) -> Run:
@@ -219,6 +220,8 @@ def simulate(
         scenario: what to run.
         controller: builds the controller, ``controller(config, x0, dt)`` (default: the paper's).
         progress: called as ``progress(step, total)`` now and then.
+        warn: called with each warning about the scenario, one line each (None: logged, see
+            :func:`mj_transport.loop.simulate`).
         memory_checked: the caller has just run :func:`mj_transport.loop.check_memory` (see
             :func:`mj_transport.loop.simulate`).
 
@@ -232,7 +235,7 @@ def simulate(
     from mj_transport.loop import simulate as record
     from mj_transport.metrics import compute_metrics
 
-    log = record(scenario, progress, controller, memory_checked=memory_checked)
+    log = record(scenario, progress, controller, warn, memory_checked=memory_checked)
     return Run(scenario, log, compute_metrics(log))
 
 

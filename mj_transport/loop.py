@@ -170,6 +170,7 @@ def simulate(
     scenario: Scenario,
     progress: Callable[[int, int], None] | None = None,
     controller: ControllerFactory | None = None,
+    warn: Callable[[str], None] | None = None,
     *,
     memory_checked: bool = False,
 ) -> RunLog:
@@ -179,6 +180,9 @@ def simulate(
         scenario: what to run.
         progress: called as ``progress(step, total)`` now and then.
         controller: builds the controller (default: the paper's :class:`TransportController`).
+        warn: called with each warning about the scenario (a rod shorter than the drones'
+            geometry), one line each; None: logged here (``mj_transport.loop``). A campaign's
+            worker collects them, and the campaign logs each once.
         memory_checked: the caller ran :func:`check_memory` on this scenario just before (the
             command line does, before it makes the output folder): not checked again.
 
@@ -202,7 +206,7 @@ def simulate(
     quiet = np.errstate(over="ignore", invalid="ignore") if controller is None else contextlib.nullcontext()
     try:
         with quiet:
-            return _run(scenario, plant, progress, controller or TransportController)
+            return _run(scenario, plant, progress, controller or TransportController, warn or log.warning)
     finally:
         plant.close()
 
@@ -256,7 +260,11 @@ def _available_memory() -> int | None:
 
 
 def _run(
-    scenario: Scenario, plant: Plant, progress: Callable[[int, int], None] | None, factory: ControllerFactory
+    scenario: Scenario,
+    plant: Plant,
+    progress: Callable[[int, int], None] | None,
+    factory: ControllerFactory,
+    warn: Callable[[str], None],
 ) -> RunLog:
     dt = scenario.control_dt
     K = scenario.steps
@@ -265,13 +273,10 @@ def _run(
     config = scenario.controller_config(scenario.believed_masses(), plant.collision_radius)
     reach = 2.0 * float(plant.collision_radius)
     if scenario.transport.rod_length < reach:  # drone-drone pairs are never tested for contact
-        log.warning(
-            "%s: rod_length %g m is less than twice the drones' collision radius, %.3f m: the two drones' "
-            "geometry overlaps, and contact between the drones is not simulated; use a rod of at least %.3f m",
-            scenario.name,
-            scenario.transport.rod_length,
-            reach,
-            reach,
+        warn(
+            f"{scenario.name}: rod_length {scenario.transport.rod_length:g} m is less than twice the drones' "
+            f"collision radius, {reach:.3f} m: the two drones' geometry overlaps, and contact between the drones "
+            f"is not simulated; use a rod of at least {reach:.3f} m"
         )
     y = dist.measure(x, 0)
     try:

@@ -1059,3 +1059,35 @@ def test_a_campaign_whose_every_draw_is_invalid_is_one_line_exit_2_and_leaves_no
     assert main(["campaign", str(spec), "--workers", "1", "--out", str(kept), "--resume"]) == 2
     assert sorted(p.name for p in kept.iterdir()) == ["campaign.json", "notes.txt"]
     assert (kept / "campaign.json").read_text() == meta and (kept / "notes.txt").read_text() == "mine"
+
+
+SHORT_ROD = """
+name = "short_rod"
+base = "paper"
+runs = 3
+seed = 1
+[set]
+"plant.kind" = "mujoco"
+duration = 0.05
+"transport.rod_length" = 0.25                  # the drones' geometry reaches 0.30 m
+"transport.start" = [[-4.0, -5.0, -5.0], [-3.75, -5.0, -5.0]]
+"transport.goal" = [[3.0, 4.0, 4.0], [3.25, 4.0, 4.0]]
+[sample]
+"plant.drag" = { uniform = [0.5, 1.5] }
+"""
+
+
+def test_the_short_rod_warning_is_given_once_per_campaign_not_once_per_run(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """Every run of a rod shorter than the drones' geometry warns: the workers hand the warning
+    back in the record (not stored) and the campaign logs it once (it printed once per run)."""
+    import logging
+
+    spec = load_spec(_spec(tmp_path, SHORT_ROD))
+    with caplog.at_level(logging.WARNING):
+        result = run_campaign(spec, CampaignOptions(workers=2, out=tmp_path / "o"))
+    assert len(result.records) == 3 and all(r["outcome"] != "error" for r in result.records)
+    said = caplog.text + capfd.readouterr().err  # the parent's log and the workers' own stderr
+    assert said.count("is less than twice the drones' collision radius") == 1, said
+    assert all("warnings" not in r for r in result.records)  # runs.jsonl is as before

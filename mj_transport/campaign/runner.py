@@ -34,7 +34,7 @@ from mj_transport.campaign.outputs import (
 from mj_transport.campaign.source import Draw, IndependentSource, ScenarioSource
 from mj_transport.campaign.spec import CampaignSpec, load_spec
 from mj_transport.campaign.stats import max_halfwidth, summarize
-from mj_transport.campaign.worker import Job
+from mj_transport.campaign.worker import Job, RunWarnings
 from mj_transport.errors import ScenarioError
 from mj_transport.io import json_safe, output_folder
 from mj_transport.plants import registry
@@ -320,8 +320,10 @@ def _run_only(spec: CampaignSpec, o: CampaignOptions, out: Path, t0: float) -> C
     runs_file = RunsFile(only / "runs.jsonl")
     backend = make_backend(o.backend, min(len(jobs), o.workers or os.cpu_count() or 1), o.address)
     records = []
+    warned = RunWarnings()
     try:
         for rec in backend.run(jobs):
+            warned.take(rec)
             files = rec.pop("files", None)
             if files:
                 write_files(only / str(rec["index"]), files)
@@ -388,6 +390,7 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
     backend = None
     asked = 0
     target = per_cell
+    warned = RunWarnings()  # a warning every run gives (a short rod) is logged once
     try:
         backend = make_backend(o.backend, workers, o.address)
         exhausted = False
@@ -413,6 +416,7 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
         while True:
             while asked < target and not exhausted:
                 for rec in backend.run(stream(target)):
+                    warned.take(rec)
                     _store(out, rec, spec.failures)
                     runs_file.append(rec)
                     source.tell([rec])

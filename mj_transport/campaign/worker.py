@@ -56,6 +56,7 @@ __all__ = [
     "WORKER_ENV",
     "Job",
     "RunTimeoutError",
+    "RunWarnings",
     "attribute",
     "classify",
     "failed_record",
@@ -160,13 +161,40 @@ def _time_limit(seconds: float | None) -> Iterator[Callable[[int, int], None]]:
 
 
 def _simulate_one(
-    scenario: Any, controller: str | None = None, progress: Callable[[int, int], None] | None = None
+    scenario: Any,
+    controller: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> Run:
-    """The one call into the experiment code (``controller``: a factory's ``"module:attribute"``)."""
+    """The one call into the experiment code (``controller``: a factory's ``"module:attribute"``;
+    ``warn``: where the run's warnings go, None: logged)."""
     from mj_transport.experiment import simulate
     from mj_transport.plants.registry import resolve
 
-    return simulate(scenario, controller=None if controller is None else resolve(controller), progress=progress)
+    factory = None if controller is None else resolve(controller)
+    return simulate(scenario, controller=factory, progress=progress, warn=warn)
+
+
+class RunWarnings:
+    """The warnings of one campaign's runs, each distinct one logged once.
+
+    A worker does not log a run's warnings (a rod shorter than the drones' geometry, the same
+    for every run of a campaign): the record carries them (``warnings``, taken off before it is
+    stored), and the campaign's own :class:`RunWarnings` logs each message the first time a
+    record brings it. One per campaign (and one per falsification, shared by its stages).
+    """
+
+    def __init__(self) -> None:
+        self.seen: dict[str, int] = {}  # message -> runs that gave it
+
+    def take(self, rec: dict[str, Any]) -> None:
+        """Takes the warnings off ``rec`` and logs those not logged yet."""
+        import logging
+
+        for message in rec.pop("warnings", None) or ():
+            if message not in self.seen:
+                logging.getLogger("mj_transport.loop").warning("%s", message)
+            self.seen[message] = self.seen.get(message, 0) + 1
 
 
 def _min(values: Any, default: float | None = None) -> float | None:
@@ -388,18 +416,21 @@ def run_job(job: Job) -> dict[str, Any]:
     for kind in job.plant_kinds:
         registry.register(kind)
     wall0 = time.perf_counter()
+    run_warnings: list[str] = []  # the run's warnings, for the campaign to log once (RunWarnings)
     try:
         with _time_limit(job.timeout) as check:
             with warnings.catch_warnings():  # the campaign's own process warned, building the job
                 warnings.simplefilter("ignore", UnusedScenarioKeyWarning)
                 scenario = parse_scenario(job.raw, job.source)
-            run = _simulate_one(scenario, job.controller, check)
+            run = _simulate_one(scenario, job.controller, check, run_warnings.append)
     except RunTimeoutError as exc:
-        return failed_record(job, "timeout", str(exc), time.perf_counter() - wall0)
+        return _warned(failed_record(job, "timeout", str(exc), time.perf_counter() - wall0), run_warnings)
     except RunDivergedError as exc:
-        return failed_record(job, "diverged", str(exc), time.perf_counter() - wall0)
+        return _warned(failed_record(job, "diverged", str(exc), time.perf_counter() - wall0), run_warnings)
     except Exception as exc:  # a process boundary: one run's failure is its outcome, not the campaign's
-        return failed_record(job, "error", f"{type(exc).__name__}: {exc}", time.perf_counter() - wall0)
+        return _warned(
+            failed_record(job, "error", f"{type(exc).__name__}: {exc}", time.perf_counter() - wall0), run_warnings
+        )
     wall = time.perf_counter() - wall0
     arrays = run.log.arrays
     try:
@@ -413,8 +444,16 @@ def run_job(job: Job) -> dict[str, Any]:
             **_provenance(job, wall),
         }
     except Exception as exc:  # a log this code cannot score (a custom controller's): the run's error, not the worker's
-        return failed_record(job, "error", f"scoring the run: {type(exc).__name__}: {exc}", wall)
+        return _warned(failed_record(job, "error", f"scoring the run: {type(exc).__name__}: {exc}", wall), run_warnings)
     files = _files(job, run, rec["outcome"])
     if files:
         rec["files"] = files
+    return _warned(rec, run_warnings)
+
+
+def _warned(rec: dict[str, Any], messages: list[str]) -> dict[str, Any]:
+    """``rec`` with the run's warnings (``messages``, as ``warnings``, only when there are any:
+    RunWarnings takes them)."""
+    if messages:
+        rec["warnings"] = messages
     return rec

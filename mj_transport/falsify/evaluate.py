@@ -32,6 +32,7 @@ from mj_transport.campaign.runner import jobs_for
 from mj_transport.campaign.source import SEED_KEY, Draw, make_draw, unit_dimensions
 from mj_transport.campaign.spec import CampaignSpec
 from mj_transport.campaign.stats import summarize
+from mj_transport.campaign.worker import RunWarnings
 from mj_transport.errors import ScenarioError
 from mj_transport.falsify.choices import SCORES
 from mj_transport.falsify.space import Dim, Space
@@ -91,6 +92,8 @@ class CampaignEvaluator:
         controller: ``"module:attribute"`` of a controller factory ``(config, x0, dt)`` that
             flies every run instead of the paper's stack (importable by the workers; its
             records and failures name it), or None.
+        warned: logs each warning of the runs once (shared by evaluators of one search), or
+            None for its own.
     """
 
     def __init__(
@@ -105,6 +108,7 @@ class CampaignEvaluator:
         keep_logs: str = "failures",
         shared: Backend | None = None,
         controller: str | None = None,
+        warned: RunWarnings | None = None,
     ) -> None:
         if score not in SCORES:
             raise ScenarioError("--score", score, f"expected one of {', '.join(SCORES)}")
@@ -125,6 +129,7 @@ class CampaignEvaluator:
         self.draws: list[Draw] = []
         self.invalid = 0
         self.closed = False
+        self.warned = warned if warned is not None else RunWarnings()
 
     def draw(self, u: np.ndarray, seed: int | None = None) -> Draw | None:
         """The draw at ``u`` with the next run number, or None when it is not a valid scenario.
@@ -152,6 +157,7 @@ class CampaignEvaluator:
         jobs = [j for d in draws for j in jobs_for(self.spec, d, None, self.run_timeout, keep, self.controller)]
         by_run: dict[int, float] = {d.run: math.inf for d in draws}
         for rec in self.backend.run(jobs):
+            self.warned.take(rec)
             files = rec.pop("files", None)
             if files:
                 folder = "failures" if rec["outcome"] in self.spec.failures else "logs"

@@ -33,6 +33,7 @@ from mj_transport.campaign.backends import Backend, make_backend
 from mj_transport.campaign.distributions import Distribution
 from mj_transport.campaign.runner import check_controller, check_run_limits
 from mj_transport.campaign.spec import CampaignSpec, get_dotted, load_spec
+from mj_transport.campaign.worker import RunWarnings
 from mj_transport.errors import ScenarioError
 from mj_transport.falsify.boundary import FailureMap, centres, failure_map
 from mj_transport.falsify.choices import METHODS, SCORES
@@ -317,10 +318,13 @@ def run_falsify(spec: CampaignSpec | str | Path, options: FalsifyOptions | None 
     backend: Backend = make_backend(o.backend, workers, o.address)
 
     opened: list[CampaignEvaluator] = []
+    warned = RunWarnings()  # a warning every run gives (a short rod) is logged once for the whole search
 
     def evaluator(folder: Path) -> CampaignEvaluator:
         opened.append(
-            CampaignEvaluator(spec, folder, o.score, shared=backend, run_timeout=o.run_timeout, controller=o.controller)
+            CampaignEvaluator(
+                spec, folder, o.score, shared=backend, run_timeout=o.run_timeout, controller=o.controller, warned=warned
+            )
         )
         return opened[-1]
 
