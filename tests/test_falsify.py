@@ -238,3 +238,28 @@ def test_falsify_flies_a_custom_controller_and_its_records_and_failures_name_it(
     assert len(err) == 1 and f"give --controller {mine}" in err[0], err
     assert main(["campaign", spec, "--out", str(out), "--only", index, "--controller", mine]) == 0
     assert "same as the campaign's record" in capsys.readouterr().out
+
+
+def test_the_printed_and_saved_failure_counts_name_what_they_count_beside_the_campaigns(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A run too short to arrive fails the campaign (no_arrival: summary.json and failures/ count
+    it) with a positive least h (no failure of the search): falsify.json and the printed lines
+    give both counts, each named, and the campaign's matches the folder's summary.json."""
+    text = (
+        'name = "short"\nbase = "paper"\nruns = 2\nseed = 1\n[set]\n"plant.kind" = "pointmass"\nduration = 0.3\n'
+        '[sample]\n"plant.drag" = { uniform = [0.5, 1.5] }\n'
+    )
+    out = tmp_path / "o"
+    argv = ["falsify", str(_spec(tmp_path, text)), "--method", "cem", "--budget", "3", "--workers", "1"]
+    assert main([*argv, "--worst", "0", "--no-video", "--no-shrink", "--out", str(out)]) == 0
+    said = capsys.readouterr().out.splitlines()
+    saved = json.loads((out / "falsify.json").read_text())
+    assert saved["failures"] == 0 and "least min_h is negative" in saved["failures_counted"]
+    for folder, counts in ((out, saved["campaign_failures"]), (out / "random", saved["random"]["campaign_failures"])):
+        summary = json.loads((folder / "summary.json").read_text())["overall"]
+        assert counts["runs"] == summary["n"] == 3
+        assert counts["failing"] == summary["failure"]["count"] == len(list((folder / "failures").iterdir())) == 3
+    assert said[0].startswith("cem: least h ") and "0 failures (h < 0) in 3 evaluations" in said[0]
+    assert "3 of 3 runs fail by the campaign's outcomes (every outcome but ok; summary.json)" in said[0]
+    assert "(every outcome but ok; random/summary.json)" in said[1]

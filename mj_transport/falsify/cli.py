@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from mj_transport.campaign.choices import BACKENDS, bundled_campaigns
+from mj_transport.campaign.choices import BACKENDS, FAILURES, bundled_campaigns
 from mj_transport.falsify.choices import METHODS, SCORES
 
 __all__ = ["add_falsify_parser", "cmd_falsify"]
@@ -80,6 +80,12 @@ class _Lines:
 FEW_EFFECTIVE_FAILURES = 10  # below this many, a CLT interval of an importance-sampling estimate is not trusted
 
 
+def _campaign_count(c: dict[str, Any], where: str = "summary.json") -> str:
+    """``f of n runs fail by the campaign's outcomes (...)``: what the folder's summary.json counts."""
+    which = "every outcome but ok" if set(c["outcomes"]) == set(FAILURES) else ", ".join(c["outcomes"])
+    return f"{c['failing']} of {c['runs']} runs fail by the campaign's outcomes ({which}; {where})"
+
+
 def _first(f: int | None, budget: int) -> str:
     return f"evaluation {f}" if f is not None else f"none in {budget}"
 
@@ -126,14 +132,16 @@ def cmd_falsify(args: argparse.Namespace) -> int:
             f"{args.spec} --out {r.out} --only I --controller {args.controller}"
         )
     print(
-        f"{args.method}: least {args.score} {s['least_score']:.4g}, {s['failures']} failures in {len(r.trace.scores)}, "
-        f"first failure: {_first(s['first_failure'], args.budget)}"
+        f"{args.method}: least {args.score} {s['least_score']:.4g}, {s['failures']} failures ({args.score} < 0) in "
+        f"{len(r.trace.scores)} evaluations, first failure: {_first(s['first_failure'], args.budget)}; "
+        f"{_campaign_count(s['campaign_failures'])}"
     )
     if r.random is not None:
         rs = s["random"]
         print(
-            f"random: least {args.score} {rs['least_score']:.4g}, {rs['failures']} failures in {len(r.random.scores)}, "
-            f"first failure: {_first(rs['first_failure'], args.budget)}"
+            f"random: least {args.score} {rs['least_score']:.4g}, {rs['failures']} failures ({args.score} < 0) in "
+            f"{len(r.random.scores)} evaluations, first failure: {_first(rs['first_failure'], args.budget)}; "
+            f"{_campaign_count(rs['campaign_failures'], 'random/summary.json')}"
         )
     for w in s.get("worst", []):
         which = f"record {w['index']}" + (f" (run {w['run']}, cell {w['cell']})" if "cell" in w and spec.grid else "")

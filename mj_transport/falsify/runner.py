@@ -125,6 +125,22 @@ class FalsifyResult:
     summary: dict[str, Any] = field(default_factory=dict)
 
 
+def campaign_failures(spec: CampaignSpec, records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The runs of a stage's folder counted as the campaign counts them (its ``summary.json``'s
+    ``failure``, its ``failures/`` folder): each record, one grid cell of one evaluation, whose
+    outcome is one of the spec's ``failures``. The search's own ``failures`` count evaluations whose
+    score is negative instead: a run may fail the spec (``no_arrival``, ``qp_failure``, ``error``,
+    a clearance lost between two states) with a positive least h, and a grid makes one evaluation
+    several runs.
+
+    Returns:
+        ``runs`` (records), ``failing`` (of them, outcomes in ``outcomes``) and ``outcomes`` (the
+        spec's ``failures``).
+    """
+    failing = sum(1 for r in records if r["outcome"] in spec.failures)
+    return {"runs": len(records), "failing": failing, "outcomes": list(spec.failures)}
+
+
 def _check(o: FalsifyOptions, spec: CampaignSpec, space: Space) -> None:
     if o.method not in METHODS:
         raise ScenarioError("--method", o.method, f"expected one of {', '.join(METHODS)}")
@@ -363,8 +379,12 @@ def run_falsify(spec: CampaignSpec | str | Path, options: FalsifyOptions | None 
         result = FalsifyResult(out, spec, trace)
         summary["first_failure"] = trace.first_failure
         summary["failures"] = trace.failures
+        summary["failures_counted"] = (
+            f"evaluations (one draw each, flown in every grid cell) whose least {SCORES[o.score]} is negative"
+        )
         summary["least_score"] = float(trace.scores.min())
         summary["evaluations"] = len(trace.scores)
+        summary["campaign_failures"] = campaign_failures(spec, ev.records)
         traces = {o.method: trace}
         if o.baseline and o.method != "random":
             ev_r = evaluator(out / "random")
@@ -377,6 +397,7 @@ def run_falsify(spec: CampaignSpec | str | Path, options: FalsifyOptions | None 
                 "first_failure": result.random.first_failure,
                 "failures": result.random.failures,
                 "least_score": float(result.random.scores.min()),
+                "campaign_failures": campaign_failures(spec, ev_r.records),
             }
         _curves_csv(out / "progress.csv", traces)
         from mj_transport.falsify.plots import plot_map, plot_progress
