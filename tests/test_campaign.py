@@ -1091,3 +1091,21 @@ def test_the_short_rod_warning_is_given_once_per_campaign_not_once_per_run(
     said = caplog.text + capfd.readouterr().err  # the parent's log and the workers' own stderr
     assert said.count("is less than twice the drones' collision radius") == 1, said
     assert all("warnings" not in r for r in result.records)  # runs.jsonl is as before
+
+
+@pytest.mark.skipif(not hasattr(os, "setpgrp"), reason="process groups are POSIX")
+def test_a_local_worker_leaves_the_terminals_process_group_so_ctrl_c_reaches_the_parent_alone() -> None:
+    """A terminal's Ctrl-C signals its whole foreground group; OSQP catches SIGINT during each
+    solve whatever the worker ignores ("Solver interrupted" on the terminal, the QP failed). The
+    workers run in their own group: the parent alone gets it, and stops them."""
+    backend = LocalBackend(1)
+    try:
+        backend._ensure()
+        pid = backend._pool[0].process.pid
+        assert pid is not None
+        deadline = time.monotonic() + 60
+        while os.getpgid(pid) != pid and time.monotonic() < deadline:  # the worker starts, then leaves
+            time.sleep(0.05)
+        assert os.getpgid(pid) == pid != os.getpgid(0)
+    finally:
+        backend.close()

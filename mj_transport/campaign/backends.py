@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing as mp
+import os
 import signal
 import socket
 import time
@@ -57,8 +58,16 @@ class Backend(Protocol):
 
 
 def _serve(conn: Connection) -> None:
-    """A local worker: runs the jobs it receives until it receives None."""
+    """A local worker: runs the jobs it receives until it receives None.
+
+    The worker leaves the terminal's foreground process group (its own group): a Ctrl-C at the
+    terminal reaches the parent alone, which stops the pool (:meth:`LocalBackend.close`).
+    Ignoring SIGINT is not enough: OSQP installs its own SIGINT handler for the length of each
+    solve, and a Ctrl-C there printed "Solver interrupted" on the terminal and failed that QP.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(os, "setpgrp"):  # POSIX
+        os.setpgrp()
     while True:
         job = conn.recv()
         if job is None:
