@@ -1109,3 +1109,24 @@ def test_a_local_worker_leaves_the_terminals_process_group_so_ctrl_c_reaches_the
         assert os.getpgid(pid) == pid != os.getpgid(0)
     finally:
         backend.close()
+
+
+def test_a_progress_callback_that_cannot_be_copied_runs_as_on_a_terminal(tmp_path: Path) -> None:
+    """On a terminal the command line's progress is a tqdm bar holding its stream: campaign.json's
+    options were made by dataclasses.asdict, which deep-copies every field, so `mj-transport
+    campaign` on a terminal stopped with "cannot pickle '_io.TextIOWrapper' object"."""
+    import threading
+
+    class Bar:  # like tqdm: it holds what cannot be copied
+        def __init__(self) -> None:
+            self.lock, self.calls = threading.Lock(), 0
+
+        def __call__(self, done: int, total: int, failing: int) -> None:
+            self.calls += 1
+
+    bar = Bar()
+    spec = load_spec(_spec(tmp_path, SMALL.format(runs=1).replace("duration = 2.0", "duration = 0.2")))
+    result = run_campaign(spec, CampaignOptions(workers=1, out=tmp_path / "o", progress=bar))
+    assert len(result.records) == 2 and bar.calls == 2
+    options = json.loads((tmp_path / "o" / "campaign.json").read_text())["options"]
+    assert "progress" not in options and options["workers"] == 1 and options["out"] == str(tmp_path / "o")

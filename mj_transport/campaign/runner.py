@@ -15,7 +15,7 @@ import math
 import os
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -228,7 +228,9 @@ def _store(out: Path, rec: dict[str, Any], fails: Sequence[str]) -> None:
 
 
 def _meta(spec: CampaignSpec, o: CampaignOptions) -> dict[str, Any]:
-    opts = {k: v for k, v in asdict(o).items() if k not in ("progress", "source")}
+    # Not asdict(o): it deep-copies every field, the progress callback too (the command line's
+    # tqdm bar on a terminal holds its stream, which cannot be copied: the campaign stopped there).
+    opts = {f.name: getattr(o, f.name) for f in fields(o) if f.name not in ("progress", "source")}
     opts["out"] = str(o.out)
     return {"provenance": provenance(spec), "options": opts}
 
