@@ -103,25 +103,33 @@ def test_rod_axial_load_sign(paper_plant: MujocoPlant) -> None:
         np.testing.assert_allclose(load, [sign * 2.0, sign * 2.0], rtol=1e-6)
 
 
-def test_the_logged_rod_load_equals_the_per_step_signal_bit_for_bit() -> None:
-    """log_signals keeps the forces and run_signals computes every step's rod load in one pass:
-    the same bits as signals()' load of each step (also past the rows made for the scenario's
-    steps, and from a reset on), and log_signals gives signals() less the load."""
-    s = load_scenario("paper", {"plant.kind": "mujoco", "duration": 0.05})
+_KEPT = ("rod_axial_load", "contact_steps", "penetration", "other_contact_steps")  # run_signals gives them
+
+
+def test_the_logged_rod_load_and_contacts_equal_the_per_step_signals_bit_for_bit() -> None:
+    """log_signals keeps the forces and the contact rows, and run_signals gives every step's rod
+    load (computed in one pass) and contact signals: the same bits as signals() of each step
+    (also past the rows made for the scenario's steps, and from a reset on, where a run before it
+    touched the obstacle), and log_signals gives signals() less those."""
+    s = load_scenario("paper", {"plant.kind": "mujoco", "duration": 0.3})
     plant = MujocoPlant(s)
-    rng = np.random.default_rng(3)
-    for steps in (s.steps + 3, 4):  # the rows grow; a reset starts them again
-        xs, loads = [plant.reset()], []
+    toward = np.tile([3.5, 2.5, 2.0], 2)  # toward obstacle 2: contacts from step 130 on
+    for steps, push in ((s.steps + 150, True), (160, False)):  # the rows grow; a reset starts them again
+        xs, kept = [plant.reset()], {name: [] for name in _KEPT}
         for _ in range(steps):
-            xs.append(plant.step(rng.uniform(-8.0, 8.0, size=6)))
+            xs.append(plant.step(toward if push else np.zeros(6)))  # then hover: no contact
             full, logged = plant.signals(), plant.log_signals()
-            assert list(logged) == [name for name in full if name != "rod_axial_load"]
+            assert list(logged) == [name for name in full if name not in _KEPT]
             assert all(np.array_equal(logged[name], full[name]) for name in logged)
-            loads.append(full["rod_axial_load"].copy())
+            for name in _KEPT:
+                kept[name].append(full[name].copy())
         series = {"x": np.array(xs), "qpos": np.zeros((steps + 1, plant.model.nq))}
-        np.testing.assert_array_equal(plant.run_signals(series)["rod_axial_load"], np.array(loads))
+        out = plant.run_signals(series)
+        for name in _KEPT:
+            np.testing.assert_array_equal(out[name], np.array(kept[name]), err_msg=name)
+        assert (np.array(kept["contact_steps"]).sum() > 0) == push  # the first run touched, the second not
     plant.reset()
-    assert "rod_axial_load" not in plant.run_signals(series)  # no step logged since the reset
+    assert not set(_KEPT) & set(plant.run_signals(series))  # no step logged since the reset
 
 
 def test_contact_with_obstacle_is_counted() -> None:

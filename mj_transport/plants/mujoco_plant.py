@@ -203,11 +203,17 @@ class MujocoPlant:
         self._state_view = d.sensordata[self._state_slice]
         b1, b2 = (int(b) for b in self._drone_bodies)
         self._cfrc_drones = (d.cfrc_int[b1, 3:6], d.cfrc_int[b2, 3:6])
+        # Both drones' forces as one (2, 3) view where the bodies are consecutive: one row copy.
+        self._cfrc_pair = d.cfrc_int[b1 : b1 + 2, 3:6] if b2 == b1 + 1 else None
         self._act_force = d.actuator_force[self._act_slice]
-        # What log_signals keeps of each step for the rod load (rod_axial_loads after the run):
-        # both drones' interaction forces and the actuator forces, rows grown as needed.
+        # What log_signals keeps of each step (rows grown as needed): for the rod load
+        # (rod_axial_loads after the run) both drones' interaction forces and the actuator forces;
+        # the contact signals, rows of zeros written only after a step with a contact.
         self._load_f_int = np.empty((scenario.steps, 2, 3))
         self._load_f_act = np.empty((scenario.steps, 6))
+        self._contact_rows = np.zeros((scenario.steps, self.n_obs))
+        self._penetration_rows = np.zeros((scenario.steps, self.n_obs))
+        self._other_rows = np.zeros(scenario.steps)
         self._load_rows = 0
         self._qpos, self._qvel = d.qpos, d.qvel
         self._saved = np.empty(mujoco.mj_stateSize(m, _SAVED_STATE))  # the control step's start
@@ -223,6 +229,10 @@ class MujocoPlant:
         self._take_warnings()
         self._reset_step_signals()
         self._step_index = 0  # control steps taken; MuJoCo's own clock restarts when it resets
+        n = self._load_rows
+        self._contact_rows[:n] = 0.0  # the rows a run before the reset wrote: zeros again
+        self._penetration_rows[:n] = 0.0
+        self._other_rows[:n] = 0.0
         self._load_rows = 0
         self.disturbances.reset()
         self._set_drag(np.asarray(self.scenario.plant.drag, dtype=float))
@@ -319,27 +329,34 @@ class MujocoPlant:
         }
 
     def log_signals(self) -> dict[str, FloatArray]:
-        """:meth:`signals` for the loop's log, less ``rod_axial_load``: its forces are kept (three
-        row copies) and :meth:`run_signals` computes every step's load in one pass, the same
-        bits. Computed here, on Python floats, the load cost 2-2.4 us a step, the copies
-        about 0.6 us (timeit, in a slow hour).
+        """:meth:`signals` for the loop's log, less what :meth:`run_signals` gives after the run
+        from what is kept here: ``rod_axial_load`` (its forces are kept, two row copies, and
+        every step's load is computed in one pass, the same bits) and the contact signals
+        (``contact_steps``, ``penetration``, ``other_contact_steps``: rows of zeros, written only
+        after a step with a contact, as they are zero otherwise). Computed here, on Python floats,
+        the load cost 2-2.4 us a step, the copies about 0.6 us (timeit, in a slow hour); the
+        loop's three contact rows cost about 1 us a step.
         """
         i = self._load_rows
         if i == len(self._load_f_act):  # more steps than the scenario's (the loop takes exactly those)
             more = max(i, 1)
             self._load_f_int = np.concatenate((self._load_f_int, np.empty((more, 2, 3))))
             self._load_f_act = np.concatenate((self._load_f_act, np.empty((more, 6))))
-        self._load_f_int[i, 0] = self._cfrc_drones[0]
-        self._load_f_int[i, 1] = self._cfrc_drones[1]
+            self._contact_rows = np.concatenate((self._contact_rows, np.zeros((more, self.n_obs))))
+            self._penetration_rows = np.concatenate((self._penetration_rows, np.zeros((more, self.n_obs))))
+            self._other_rows = np.concatenate((self._other_rows, np.zeros(more)))
+        if self._cfrc_pair is not None:
+            self._load_f_int[i] = self._cfrc_pair
+        else:
+            self._load_f_int[i, 0] = self._cfrc_drones[0]
+            self._load_f_int[i, 1] = self._cfrc_drones[1]
         self._load_f_act[i] = self._act_force
+        if self._dirty:  # a transport contact in this step (a step without one leaves them all zero)
+            self._contact_rows[i] = self._contact_steps
+            self._penetration_rows[i] = self._penetration
+            self._other_rows[i] = self._other_steps
         self._load_rows = i + 1
-        return {
-            "qpos": self._qpos,
-            "qvel": self._qvel,
-            "contact_steps": self._contact_steps,
-            "penetration": self._penetration,
-            "other_contact_steps": self._other_steps,
-        }
+        return {"qpos": self._qpos, "qvel": self._qvel}
 
     def initial_signals(self) -> dict[str, FloatArray]:
         """``qpos`` (nq,) and ``qvel`` (nv,) at the start."""
@@ -350,7 +367,8 @@ class MujocoPlant:
         ``mj_geomDistance`` measures between the transport's collision geoms and each obstacle;
         with the steps since :meth:`reset` logged through :meth:`log_signals`, their
         ``rod_axial_load`` (K, 2) [N] (see :meth:`signals`), from the states ``x`` (K + 1, 12)
-        after each step and the forces kept.
+        after each step and the forces kept, and their ``contact_steps`` (K, n_obs),
+        ``penetration`` (K, n_obs) and ``other_contact_steps`` (K,), as :meth:`signals` gave them.
         """
         out = {
             "geometric_clearance": geometric_clearance(
@@ -360,6 +378,9 @@ class MujocoPlant:
         n = self._load_rows
         if n:
             out["rod_axial_load"] = rod_axial_loads(series["x"][1 : n + 1], self._load_f_int[:n], self._load_f_act[:n])
+            out["contact_steps"] = self._contact_rows[:n].copy()
+            out["penetration"] = self._penetration_rows[:n].copy()
+            out["other_contact_steps"] = self._other_rows[:n].copy()
         return out
 
     def close(self) -> None:
