@@ -301,3 +301,24 @@ def test_a_rod_shorter_than_the_drones_says_their_geometry_overlaps(
         assert len(lines) == int(warned), lines
         if warned:
             assert f"{length:g} m" in lines[0] and f"{2 * run.collision_radius:.3f} m" in lines[0], lines
+
+
+def test_the_drag_schedule_sets_the_actuator_bias_of_every_step() -> None:
+    """The plant rewrites the actuators' drag bias only at the steps where the schedule changes it
+    (a set of steps made once): during every step the bias is -theta of that step, with a value at
+    t = 0, a return to the starting drag, past the scenario's steps and again after a reset."""
+    drag = [1.0, 1.1, 1.2, 1.3, 1.4, 1.5]
+    sched = [[0.0, [0.4] * 6], [0.05, drag], [0.08, [0.7, 0.7, 0.7, 0.2, 0.2, 0.2]]]
+    s = load_scenario(
+        "paper", {"plant.kind": "mujoco", "duration": 0.1, "plant.drag": drag, "plant.drag_schedule": sched}
+    )
+    plant = MujocoPlant(s)
+    theta = plant.disturbances.theta_steps
+    assert sorted(plant._drag_changes) == [0, 5, 8]
+    bias = plant.model.actuator_biasprm[plant._act_slice, 2]
+    for _ in range(2):
+        plant.reset()
+        assert np.array_equal(bias, -np.asarray(drag))
+        for k in range(s.steps + 4):
+            plant.step(np.zeros(6))
+            assert np.array_equal(bias, -theta[min(k, s.steps - 1)]), k
