@@ -296,8 +296,10 @@ def _run(
     applied = np.empty((K, 6)) if dist.shapes_input else None
     steps: list[Any] = []  # what each step returned; turned into arrays after the loop
     bound = _BoundRatio(dist, K)
-    timing = {"controller_us": np.empty(K), "plant_us": np.empty(K), "log_us": np.empty(K)}
-    controller_us, plant_us, log_us = timing["controller_us"], timing["plant_us"], timing["log_us"]
+    # The clock at each step's start, after the controller and after the plant, one tuple a step
+    # (an append: 0.08 us against 0.22 for three array writes), turned into timings after the run.
+    stamps: list[tuple[float, float, float]] = []
+    stamp = stamps.append
     # The plant's signals go straight into arrays allocated when a name is first seen (K + 1 rows
     # for those it also has at the start, K rows otherwise); a plant may hand out views of its
     # buffers, since each value is copied into its row at once.
@@ -335,12 +337,19 @@ def _run(
             if isinstance(s, ControlStep):  # copied into the chunk; the N x p estimates of every step are not kept
                 s.theta_models = None
         steps.append(s.copy() if isinstance(s, np.ndarray) else s)  # a bare array may be a reused buffer
-        controller_us[k] = (t1 - t0) * 1e6
-        plant_us[k] = (t2 - t1) * 1e6
-        log_us[k] = (clock() - t2) * 1e6  # disturbance, signals, log rows
+        stamp((t0, t1, t2))
         if progress is not None and (k % report_every == 0 or k == K - 1):
             progress(k + 1, K)
-    wall = clock() - wall0
+    end = clock()
+    wall = end - wall0
+    clocks = np.array(stamps).reshape(K, 3)
+    starts, after_controller, after_plant = clocks[:, 0], clocks[:, 1], clocks[:, 2]
+    timing = {
+        "controller_us": (after_controller - starts) * 1e6,
+        "plant_us": (after_plant - after_controller) * 1e6,
+        # disturbance, signals, log rows (and progress): from the plant's return to the next step
+        "log_us": (np.append(starts[1:], end) - after_plant) * 1e6,
+    }
 
     arrays: dict[str, np.ndarray] = {"t": np.arange(K + 1) * dt, "x": xs}
     if ys is not None:
