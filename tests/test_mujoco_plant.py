@@ -232,6 +232,12 @@ def test_physics_steps_in_one_call_give_the_same_run_and_every_contact() -> None
 
     import mujoco
 
+    def integration_state(plant: MujocoPlant) -> np.ndarray:
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        out = np.empty(mujoco.mj_stateSize(plant.model, spec))
+        mujoco.mj_getState(plant.model, plant.data, out, spec)
+        return out
+
     touched = 0
     inputs = [np.tile([3.5, 2.5, 2.0], 2)] * 150 + [np.array([0, 0, -5.0, 0, 0, -5.0])] * 150  # obstacle, then floor
     try:
@@ -240,6 +246,8 @@ def test_physics_steps_in_one_call_give_the_same_run_and_every_contact() -> None
             slow._dirty = True  # one physics step at a time, always
             xs, xf = slow.step(u), fast.step(u)
             assert np.array_equal(xs, xf)
+            # All of MuJoCo's state, inputs and warm start included: a redo restores what it needs.
+            assert np.array_equal(integration_state(slow), integration_state(fast))
             a, b = slow.signals(), fast.signals()
             for key in ("contact_steps", "penetration", "other_contact_steps", "qvel", "rod_axial_load"):
                 assert np.array_equal(a[key], b[key]), key

@@ -69,7 +69,12 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 _STATE_SENSORS = ("drone1_pos", "drone1_vel", "drone2_pos", "drone2_vel")
-_SAVED_STATE = mujoco.mjtState.mjSTATE_INTEGRATION  # all that mj_step reads and writes
+# What a redone control step restores: all that mj_step writes (time, positions, velocities,
+# actuator, history, plugin and plastic state, the solver's warm start). The inputs (ctrl, applied
+# forces, mocap, equality activity, userdata: mjSTATE_USER) it only reads, and the step leaves
+# them as they were, so saving them too (mjSTATE_INTEGRATION, 82 numbers on paper against 40)
+# only cost time: mj_getState 1.36-1.45 against 0.76-0.82 us (timeit).
+_SAVED_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS | mujoco.mjtState.mjSTATE_WARMSTART
 
 
 def _id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
