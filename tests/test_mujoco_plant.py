@@ -90,6 +90,21 @@ def test_huge_input_raises_with_time_and_warning(paper_plant: MujocoPlant) -> No
     paper_plant.step(np.zeros(6))
 
 
+@pytest.mark.parametrize(("field", "index", "value"), [("qpos", 0, np.nan), ("qvel", 3, np.inf), ("qpos", 2, 2e10)])
+def test_a_non_finite_state_raises_through_mujocos_warning(
+    paper_plant: MujocoPlant, field: str, index: int, value: float
+) -> None:
+    """The plant checks MuJoCo's warnings alone: a NaN, infinite or huge (beyond 1e10) position
+    or velocity warns (MuJoCo checks both in every physics step), and the step raises naming its
+    time and the warning."""
+    paper_plant.reset()
+    paper_plant.step(np.zeros(6))
+    getattr(paper_plant.data, field)[index] = value
+    with pytest.raises(PlantDivergedError, match=r"from t = 0\.010 s to 0\.020 s.*mjWARN_BAD"):
+        paper_plant.step(np.zeros(6))
+    paper_plant.reset()
+
+
 def test_rod_axial_load_sign(paper_plant: MujocoPlant) -> None:
     m1, m2 = paper_plant.model_masses
     for sign in (1.0, -1.0):

@@ -28,7 +28,7 @@ step (the same calls from the same state give the same numbers, and the step aft
 goes that way at once). No contact of any physics step goes unseen. Sensors (the state and the rod
 forces) are computed in the last physics step of a control step only: nothing in the dynamics reads
 them. Collisions are the explicit pairs of :mod:`mj_transport.mjcf_model` (transport against
-obstacles and floor). After each control step, any new MuJoCo warning or a non-finite state raises
+obstacles and floor). After each control step, any new MuJoCo warning (a non-finite state warns) raises
 :class:`PlantDivergedError` naming the simulated time and the warning: MuJoCo would otherwise reset
 the state silently.
 """
@@ -427,10 +427,14 @@ class MujocoPlant:
         return u
 
     def _end_step(self, u: FloatArray) -> FloatArray:
-        """Raises on new MuJoCo warnings or a non-finite state, advances the clock, returns the state."""
-        if self._warning_view.tobytes() != self._warning_bytes or not math.isfinite(
-            self._state_view.dot(self._state_view)
-        ):
+        """Raises on new MuJoCo warnings, advances the clock, returns the state.
+
+        A non-finite state warns: the step's last call, ``mj_step1``, begins by checking qpos and
+        qvel (``mjWARN_BADQPOS``/``BADQVEL`` for NaN, infinity or beyond 1e10), and the state
+        sensors are computed from those numbers after it, so they are finite when no warning came
+        (the dot product of the state that checked it again cost 0.3-0.4 us a step).
+        """
+        if self._warning_view.tobytes() != self._warning_bytes:
             self._raise_diverged(u)
         self._step_index += 1
         return self._state_view.copy()
