@@ -304,7 +304,8 @@ def _run(
     # for those it also has at the start, K rows otherwise); a plant may hand out views of its
     # buffers, since each value is copied into its row at once.
     plant_series = _Series(K)
-    for name, value in plant.initial_signals().items():
+    initial_signals = getattr(plant, "log_initial_signals", plant.initial_signals)  # optional, as log_signals
+    for name, value in initial_signals().items():
         plant_series.add(name, value, per_state=True)
     step_signals = getattr(plant, "log_signals", plant.signals)  # the optional method of the Plant protocol
     report_every = max(1, K // 100)
@@ -357,6 +358,7 @@ def _run(
     arrays["rod_length"] = np.linalg.norm(xs[:, 0:3] - xs[:, 6:9], axis=1)
     arrays["clearance"] = segment_clearances(xs[:, 0:3], xs[:, 6:9], centers, radii)
     arrays.update(_step_arrays(steps, len(radii)))
+    steps.clear()  # the steps' objects are arrays now: freed before the plant's run signals are made
     arrays.update(timing)
     ratio = bound.ratios()
     if len(ratio):

@@ -118,33 +118,38 @@ def test_rod_axial_load_sign(paper_plant: MujocoPlant) -> None:
         np.testing.assert_allclose(load, [sign * 2.0, sign * 2.0], rtol=1e-6)
 
 
-_KEPT = ("rod_axial_load", "contact_steps", "penetration", "other_contact_steps")  # run_signals gives them
+_KEPT = ("rod_axial_load", "contact_steps", "penetration", "other_contact_steps")  # one row a step
+_STATES = ("qpos", "qvel")  # one row a state, the start's first
 
 
-def test_the_logged_rod_load_and_contacts_equal_the_per_step_signals_bit_for_bit() -> None:
-    """log_signals keeps the forces and the contact rows, and run_signals gives every step's rod
-    load (computed in one pass) and contact signals: the same bits as signals() of each step
-    (also past the rows made for the scenario's steps, and from a reset on, where a run before it
-    touched the obstacle), and log_signals gives signals() less those."""
+def test_the_logged_states_load_and_contacts_equal_the_per_step_signals_bit_for_bit() -> None:
+    """log_signals and log_initial_signals give nothing: the plant keeps the forces, the contact
+    rows and the start of every step, and run_signals gives every state's qpos and qvel (the
+    start's included), every step's rod load (computed in one pass) and contact signals: the same
+    bits as initial_signals() and signals() of each step, also past the rows made for the
+    scenario's steps, and from a reset on, where a run before it touched the obstacle."""
     s = load_scenario("paper", {"plant.kind": "mujoco", "duration": 0.3})
     plant = MujocoPlant(s)
     toward = np.tile([3.5, 2.5, 2.0], 2)  # toward obstacle 2: contacts from step 130 on
     for steps, push in ((s.steps + 150, True), (160, False)):  # the rows grow; a reset starts them again
-        xs, kept = [plant.reset()], {name: [] for name in _KEPT}
+        xs = [plant.reset()]
+        assert plant.log_initial_signals() == {}
+        kept: dict[str, list[np.ndarray]] = {name: [] for name in _KEPT}
+        kept.update({name: [value] for name, value in plant.initial_signals().items()})
         for _ in range(steps):
             xs.append(plant.step(toward if push else np.zeros(6)))  # then hover: no contact
-            full, logged = plant.signals(), plant.log_signals()
-            assert list(logged) == [name for name in full if name not in _KEPT]
-            assert all(np.array_equal(logged[name], full[name]) for name in logged)
-            for name in _KEPT:
+            full = plant.signals()
+            assert plant.log_signals() == {} and set(full) == {*_KEPT, *_STATES}
+            for name in full:
                 kept[name].append(full[name].copy())
-        series = {"x": np.array(xs), "qpos": np.zeros((steps + 1, plant.model.nq))}
-        out = plant.run_signals(series)
-        for name in _KEPT:
+        out = plant.run_signals({"x": np.array(xs)})
+        for name in (*_KEPT, *_STATES):
             np.testing.assert_array_equal(out[name], np.array(kept[name]), err_msg=name)
+        assert out["geometric_clearance"].shape == (steps + 1, len(s.obstacles))
         assert (np.array(kept["contact_steps"]).sum() > 0) == push  # the first run touched, the second not
     plant.reset()
-    assert not set(_KEPT) & set(plant.run_signals(series))  # no step logged since the reset
+    out = plant.run_signals({"x": np.array(xs[:1])})
+    assert not set(_KEPT) & set(out) and out["qpos"].shape == (1, plant.model.nq)  # no step since the reset
 
 
 def test_contact_with_obstacle_is_counted() -> None:

@@ -59,7 +59,10 @@ class Plant(Protocol):
     after every step instead of :meth:`signals`: the same signals less those the plant computes
     after the run, in :meth:`run_signals`, from what it kept at each of these calls since
     :meth:`reset` (the MuJoCo plant's rod load: one pass over the run instead of a computation
-    per step). Without it the loop logs :meth:`signals`.
+    per step). Without it the loop logs :meth:`signals`. Likewise ``log_initial_signals()``, where
+    a plant has it, replaces :meth:`initial_signals` in the log: the signals of the start less
+    those :meth:`run_signals` gives for every state (the MuJoCo plant's ``qpos`` and ``qvel``,
+    read after the run from the start of every step it saves anyway).
     """
 
     kind: str

@@ -147,6 +147,9 @@ class MujocoPlant:
     """
 
     kind = "mujoco"
+    # step() saves every control step's start (a subclass with its own step() that does not sets
+    # it False): the log's qpos and qvel are then read from those rows (run_signals).
+    _keeps_starts = True
 
     def __init__(self, scenario: Scenario, model: mujoco.MjModel | None = None) -> None:
         """Sets it up.
@@ -229,7 +232,13 @@ class MujocoPlant:
         self._other_rows = np.zeros(scenario.steps)
         self._load_rows = 0
         self._qpos, self._qvel = d.qpos, d.qvel
-        self._saved = np.empty(mujoco.mj_stateSize(m, _SAVED_STATE))  # the control step's start
+        # The saved start of every control step since the reset, row k the state after k steps
+        # (the last written by run_signals): what a redone step restores, and where the log's
+        # qpos and qvel of every state are read after the run, so the loop copies no row of them.
+        start = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_TIME)  # the state is time, qpos, qvel, ...
+        self._qpos_cols = slice(start, start + m.nq)
+        self._qvel_cols = slice(start + m.nq, start + m.nq + m.nv)
+        self._starts = np.empty((scenario.steps + 1, mujoco.mj_stateSize(m, _SAVED_STATE)))
         self.reset()
 
     # --- Plant protocol ------------------------------------------------------------------------
@@ -268,18 +277,22 @@ class MujocoPlant:
         self.force_map(u, self._ctrl_view)
         if self._gust is not None:
             self._ctrl_view += self._gust[min(self._step_index, len(self._gust) - 1)]
+        k = self._step_index
+        if k == len(self._starts):  # more steps than the scenario's (the loop takes exactly those)
+            self._starts = np.concatenate((self._starts, np.empty_like(self._starts)))
+        saved = self._starts[k]
+        mujoco.mj_getState(m, d, saved, _SAVED_STATE)
         if self.n_sub > 2 and not touched:
             # Every physics step in C, at once; MuJoCo's high-water mark of the contact count
             # (maxuse_con, raised by the collision of each physics step) says whether any of
             # them had a contact. None had (the rule): done. One had: back to the start of the
             # control step and again one physics step at a time, reading every step's contacts
             # (the same calls from the same state: the same numbers).
-            mujoco.mj_getState(m, d, self._saved, _SAVED_STATE)
             d.maxuse_con = 0
             self._physics(m, d, record=False)
             if d.maxuse_con == 0:
                 return self._end_step(u)
-            mujoco.mj_setState(m, d, self._saved, _SAVED_STATE)
+            mujoco.mj_setState(m, d, saved, _SAVED_STATE)
             # The warnings as they were (a new one raises in _end_step, so they were the counts
             # last checked): the redo's warnings are then counted once.
             self._warning_view[:] = self._warning_counts
@@ -369,25 +382,39 @@ class MujocoPlant:
             self._penetration_rows[i] = self._penetration
             self._other_rows[i] = self._other_steps
         self._load_rows = i + 1
-        return {"qpos": self._qpos, "qvel": self._qvel}
+        return {} if self._keeps_starts else {"qpos": self._qpos, "qvel": self._qvel}
 
     def initial_signals(self) -> dict[str, FloatArray]:
         """``qpos`` (nq,) and ``qvel`` (nv,) at the start."""
         return {"qpos": self.data.qpos.copy(), "qvel": self.data.qvel.copy()}
 
+    def log_initial_signals(self) -> dict[str, FloatArray]:
+        """:meth:`initial_signals` for the loop's log, less ``qpos`` and ``qvel``: :meth:`run_signals`
+        gives them for every state, from the saved start of every step."""
+        return {} if self._keeps_starts else self.initial_signals()
+
     def run_signals(self, series: dict[str, FloatArray]) -> dict[str, FloatArray]:
-        """``geometric_clearance`` (K + 1, n_obs) [m]: for every recorded ``qpos``, the least distance
+        """``qpos`` (K + 1, nq) and ``qvel`` (K + 1, nv) of the start and of every step since
+        :meth:`reset` (from the saved starts of the steps and the state now; with
+        ``_keeps_starts`` False, the ``series["qpos"]`` logged from :meth:`signals` instead);
+        ``geometric_clearance`` (K + 1, n_obs) [m]: for every ``qpos``, the least distance
         ``mj_geomDistance`` measures between the transport's collision geoms and each obstacle;
         with the steps since :meth:`reset` logged through :meth:`log_signals`, their
         ``rod_axial_load`` (K, 2) [N] (see :meth:`signals`), from the states ``x`` (K + 1, 12)
         after each step and the forces kept, and their ``contact_steps`` (K, n_obs),
         ``penetration`` (K, n_obs) and ``other_contact_steps`` (K,), as :meth:`signals` gave them.
         """
-        out = {
-            "geometric_clearance": geometric_clearance(
-                self.model, series["qpos"], self.obstacle_geoms, self.transport_geoms
-            )
-        }
+        out: dict[str, FloatArray] = {}
+        if self._keeps_starts:
+            n = self._step_index
+            if n == len(self._starts):
+                self._starts = np.concatenate((self._starts, np.empty((1, self._starts.shape[1]))))
+            mujoco.mj_getState(self.model, self.data, self._starts[n], _SAVED_STATE)  # the state now
+            states = self._starts[: n + 1]
+            out["qpos"] = states[:, self._qpos_cols].copy()
+            out["qvel"] = states[:, self._qvel_cols].copy()
+        qpos = out["qpos"] if self._keeps_starts else series["qpos"]
+        out["geometric_clearance"] = geometric_clearance(self.model, qpos, self.obstacle_geoms, self.transport_geoms)
         n = self._load_rows
         if n:
             out["rod_axial_load"] = rod_axial_loads(series["x"][1 : n + 1], self._load_f_int[:n], self._load_f_act[:n])

@@ -350,6 +350,7 @@ class QuadrotorPlant(MujocoPlant):
     """
 
     kind = "quadrotor"
+    _keeps_starts = False  # its step() saves no start: qpos and qvel are logged from signals()
 
     def __init__(self, scenario: Scenario, options: QuadrotorOptions | None = None) -> None:
         """Sets it up.
