@@ -211,16 +211,17 @@ class ObstacleBarriers:
             t = self._kernel(
                 x, self.centers, self.radii, im1, im2, p.gamma, p.alpha, p.include_eps_rate, theta_hat, phi
             )
-            return BarrierRows(t[:, 0], t[:, 1], t[:, 2], t[:, 3], t[:, 4:10], t[:, 10:16]), -t[:, 4:10], t[:, 16]
+            return BarrierRows(t[:, 0], t[:, 1], t[:, 2], t[:, 3], t[:, 4:10], t[:, 10:16]), t[:, 17:23], t[:, 16]
         if self.count >= VECTOR_MIN or self._force_weights is not None:
             rows = self.rows(x)
             G, b = self.constraints(rows, theta_hat, phi)
             return rows, G, b
         rows, t = self._scalar_table(x, theta_hat.tolist(), phi)
-        return rows, -rows.Lg, t[:, 16]
+        return rows, t[:, 17:23], t[:, 16]
 
     def _scalar_table(self, x: FloatArray, theta: list[float] | None, phi: float) -> tuple[BarrierRows, FloatArray]:
-        """The scalar loop: the rows and, with ``theta``, b of (36) in column 16 of the table."""
+        """The scalar loop: the rows and, with ``theta``, b of (36) in column 16 of the table and
+        G = -L_g h1 in columns 17-22 (negated entry by entry: a slice, not a numpy call, per step)."""
         x1x, x1y, x1z, v1x, v1y, v1z, x2x, x2y, x2z, v2x, v2y, v2z = x.tolist()
         ax, ay, az = x1x - x2x, x1y - x2y, x1z - x2z  # x12
         bx, by, bz = v1x - v2x, v1y - v2y, v1z - v2z  # v12
@@ -234,7 +235,7 @@ class ObstacleBarriers:
         y1x, y1y, y1z = -v1x * self._inv_m[0], -v1y * self._inv_m[0], -v1z * self._inv_m[0]
         y2x, y2y, y2z = -v2x * self._inv_m[1], -v2y * self._inv_m[1], -v2z * self._inv_m[1]
         t1x, t1y, t1z, t2x, t2y, t2z = theta if theta is not None else (0.0,) * 6
-        table: list[float] = []  # per obstacle: eps, h, h1, Lf, Lg (6), LY (6) [, b], one flat list
+        table: list[float] = []  # per obstacle: eps, h, h1, Lf, Lg (6), LY (6) [, b, G (6)], one flat list
         for (cx, cy, cz), r in zip(self._centers, self._radii, strict=True):
             wx, wy, wz = cx - x2x, cy - x2y, cz - x2z  # o - x2
             s_ = wx * ax + wy * ay + wz * az
@@ -262,9 +263,9 @@ class ObstacleBarriers:
             if theta is not None:  # b = L_f h1 + L_Y h1 theta - ||L_Y h1|| phi + alpha h1 of (36)
                 ly_theta = l1x * t1x + l1y * t1y + l1z * t1z + l2x * t2x + l2y * t2y + l2z * t2z
                 ly_norm = math.sqrt(l1x * l1x + l1y * l1y + l1z * l1z + l2x * l2x + l2y * l2y + l2z * l2z)
-                row += (lf + ly_theta - ly_norm * phi + alpha * h1,)
+                row += (lf + ly_theta - ly_norm * phi + alpha * h1, -g1x, -g1y, -g1z, -g2x, -g2y, -g2z)
             table += row
-        t = np.array(table, dtype=float).reshape(self.count, 16 if theta is None else 17)
+        t = np.array(table, dtype=float).reshape(self.count, 16 if theta is None else 23)
         return BarrierRows(t[:, 0], t[:, 1], t[:, 2], t[:, 3], t[:, 4:10], t[:, 10:16]), t
 
     def constraints(self, rows: BarrierRows, theta_hat: FloatArray, phi: float) -> tuple[FloatArray, FloatArray]:

@@ -56,12 +56,12 @@ def barrier_table(
     theta: FloatArray,
     phi: float,
 ) -> FloatArray:
-    """Per obstacle: eps, h, h1, L_f h1, L_g h1 (6), L_Y h1 (6), b of (36); shape (n, 17).
+    """Per obstacle: eps, h, h1, L_f h1, L_g h1 (6), L_Y h1 (6), b of (36), G = -L_g h1 (6); shape (n, 23).
 
     ``theta`` is the drag estimate, shape (6,) (the rows without the force columns).
     """
     n = centers.shape[0]
-    out = np.empty((n, 17))
+    out = np.empty((n, 23))
     x1x, x1y, x1z, v1x, v1y, v1z = x[0], x[1], x[2], x[3], x[4], x[5]
     x2x, x2y, x2z, v2x, v2y, v2z = x[6], x[7], x[8], x[9], x[10], x[11]
     ax, ay, az = x1x - x2x, x1y - x2y, x1z - x2z
@@ -101,6 +101,7 @@ def barrier_table(
         row[4], row[5], row[6], row[7], row[8], row[9] = g1x, g1y, g1z, g2x, g2y, g2z
         row[10], row[11], row[12], row[13], row[14], row[15] = l1x, l1y, l1z, l2x, l2y, l2z
         row[16] = lf + ly_theta - ly_norm * phi + alpha * h1
+        row[17], row[18], row[19], row[20], row[21], row[22] = -g1x, -g1y, -g1z, -g2x, -g2y, -g2z
     return out
 
 

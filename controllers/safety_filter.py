@@ -60,7 +60,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers.active_set import VECTOR_MIN, ActiveSetSolution, dot6, solve_hard_qp, unit_list_rows
+from controllers.active_set import VECTOR_MIN, ActiveSetSolution, solve_hard_qp, unit_list_rows
 from controllers.one_row import OneRowSolution, solve_one_row
 from controllers.qp import NON_FINITE, ROW_FLOOR, QpProblem, QpResult, QpSettings
 
@@ -384,7 +384,12 @@ class SafetyFilterQp(_FixedCost):
                 if max(map(abs, u_list)) <= self.u_max:
                     if self.n_obs < VECTOR_MIN:  # the ACBF rows as Python floats, kept for the active set
                         G_rows, b_list = G.tolist(), b.tolist()
-                        meets = all(dot6(g, u_list) <= bi for g, bi in zip(G_rows, b_list, strict=True))
+                        u1, u2, u3, u4, u5, u6 = u_list
+                        meets = True
+                        for (g1, g2, g3, g4, g5, g6), bi in zip(G_rows, b_list, strict=True):  # dot6, inlined
+                            if not g1 * u1 + g2 * u2 + g3 * u3 + g4 * u4 + g5 * u5 + g6 * u6 <= bi:
+                                meets = False
+                                break
                     else:
                         meets = bool((G @ np.array(u_list) <= b).all())
                     if meets:
