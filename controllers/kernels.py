@@ -8,7 +8,10 @@ Each kernel is the Python-float arithmetic of its module, operation for operatio
 - :func:`bank_errors`: :math:`\|\omega_j\|^2` and the velocity part of :math:`\omega_j` (5) of
   every model, :meth:`controllers.identification.IdentificationBank.squared_errors`;
 - :func:`bank_advance`: the Euler step of the update law (10) of every model and of the filters
-  (3)-(4), entry by entry.
+  (3)-(4), entry by entry;
+- :func:`index_value` and :func:`index_advance`: the performance index (16) of every model and
+  the rectangle step of its integral, :class:`controllers.switching.PerformanceIndex` (one loop
+  each instead of two or three numpy calls, whose cost is per call).
 
 The math is written out in those modules; here it is only compiled. Without ``fastmath`` LLVM
 keeps IEEE order (no reassociation, no fused multiply-add), so each kernel returns the same bits
@@ -37,6 +40,8 @@ __all__ = [
     "barrier_table",
     "clf_row",
     "compiled",
+    "index_advance",
+    "index_value",
 ]
 
 KERNELS = ("python", "numba")
@@ -241,6 +246,21 @@ def bank_advance(
     return theta, new_o, new_w, new_z
 
 
+def index_value(sq: FloatArray, integral: FloatArray, alpha: float, beta: float) -> FloatArray:
+    r""":math:`J_j = \alpha\|\omega_j\|^2 + \beta I_j` of every model, shape (N,) (``sq`` and ``integral`` (N,))."""
+    n = sq.shape[0]
+    J = np.empty(n)
+    for j in range(n):
+        J[j] = alpha * sq[j] + beta * integral[j]
+    return J
+
+
+def index_advance(integral: FloatArray, sq: FloatArray, dt: float) -> None:
+    r""":math:`I_j \leftarrow I_j + \|\omega_j\|^2\Delta t` in place (the paper's (16), no forgetting)."""
+    for j in range(sq.shape[0]):
+        integral[j] += sq[j] * dt
+
+
 @dataclass(frozen=True)
 class Kernels:
     """The compiled kernels (see the module docstring)."""
@@ -249,6 +269,8 @@ class Kernels:
     clf_row: Any
     bank_errors: Any
     bank_advance: Any
+    index_value: Any
+    index_advance: Any
 
 
 @cache
@@ -263,7 +285,9 @@ def compiled() -> Kernels:
     def jit(f: Any) -> Any:
         return numba.njit(cache=True, nogil=True)(f)
 
-    kernels = Kernels(*(jit(f) for f in (barrier_table, clf_row, bank_errors, bank_advance)))
+    kernels = Kernels(
+        *(jit(f) for f in (barrier_table, clf_row, bank_errors, bank_advance, index_value, index_advance))
+    )
     _warm(kernels)
     return kernels
 
@@ -283,3 +307,5 @@ def _warm(k: Kernels) -> None:
     k.bank_advance(
         x, np.zeros(6), 0.01, np.zeros(12), np.ones(6), np.zeros(0), np.zeros((6, 2)), ev, 0.01, 1.0, 1.0, np.ones(6)
     )
+    k.index_value(np.ones(2), np.zeros(2), 1.0, 1.0)
+    k.index_advance(np.zeros(2), np.ones(2), 0.01)

@@ -48,6 +48,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from controllers.kernels import Kernels
+
 __all__ = ["JumpDetector", "LogicSwitch", "PerformanceIndex", "SwitchingParams"]
 
 FloatArray = NDArray[np.float64]
@@ -102,8 +104,11 @@ class PerformanceIndex:
     r"""Performance index (16) of every model, integrated with the rectangle rule (exactly
     discounted with ``forgetting`` > 0)."""
 
-    def __init__(self, n_models: int, params: SwitchingParams) -> None:
+    def __init__(self, n_models: int, params: SwitchingParams, kernels: Kernels | None = None) -> None:
+        """Sets it up for ``n_models`` models; ``kernels`` (:mod:`controllers.kernels`): the index
+        and the integral's step without forgetting compiled, the same bits."""
         self.params = params
+        self._kernels = kernels
         self.integral = np.zeros(n_models)
         self._elapsed = 0.0  # [s] since the start or the last reset
         self._decay = 1.0
@@ -117,6 +122,9 @@ class PerformanceIndex:
     def evaluate_squared(self, sq: FloatArray) -> FloatArray:
         r""":math:`J_j` from :math:`\|\omega_j\|^2`, shape (N,) (kept for :meth:`advance`); does not advance."""
         self._last_sq = sq
+        if self._kernels is not None:
+            J: FloatArray = self._kernels.index_value(sq, self.integral, self.params.alpha, self.params.beta)
+            return J
         return self.params.alpha * sq + self.params.beta * self.integral
 
     def advance(self, dt: float) -> None:
@@ -125,7 +133,10 @@ class PerformanceIndex:
         self._elapsed += dt
         lam = self.params.forgetting
         if lam == 0.0:
-            self.integral += self._last_sq * dt
+            if self._kernels is not None:
+                self._kernels.index_advance(self.integral, self._last_sq, dt)
+            else:
+                self.integral += self._last_sq * dt
             return
         if dt != self._dt:
             self._dt, self._decay = dt, math.exp(-lam * dt)

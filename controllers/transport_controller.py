@@ -220,7 +220,7 @@ class TransportController:
         # beyond it the estimates say less than S itself: the identification has diverged.
         self._phi_initial = self.bound.phi
         self._phi_limit = self._phi_initial * (1.0 + 1e-9)
-        self.index = PerformanceIndex(est.models, st.switching)
+        self.index = PerformanceIndex(est.models, st.switching, self.kernels)
         self.switch = LogicSwitch(st.switching, dt)
         self.jumps = JumpDetector(st.switching, dt)
         self._reseed = st.switching.reseed

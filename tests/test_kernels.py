@@ -21,7 +21,9 @@ from controllers import (
     EstimationParams,
     IdentificationBank,
     ObstacleBarriers,
+    PerformanceIndex,
     QuadraticClf,
+    SwitchingParams,
     TransportController,
     TransportModel,
 )
@@ -117,6 +119,21 @@ def test_compiled_clf_row_equals_the_python_row_bit_for_bit(disturbance: bool) -
         (a1, b1), (a2, b2) = fast.constraint(x, theta, phi), plain.constraint(x, theta, phi)
         np.testing.assert_array_equal(a1, a2)
         assert b1 == b2
+
+
+@pytest.mark.parametrize("forgetting", [0.0, 0.7])
+def test_compiled_index_equals_the_python_index_bit_for_bit(forgetting: float) -> None:
+    """J of (16) and its integral over many steps, errors spread over ten decades."""
+    rng = np.random.default_rng(9)
+    params = SwitchingParams(alpha=3.7, beta=11.3, forgetting=forgetting)
+    fast, plain = PerformanceIndex(57, params, compiled()), PerformanceIndex(57, params)
+    for _ in range(200):
+        sq = rng.uniform(0.0, 1.0, 57) * 10.0 ** rng.uniform(-8, 2, 57)
+        np.testing.assert_array_equal(fast.evaluate_squared(sq), plain.evaluate_squared(sq))
+        fast.advance(0.013)
+        plain.advance(0.013)
+        np.testing.assert_array_equal(fast.integral, plain.integral)
+    assert plain.integral.min() > 0.0
 
 
 def test_a_run_with_the_kernels_has_the_python_runs_metrics() -> None:
