@@ -208,9 +208,8 @@ class ObstacleBarriers:
         """
         if self._kernel is not None:
             p, (im1, im2) = self.params, self._inv_m
-            t = self._kernel(
-                x, self.centers, self.radii, im1, im2, p.gamma, p.alpha, p.include_eps_rate, theta_hat, phi
-            )
+            t = np.empty((self.count, 23))
+            self._kernel(x, self.centers, self.radii, im1, im2, p.gamma, p.alpha, p.include_eps_rate, theta_hat, phi, t)
             return BarrierRows(t[:, 0], t[:, 1], t[:, 2], t[:, 3], t[:, 4:10], t[:, 10:16]), t[:, 17:23], t[:, 16]
         if self.count >= VECTOR_MIN or self._force_weights is not None:
             rows = self.rows(x)

@@ -326,10 +326,10 @@ class IdentificationBank:
         the six squares summed in axis order.
         """
         if self._kernels is not None:
-            result: tuple[FloatArray, FloatArray] = self._kernels.bank_errors(
-                x, self._o0_arr, self._w_vec, self._z_vec, self._theta_t
-            )
-            return result
+            n = self._theta_t.shape[1]
+            sq_out, ev_out = np.empty(n), np.empty((N_PARAM, n))
+            self._kernels.bank_errors(x, self._o0_arr, self._w_vec, self._z_vec, self._theta_t, sq_out, ev_out)
+            return sq_out, ev_out
         o = self._o0
         xs = x.tolist()
         d = [a - b for a, b in zip(xs, o, strict=True)]
@@ -428,17 +428,19 @@ class IdentificationBank:
         self._arrays()
 
     def _advance_compiled(self, x: FloatArray, u: FloatArray, dt: float, ev: FloatArray, gain: float) -> None:
-        """:meth:`advance` by the compiled kernel (the same bits, :mod:`controllers.kernels`)."""
+        """:meth:`advance` by the compiled kernel (the same bits, :mod:`controllers.kernels`): new
+        estimates (views of the old keep their step's values), the filter arrays advanced in place
+        (only the bank reads them) and the lists made from them."""
         assert self._kernels is not None
-        theta, o0, w, z_new = self._kernels.bank_advance(
+        theta = np.empty(self._theta_t.shape)
+        self._kernels.bank_advance(
             x, u, dt, self._o0_arr, self._w_vec, self._z_vec, self._theta_t, ev, gain, self.params.a0, self._mu_p,
-            self._inv_m,
+            self._inv_m, theta,
         )  # fmt: skip
         self._theta_t = theta
-        self._o0, self._w = o0.tolist(), w.tolist()
+        self._o0, self._w = self._o0_arr.tolist(), self._w_vec.tolist()
         if self._force:
-            self._z = z_new.tolist()
-        self._arrays(o0, w, z_new)
+            self._z = self._z_vec.tolist()
 
     def restart(self, x: FloatArray, theta_hat: FloatArray) -> None:
         r"""Restarts the filters and the estimates at the current state, as at t = 0.
@@ -453,17 +455,17 @@ class IdentificationBank:
         self._theta_t = np.array(np.asarray(theta_hat, dtype=float).T, order="C")
         self._arrays()
 
-    def _arrays(self, o0: FloatArray | None = None, w: FloatArray | None = None, z: FloatArray | None = None) -> None:
-        """The entries of Omega^T as the arrays the bank's products take (from the lists, or these
-        arrays of the same numbers): the drag entries w (6,) and, with the force, z; both as
-        columns; all p entries in column order (p,); with kernels, Omega_0 (12,)."""
-        self._w_vec = np.array(self._w) if w is None else w
+    def _arrays(self) -> None:
+        """The entries of Omega^T as the arrays the bank's products take, from the lists: the drag
+        entries w (6,) and, with the force, z; both as columns; all p entries in column order
+        (p,); with kernels, Omega_0 (12,) (the kernels then advance w, z and Omega_0 in place)."""
+        self._w_vec = np.array(self._w)
         self._w_col = self._w_vec[:, None]
         self._wz = self._w_vec
         self._z_vec = self._no_z  # empty without the force columns
         if self._force:
-            self._z_vec = np.array(self._z) if z is None else z
+            self._z_vec = np.array(self._z)
             self._wz = np.concatenate((self._w_vec, self._z_vec))
             self._z_col, self._wz_col = self._z_vec[:, None], self._wz[:, None]
         if self._kernels is not None:
-            self._o0_arr = np.array(self._o0) if o0 is None else o0
+            self._o0_arr = np.array(self._o0)

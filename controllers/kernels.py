@@ -13,7 +13,10 @@ Each kernel is the Python-float arithmetic of its module, operation for operatio
   the rectangle step of its integral, :class:`controllers.switching.PerformanceIndex` (one loop
   each instead of two or three numpy calls, whose cost is per call).
 
-The math is written out in those modules; here it is only compiled. Without ``fastmath`` LLVM
+The math is written out in those modules; here it is only compiled. The kernels write their
+results into arrays the caller passes (or update the bank's filter arrays in place): an array
+allocated and returned by a kernel costs about 0.45 us more per array to box than one made by
+``numpy.empty`` and written into. Without ``fastmath`` LLVM
 keeps IEEE order (no reassociation, no fused multiply-add), so each kernel returns the same bits
 as the code it replaces: a test checks equality, not closeness, on random inputs. numba is
 imported by :func:`compiled` only, the first time a controller asks for the kernels; the
@@ -60,13 +63,14 @@ def barrier_table(
     with_rate: bool,
     theta: FloatArray,
     phi: float,
-) -> FloatArray:
-    """Per obstacle: eps, h, h1, L_f h1, L_g h1 (6), L_Y h1 (6), b of (36), G = -L_g h1 (6); shape (n, 23).
+    out: FloatArray,
+) -> None:
+    """Writes per obstacle eps, h, h1, L_f h1, L_g h1 (6), L_Y h1 (6), b of (36), G = -L_g h1 (6)
+    into ``out``, shape (n, 23).
 
     ``theta`` is the drag estimate, shape (6,) (the rows without the force columns).
     """
     n = centers.shape[0]
-    out = np.empty((n, 23))
     x1x, x1y, x1z, v1x, v1y, v1z = x[0], x[1], x[2], x[3], x[4], x[5]
     x2x, x2y, x2z, v2x, v2y, v2z = x[6], x[7], x[8], x[9], x[10], x[11]
     ax, ay, az = x1x - x2x, x1y - x2y, x1z - x2z
@@ -107,7 +111,6 @@ def barrier_table(
         row[10], row[11], row[12], row[13], row[14], row[15] = l1x, l1y, l1z, l2x, l2y, l2z
         row[16] = lf + ly_theta - ly_norm * phi + alpha * h1
         row[17], row[18], row[19], row[20], row[21], row[22] = -g1x, -g1y, -g1z, -g2x, -g2y, -g2z
-    return out
 
 
 def clf_row(
@@ -152,9 +155,9 @@ def clf_row(
 
 
 def bank_errors(
-    x: FloatArray, o0: FloatArray, w: FloatArray, z: FloatArray, theta_t: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    r""":math:`\|\omega_j\|^2`, shape (N,), and the velocity errors, shape (6, N).
+    x: FloatArray, o0: FloatArray, w: FloatArray, z: FloatArray, theta_t: FloatArray, sq: FloatArray, ev: FloatArray
+) -> None:
+    r"""Writes :math:`\|\omega_j\|^2` into ``sq`` (N,) and the velocity errors into ``ev`` (6, N).
 
     ``o0`` is :math:`\Omega_0` (12,), ``w`` and ``z`` the drag and force entries of
     :math:`\Omega^T` (6,) (``z`` unused without the force), ``theta_t`` the estimates (p, N).
@@ -168,8 +171,6 @@ def bank_errors(
         dv[i] = x[r] - o0[r]
     n = theta_t.shape[1]
     force = theta_t.shape[0] > 6
-    ev = np.empty((6, n))
-    sq = np.empty(n)
     for j in range(n):
         s = 0.0
         for i in range(6):
@@ -180,7 +181,6 @@ def bank_errors(
             ev[i, j] = e
             s = e * e if i == 0 else s + e * e
         sq[j] = s + pos_sq
-    return sq, ev
 
 
 def bank_advance(
@@ -196,63 +196,54 @@ def bank_advance(
     a0: float,
     mu_p: float,
     inv_m: FloatArray,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    theta: FloatArray,
+) -> None:
     r"""One step of :meth:`controllers.identification.IdentificationBank.advance`: the update law
-    (10), then the filters (3)-(4) entry by entry (Euler, :math:`M` diagonal).
+    (10) into ``theta``, then the filters (3)-(4) entry by entry (Euler, :math:`M` diagonal), in
+    place (each entry of ``o0``, ``w`` and ``z`` is read only by its own update).
 
     Args:
         x: state at the start of the step (12,).
         u: input over the step (6,).
         dt: control step [s].
-        o0: :math:`\Omega_0` (12,).
-        w: drag entries of :math:`\Omega^T` (6,).
-        z: force entries (6,); empty without the force (returned as it is).
+        o0: :math:`\Omega_0` (12,), advanced in place.
+        w: drag entries of :math:`\Omega^T` (6,), advanced in place.
+        z: force entries (6,), advanced in place; empty without the force.
         theta_t: estimates (p, N); p = 12 with the force columns.
         ev: velocity errors (6, N) of :func:`bank_errors`.
         gain: :math:`\Delta t / (1 + \rho\|\Omega\|_F^2)`.
         a0: :math:`a_0` of :math:`A_0 = a_0I`.
         mu_p: :math:`\mu p` with :math:`P = pI`.
         inv_m: :math:`1/m` per input channel (6,).
-
-    Returns:
-        New estimates (p, N) (column c of :math:`\Omega^T` has its entry in velocity row c mod 6:
-        ``w[c]``, then ``z[c - 6]``), :math:`\Omega_0`, w and z.
+        theta: written with the new estimates (p, N) (column c of :math:`\Omega^T` has its entry in
+            velocity row c mod 6: ``w[c]``, then ``z[c - 6]``); not ``theta_t``.
     """
     p, n = theta_t.shape
     force = p > 6
-    theta = np.empty((p, n))
     for c in range(p):
         i = c % 6
         entry = w[i] if c < 6 else z[i]
         for j in range(n):
             theta[c, j] = ev[i, j] * entry * gain + theta_t[c, j]
-    new_o = np.empty(12)
-    new_w = np.empty(6)
-    new_z = z.copy()
-    for r in range(12):
-        drift = x[3 + r] if r < 3 or 6 <= r < 9 else 0.0  # f(x) = [v1, 0, v2, 0]
-        new_o[r] = o0[r] + dt * (a0 * (o0[r] - x[r]) + drift)
-    for i in range(6):
+    for r in (0, 1, 2, 6, 7, 8):  # position rows: f(x) = [v1, ., v2, .]
+        o0[r] = o0[r] + dt * (a0 * (o0[r] - x[r]) + x[r + 3])
+    for i in range(6):  # velocity rows
         r = 3 + i if i < 3 else 6 + i
         im = inv_m[i]
         v = x[r] * im
         m = a0 - mu_p * v * v
         if force:
             m = m - mu_p * (im * im)
-        new_o[r] = o0[r] + dt * (m * (o0[r] - x[r]) + u[i])
-        new_w[i] = w[i] * (1.0 + dt * m) - dt * v
+        o0[r] = o0[r] + dt * (m * (o0[r] - x[r]) + u[i])
+        w[i] = w[i] * (1.0 + dt * m) - dt * v
         if force:
-            new_z[i] = z[i] * (1.0 + dt * m) + dt * im
-    return theta, new_o, new_w, new_z
+            z[i] = z[i] * (1.0 + dt * m) + dt * im
 
 
-def index_value(sq: FloatArray, integral: FloatArray, alpha: float, beta: float) -> FloatArray:
-    r""":math:`J_j = \alpha\|\omega_j\|^2 + \beta I_j` of every model, shape (N,) (``sq`` and ``integral`` (N,))."""
-    n = sq.shape[0]
-    J = np.empty(n)
-    for j in range(n):
+def index_value(sq: FloatArray, integral: FloatArray, alpha: float, beta: float, J: FloatArray) -> None:
+    r"""Writes :math:`J_j = \alpha\|\omega_j\|^2 + \beta I_j` of every model into ``J`` (all three (N,))."""
+    for j in range(sq.shape[0]):
         J[j] = alpha * sq[j] + beta * integral[j]
-    return J
 
 
 def index_advance(integral: FloatArray, sq: FloatArray, dt: float) -> None:
@@ -301,11 +292,13 @@ def _warm(k: Kernels) -> None:
     """
     x = np.zeros(12)
     x[6] = 1.0  # drone 2 one metre from drone 1, both at rest
-    k.barrier_table(x, np.full((1, 3), 5.0), np.ones(1), 1.0, 1.0, 1.0, 1.0, False, np.zeros(6), 1.0)
+    k.barrier_table(x, np.full((1, 3), 5.0), np.ones(1), 1.0, 1.0, 1.0, 1.0, False, np.zeros(6), 1.0, np.empty((1, 23)))
     k.clf_row(x, np.ones(6), np.ones(6), 1.0, 0.5, 1.0, 1.0, np.zeros(6), 1.0, np.empty(6))
-    _, ev = k.bank_errors(x, np.zeros(12), np.ones(6), np.zeros(0), np.zeros((6, 2)))
+    ev = np.empty((6, 2))
+    k.bank_errors(x, np.zeros(12), np.ones(6), np.zeros(0), np.zeros((6, 2)), np.empty(2), ev)
     k.bank_advance(
-        x, np.zeros(6), 0.01, np.zeros(12), np.ones(6), np.zeros(0), np.zeros((6, 2)), ev, 0.01, 1.0, 1.0, np.ones(6)
-    )
-    k.index_value(np.ones(2), np.zeros(2), 1.0, 1.0)
+        x, np.zeros(6), 0.01, np.zeros(12), np.ones(6), np.zeros(0), np.zeros((6, 2)), ev, 0.01, 1.0, 1.0, np.ones(6),
+        np.empty((6, 2)),
+    )  # fmt: skip
+    k.index_value(np.ones(2), np.zeros(2), 1.0, 1.0, np.empty(2))
     k.index_advance(np.zeros(2), np.ones(2), 0.01)

@@ -123,7 +123,8 @@ class PerformanceIndex:
         r""":math:`J_j` from :math:`\|\omega_j\|^2`, shape (N,) (kept for :meth:`advance`); does not advance."""
         self._last_sq = sq
         if self._kernels is not None:
-            J: FloatArray = self._kernels.index_value(sq, self.integral, self.params.alpha, self.params.beta)
+            J = np.empty(sq.shape[0])
+            self._kernels.index_value(sq, self.integral, self.params.alpha, self.params.beta, J)
             return J
         return self.params.alpha * sq + self.params.beta * self.integral
 
