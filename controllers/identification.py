@@ -36,6 +36,7 @@ bound (11) stays at :math:`\|\tilde\vartheta\|` (sound, not informative; see err
 
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass
 
 import numpy as np
@@ -332,7 +333,7 @@ class IdentificationBank:
             return sq_out, ev_out
         o = self._o0
         xs = x.tolist()
-        d = [a - b for a, b in zip(xs, o, strict=True)]
+        d = list(map(operator.sub, xs, o))  # x - Omega_0, twelve numbers
         pos_sq = d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + d[6] * d[6] + d[7] * d[7] + d[8] * d[8]
         dv = np.array((d[3], d[4], d[5], d[9], d[10], d[11])).reshape(N_PARAM, 1)
         theta = self._theta_t
@@ -411,8 +412,9 @@ class IdentificationBank:
         o = self._o0
         a0 = self.params.a0
         mu_p = self._mu_p
-        drift = xs[3:6] + xs[3:6] + xs[9:12] + xs[9:12]  # f(x) = [v1, ., v2, .], velocity rows replaced below
-        new_o = [oi + dt * (a0 * (oi - xi) + vi) for oi, xi, vi in zip(o, xs, drift, strict=True)]
+        new_o = o.copy()  # position rows with f(x) = [v1, ., v2, .]; the velocity rows below
+        for r in (0, 1, 2, 6, 7, 8):
+            new_o[r] = o[r] + dt * (a0 * (o[r] - xs[r]) + xs[r + 3])
         w, z = self._w, self._z
         for i, r in enumerate(self._vel):
             im = self._inv_m_list[i]
