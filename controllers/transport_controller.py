@@ -127,7 +127,8 @@ class ControllerConfig:
 
 @dataclass(slots=True)
 class ControlStep:
-    """What one controller step decided, for the log.
+    """What one controller step decided, for the log (made positionally by
+    :meth:`TransportController.step`: a new field goes last, or into that call too).
 
     Attributes:
         u: applied input, shape (6,) [m/s^2].
@@ -371,35 +372,19 @@ class TransportController:
         self.bank.advance(x, u, self.dt, errors)
         self.index.advance(self.dt)
         t7 = clock()
+        # Positionally, in the field order of ControlStep (26 keywords cost about 1 us more a step).
         return ControlStep(
-            u=u,
-            u_ref=u_ref,
-            j_star=j + 1,
-            switched=switched,
-            theta_hat=theta_hat,
-            phi=phi,
-            J=J,
-            h=rows.h,
-            h1=rows.h1,
-            eps=rows.eps,
-            aclf_found=aclf_found,
-            acbf_found=acbf_found,
-            aclf_slack=aclf_slack,
-            acbf_slack=acbf_slack,
-            acbf_active=active,
-            perturbed=perturbed,
-            aclf_us=aclf_us,
-            acbf_us=acbf_us,
-            theta_models=theta_models,
-            fallback=fallback,
-            bank_us=(t1 - t0) * 1e6,
-            rows_us=(t2 - t1 + t4 - t3) * 1e6,
-            advance_us=(t7 - t6) * 1e6,
-            setup_us=setup_us,
-            restarted=restarted if self._reseed else None,
-            stalled=self.deadlock.stalled,
-            escaping=target is not None,
-        )
+            u, u_ref, j + 1, switched, theta_hat, phi, J, rows.h, rows.h1, rows.eps,
+            aclf_found, acbf_found, aclf_slack, acbf_slack, active, perturbed, aclf_us, acbf_us,
+            theta_models, fallback,
+            (t1 - t0) * 1e6,  # bank_us
+            (t2 - t1 + t4 - t3) * 1e6,  # rows_us
+            (t7 - t6) * 1e6,  # advance_us
+            setup_us,
+            restarted if self._reseed else None,
+            self.deadlock.stalled,
+            target is not None,  # escaping
+        )  # fmt: skip
 
     def _restart(self, x: FloatArray, j: int) -> int:
         """Restarts filters, bank, bound and index at x around the current best; returns its index.

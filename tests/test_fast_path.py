@@ -365,3 +365,27 @@ def test_loop_series_rows_equal_the_stacked_values() -> None:
     np.testing.assert_array_equal(out["qpos"], np.stack(seen_qpos))
     np.testing.assert_array_equal(out["n"], np.stack(seen_n))
     assert out["n"].dtype == np.float64 and out["qpos"].shape == (6, 3)
+
+
+def test_the_step_record_holds_each_value_in_its_field() -> None:
+    """The step builds its ControlStep positionally (a keyword call costs about 1 us): each field
+    holds its own value, checked against the controller's parts (an order slip would swap some)."""
+    sc, xs, config = _recorded({"duration": 2.0, "controller.switching.reseed": True})
+    ctl = TransportController(config, xs[0], sc.control_dt)
+    n, N = ctl.barriers.count, config.settings.estimation.models
+    for x in xs[:-1]:
+        phi = ctl.bound.phi
+        s = ctl.step(x)
+        rows = ctl.barriers.rows(x)
+        for name in ("h", "h1", "eps"):
+            np.testing.assert_array_equal(getattr(s, name), getattr(rows, name), err_msg=name)
+        assert s.phi == phi and s.j_star == ctl.switch.current + 1
+        np.testing.assert_array_equal(s.theta_hat, s.theta_models[s.j_star - 1])
+        assert s.J.shape == (N,) and s.theta_models.shape == (N, 6)
+        assert s.u.shape == s.u_ref.shape == (6,) and np.abs(s.u).max() <= config.settings.u_max
+        assert s.acbf_slack.shape == (n + 1,) and s.acbf_active.shape == (n,) and s.acbf_active.dtype == bool
+        assert s.aclf_found is True and s.acbf_found is True and s.fallback is False
+        assert type(s.switched) is bool and s.perturbed is ctl.deadlock.active and s.stalled is ctl.deadlock.stalled
+        assert type(s.restarted) is bool and s.escaping is False and isinstance(s.aclf_slack, float)
+        assert min(s.bank_us, s.rows_us, s.advance_us, s.aclf_us, s.acbf_us) > 0.0
+        assert type(s.setup_us) is float and s.setup_us >= 0.0  # OSQP's set-up, apart (0 without OSQP)
