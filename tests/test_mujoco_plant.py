@@ -350,3 +350,40 @@ def test_the_drag_schedule_sets_the_actuator_bias_of_every_step() -> None:
         for k in range(s.steps + 4):
             plant.step(np.zeros(6))
             assert np.array_equal(bias, -theta[min(k, s.steps - 1)]), k
+
+
+class _OwnStepPlant(MujocoPlant):
+    """A plant kind of one's own on the MuJoCo plant, whose step() is its own (the calls of the
+    plant's one-step-at-a-time path): it saves no control step's start."""
+
+    kind = "own_step"
+
+    def step(self, u: np.ndarray) -> np.ndarray:
+        u = self._begin_step(u)
+        self.force_map(u, self._ctrl_view)
+        self._physics(self.model, self.data, record=True)
+        return self._end_step(u)
+
+
+def test_a_subclass_with_its_own_step_logs_its_states_from_its_signals() -> None:
+    """The saved starts feed the log's qpos and qvel only where MujocoPlant.step saved them: a
+    subclass whose step() is its own logs them from signals() as before (the quadrotor's way),
+    and run_signals' states are the plant's, not the unwritten rows of the starts' buffer."""
+    s = load_scenario("paper", {"plant.kind": "mujoco", "duration": 0.2})
+    plant = _OwnStepPlant(s)
+    xs = [plant.reset()]
+    logged: dict[str, list[np.ndarray]] = {}
+    for name, value in plant.log_initial_signals().items():
+        logged.setdefault(name, []).append(np.array(value))
+    kept = {name: [value] for name, value in plant.initial_signals().items()}
+    for _ in range(s.steps):
+        xs.append(plant.step(np.tile([1.0, 0.5, 0.2], 2)))
+        for name, value in plant.log_signals().items():
+            logged.setdefault(name, []).append(np.array(value))
+        for name in _STATES:
+            kept[name].append(plant.signals()[name].copy())
+    series = {"x": np.array(xs), **{name: np.array(rows) for name, rows in logged.items()}}
+    out = {**series, **plant.run_signals(series)}
+    for name in _STATES:
+        np.testing.assert_array_equal(out[name], np.array(kept[name]), err_msg=name)
+    assert MujocoPlant(s)._keeps_starts and not plant._keeps_starts

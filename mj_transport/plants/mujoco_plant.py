@@ -147,9 +147,11 @@ class MujocoPlant:
     """
 
     kind = "mujoco"
-    # step() saves every control step's start (a subclass with its own step() that does not sets
-    # it False): the log's qpos and qvel are then read from those rows (run_signals).
-    _keeps_starts = True
+    # Whether step() saves every control step's start, so that the log's qpos and qvel are read
+    # from those rows (run_signals). None: where step() is this class's own (a subclass with a
+    # step() of its own, which may save none, logs them from signals(); one that saves them may
+    # say True).
+    _keeps_starts: bool | None = None
 
     def __init__(self, scenario: Scenario, model: mujoco.MjModel | None = None) -> None:
         """Sets it up.
@@ -161,6 +163,8 @@ class MujocoPlant:
                 it must hold the transport's named bodies, sensors, actuators and keyframe.
         """
         self.scenario = scenario
+        if self._keeps_starts is None:
+            self._keeps_starts = type(self).step is MujocoPlant.step
         self.model = build_model(scenario, textures=False) if model is None else model
         self.data = mujoco.MjData(self.model)
         self.model_masses = carried_masses(scenario)
