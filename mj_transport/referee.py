@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from controllers import ControllerConfig
 from mj_transport.errors import MjTransportError
 from mj_transport.experiment import Run, simulate, violations
+from mj_transport.plants.base import PlantDivergedError
 
 __all__ = ["Audit", "SeriesDifference", "audit"]
 
@@ -115,8 +116,9 @@ def audit(run: Run) -> Audit:
         The audit: the replayed run, the series that differ, and both verdicts.
 
     Raises:
-        MjTransportError: the log has no inputs ``u`` of shape (K, 6), K the scenario's steps.
-        RunDivergedError: the plant diverged in the replay (the message says when).
+        MjTransportError: the log has no inputs ``u`` of shape (K, 6), K the scenario's steps; an
+            input is not finite (an edited log), or the plant diverged in the replay (the message
+            says when): both "NOT REPRODUCED", since the recording went on to its end.
     """
     u = np.asarray(run["u"], dtype=float) if "u" in run.log else None
     steps = run.scenario.steps
@@ -127,10 +129,24 @@ def audit(run: Run) -> Audit:
             f"{steps} control steps, got {got}"
         )
 
+    bad = np.flatnonzero(~np.isfinite(u).all(axis=1))
+    if bad.size:  # no plant is handed such an input: the loop stops the run first
+        k = int(bad[0])
+        raise MjTransportError(
+            f"NOT REPRODUCED: the log's input u is not finite at row {k} (t = {k * run.scenario.control_dt:.3f} s), "
+            "which no run hands a plant (it stops first): the log was edited"
+        )
+
     def factory(config: ControllerConfig, x0: FloatArray, dt: float) -> _Inputs:
         return _Inputs(u)
 
-    replay = simulate(run.scenario, controller=factory)
+    try:
+        replay = simulate(run.scenario, controller=factory)
+    except PlantDivergedError as exc:  # the recording went on where this plant, given its inputs, stops
+        raise MjTransportError(
+            f"NOT REPRODUCED: the plant diverged in the replay of the logged inputs, where the recording went on "
+            f"to its end ({exc})"
+        ) from exc
     saved, again = run.log.arrays, replay.log.arrays
     compared = tuple(n for n in saved if n in again and n not in NOT_COMPARED and not n.endswith("_us"))
     differences = tuple(d for d in (_difference(n, saved[n], again[n]) for n in compared) if d is not None)

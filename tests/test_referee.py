@@ -123,3 +123,30 @@ def test_a_log_without_its_inputs_cannot_be_replayed(tmp_path: Path) -> None:
     run.log.arrays["u"] = run["u"][:-1]
     with pytest.raises(MjTransportError, match=r"expected u of shape \(5, 6\).*got shape \(4, 6\)"):
         audit(run)
+
+
+@pytest.mark.parametrize(
+    ("value", "said"),
+    [(float("nan"), r"input u is not finite at row 10 \(t = 0\.100 s\)"), (1e12, "plant diverged in the replay")],
+)
+def test_an_input_no_plant_could_have_flown_is_not_reproduced(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], value: float, said: str
+) -> None:
+    """A logged input that is not finite, or one that makes the plant diverge, cannot come from a
+    finished run: NOT REPRODUCED, exit 1, one line (it blamed a controller, which no replay has,
+    or advised lowering plant.physics_dt)."""
+    out = _saved(tmp_path, "paper", {"duration": 0.3, "plant.kind": "pointmass" if value != value else "mujoco"})
+    run = Run.load(out)
+    run.log.arrays["u"] = run["u"].copy()
+    run.log.arrays["u"][10, 0] = value
+    with pytest.raises(MjTransportError, match=f"^NOT REPRODUCED: .*{said}") as caught:
+        audit(run)
+    assert "controller" not in str(caught.value)
+    with np.load(out / "log.npz") as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["u"][10, 0] = value
+    np.savez(out / "log.npz", **arrays)
+    capsys.readouterr()
+    assert main(["check", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("mj-transport: NOT REPRODUCED")
