@@ -116,7 +116,8 @@ def audit(run: Run) -> Audit:
         The audit: the replayed run, the series that differ, and both verdicts.
 
     Raises:
-        MjTransportError: the log has no inputs ``u`` of shape (K, 6), K the scenario's steps; an
+        MjTransportError: the log has no inputs ``u`` of shape (K, 6), K the scenario's steps, or
+            no states ``x`` (nothing of the recording could be compared); an
             input is not finite (an edited log), or the plant diverged in the replay (the message
             says when): both "NOT REPRODUCED", since the recording went on to its end.
     """
@@ -149,6 +150,11 @@ def audit(run: Run) -> Audit:
         ) from exc
     saved, again = run.log.arrays, replay.log.arrays
     compared = tuple(n for n in saved if n in again and n not in NOT_COMPARED and not n.endswith("_us"))
+    if "x" not in compared:  # every run logs its states: without them nothing of the recording is checked
+        raise MjTransportError(
+            f"the log holds no states x to compare the replay with (it holds {', '.join(saved) or 'nothing'}), so "
+            "nothing of the recording can be checked"
+        )
     differences = tuple(d for d in (_difference(n, saved[n], again[n]) for n in compared) if d is not None)
     # Both verdicts read the metrics as written, with NaN where JSON holds null.
     found = tuple(violations(replay.metrics, run.scenario))

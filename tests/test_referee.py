@@ -150,3 +150,18 @@ def test_an_input_no_plant_could_have_flown_is_not_reproduced(
     assert main(["check", str(out)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("mj-transport: NOT REPRODUCED")
+
+
+def test_a_log_without_its_states_is_not_passed(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A log stripped to its inputs compares no series: the replay cannot vouch for it (it said
+    'the 0 series compared are equal to the log's' and OK, exit 0)."""
+    out = _saved(tmp_path, "paper", {"duration": 0.05, "plant.kind": "pointmass"})
+    with np.load(out / "log.npz") as z:
+        u, t = z["u"], z["t"]
+    np.savez(out / "log.npz", u=u, t=t)
+    with pytest.raises(MjTransportError, match="the log holds no states x to compare the replay with"):
+        audit(Run.load(out))
+    capsys.readouterr()
+    assert main(["check", str(out)]) == 1
+    captured = capsys.readouterr()
+    assert "OK" not in captured.out and len(captured.err.strip().splitlines()) == 1
