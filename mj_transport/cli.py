@@ -354,7 +354,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     run's folder, its replay (:func:`_audit`)."""
     from mj_transport.experiment import violations
 
-    if Path(args.scenario).is_dir():
+    if _is_run_folder(args.scenario):
         return _audit(args)
     scenario = _scenario(args)
     out = args.out or Path("renders") / f"{scenario.name}-check"
@@ -382,6 +382,14 @@ def cmd_check(args: argparse.Namespace) -> int:
             "only through the controller's rod row, and check counts contacts and clearances, not the rod"
         )
     return EXIT_OK
+
+
+def _is_run_folder(argument: str) -> bool:
+    """Whether ``check``'s argument names a saved run's folder rather than a scenario: a folder,
+    unless it is written as a bundled scenario's bare name (``check paper`` runs the bundled
+    ``paper`` even where a folder ``paper/`` exists; ``check ./paper`` replays the folder)."""
+    path = Path(argument)
+    return path.is_dir() and (argument != path.name or argument not in bundled_scenarios())
 
 
 def _audit(args: argparse.Namespace) -> int:
@@ -415,8 +423,11 @@ def _audit(args: argparse.Namespace) -> int:
     )
     dt = run.scenario.control_dt
     for d in result.differences:
-        where = "shape" if d.first_row is None else f"from row {d.first_row} (t = {d.first_row * dt:.2f} s)"
-        print(f"  {d.name}: differs by up to {d.max_abs:.3g} {where}")
+        if d.shapes is not None:
+            print(f"  {d.name}: shape {d.shapes[0]} in the log, {d.shapes[1]} in the replay")
+            continue
+        where = "" if d.first_row is None else f" from row {d.first_row} (t = {d.first_row * dt:.2f} s)"
+        print(f"  {d.name}: differs by up to {d.max_abs:.3g}{where}")
     if result.saved_violations != result.violations:
         print(
             f"the saved metrics.json's verdict differs: {len(result.saved_violations)} violation(s) there, "
@@ -634,7 +645,7 @@ def build_parser() -> argparse.ArgumentParser:
         out="renders/<scenario>-check",
         controller=RUN_CONTROLLER_HELP,
         scenario="bundled scenario name, path to a .toml file, or a folder written by run (its logged inputs "
-        "replayed through a fresh plant: nothing is written)",
+        "replayed through a fresh plant: nothing is written; ./NAME for a folder named as a bundled scenario)",
     )
     c.set_defaults(func=cmd_check)
     ls = sub.add_parser("list", help="the bundled scenarios")

@@ -59,12 +59,14 @@ class SeriesDifference:
         max_abs: the largest absolute difference (inf where one side is not finite and the other
             is, or where the shapes differ).
         first_row: the first row (control step, or recorded state) that differs, or None when the
-            shapes differ.
+            shapes differ or the series is a single value.
+        shapes: the saved and the replayed shape, where they differ (else None).
     """
 
     name: str
     max_abs: float
     first_row: int | None
+    shapes: tuple[tuple[int, ...], tuple[int, ...]] | None = None
 
 
 @dataclass(frozen=True)
@@ -169,15 +171,17 @@ def _difference(name: str, saved: np.ndarray, again: np.ndarray) -> SeriesDiffer
     """How ``again`` departs from ``saved``, or None when they are equal element by element
     (NaN equal to NaN: a series that is not defined at a step is not defined in both)."""
     if saved.shape != again.shape:
-        return SeriesDifference(name, float("inf"), None)
+        return SeriesDifference(name, float("inf"), None, (saved.shape, again.shape))
     if saved.dtype.kind not in "biuf" or again.dtype.kind not in "biuf":
-        return None if np.array_equal(saved, again) else SeriesDifference(name, float("inf"), 0)
+        return None if np.array_equal(saved, again) else SeriesDifference(name, float("inf"), 0 if saved.ndim else None)
     a, b = saved.astype(float), again.astype(float)
     same = (a == b) | (np.isnan(a) & np.isnan(b))
     if same.all():
         return None
-    rows = np.nonzero(~same.reshape(len(a), -1).all(axis=1))[0] if a.ndim else np.array([0])
     with np.errstate(invalid="ignore"):
         gap = np.abs(a - b)
     gap = np.where(same, 0.0, np.where(np.isfinite(gap), gap, np.inf))
+    if not a.ndim:  # a run total
+        return SeriesDifference(name, float(gap.max()), None)
+    rows = np.nonzero(~same.reshape(len(a), -1).all(axis=1))[0]
     return SeriesDifference(name, float(gap.max()), int(rows[0]))

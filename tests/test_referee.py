@@ -165,3 +165,31 @@ def test_a_log_without_its_states_is_not_passed(tmp_path: Path, capsys: pytest.C
     assert main(["check", str(out)]) == 1
     captured = capsys.readouterr()
     assert "OK" not in captured.out and len(captured.err.strip().splitlines()) == 1
+
+
+def test_a_bare_bundled_name_runs_the_scenario_even_beside_a_folder_of_that_name(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "paper", "--plant", "pointmass", "--duration", "0.05", "--no-video", "--no-plots",
+                 "--out", "paper"]) == 0  # fmt: skip
+    capsys.readouterr()
+    assert main(["check", "paper", "--plant", "pointmass", "--duration", "0.05", "--out", "fresh"]) == 0
+    assert "replayed" not in capsys.readouterr().out and (tmp_path / "fresh" / "metrics.json").is_file()
+    assert main(["check", "./paper"]) == 0
+    assert "replayed the 5 logged inputs" in capsys.readouterr().out
+
+
+def test_a_series_of_another_shape_is_named_with_both_shapes(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = _saved(tmp_path, "paper", {"duration": 0.05, "plant.kind": "pointmass"})
+    with np.load(out / "log.npz") as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["clearance"] = arrays["clearance"][:, :3]  # one obstacle's column gone
+    np.savez(out / "log.npz", **arrays)
+    [d] = audit(Run.load(out)).differences
+    assert d.name == "clearance" and d.shapes == ((6, 3), (6, 4)) and d.first_row is None
+    capsys.readouterr()
+    assert main(["check", str(out)]) == 1
+    assert "clearance: shape (6, 3) in the log, (6, 4) in the replay" in capsys.readouterr().out
