@@ -171,16 +171,20 @@ def bank_errors(
         dv[i] = x[r] - o0[r]
     n = theta_t.shape[1]
     force = theta_t.shape[0] > 6
-    for j in range(n):
-        s = 0.0
-        for i in range(6):
-            m = theta_t[i, j] * w[i]
+    # Row by row, the models innermost: contiguous runs over N that LLVM vectorises (each model's
+    # sum still adds the six squares in axis order, then the position part).
+    for i in range(6):
+        wi, dvi = w[i], dv[i]
+        zi = z[i] if force else 0.0
+        for j in range(n):
+            m = theta_t[i, j] * wi
             if force:
-                m = m + theta_t[6 + i, j] * z[i]
-            e = dv[i] - m
+                m = m + theta_t[6 + i, j] * zi
+            e = dvi - m
             ev[i, j] = e
-            s = e * e if i == 0 else s + e * e
-        sq[j] = s + pos_sq
+            sq[j] = e * e if i == 0 else sq[j] + e * e
+    for j in range(n):
+        sq[j] = sq[j] + pos_sq
 
 
 def bank_advance(
