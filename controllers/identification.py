@@ -261,6 +261,10 @@ class IdentificationBank:
         self._w: list[float] = []
         self._z: list[float] = []
         self._no_z = np.zeros(0)
+        # Without kernels: the entries of Omega^T spread over the models, row c holding entry c
+        # (w, then z) N times, rewritten at each step. A product with a (p, N) array runs numpy's
+        # vectorised loop; one with the (p, 1) column broadcast runs about 2.5 times slower.
+        self._entries = np.empty((self.n_param, params.models))
         self.restart(np.asarray(x0, dtype=float), self.theta_hat)
 
     @property
@@ -338,11 +342,12 @@ class IdentificationBank:
         dv = np.array((d[3], d[4], d[5], d[9], d[10], d[11])).reshape(N_PARAM, 1)
         theta = self._theta_t
         # Fresh temporaries are written in place: the same operations, fewer (N, 6) allocations.
+        entries = self._entries  # w_i (then z_i) along each row: no broadcast in the products
         if self._force:
-            ev = theta[:N_PARAM] * self._w_col
-            ev += theta[N_PARAM:] * self._z_col
+            ev = theta[:N_PARAM] * entries[:N_PARAM]
+            ev += theta[N_PARAM:] * entries[N_PARAM:]
         else:
-            ev = theta * self._w_col
+            ev = theta * entries
         np.subtract(dv, ev, out=ev)
         sq = (ev * ev).sum(axis=0)
         sq += pos_sq
@@ -400,7 +405,7 @@ class IdentificationBank:
         if self._kernels is not None:
             self._advance_compiled(x, u, dt, ev, gain)
             return
-        step = ev[self._chan] * self._wz_col if self._force else ev * self._w_col
+        step = ev[self._chan] * self._entries if self._force else ev * self._entries
         step *= gain
         step += self._theta_t  # a new array: views of the old estimates keep their step's values
         self._theta_t = step
@@ -459,15 +464,16 @@ class IdentificationBank:
 
     def _arrays(self) -> None:
         """The entries of Omega^T as the arrays the bank's products take, from the lists: the drag
-        entries w (6,) and, with the force, z; both as columns; all p entries in column order
-        (p,); with kernels, Omega_0 (12,) (the kernels then advance w, z and Omega_0 in place)."""
+        entries w (6,) and, with the force, z; all p entries in column order (p,); without
+        kernels, all p spread over the models, (p, N); with kernels, Omega_0 (12,) (the kernels
+        then advance w, z and Omega_0 in place)."""
         self._w_vec = np.array(self._w)
-        self._w_col = self._w_vec[:, None]
         self._wz = self._w_vec
         self._z_vec = self._no_z  # empty without the force columns
         if self._force:
             self._z_vec = np.array(self._z)
             self._wz = np.concatenate((self._w_vec, self._z_vec))
-            self._z_col, self._wz_col = self._z_vec[:, None], self._wz[:, None]
-        if self._kernels is not None:
+        if self._kernels is None:
+            np.copyto(self._entries, self._wz[:, None])
+        else:
             self._o0_arr = np.array(self._o0)
