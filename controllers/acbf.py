@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controllers.kernels import Kernels
-from controllers.model import TransportModel
+from controllers.model import VEL_INDEX, TransportModel
 
 __all__ = ["VECTOR_MIN", "AcbfParams", "BarrierRows", "ObstacleBarriers"]
 
@@ -135,6 +135,7 @@ class ObstacleBarriers:
         self._radii = self.radii.tolist()
         self._inv_m = (1.0 / model.masses[0], 1.0 / model.masses[1])
         self._centers_t = np.ascontiguousarray(self.centers.T)  # (3, n)
+        self._neg_inv_m = np.repeat((-self._inv_m[0], -self._inv_m[1]), 3)  # -1/m_k per velocity component
         self._force_weights = np.asarray(model.inv_mass_per_param) if model.disturbance else None
         self._kernel = None if kernels is None or model.disturbance else kernels.barrier_table
 
@@ -182,10 +183,10 @@ class ObstacleBarriers:
             rate = eps_dot * (b @ N + np.einsum("ij,ij->j", P, E) / dist)
             lf = np.where((raw > 0.0) & (raw < 1.0), lf + rate, lf)
         Lg = np.empty((self.count, 6))
-        Lg[:, 0:3] = (N * eps).T  # drone 1 part, eps n
-        np.subtract(N.T, Lg[:, 0:3], out=Lg[:, 3:6])  # drone 2 part, (1 - eps) n
-        im1, im2 = self._inv_m
-        y = np.concatenate((v1 * -im1, v2 * -im2))  # drag-regressor weights -v_k / m_k
+        Lg_t = Lg.T  # written through its transpose: no (3, n) temporary to copy
+        np.multiply(N, eps, out=Lg_t[0:3])  # drone 1 part, eps n
+        np.subtract(N, Lg_t[0:3], out=Lg_t[3:6])  # drone 2 part, (1 - eps) n
+        y = x[VEL_INDEX] * self._neg_inv_m  # drag-regressor weights -v_k / m_k
         return BarrierRows(eps, h, hdot + gamma * h, lf, Lg, Lg * y)
 
     def rows_scalar(self, x: FloatArray) -> BarrierRows:
