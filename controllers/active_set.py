@@ -174,8 +174,8 @@ def solve_hard_qp(
     h: float,
     eq_row: list[float] | None,
     eq_rhs: float,
-    rows: list[list[float]],
-    rhs: list[float],
+    rows: list[list[float]] | FloatArray,
+    rhs: list[float] | FloatArray,
     cap: float,
     u_max: float,
     start: list[int],
@@ -192,8 +192,9 @@ def solve_hard_qp(
         eq_row: the unit equality row :math:`a_e`, six numbers, or None.
         eq_rhs: its right-hand side :math:`b_e`.
         rows: the unit inequality rows :math:`c_i`, n rows of six numbers (the box rows are
-            implicit).
-        rhs: their right-hand sides :math:`d_i`, n numbers.
+            implicit), or from :data:`VECTOR_MIN` rows on, the (n, 6) array of them (the matrix
+            of the check, as is: no list to convert back; a row of the set is read from it).
+        rhs: their right-hand sides :math:`d_i`, n numbers (an (n,) array with an array ``rows``).
         cap: the largest multiplier a row of ``rows`` (and :math:`|\lambda_e|`) may carry with a
             zero slack, the slack penalty :math:`p`; the box rows carry no cap.
         u_max: the box bound [m/s^2].
@@ -206,8 +207,12 @@ def solve_hard_qp(
     n = len(rhs)
     n_eq = 0 if eq_row is None else 1
     work = list(start)
-    matrix = np.array(rows).reshape(n, 6) if n >= VECTOR_MIN else None
-    rhs_array = np.array(rhs) if matrix is not None else None
+    matrix: FloatArray | None = None
+    rhs_array: FloatArray | None = None
+    if isinstance(rows, np.ndarray):
+        matrix, rhs_array = rows, np.asarray(rhs)
+    elif n >= VECTOR_MIN:
+        matrix, rhs_array = np.array(rows).reshape(n, 6), np.array(rhs)
     for it in range(MAX_ITERATIONS + 1):
         if n_eq + len(work) > 6:  # more than six rows in six unknowns: dependent
             return None
@@ -215,8 +220,8 @@ def solve_hard_qp(
         e = [] if eq_row is None else [eq_rhs]
         for w in work:
             if w < n:
-                E.append(rows[w])
-                e.append(rhs[w])
+                E.append(rows[w] if matrix is None else matrix[w].tolist())
+                e.append(rhs[w] if rhs_array is None else float(rhs_array[w]))
             else:
                 E.append(_box_row(w - n))
                 e.append(u_max)

@@ -405,10 +405,10 @@ class SafetyFilterQp(_FixedCost):
                 if G_rows is None:
                     G_rows, b_list = G.tolist(), b.tolist()
                 rows, rhs = unit_list_rows(G_rows, b_list, ROW_FLOOR)
-            else:  # many rows: numpy's per-call cost is spread over them
+                sol = solve_hard_qp(u_ref_list, h, rod_list, rod_b_unit, rows, rhs, p, self.u_max, self._working)
+            else:  # many rows: numpy's per-call cost is spread over them; the arrays as they are
                 G_unit, b_unit = unit_rows(G, b)
-                rows, rhs = G_unit.tolist(), b_unit.tolist()
-            sol = solve_hard_qp(u_ref_list, h, rod_list, rod_b_unit, rows, rhs, p, self.u_max, self._working)
+                sol = solve_hard_qp(u_ref_list, h, rod_list, rod_b_unit, G_unit, b_unit, p, self.u_max, self._working)
             if sol is not None:
                 return self._exact(sol, start)
         rod_unit = rod_a * s
