@@ -87,3 +87,24 @@ def test_a_controller_that_logs_no_acbf_rows_gets_no_acbf_line(short_run: RunLog
     lines, _ = overlay.lines(panel(bare, frame_times(0.2, 10), "x"), 0)
     assert not any("ACBF" in line for line in lines)
     assert any(line.startswith("contact: none") for line in lines)
+
+
+def test_a_floor_contact_is_shown_as_a_contact(short_run: RunLog) -> None:
+    """A transport resting on the floor (MuJoCo's ``other_contact_steps``, which ``check`` counts as
+    a violation) was drawn ``contact: none`` with no red border: the HUD saw obstacle contacts only."""
+    arrays = dict(short_run.arrays)
+    steps = len(arrays["t"]) - 1
+    arrays["contact_steps"] = np.zeros((steps, arrays["clearance"].shape[1]))
+    arrays["other_contact_steps"] = np.zeros(steps)
+    arrays["other_contact_steps"][5:] = 3.0  # on the floor from the sixth step
+    run = RunLog(short_run.scenario, arrays, short_run.collision_radius, short_run.wall_time)
+    p = panel(run, frame_times(0.2, 10), "x")
+    overlay = Overlay(640, 480)
+    free, free_contact = overlay.lines(p, 0)
+    assert not free_contact and any(s.startswith("contact: none") for s in free)
+    lines, contact = overlay.lines(p, 1)  # t = 0.1 s: the floor touched
+    assert contact
+    assert any(s.startswith("contact: floor") for s in lines)
+    frame = np.zeros((480, 640, 3), dtype=np.uint8)
+    overlay.draw(frame, p, 1, None)
+    assert (frame[0, :, 0] == 255).all() and (frame[0, :, 1] == 0).all()  # the red border

@@ -1,12 +1,12 @@
 """What each frame shows, read from the recorded run and its scenario (computed once, in the parent).
 
 A :class:`Panel` holds one run's arrays sampled at the frame times: the nearest recorded state,
-and per-step signals (selected model, estimate, :math:`\\phi`, barrier activity, contacts) from
-the step that starts there. Where the bodies go is decided in the worker against the model rebuilt
-from the scenario (:func:`frame_qpos`; the plant kind's ``scene``, quadrotors for ``quadrotor``): the
-logged ``qpos`` when the log has one of the model's width (MuJoCo runs), else the bodies placed
-from the logged drone positions (:func:`qpos_from_positions`, point-mass runs). Nothing here
-imports MuJoCo.
+and per-step signals (selected model, estimate, :math:`\\phi`, barrier activity, contacts with the
+obstacles and the floor) from the step that starts there. Where the bodies go is decided in the
+worker against the model rebuilt from the scenario (:func:`frame_qpos`; the plant kind's
+``scene``, quadrotors for ``quadrotor``): the logged ``qpos`` when the log has one of the model's
+width (MuJoCo runs), else the bodies placed from the logged drone positions
+(:func:`qpos_from_positions`, point-mass runs). Nothing here imports MuJoCo.
 """
 
 from __future__ import annotations
@@ -59,6 +59,7 @@ class Panel:
     margin: float  # [m] collision radius plus the ACBF margin
     tilt: FloatArray | None = None  # (F, 2) [deg] largest tilt of each drone in the step (quadrotors)
     saturated: NDArray[np.bool_] | None = None  # (F, 2) a rotor allocation desaturated in the step
+    floor: NDArray[np.bool_] | None = None  # (F,) the transport touched the floor (a non-obstacle geom) in the step
 
 
 @dataclass
@@ -135,6 +136,7 @@ def panel(run: Any, times: FloatArray, label: str) -> Panel:
         margin=float(run.collision_radius + sc.controller.acbf.margin),
         tilt=np.degrees(np.asarray(a["tilt_max"], dtype=float)[s]) if "tilt_max" in a else None,
         saturated=(np.asarray(a["rotor_saturation"])[s] > 0.0) if "rotor_saturation" in a else None,
+        floor=(np.asarray(a["other_contact_steps"])[s] > 0) if "other_contact_steps" in a else None,
     )
 
 

@@ -1,6 +1,7 @@
 """The heads-up display drawn onto each frame: time, selected model, its estimate, phi, least
-clearance, contact status, active barrier rows (on the quadrotor plant also each drone's tilt and
-which drones' rotors saturated); a contact adds a red border and "CONTACT".
+clearance, contact status (the obstacles and the floor touched), active barrier rows (on the
+quadrotor plant also each drone's tilt and which drones' rotors saturated); a contact adds a red
+border and "CONTACT".
 
 Text is drawn from a glyph cache: each character of the monospaced font is rendered once by PIL
 into an alpha mask, and a line is the row of its characters' masks blended into the frame with
@@ -127,16 +128,16 @@ class Overlay:
     def lines(p: Panel, f: int) -> tuple[list[str], bool]:
         """The HUD's lines for frame ``f`` and whether the frame shows a contact."""
         clear = p.clearance[f]
-        contact = bool(p.contact[f].any())
+        touched = [f"O{i + 1}" for i in np.nonzero(p.contact[f])[0]]
+        if p.floor is not None and p.floor[f]:  # check counts the floor as a violation: so does the HUD
+            touched.append("floor")
+        contact = bool(touched)
         if clear.size:
             i = int(np.argmin(clear))
             least = f"least clearance {clear[i]:6.3f} m (O{i + 1})"
         else:
             least = "no obstacles"
-        if contact:
-            status = CONTACT_PREFIX + ", ".join(f"O{i + 1}" for i in np.nonzero(p.contact[f])[0])
-        else:
-            status = CONTACT_PREFIX + "none"
+        status = CONTACT_PREFIX + (", ".join(touched) if touched else "none")
         head = f"t = {p.time[f]:6.2f} s"
         if p.j_star is not None:
             head += f"    j* = {int(p.j_star[f]):3d}"
