@@ -367,21 +367,26 @@ def cmd_check(args: argparse.Namespace) -> int:
             print(f"  {line}")
         return EXIT_VIOLATION
     print("OK: no contact, every clearance positive")
-    h = run.metrics.get("min_h")
+    _print_notes(run.metrics, scenario.transport.rod_length)
+    return EXIT_OK
+
+
+def _print_notes(m: dict[str, Any], rod_length: float) -> None:
+    """The notes of a passing ``check`` (a run or a replay, metrics ``m``): a least barrier value
+    below zero (inside a safety margin, untouched) and a rod length more than ROD_STRETCH_NOTE off."""
+    h = m.get("min_h")
     if h is not None and h < 0.0:  # inside the inflated obstacle, not touching: a campaign's 'clearance'
         print(
             f"note: min h = {h:.4f} < 0: the transport entered an obstacle's safety margin without touching "
             "it (campaigns and falsify count this as the outcome 'clearance')"
         )
-    stretch = run.metrics["rod_length_max_rel_error"]
+    stretch = m["rod_length_max_rel_error"]
     if stretch > ROD_STRETCH_NOTE:  # the point mass: no rod in the physics, only the controller's row
-        m = run.metrics
         print(
             f"note: the rod's length ranged over [{m['rod_length_min']:.3f}, {m['rod_length_max']:.3f}] m, "
-            f"{100 * stretch:.0f} % off {scenario.transport.rod_length:g} m: this plant holds the drones together "
+            f"{100 * stretch:.0f} % off {rod_length:g} m: this plant holds the drones together "
             "only through the controller's rod row, and check counts contacts and clearances, not the rod"
         )
-    return EXIT_OK
 
 
 def _is_run_folder(argument: str) -> bool:
@@ -443,6 +448,7 @@ def _audit(args: argparse.Namespace) -> int:
     if result.violations or not result.reproduced:
         return EXIT_VIOLATION
     print("OK: the recording is the plant's own; no contact, every clearance positive")
+    _print_notes(result.replay.metrics, run.scenario.transport.rod_length)
     return EXIT_OK
 
 

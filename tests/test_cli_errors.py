@@ -520,6 +520,20 @@ def test_check_notes_a_point_mass_rod_that_stretched(tmp_path: Path, capsys: pyt
     assert "rod's length" not in capsys.readouterr().out
 
 
+def test_check_of_a_saved_run_gives_the_same_notes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """check RUN_DIR of a point-mass run whose rod stretched said 'OK: ...' without the note check
+    SCENARIO gives for the same run (and likewise for min h < 0): the replay's verdict came alone."""
+    out = tmp_path / "c"
+    argv = ["check", "paper", "--plant", "pointmass", "--duration", "5", "--rod-constraint", "literal"]
+    assert main([*argv, "--out", str(out)]) == 0
+    notes = [line for line in capsys.readouterr().out.splitlines() if line.startswith("note: ")]
+    assert notes
+    assert main(["check", str(out)]) == 0
+    replayed = capsys.readouterr().out
+    assert "OK: the recording is the plant's own" in replayed
+    assert [line for line in replayed.splitlines() if line.startswith("note: ")] == notes
+
+
 def test_render_of_a_log_without_clearance_is_one_line_for_the_video(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
