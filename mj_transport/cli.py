@@ -485,6 +485,14 @@ def _load_run(run_dir: Path, command: str = "check") -> Run:
     try:
         return Run.load(run_dir)
     except FileNotFoundError as exc:
+        from mj_transport.io import COMPARISON_FILE
+
+        arms = sorted(d.name for d in Path(run_dir).iterdir() if (d / "metrics.json").is_file())
+        if (Path(run_dir) / COMPARISON_FILE).is_file() and arms:  # compare's folder: its arms are the runs
+            where = " or ".join(str(Path(run_dir) / arm) for arm in arms)
+            raise ScenarioError(
+                "RUN_DIR", str(run_dir), f"a comparison's folder, not a run: give one of its arms, {where}"
+            ) from None
         raise ScenarioError("RUN_DIR", str(run_dir), f"{exc}; give a folder written by run") from None
     except ScenarioError as exc:
         kind = _unregistered_kind(Path(run_dir))

@@ -311,6 +311,25 @@ def _saved_short_run(tmp_path: Path) -> Path:
     return out
 
 
+def test_a_comparison_folder_given_as_run_dir_names_its_arms(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """check or render of compare's folder (on/, off/, comparison.json) said 'metrics.json: not a
+    saved run ...; give a folder written by run', which never says the runs are its arms."""
+    cmp = tmp_path / "cmp"
+    cmp.mkdir()
+    for arm in ("on", "off"):
+        _saved_short_run(tmp_path).rename(cmp / arm)
+    (cmp / "comparison.json").write_text("{}")
+    for command in (["check", str(cmp)], ["render", str(cmp), "--no-video"]):
+        capsys.readouterr()
+        assert main(command) == 2
+        (line,) = capsys.readouterr().err.strip().splitlines()
+        assert "a comparison's folder, not a run" in line
+        assert f"{cmp / 'off'} or {cmp / 'on'}" in line
+    assert main(["check", str(cmp / "on")]) == 0  # an arm is a run
+
+
 def test_render_of_a_torn_run_folder_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = _saved_short_run(tmp_path)
     (out / "metrics.json").write_text("{\n")
