@@ -137,6 +137,28 @@ def test_a_spec_error_names_the_key_and_exits_2(tmp_path: Path, capsys, body: st
     assert len(err.splitlines()) == 1 and named in err
 
 
+@pytest.mark.parametrize(
+    ("body", "guess", "allowed"),
+    [
+        ('[grid]\n"plant.actuator_lag" = [0.0, 0.03]', "plant.actuator_tau", "under plant: actuator_tau, drag,"),
+        ('[sample]\n"plant.gusts.intensity" = { uniform = [0, 1] }', "plant.gust.intensity", "under plant: "),
+        ('[set]\n"controller.acbf.gama" = 1.0', "controller.acbf.gamma", "under controller.acbf: alpha, gamma,"),
+        ("[set]\ndurations = 2.0", "duration", "at the top: control_dt, controller,"),
+    ],
+)
+def test_an_unknown_scenario_key_names_the_nearest_key_and_the_keys_of_its_table(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], body: str, guess: str, allowed: str
+) -> None:
+    """The line pointed at `mj-transport list`, which lists scenarios and campaigns, not keys: a
+    typo left the user with no way to find the key (`run --set` names the table's keys)."""
+    path = _spec(tmp_path, f'name = "bad"\nbase = "paper"\nruns = 2\n{body}\n')
+    assert main(["campaign", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "mj-transport list" not in err
+    assert f"not a scenario key (did you mean {guess}?); allowed {allowed}" in err
+    assert not (tmp_path / "out").exists()
+
+
 @pytest.mark.parametrize("name", ["", "a/b", "a\\b", "..\\x", ".", "..", 3])
 def test_scenario_and_campaign_names_are_checked_alike(name: object) -> None:
     """Both name a default output folder (renders/<name>/, renders/campaigns/<name>/) and share one

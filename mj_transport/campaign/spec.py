@@ -32,6 +32,7 @@ naming the campaign key, so the command line prints one line and exits 2.
 from __future__ import annotations
 
 import copy
+import difflib
 import hashlib
 import importlib.util
 import itertools
@@ -231,8 +232,27 @@ def _keys_table(raw: Mapping[str, Any], table: str, known: list[str]) -> Mapping
                     "; a random obstacle field goes in the [obstacles] table, a fixed one in [set] or [grid] "
                     'as the whole list "obstacles" = [{ center = [x, y, z], radius = r }, ...]'
                 )
-            raise ScenarioError(f'{table}."{key}"', t[key], f"not a scenario key (see `mj-transport list`){hint}")
+            else:
+                hint = _allowed_text(key, known)
+            raise ScenarioError(f'{table}."{key}"', t[key], f"not a scenario key{hint}")
     return t
+
+
+def _allowed_text(key: str, known: list[str]) -> str:
+    """What ``key``, no scenario key, could have been: the nearest known key, and the keys of the
+    deepest scenario table its dotted prefix names (``plant.actuator_lag``: those of ``plant``)."""
+    parts = key.split(".")
+    prefix = ""
+    for n in range(len(parts) - 1, 0, -1):
+        candidate = ".".join(parts[:n])
+        if any(k.startswith(candidate + ".") for k in known):
+            prefix = candidate
+            break
+    below = [k[len(prefix) + 1 :] if prefix else k for k in known if not prefix or k.startswith(prefix + ".")]
+    allowed = sorted({k.split(".")[0] for k in below if not k.startswith("obstacles.")})
+    close = difflib.get_close_matches(key, [k for k in known if not k.startswith("obstacles")], n=1, cutoff=0.75)
+    guess = f" (did you mean {close[0]}?)" if close else ""
+    return f"{guess}; allowed {'under ' + prefix if prefix else 'at the top'}: {', '.join(allowed)}"
 
 
 def _int(raw: Mapping[str, Any], key: str, default: int | None, minimum: int) -> int:
