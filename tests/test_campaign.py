@@ -159,6 +159,19 @@ def test_an_unknown_scenario_key_names_the_nearest_key_and_the_keys_of_its_table
     assert not (tmp_path / "out").exists()
 
 
+def test_an_obstacle_count_past_the_cap_is_refused_when_the_spec_is_read(tmp_path: Path) -> None:
+    """count = [1, 100000000] was read, and each draw of its 400,000,001 coordinates killed the
+    workers (EOFError tracebacks, no line naming the field) after campaign.json was written."""
+    from mj_transport.campaign.distributions import MAX_FIELD_SPHERES
+
+    field = "[obstacles]\nradius = [0.1, 0.2]\nregion = [[-3, -3, -3], [3, 3, 3]]\n"
+    head = 'name = "n"\nbase = "paper"\nruns = 1\n'
+    with pytest.raises(ScenarioError, match=r"obstacles\.count: got \[1, 100000000\]; expected at most 1,000 spheres"):
+        load_spec(_spec(tmp_path, f"{head}{field}count = [1, 100000000]\n"))
+    spec = load_spec(_spec(tmp_path, f"{head}{field}count = [1, {MAX_FIELD_SPHERES}]\n", "ok.toml"))
+    assert spec.obstacles is not None and spec.obstacles.dim == 4 * MAX_FIELD_SPHERES + 1
+
+
 @pytest.mark.parametrize("name", ["", "a/b", "a\\b", "..\\x", ".", "..", 3])
 def test_scenario_and_campaign_names_are_checked_alike(name: object) -> None:
     """Both name a default output folder (renders/<name>/, renders/campaigns/<name>/) and share one

@@ -158,6 +158,9 @@ def parse_distribution(key: str, raw: Any, base_value: Any, path: str = "sample"
     return Distribution(key, kind, a, b, size=size)
 
 
+MAX_FIELD_SPHERES = 1000  # an [obstacles] field's largest count: 4,001 coordinates per draw
+
+
 @dataclass(frozen=True)
 class ObstacleField:
     r"""A random field of spheres that replaces the base scenario's obstacles.
@@ -270,6 +273,13 @@ def parse_obstacle_field(raw: Any) -> ObstacleField:
     n_lo, n_hi = _pair(raw, "count", integer=True)
     if n_lo < 0:
         raise ScenarioError("obstacles.count", raw["count"], "expected non-negative counts")
+    if n_hi > MAX_FIELD_SPHERES:
+        raise ScenarioError(
+            "obstacles.count",
+            raw["count"],
+            f"expected at most {MAX_FIELD_SPHERES:,} spheres (each is 4 coordinates of every draw, "
+            "kept in runs.jsonl, and a row of every ACBF-QP)",
+        )
     r_lo, r_hi = _pair(raw, "radius")
     if r_lo <= 0:
         raise ScenarioError("obstacles.radius", raw["radius"], "expected positive radii [m]")
