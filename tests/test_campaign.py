@@ -1165,3 +1165,34 @@ def test_a_progress_callback_that_cannot_be_copied_runs_as_on_a_terminal(tmp_pat
     assert len(result.records) == 2 and bar.calls == 2
     options = json.loads((tmp_path / "o" / "campaign.json").read_text())["options"]
     assert "progress" not in options and options["workers"] == 1 and options["out"] == str(tmp_path / "o")
+
+
+def test_no_two_cell_labels_of_the_cells_plot_overlap(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A grid over two keys (plant.kind x switching: 6 cells) drew its vertical bars' labels, each
+    two keys long, rotated 20 degrees and 1.2 in apart: every label ran into its neighbours."""
+    from matplotlib.figure import Figure
+
+    saved: dict[str, Figure] = {}
+    original = Figure.savefig
+
+    def keep(fig: Figure, fname: Any, *args: Any, **kwargs: Any) -> None:
+        saved[Path(fname).name] = fig
+        original(fig, fname, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", keep)
+    text = (
+        'name = "two_keys"\nbase = "paper"\nruns = 1\n[set]\n"plant.kind" = "pointmass"\nduration = 0.2\n'
+        '"controller.estimation.models" = 11\n[grid]\n"controller.estimation.mu" = [1.0, 2.0, 3.0]\n'
+        '"controller.switching.enabled" = [true, false]\n'
+    )
+    run_campaign(_spec(tmp_path, text), CampaignOptions(workers=1, out=tmp_path / "out"))
+    fig = saved["cells.png"]
+    renderer = fig.canvas.get_renderer()
+    (ax,) = fig.axes
+    labels = [t for t in [*ax.get_xticklabels(), *ax.get_yticklabels()] if "switching" in t.get_text()]
+    assert len(labels) == 6
+    boxes = [t.get_window_extent(renderer) for t in labels]
+    for i, a in enumerate(boxes):
+        assert a.x0 >= 0 and a.x1 <= fig.bbox.x1 and a.y0 >= 0 and a.y1 <= fig.bbox.y1, labels[i].get_text()
+        for j in range(i):
+            assert not a.overlaps(boxes[j]), (labels[i].get_text(), labels[j].get_text())

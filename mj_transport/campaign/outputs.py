@@ -288,6 +288,39 @@ def _value_ticks(ax: Any, dist: Distribution | None, x: np.ndarray) -> None:
         ax.set_xticks(values, [f"{v:g}" for v in values])
 
 
+def cells_figure(cells: Sequence[Mapping[str, Any]]) -> Any:
+    """The outcomes of each cell as stacked horizontal bars, cell 0 on top, each labelled on its
+    row (``cells.png``). A row is as tall as its label's lines, so no two labels share a place: the
+    labels of vertical bars, two keys long, ran into each other at any width of a cell.
+
+    Args:
+        cells: ``summary["cells"]``.
+
+    Returns:
+        The matplotlib figure (not saved).
+    """
+    from mj_transport.plots import subplots
+
+    labels = [_tick_label(c) for c in cells]
+    lines = sum(len(label.splitlines()) for label in labels)
+    fig, ax = subplots(figsize=(8.0, 1.4 + 0.2 * lines + 0.1 * len(cells)))
+    rows = np.arange(len(cells))
+    left = np.zeros(len(cells))
+    drawn = False
+    for o in OUTCOMES:
+        v = np.asarray([c["outcomes"][o]["rate"] for c in cells])
+        if v.any():
+            ax.barh(rows, v, left=left, label=o)
+            left += v
+            drawn = True
+    ax.set_yticks(rows, labels, fontsize=8)
+    ax.invert_yaxis()
+    ax.set(xlabel="fraction of runs", xlim=(0.0, 1.0), title="outcomes per cell")
+    if drawn:
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=min(5, len(OUTCOMES)))
+    return fig
+
+
 def write_report(
     out: Path,
     spec: CampaignSpec,
@@ -349,19 +382,7 @@ def write_report(
 
     cells = summary["cells"]
     if len(cells) > 1:
-        fig, ax = subplots(figsize=(max(5, 1.2 * len(cells)), 3.6))
-        bottom = np.zeros(len(cells))
-        drawn = False
-        for o in OUTCOMES:
-            v = np.asarray([c["outcomes"][o]["rate"] for c in cells])
-            if v.any():
-                ax.bar(range(len(cells)), v, bottom=bottom, label=o)
-                bottom += v
-                drawn = True
-        ax.set_xticks(range(len(cells)), [_tick_label(c) for c in cells], rotation=20, ha="right")
-        ax.set(ylabel="fraction of runs", title="outcomes per cell")
-        if drawn:
-            ax.legend(fontsize=8)
+        fig = cells_figure(cells)
         save(fig, "cells.png")
 
     ov = summary["overall"]
