@@ -1196,3 +1196,26 @@ def test_no_two_cell_labels_of_the_cells_plot_overlap(tmp_path: Path, monkeypatc
         assert a.x0 >= 0 and a.x1 <= fig.bbox.x1 and a.y0 >= 0 and a.y1 <= fig.bbox.y1, labels[i].get_text()
         for j in range(i):
             assert not a.overlaps(boxes[j]), (labels[i].get_text(), labels[j].get_text())
+
+
+def test_a_start_inside_a_base_obstacle_that_the_drawn_field_replaces_is_no_error(tmp_path: Path) -> None:
+    """paper's sphere at the origin never flies under an [obstacles] field, yet a [set] start next
+    to it was refused ('the rod at its start lies inside obstacles[0]') by campaign and falsify alike."""
+    from mj_transport.falsify.evaluate import space_of
+    from mj_transport.falsify.runner import nominal_point
+
+    text = (
+        'name = "moved"\nbase = "paper"\nruns = 1\n[set]\n"plant.kind" = "pointmass"\nduration = 0.2\n'
+        '"controller.estimation.models" = 11\n'
+        '"transport.start" = [[-2.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]\n'
+        '"transport.goal" = [[2.0, 0.0, 0.0], [3.0, 0.0, 0.0]]\n'
+        '[sample]\n"controller.u_max" = { uniform = [5.0, 20.0] }\n'
+        "[obstacles]\ncount = [1, 2]\nradius = [0.2, 0.3]\nregion = [[-0.5, 2.0, -0.5], [0.5, 3.0, 0.5]]\n"
+    )
+    spec = load_spec(_spec(tmp_path, text))
+    draw = IndependentSource(spec).draw(0)
+    assert draw.obstacles is not None and 1 <= len(draw.obstacles) <= 2
+    assert set(nominal_point(spec, space_of(spec))) == {"controller.u_max"}
+    # Without the field the base's sphere flies: the same start is still refused, naming it.
+    with pytest.raises(ScenarioError, match=r"set\.\"transport\.start\".*inside obstacles\[0\]"):
+        load_spec(_spec(tmp_path, text[: text.index("[obstacles]")], "nofield.toml"))

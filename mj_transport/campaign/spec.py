@@ -187,6 +187,11 @@ class CampaignSpec:
                 raw["obstacles"] = place_on_line(obstacles, a, b)
         return raw
 
+    def probe_raw(self, cell: Mapping[str, Any], values: Mapping[str, Any]) -> dict[str, Any]:
+        """:meth:`scenario_raw` with no drawn field to check keys on: no obstacles where an
+        ``[obstacles]`` field replaces the base's (those never fly), else the base's own."""
+        return self.scenario_raw(cell, values, [] if self.obstacles is not None else None)
+
 
 def _dotted(table: str, t: Mapping[str, Any], known: list[str]) -> dict[str, Any]:
     """The entries of ``[set]``, ``[sample]`` or ``[grid]`` by dotted key. A table given at a key
@@ -325,7 +330,8 @@ def parse_spec(raw: Mapping[str, Any], source: str = "<campaign>") -> CampaignSp
         if value is None:
             if not resolved:
                 try:
-                    resolved.append(scenario_to_dict(parse_scenario(base_with_set, base_source)))
+                    field: dict[str, Any] = {"obstacles": []} if "obstacles" in raw else {}  # the base's never fly
+                    resolved.append(scenario_to_dict(parse_scenario({**base_with_set, **field}, base_source)))
                 except ScenarioError:  # the base needs the sampled keys to be valid: no defaults to read
                     resolved.append({})
             value = get_dotted(resolved[0], key)
@@ -405,7 +411,7 @@ def _check_values(spec: CampaignSpec) -> None:
     silently biasing the draws)."""
     for cell in spec.cells:
         try:
-            parse_scenario(spec.scenario_raw(cell, {}, None), spec.base_source)
+            parse_scenario(spec.probe_raw(cell, {}), spec.base_source)
         except ScenarioError as exc:
             for table, keys in (("set", spec.fixed), ("grid", cell)):
                 for key in keys:
@@ -421,7 +427,7 @@ def _check_values(spec: CampaignSpec) -> None:
             for cell in spec.cells:  # a choice bad in one cell only would never be flown there
                 for value in dist.choices:
                     try:
-                        parse_scenario(spec.scenario_raw(cell, {dist.key: value}, None), spec.base_source)
+                        parse_scenario(spec.probe_raw(cell, {dist.key: value}), spec.base_source)
                     except ScenarioError as exc:
                         if _names(exc.field, dist.key):
                             where = f" ({_cell_text(cell)})" if cell else ""
@@ -461,7 +467,7 @@ def _key_errors(spec: CampaignSpec, dist: Distribution, points: Sequence[float])
     for q in points:
         value = dist.ppf([q] * dist.dim)
         try:
-            parse_scenario(spec.scenario_raw(spec.cells[0], {dist.key: value}, None), spec.base_source)
+            parse_scenario(spec.probe_raw(spec.cells[0], {dist.key: value}), spec.base_source)
         except ScenarioError as probe_error:
             if not _names(probe_error.field, dist.key):
                 break

@@ -178,7 +178,7 @@ def nominal_point(spec: CampaignSpec, space: Space) -> dict[str, list[float] | N
     otherwise), or None where there is none."""
     from mj_transport.scenario import parse_scenario, scenario_to_dict
 
-    resolved = scenario_to_dict(parse_scenario(spec.scenario_raw(spec.cells[0], {}, None), spec.base_source))
+    resolved = scenario_to_dict(parse_scenario(spec.probe_raw(spec.cells[0], {}), spec.base_source))
     out: dict[str, list[float] | None] = {}
     for d in spec.sample:
         out[d.key] = _cdf(d, get_dotted(resolved, d.key))
