@@ -126,6 +126,27 @@ def test_falsify_finds_the_known_failures_shrinks_and_replays(tmp_path: Path) ->
     assert (out / "progress.png").is_file() and (out / "progress.csv").read_text().startswith("evaluation,")
 
 
+def test_the_shrunk_failure_is_the_least_robust_cell_of_its_run_as_the_original_is(tmp_path: Path) -> None:
+    """With the filter on in grid cell 0 and off in cell 1, a draw fails in cell 1 only. The
+    shrunk record was the first of its run's records to arrive (cell 0 with one worker), a run that
+    did not fail (h > 0), beside the original taken from cell 1, the run's least robust."""
+    text = KNOWN.replace('"controller.safety_filter" = { choice = [true, false] }\n', "").replace(
+        "duration = 4.0", "duration = 1.5"
+    )
+    text += '[grid]\n"controller.safety_filter" = [true, false]\n'
+    out = tmp_path / "f"
+    r = run_falsify(
+        _spec(tmp_path, text),
+        FalsifyOptions(method="random", budget=1, workers=1, out=out, video=False, worst=0, baseline=False),
+    )
+    sh = r.summary["shrink"]
+    records = [json.loads(line) for line in (out / "shrink" / "runs.jsonl").read_text().splitlines()]
+    shrunk = next(rec for rec in records if rec["index"] == sh["shrunk"]["index"])
+    assert sh["original"]["score"] < 0.0 and sh["shrunk"]["score"] == shrunk["score"] < 0.0
+    assert shrunk["cell"] == 1 and shrunk["values"]["controller.safety_filter"] is False
+    assert sh["values"]["controller.safety_filter"] is False and sh["values"]["plant.gust.intensity"] == 0.0
+
+
 def test_nominal_coordinates_invert_each_distribution() -> None:
     """ppf(cdf(v)) = v: the shrinking target is the nominal value itself, in every kind."""
     from mj_transport.campaign.distributions import parse_distribution

@@ -303,7 +303,11 @@ def _shrink(
 
     result = shrink((u0, frozenset[int]()), moves, fails, steps=3)
     final_run = next((r for r, p in reversed(runs.items()) if p is result.point), None)
-    final = [r for r in ev.records if r["run"] == final_run] if final_run is not None else []
+    # The run's least robust cell, as for the original (its records arrive in the order they finish).
+    final = sorted(
+        (r for r in ev.records if r["run"] == final_run and r.get("score") is not None),
+        key=lambda r: (r["score"], r["index"]),
+    )
     return {
         "original": {"folder": f"failures/{rec['index']}", "index": rec["index"], "score": rec["score"]},
         "shrunk": None
