@@ -311,9 +311,12 @@ def _physics_summary(m: dict[str, Any]) -> str:
     arr = m["arrival_time"]
     between = [] if "geometric_clearance" in m else m.get("min_swept_clearance", [])  # the point mass's sweep
     least = min([*m["min_clearance"], *between], default=None)
+    # MuJoCo's geometric clearance (the geoms' own surfaces: what a campaign's min_clearance is)
+    geometric = min(m.get("geometric_clearance") or [], default=None)
+    geo = "" if least is None or geometric is None else f" (geometric {geometric:.3f} m)"
     return (
         f"arrival {'none' if arr is None else f'{arr:.2f} s'}, "
-        f"min clearance {'none (no obstacles)' if least is None else f'{least:.3f} m'}, "
+        f"min clearance {'none (no obstacles)' if least is None else f'{least:.3f} m'}{geo}, "
         f"contacts {m['contacts']}"
         + (f" (and the floor in {m['other_contact_steps']} physics steps)" if m.get("other_contact_steps") else "")
         + f", rod length [{m['rod_length_min']:.4f}, {m['rod_length_max']:.4f}] m"

@@ -1219,3 +1219,20 @@ def test_a_start_inside_a_base_obstacle_that_the_drawn_field_replaces_is_no_erro
     # Without the field the base's sphere flies: the same start is still refused, naming it.
     with pytest.raises(ScenarioError, match=r"set\.\"transport\.start\".*inside obstacles\[0\]"):
         load_spec(_spec(tmp_path, text[: text.index("[obstacles]")], "nofield.toml"))
+
+
+def test_check_of_a_kept_mujoco_run_prints_the_least_clearance_its_record_holds(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A campaign's min_clearance is MuJoCo's geometric one; `check RUN_DIR` printed only the rod
+    segment's (1.314 m beside the record's 1.164 m on paper), which read as a replay that disagrees."""
+    text = (
+        'name = "geo"\nbase = "paper"\nruns = 1\n[set]\n"plant.kind" = "mujoco"\nduration = 0.3\n'
+        '"controller.estimation.models" = 11\n'
+    )
+    res = run_campaign(_spec(tmp_path, text), CampaignOptions(workers=1, out=tmp_path / "out", keep_logs="all"))
+    (rec,) = res.records
+    capsys.readouterr()
+    assert main(["check", str(tmp_path / "out" / "failures" / "0")]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert f"(geometric {rec['min_clearance']:.3f} m)" in first, first
