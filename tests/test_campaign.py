@@ -1236,3 +1236,34 @@ def test_check_of_a_kept_mujoco_run_prints_the_least_clearance_its_record_holds(
     assert main(["check", str(tmp_path / "out" / "failures" / "0")]) == 0
     first = capsys.readouterr().out.splitlines()[0]
     assert f"(geometric {rec['min_clearance']:.3f} m)" in first, first
+
+
+def test_workers_outlive_an_interrupt_that_reaches_them_while_they_start() -> None:
+    """A Ctrl-C to the process group (a terminal's, or `timeout -s INT`) in the first second of a
+    campaign reached the spawned workers before _serve ignores SIGINT: the first one (whose start
+    also starts multiprocessing's resource tracker) died of it, printing a KeyboardInterrupt
+    traceback. They start with SIGINT blocked now, and stop cleanly (exit code 0)."""
+    backend = LocalBackend(2)
+    backend._ensure()
+    for w in backend._pool:  # microseconds after the spawn: the child is still loading Python
+        os.kill(w.process.pid, signal.SIGINT)
+    processes = [w.process for w in backend._pool]
+    backend.close()
+    assert [p.exitcode for p in processes] == [0, 0]
+
+
+def test_a_worker_whose_parent_is_gone_exits_quietly() -> None:
+    """The parent stopped by Ctrl-C between jobs closes the pipe: the worker read EOF and died of
+    an EOFError traceback after the one line 'mj-transport: interrupted'."""
+    import multiprocessing as mp
+
+    from mj_transport.campaign.backends import _serve
+
+    ctx = mp.get_context("spawn")
+    parent, child = ctx.Pipe()
+    process = ctx.Process(target=_serve, args=(child,), daemon=True)
+    process.start()
+    child.close()
+    parent.close()
+    process.join(timeout=30.0)
+    assert process.exitcode == 0

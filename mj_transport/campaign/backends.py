@@ -68,11 +68,36 @@ def _serve(conn: Connection) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if hasattr(os, "setpgrp"):  # POSIX
         os.setpgrp()
+    if hasattr(signal, "pthread_sigmask"):  # blocked by the parent for the start (see _Worker): an
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # interrupt pending is ignored
     while True:
-        job = conn.recv()
+        try:
+            job = conn.recv()
+        except EOFError:  # the parent is gone (a Ctrl-C stopped it between jobs): nothing to report to
+            break
         if job is None:
             break
         conn.send(run_job(job))
+
+
+def _start_without_interrupts(process: Any) -> None:
+    """Starts ``process`` with SIGINT blocked in this thread, so that the spawned interpreter
+    inherits the block: a Ctrl-C to the process group while it imports, before :func:`_serve`
+    ignores SIGINT and leaves the group, stays pending there (and is then discarded) instead of
+    killing it with a KeyboardInterrupt traceback. Here the interrupt is delivered on unblocking."""
+    if not hasattr(signal, "pthread_sigmask"):
+        process.start()
+        return
+    from multiprocessing import resource_tracker
+
+    # The first spawn starts the resource tracker, which unblocks SIGINT after its own start:
+    # start it first (a spawn would anyway), so that the block below holds for the worker.
+    resource_tracker.ensure_running()
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        process.start()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 class _Worker:
@@ -80,7 +105,7 @@ class _Worker:
         self.conn, child = ctx.Pipe()
         with environment(WORKER_ENV):
             self.process = ctx.Process(target=_serve, args=(child,), daemon=True)
-            self.process.start()
+            _start_without_interrupts(self.process)
         child.close()
         self.job: Job | None = None
         self.started = 0.0
