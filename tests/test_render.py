@@ -256,3 +256,28 @@ def test_segments_join_into_every_frame_in_order(gl: Path, short_pointmass: RunL
     assert np.all(np.diag(M) <= M.min(axis=1) + 1e-12)  # joined frame k is single frame k
     # encoding noise (segments start their own groups of pictures) well below the frame-to-frame change
     assert np.diag(M).max() < 0.4 * np.median(M)
+
+
+def test_render_workers_outlive_an_interrupt_that_reaches_them_while_they_start(
+    gl: Path, short_pointmass: RunLog, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A Ctrl-C to the process group (`timeout -s INT`, a terminal's) as the render workers start
+    killed them with KeyboardInterrupt tracebacks (two of five interrupts of `run paper` printed
+    20-40 lines): they start with SIGINT blocked and ignore it, the parent alone stops them."""
+    import os
+    import signal
+
+    from mj_transport.render import pool
+
+    started = pool.Pool.__init__
+
+    def interrupted(self: pool.Pool, *args: object, **kwargs: object) -> None:
+        started(self, *args, **kwargs)  # type: ignore[arg-type]
+        for p in self.procs:  # microseconds after the spawn: the children are still loading Python
+            os.kill(p.pid, signal.SIGINT)
+
+    monkeypatch.setattr(pool.Pool, "__init__", interrupted)
+    path = tmp_path / "video.mp4"
+    timing = render_video(short_pointmass, path, VideoOptions(width=160, height=120, fps=10, workers=2))
+    assert timing["frames"] == 10 and timing["workers"] == 2
+    _check_video(path, 1.0, SMALL)

@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import logging
 import multiprocessing as mp
-import os
-import signal
 import socket
 import time
 from collections.abc import Iterable, Iterator
@@ -29,7 +27,7 @@ from typing import Any, Protocol
 from mj_transport.campaign.choices import BACKENDS
 from mj_transport.campaign.worker import WORKER_ENV, Job, failed_record, run_job
 from mj_transport.errors import ScenarioError
-from mj_transport.processes import environment
+from mj_transport.processes import environment, shield, start_shielded
 
 __all__ = ["Backend", "LocalBackend", "RayBackend", "check_address", "make_backend", "ray_endpoint"]
 
@@ -65,11 +63,7 @@ def _serve(conn: Connection) -> None:
     Ignoring SIGINT is not enough: OSQP installs its own SIGINT handler for the length of each
     solve, and a Ctrl-C there printed "Solver interrupted" on the terminal and failed that QP.
     """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if hasattr(os, "setpgrp"):  # POSIX
-        os.setpgrp()
-    if hasattr(signal, "pthread_sigmask"):  # blocked by the parent for the start (see _Worker): an
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # interrupt pending is ignored
+    shield()
     while True:
         try:
             job = conn.recv()
@@ -80,32 +74,12 @@ def _serve(conn: Connection) -> None:
         conn.send(run_job(job))
 
 
-def _start_without_interrupts(process: Any) -> None:
-    """Starts ``process`` with SIGINT blocked in this thread, so that the spawned interpreter
-    inherits the block: a Ctrl-C to the process group while it imports, before :func:`_serve`
-    ignores SIGINT and leaves the group, stays pending there (and is then discarded) instead of
-    killing it with a KeyboardInterrupt traceback. Here the interrupt is delivered on unblocking."""
-    if not hasattr(signal, "pthread_sigmask"):
-        process.start()
-        return
-    from multiprocessing import resource_tracker
-
-    # The first spawn starts the resource tracker, which unblocks SIGINT after its own start:
-    # start it first (a spawn would anyway), so that the block below holds for the worker.
-    resource_tracker.ensure_running()
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        process.start()
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-
 class _Worker:
     def __init__(self, ctx: Any) -> None:
         self.conn, child = ctx.Pipe()
         with environment(WORKER_ENV):
             self.process = ctx.Process(target=_serve, args=(child,), daemon=True)
-            _start_without_interrupts(self.process)
+            start_shielded(self.process)
         child.close()
         self.job: Job | None = None
         self.started = 0.0

@@ -89,6 +89,7 @@ def _encode(job: Job, path: Path, fps: int, n_workers: int, desc: str) -> dict[s
         pool = start(segment_worker, args)
         t_ready = time.perf_counter()
         stats = []
+        finished = False  # else (an interrupt, an error) the workers are stopped at once
         try:
             seen = [0] * n
             done = [False] * n
@@ -104,10 +105,11 @@ def _encode(job: Job, path: Path, fps: int, n_workers: int, desc: str) -> dict[s
                     elif kind == "done":
                         done[i] = True
                         stats.append(payload)
+            finished = True
         except WorkerError as exc:
             raise RenderBackendError(f"rendering failed: {exc}") from None
         finally:
-            pool.close()
+            pool.close(abort=not finished)
         t_join = time.perf_counter()
         if tmp is not None:
             concat(segments, path)
@@ -147,12 +149,14 @@ def _encode(job: Job, path: Path, fps: int, n_workers: int, desc: str) -> dict[s
 def _collect(job: Job, n_workers: int) -> tuple[list[NDArray[np.uint8]], str]:
     n = max(1, min(n_workers, job.frames))
     pool = start(frames_worker, [(job, i, n) for i in range(n)])
+    finished = False  # else (an interrupt, an error) the workers are stopped at once
     try:
         frames = [np.array(f) for f in pool.frames(job)]
+        finished = True
     except WorkerError as exc:
         raise RenderBackendError(f"rendering failed: {exc}") from None
     finally:
-        pool.close()
+        pool.close(abort=not finished)
     return frames, pool.backend
 
 

@@ -20,6 +20,7 @@ import logging
 import multiprocessing as mp
 import os
 import queue
+import signal
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -29,7 +30,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from mj_transport.processes import environment
+from mj_transport.processes import environment, shield, start_shielded
 from mj_transport.render.backend import INSTALL_HINT, RenderBackendError, backends
 from mj_transport.render.frames import Job
 
@@ -58,6 +59,7 @@ def _draw(renderers: list[Any], overlay: Any, job: Job, f: int) -> tuple[NDArray
 
 
 def _setup(job: Job, out: Any) -> tuple[list[Any], Any] | None:
+    shield()  # a Ctrl-C reaches the parent alone, which stops the workers (Pool.close)
     from mj_transport.plants import registry
     from mj_transport.render.overlay import Overlay
     from mj_transport.render.scene import PanelRenderer
@@ -153,6 +155,22 @@ def _main_module_hidden() -> Iterator[None]:
         main.__dict__.update(saved)
 
 
+def _kill_group(p: Any) -> None:
+    """Kills a worker and its encoder (ffmpeg, in the worker's own process group once it has left
+    ours, see :func:`~mj_transport.processes.shield` and :class:`Pool`): a worker stopped alone
+    left its ffmpeg a partial frame, which it reported on the terminal ('Invalid buffer size')."""
+    if not p.is_alive():
+        return
+    try:
+        if hasattr(os, "killpg") and os.getpgid(p.pid) == p.pid:
+            os.killpg(p.pid, signal.SIGKILL)
+        else:
+            p.kill()
+    except ProcessLookupError:  # it ended meanwhile
+        pass
+    p.join(timeout=5.0)
+
+
 class Pool:
     """Worker processes, one queue each."""
 
@@ -164,12 +182,14 @@ class Pool:
         self.procs = [
             ctx.Process(target=target, args=(*a, self.queues[i]), daemon=True) for i, a in enumerate(worker_args)
         ]
-        env = {"MUJOCO_GL": backend}
+        # ffmpeg in its worker's process group (imageio-ffmpeg gives it its own, against Ctrl-C:
+        # the worker has left the terminal's group already), so that _kill_group stops both.
+        env = {"MUJOCO_GL": backend, "IMAGEIO_FFMPEG_NO_PREVENT_SIGINT": "1"}
         if "LP_NUM_THREADS" not in os.environ:
             env["LP_NUM_THREADS"] = str(max(1, (os.cpu_count() or 1) // self.n))
         with environment(env), _main_module_hidden():
             for p in self.procs:
-                p.start()
+                start_shielded(p)
 
     def get(self, i: int, timeout: float = FRAME_TIMEOUT) -> tuple[str, Any]:
         """The next message of worker ``i``; raises :class:`WorkerError` for an error or a dead worker."""
@@ -203,9 +223,14 @@ class Pool:
             self.overlay_s += os_
             yield np.frombuffer(data, dtype=np.uint8).reshape(h, w, 3)
 
-    def close(self) -> None:
+    def close(self, abort: bool = False) -> None:
+        """Waits for the workers to finish (up to 5 s each), or with ``abort`` (an interrupt or an
+        error: they ignore SIGINT) stops them at once."""
         for p in self.procs:
-            p.join(timeout=5.0)
+            if abort:
+                _kill_group(p)
+            else:
+                p.join(timeout=5.0)
             if p.is_alive():
                 p.terminate()
                 p.join(timeout=5.0)
@@ -227,6 +252,9 @@ def start(target: Callable[..., None], worker_args: list[tuple[Any, ...]]) -> Po
         pool = Pool(target, worker_args, backend)
         try:
             pool.wait_ready()
+        except KeyboardInterrupt:
+            pool.close(abort=True)
+            raise
         except WorkerError as exc:
             pool.close()
             message = str(exc)
