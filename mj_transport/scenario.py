@@ -366,7 +366,8 @@ def _check_free(s: Scenario, inflate: float) -> None:
     for label in ("start", "goal"):
         pts = np.asarray(getattr(s.transport, label), dtype=float)
         for i, o in enumerate(s.obstacles):
-            clear = segment_clearance(pts[0], pts[1], np.asarray(o.center), o.radius + inflate)
+            with np.errstate(over="ignore", invalid="ignore"):  # a point 1e160 m away: inf, free
+                clear = segment_clearance(pts[0], pts[1], np.asarray(o.center), o.radius + inflate)
             if clear <= 0.0:
                 raise ScenarioError(
                     f"transport.{label}",

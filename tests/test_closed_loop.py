@@ -288,7 +288,7 @@ def test_a_custom_controllers_per_obstacle_fields_must_have_a_column_per_obstacl
         run(n, n)
 
 
-@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")  # the parser's clearance of the goal
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # the parser's clearance of a goal that far: no warning
 @pytest.mark.parametrize(("kernels", "structure"), [("python", "split"), ("numba", "split"), ("python", "combined")])
 def test_a_state_error_that_overflows_the_clf_stops_the_run_naming_it(kernels: str, structure: str) -> None:
     """A goal 1e200 m away: V = e^T P e overflowed, the QP refused the non-finite row at every

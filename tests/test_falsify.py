@@ -54,6 +54,7 @@ def test_a_spec_with_nothing_to_sample_is_a_clear_error(tmp_path: Path, capsys: 
         (["--estimate", "--estimate-level", "0"], "--estimate-level"),
         (["--estimate", "--estimate-final", "1"], "--estimate-final"),
         (["--map", "plant.gust.intensity,controller.u_max", "--map-reps", "0"], "--map-reps"),
+        (["--map", "plant.gust.intensity,controller.u_max", "--map-size", "1"], "--map-size"),  # a 1 x 1 map
         (["--run-timeout", "-1"], "--run-timeout"),
         (["--run-timeout", "nan"], "--run-timeout"),
         (["--controller", "no_such_module:Factory"], "--controller"),  # cannot be imported

@@ -149,7 +149,7 @@ def _check(o: FalsifyOptions, spec: CampaignSpec, space: Space) -> None:
     for name, v in (("--budget", o.budget), ("--workers", o.workers), ("--batch", o.batch)):
         if v is not None and v < 1:
             raise ScenarioError(name, v, "expected a positive integer")
-    for name, v, least in (("--seed", o.seed, 0), ("--worst", o.worst, 0), ("--map-size", o.map_size, 1),
+    for name, v, least in (("--seed", o.seed, 0), ("--worst", o.worst, 0), ("--map-size", o.map_size, 2),
                            ("--map-reps", o.map_reps, 1)):  # fmt: skip
         if v < least:
             raise ScenarioError(name, v, f"expected an integer >= {least}")
