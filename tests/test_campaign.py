@@ -429,6 +429,32 @@ def test_resume_after_a_torn_runs_file_gives_each_index_once(small_campaign: Pat
     assert _csv_without_wall(out / "results.csv") == _csv_without_wall(small_campaign / "w2" / "results.csv")
 
 
+def test_ctrl_c_before_any_run_finished_leaves_campaign_json_alone(
+    small_campaign: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Stopped before a run finished: campaign.json (what --resume reads) and an empty runs.jsonl,
+    no tables, report or CSV of zero runs; the resume then runs everything."""
+    import mj_transport.campaign.runner as runner
+
+    class Interrupted:
+        def run(self, jobs):  # type: ignore[no-untyped-def]
+            raise KeyboardInterrupt
+            yield  # a generator, as the backends' run
+
+        def close(self) -> None:
+            pass
+
+    real = runner.make_backend
+    monkeypatch.setattr(runner, "make_backend", lambda *a: Interrupted())
+    out = tmp_path / "stopped"
+    res = run_campaign(small_campaign / "spec.toml", CampaignOptions(workers=2, out=out))
+    assert res.interrupted and res.records == []
+    assert sorted(p.name for p in out.iterdir()) == ["campaign.json", "runs.jsonl"]
+    monkeypatch.setattr(runner, "make_backend", real)
+    res = run_campaign(small_campaign / "spec.toml", CampaignOptions(workers=2, out=out, resume=True))
+    assert res.new_runs == 6 and (out / "summary.json").is_file()
+
+
 def test_ctrl_c_stops_cleanly_and_resume_finishes(tmp_path: Path) -> None:
     spec = _spec(tmp_path, SMALL.format(runs=40).replace("duration = 2.0", "duration = 4.0"))
     out = tmp_path / "out"

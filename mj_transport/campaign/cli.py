@@ -136,7 +136,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             print(f"{where}: {r['outcome']}, least clearance {r.get('min_clearance')}{check}")
         print(f"wrote {result.out}/")
         return _every_run_raised(result.records)
-    print(format_table(result.summary))
+    if result.records:
+        print(format_table(result.summary))
     errors = Counter(r.get("message", "") for r in result.records if r["outcome"] == "error")
     if errors:  # the table counts them; the message says what to fix
         message, count = errors.most_common(1)[0]

@@ -452,7 +452,8 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
     result = CampaignResult(
         out, spec, records, summary, interrupted, elapsed, len(new), float(sum(r["sim_time_s"] for r in new))
     )
-    _write_outputs(result, o)
+    if records:  # stopped before any run finished: campaign.json (for --resume), no tables of nothing
+        _write_outputs(result, o)
     return result
 
 
