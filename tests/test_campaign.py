@@ -916,6 +916,27 @@ def test_a_ray_address_whose_server_speaks_http2_passes_the_probe() -> None:
         check_address(f"ray://{address}", timeout_s=2.0)
 
 
+def test_a_ray_address_with_tls_is_tried_by_its_connection_alone(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With RAY_USE_TLS the cluster's gRPC is behind TLS, which answers no cleartext preface:
+    a port that accepts passes, one where nothing listens still fails."""
+    import socket
+
+    from mj_transport.campaign.backends import check_address
+    from mj_transport.errors import ScenarioError
+
+    monkeypatch.setenv("RAY_USE_TLS", "1")
+    with _tcp_server(None) as address:  # accepts, says nothing (as TLS does to a cleartext preface)
+        check_address(address, timeout_s=0.5)
+    with socket.socket() as free:  # a port where nothing listens
+        free.bind(("127.0.0.1", 0))
+        port = free.getsockname()[1]
+    with pytest.raises(ScenarioError, match="no Ray cluster answers"):
+        check_address(f"127.0.0.1:{port}", timeout_s=0.5)
+    monkeypatch.setenv("RAY_USE_TLS", "0")
+    with _tcp_server(None) as address, pytest.raises(ScenarioError, match="is not a Ray cluster"):
+        check_address(address, timeout_s=0.5)
+
+
 @pytest.mark.parametrize(
     ("address", "endpoint"),
     [

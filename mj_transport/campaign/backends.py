@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing as mp
+import os
 import socket
 import time
 from collections.abc import Iterable, Iterator
@@ -206,7 +207,8 @@ def check_address(address: str, timeout_s: float | None = None) -> None:
     more than 2 minutes, measured, repeating "Failed to connect to GCS"): such a server answers
     the HTTP/2 preface with no SETTINGS frame (its first frame header's fourth byte, the type, is
     4), or closes, or says nothing. ``timeout_s`` None: :data:`CONNECT_TIMEOUT_S`, for the
-    connection and again for the answer."""
+    connection and again for the answer. With ``RAY_USE_TLS`` set (a cluster whose gRPC is behind
+    TLS, which a cleartext preface cannot reach) the connection alone is tried."""
     endpoint = ray_endpoint(address)
     if endpoint is None:
         return
@@ -215,6 +217,8 @@ def check_address(address: str, timeout_s: float | None = None) -> None:
     where = f"{endpoint[0]}:{endpoint[1]}"
     try:
         with socket.create_connection(endpoint, timeout=timeout_s) as conn:
+            if os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true"):  # as Ray reads it
+                return
             try:
                 conn.sendall(HTTP2_PREFACE)
                 reply = _read_at_most(conn, 9, time.monotonic() + timeout_s)
