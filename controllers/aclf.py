@@ -200,6 +200,8 @@ class QuadraticClf:
             p = self.params
             b = self._kernel(x, self._goal_flat, self._inv_m, self.p11, self.p12, self.p22, p.c3, theta_hat, phi, a)
             return a, b
+        if not self._force:
+            return self._drag_constraint(x, theta_hat, phi)
         V, LfV, LgV, LYV = self._terms(x)
         ly_theta = ly_sq = 0.0
         for c, t in zip(LYV, theta_hat.tolist(), strict=True):
@@ -207,3 +209,29 @@ class QuadraticClf:
             ly_sq += c * c
         b = -self.params.c3 * V - LfV - ly_theta - math.sqrt(ly_sq) * phi
         return np.array(LgV), b
+
+    def _drag_constraint(self, x: FloatArray, theta_hat: FloatArray, phi: float) -> tuple[FloatArray, float]:
+        """:meth:`constraint` without the force columns, the loops of :meth:`_terms` and of the
+        sums written out axis by axis: the same operations in the same order (each sum starts
+        from 0.0 and adds the axes left to right), so the same bits, without the loop's lists."""
+        p11, p12, p22 = self.p11, self.p12, self.p22
+        x1, x2, x3, v1, v2, v3, x4, x5, x6, v4, v5, v6 = x.tolist()
+        o1, o2, o3, o4, o5, o6 = self._goal_list
+        m1, m2, m3, m4, m5, m6 = self._inv_m_list
+        t1, t2, t3, t4, t5, t6 = theta_hat.tolist()
+        e1, e2, e3, e4, e5, e6 = x1 - o1, x2 - o2, x3 - o3, x4 - o4, x5 - o5, x6 - o6
+        f1, f2, f3 = p11 * e1 + p12 * v1, p11 * e2 + p12 * v2, p11 * e3 + p12 * v3  # half the gradient in e
+        f4, f5, f6 = p11 * e4 + p12 * v4, p11 * e5 + p12 * v5, p11 * e6 + p12 * v6
+        g1, g2, g3 = p12 * e1 + p22 * v1, p12 * e2 + p22 * v2, p12 * e3 + p22 * v3  # half the gradient in v
+        g4, g5, g6 = p12 * e4 + p22 * v4, p12 * e5 + p22 * v5, p12 * e6 + p22 * v6
+        V = (
+            0.0 + (e1 * f1 + v1 * g1) + (e2 * f2 + v2 * g2) + (e3 * f3 + v3 * g3)
+            + (e4 * f4 + v4 * g4) + (e5 * f5 + v5 * g5) + (e6 * f6 + v6 * g6)
+        )  # fmt: skip
+        LfV = 0.0 + 2.0 * f1 * v1 + 2.0 * f2 * v2 + 2.0 * f3 * v3 + 2.0 * f4 * v4 + 2.0 * f5 * v5 + 2.0 * f6 * v6
+        y1, y2, y3 = -2.0 * g1 * v1 * m1, -2.0 * g2 * v2 * m2, -2.0 * g3 * v3 * m3  # L_YV
+        y4, y5, y6 = -2.0 * g4 * v4 * m4, -2.0 * g5 * v5 * m5, -2.0 * g6 * v6 * m6
+        ly_theta = 0.0 + y1 * t1 + y2 * t2 + y3 * t3 + y4 * t4 + y5 * t5 + y6 * t6
+        ly_sq = 0.0 + y1 * y1 + y2 * y2 + y3 * y3 + y4 * y4 + y5 * y5 + y6 * y6
+        b = -self.params.c3 * V - LfV - ly_theta - math.sqrt(ly_sq) * phi
+        return np.array((2.0 * g1, 2.0 * g2, 2.0 * g3, 2.0 * g4, 2.0 * g5, 2.0 * g6)), b

@@ -90,6 +90,31 @@ def test_aclf_row_is_vdot_plus_c3_v_under_the_worst_theta(seed: int, phi: float)
         assert a @ u - b == pytest.approx(vdot + params.c3 * clf.value(x), rel=1e-6, abs=1e-6)
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_clf_row_written_out_equals_the_loop_bit_for_bit(seed: int) -> None:
+    """The drag-only CLF row (28) written out axis by axis (the step's path) against the same sums
+    over :meth:`QuadraticClf.rows` in axis order: equal bits, signed zeros included (a state with
+    zero errors and speeds on some axes gives -0.0 terms)."""
+    rng = np.random.default_rng(500 + seed)
+    clf = QuadraticClf(MODEL, AclfParams(c3=0.7, clf_matrix=((1.2, 0.3), (0.3, 0.9))), GOAL)
+    for k in range(200):
+        x = random_state(rng) * 10.0 ** rng.uniform(-6, 3)
+        if k % 2:  # an axis at its goal and at rest: its terms are signed zeros
+            i = int(rng.integers(6))
+            x[3 * (i // 3) * 2 + i % 3] = GOAL.reshape(6)[i]
+            x[3 * (i // 3) * 2 + 3 + i % 3] = -0.0
+        theta, phi = rng.uniform(-1, 2, 6), float(rng.uniform(0, 2))
+        a, b = clf.constraint(x, theta, phi)
+        r = clf.rows(x)
+        ly_theta = ly_sq = 0.0
+        for c, t in zip(r.LYV.tolist(), theta.tolist(), strict=True):
+            ly_theta += c * t
+            ly_sq += c * c
+        expected = -clf.params.c3 * r.V - r.LfV - ly_theta - math.sqrt(ly_sq) * phi
+        assert a.tobytes() == r.LgV.tobytes()
+        assert math.copysign(1.0, b) == math.copysign(1.0, expected) and b == expected
+
+
 def test_clf_value_is_the_quadratic_form_of_the_goal_errors() -> None:
     """V = sum_k [e_k; v_k]^T (P_c kron I_3) [e_k; v_k], e_k = x_k - goal_k, written out independently."""
     rng = np.random.default_rng(12)
