@@ -265,6 +265,7 @@ class IdentificationBank:
         # (w, then z) N times, rewritten at each step. A product with a (p, N) array runs numpy's
         # vectorised loop; one with the (p, 1) column broadcast runs about 2.5 times slower.
         self._entries = np.empty((self.n_param, params.models))
+        self._entries_t = self._entries.T  # written through: one row of p per model, no broadcast
         self.restart(np.asarray(x0, dtype=float), self.theta_hat)
 
     @property
@@ -409,6 +410,9 @@ class IdentificationBank:
         step *= gain
         step += self._theta_t  # a new array: views of the old estimates keep their step's values
         self._theta_t = step
+        if not self._force:
+            self._advance_drag_filters(x, u, dt)
+            return
         # The filters entry by entry (M diagonal): Omega_0 += dt (M (Omega_0 - x) + f + g u);
         # Omega^T += dt (M Omega^T + Y), Y holding -v_i / m_i in (row i, column i) and, with the
         # force, 1 / m_i in (row i, column 6 + i).
@@ -432,6 +436,33 @@ class IdentificationBank:
             if self._force:
                 z[i] = z[i] * (1.0 + dt * m) + dt * im
         self._o0 = new_o
+        self._arrays()
+
+    def _advance_drag_filters(self, x: FloatArray, u: FloatArray, dt: float) -> None:
+        """The filters' step of :meth:`advance` without the force columns, its two loops written out
+        row by row: the same operations in the same order (so the same bits), without the loops'
+        indexing. Position rows: o + dt (a0 (o - x) + v); velocity row i (entry w_i, speed v_i,
+        1 / m_i): m = a0 - mu p (v_i / m_i)^2, o + dt (m (o - v_i) + u_i), w_i (1 + dt m) - dt v_i / m_i."""
+        x1, x2, x3, v1, v2, v3, x4, x5, x6, v4, v5, v6 = x.tolist()
+        u1, u2, u3, u4, u5, u6 = u.tolist()
+        o1, o2, o3, o4, o5, o6, o7, o8, o9, o10, o11, o12 = self._o0
+        w1, w2, w3, w4, w5, w6 = self._w
+        i1, i2, i3, i4, i5, i6 = self._inv_m_list
+        a0 = self.params.a0
+        mu_p = self._mu_p
+        s1, s2, s3, s4, s5, s6 = v1 * i1, v2 * i2, v3 * i3, v4 * i4, v5 * i5, v6 * i6  # v_i / m_i
+        m1, m2, m3 = a0 - mu_p * s1 * s1, a0 - mu_p * s2 * s2, a0 - mu_p * s3 * s3  # diagonal of M
+        m4, m5, m6 = a0 - mu_p * s4 * s4, a0 - mu_p * s5 * s5, a0 - mu_p * s6 * s6
+        self._o0 = [
+            o1 + dt * (a0 * (o1 - x1) + v1), o2 + dt * (a0 * (o2 - x2) + v2), o3 + dt * (a0 * (o3 - x3) + v3),
+            o4 + dt * (m1 * (o4 - v1) + u1), o5 + dt * (m2 * (o5 - v2) + u2), o6 + dt * (m3 * (o6 - v3) + u3),
+            o7 + dt * (a0 * (o7 - x4) + v4), o8 + dt * (a0 * (o8 - x5) + v5), o9 + dt * (a0 * (o9 - x6) + v6),
+            o10 + dt * (m4 * (o10 - v4) + u4), o11 + dt * (m5 * (o11 - v5) + u5), o12 + dt * (m6 * (o12 - v6) + u6),
+        ]  # fmt: skip
+        self._w = [
+            w1 * (1.0 + dt * m1) - dt * s1, w2 * (1.0 + dt * m2) - dt * s2, w3 * (1.0 + dt * m3) - dt * s3,
+            w4 * (1.0 + dt * m4) - dt * s4, w5 * (1.0 + dt * m5) - dt * s5, w6 * (1.0 + dt * m6) - dt * s6,
+        ]  # fmt: skip
         self._arrays()
 
     def _advance_compiled(self, x: FloatArray, u: FloatArray, dt: float, ev: FloatArray, gain: float) -> None:
@@ -474,6 +505,6 @@ class IdentificationBank:
             self._z_vec = np.array(self._z)
             self._wz = np.concatenate((self._w_vec, self._z_vec))
         if self._kernels is None:
-            np.copyto(self._entries, self._wz[:, None])
+            self._entries_t[...] = self._wz  # (N, p) rows from (p,): a third of copyto's (p, 1) broadcast
         else:
             self._o0_arr = np.array(self._o0)
