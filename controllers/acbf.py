@@ -84,9 +84,12 @@ class AcbfParams:
             raise ValueError("margin must be non-negative and slack_penalty positive")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class BarrierRows:
     """Barrier values and Lie derivatives for every obstacle at one state.
+
+    Not frozen: a frozen dataclass sets each field through ``object.__setattr__`` (six calls,
+    about 0.5 to 1 us more per controller step, which builds one); nothing writes to it.
 
     Attributes:
         eps: closest-point parameter eps*, shape (n,).
