@@ -262,11 +262,16 @@ class ObstacleBarriers:
             g2x, g2y, g2z = nx - g1x, ny - g1y, nz - g1z  # drone 2 part, (1 - eps) n
             l1x, l1y, l1z, l2x, l2y, l2z = g1x * y1x, g1y * y1y, g1z * y1z, g2x * y2x, g2y * y2y, g2z * y2z  # L_Y h1
             h1 = hdot + gamma * h
-            table += (eps, h, h1, lf, g1x, g1y, g1z, g2x, g2y, g2z, l1x, l1y, l1z, l2x, l2y, l2z)
-            if theta is not None:  # b = L_f h1 + L_Y h1 theta - ||L_Y h1|| phi + alpha h1 of (36)
-                ly_theta = l1x * t1x + l1y * t1y + l1z * t1z + l2x * t2x + l2y * t2y + l2z * t2z
-                ly_norm = math.sqrt(l1x * l1x + l1y * l1y + l1z * l1z + l2x * l2x + l2y * l2y + l2z * l2z)
-                table += (lf + ly_theta - ly_norm * phi + alpha * h1, -g1x, -g1y, -g1z, -g2x, -g2y, -g2z)
+            if theta is None:
+                table += (eps, h, h1, lf, g1x, g1y, g1z, g2x, g2y, g2z, l1x, l1y, l1z, l2x, l2y, l2z)
+                continue
+            # b = L_f h1 + L_Y h1 theta - ||L_Y h1|| phi + alpha h1 of (36); the 23 entries in one extend
+            ly_theta = l1x * t1x + l1y * t1y + l1z * t1z + l2x * t2x + l2y * t2y + l2z * t2z
+            ly_norm = math.sqrt(l1x * l1x + l1y * l1y + l1z * l1z + l2x * l2x + l2y * l2y + l2z * l2z)
+            table += (
+                eps, h, h1, lf, g1x, g1y, g1z, g2x, g2y, g2z, l1x, l1y, l1z, l2x, l2y, l2z,
+                lf + ly_theta - ly_norm * phi + alpha * h1, -g1x, -g1y, -g1z, -g2x, -g2y, -g2z,
+            )  # fmt: skip
         # fromiter with the count: a third less than np.array's per-element type discovery
         t = np.fromiter(table, float, len(table)).reshape(self.count, 16 if theta is None else 23)
         return BarrierRows(t[:, 0], t[:, 1], t[:, 2], t[:, 3], t[:, 4:10], t[:, 10:16]), t
