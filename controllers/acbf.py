@@ -220,7 +220,7 @@ class ObstacleBarriers:
             G, b = self.constraints(rows, theta_hat, phi)
             return rows, G, b
         rows, t = self._scalar_table(x, theta_hat.tolist(), phi)
-        return rows, t[:, 17:23], t[:, 16]
+        return rows, t[:, 17:23], t.T[16]
 
     def _scalar_table(self, x: FloatArray, theta: list[float] | None, phi: float) -> tuple[BarrierRows, FloatArray]:
         """The scalar loop: the rows and, with ``theta``, b of (36) in column 16 of the table and
@@ -274,7 +274,8 @@ class ObstacleBarriers:
             )  # fmt: skip
         # fromiter with the count: a third less than np.array's per-element type discovery
         t = np.fromiter(table, float, len(table)).reshape(self.count, 16 if theta is None else 23)
-        return BarrierRows(t[:, 0], t[:, 1], t[:, 2], t[:, 3], t[:, 4:10], t[:, 10:16]), t
+        c = t.T  # its columns as rows: an integer index is a cheaper view than t[:, k]
+        return BarrierRows(c[0], c[1], c[2], c[3], t[:, 4:10], t[:, 10:16]), t
 
     def constraints(self, rows: BarrierRows, theta_hat: FloatArray, phi: float) -> tuple[FloatArray, FloatArray]:
         r"""Rows (36) as :math:`G u \le b`: :math:`G = -L_gh_1`,

@@ -300,9 +300,11 @@ class IdentificationBank:
         checks this against ``eigvalsh`` over a run). With the force, column 6 + i shares row i
         (entry :math:`z_i`): the non-zero eigenvalues are :math:`w_i^2 + z_i^2` and six are zero.
         """
+        if not self._force:  # the six squares as a tuple: min, max and sum over it as over the list
+            w1, w2, w3, w4, w5, w6 = self._w
+            sq6 = (w1 * w1, w2 * w2, w3 * w3, w4 * w4, w5 * w5, w6 * w6)
+            return min(sq6), max(sq6), sum(sq6)
         sq = [v * v for v in self._w]
-        if not self._force:
-            return min(sq), max(sq), sum(sq)
         s = [a + b * b for a, b in zip(sq, self._z, strict=True)]
         return 0.0, max(s), sum(s)
 

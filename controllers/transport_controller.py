@@ -249,6 +249,8 @@ class TransportController:
         self._active = np.zeros(self.barriers.count, dtype=bool)  # ACBF rows active at the last step
         self._no_row_active = np.zeros(self.barriers.count, dtype=bool)
         self._no_row_active.flags.writeable = False  # shared by the closed-form steps
+        self._safety_filter = st.safety_filter  # read once here, not through config.settings per step
+        self._u_max = st.u_max
         self.combined_qp: CombinedQp | None = None
         if st.structure == "combined":
             self.combined_qp = CombinedQp(
@@ -295,11 +297,9 @@ class TransportController:
             )
         t1 = clock()
 
-        st = self.config.settings
-        u_max = st.u_max
-        n_obs = self.barriers.count
+        u_max = self._u_max
         G = bh = None
-        if st.safety_filter:  # the rows (36) with the barrier values, in one pass
+        if self._safety_filter:  # the rows (36) with the barrier values, in one pass
             rows, G, bh = self.barriers.constraints_at(x, theta_hat, phi)
         else:
             rows = self.barriers.rows(x)
@@ -308,7 +308,7 @@ class TransportController:
         push = self.deadlock.perturbation(x, lambda: self.deadlock.barrier_near(rows.h, active_before))
         perturbed = self.deadlock.active
         target = self.deadlock.target(x)
-        clf = self.clf if target is None else QuadraticClf(self.model, st.aclf, target, self.kernels)
+        clf = self.clf if target is None else QuadraticClf(self.model, self.config.settings.aclf, target, self.kernels)
         a, b = clf.constraint(x, theta_hat, phi)
         if not math.isfinite(b):  # V overflowed (a non-finite a makes b so): the QP would refuse it, u = 0
             raise ClfOverflowError(clf_overflow_message(x, clf.goal))
@@ -354,6 +354,7 @@ class TransportController:
                 fallback = safe.fallback
             else:
                 u = u_ref
+                n_obs = self.barriers.count
                 acbf_slack = np.zeros(n_obs + 1)
                 active = np.zeros(n_obs, dtype=bool)
                 acbf_found, acbf_us = True, 0.0
