@@ -266,6 +266,9 @@ class IdentificationBank:
         # vectorised loop; one with the (p, 1) column broadcast runs about 2.5 times slower.
         self._entries = np.empty((self.n_param, params.models))
         self._entries_t = self._entries.T  # written through: one row of p per model, no broadcast
+        # The velocity part of x - Omega_0 spread over the models the same way, for the errors.
+        self._dv = np.empty((N_PARAM, params.models))
+        self._dv_t = self._dv.T
         self.restart(np.asarray(x0, dtype=float), self.theta_hat)
 
     @property
@@ -342,7 +345,7 @@ class IdentificationBank:
         xs = x.tolist()
         d = list(map(operator.sub, xs, o))  # x - Omega_0, twelve numbers
         pos_sq = d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + d[6] * d[6] + d[7] * d[7] + d[8] * d[8]
-        dv = np.array((d[3], d[4], d[5], d[9], d[10], d[11])).reshape(N_PARAM, 1)
+        self._dv_t[...] = (d[3], d[4], d[5], d[9], d[10], d[11])  # (N, 6) rows: no (6, 1) broadcast below
         theta = self._theta_t
         # Fresh temporaries are written in place: the same operations, fewer (N, 6) allocations.
         entries = self._entries  # w_i (then z_i) along each row: no broadcast in the products
@@ -351,7 +354,7 @@ class IdentificationBank:
             ev += theta[N_PARAM:] * entries[N_PARAM:]
         else:
             ev = theta * entries
-        np.subtract(dv, ev, out=ev)
+        np.subtract(self._dv, ev, out=ev)
         sq = (ev * ev).sum(axis=0)
         sq += pos_sq
         return sq, ev
