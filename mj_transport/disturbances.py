@@ -82,9 +82,12 @@ class Disturbances:
         steps: number of control steps K.
         dt: control step [s].
         theta_steps: true drag at every step, shape (K, 6) [N s/m].
+        drag_changes: the steps whose true drag differs from the step before's (step 0: from
+            ``drag``), where a plant rewrites its drag.
         force_steps: disturbance force at every step, drone 1 then drone 2, shape (K, 6) [N].
         noise: measurement noise of every state, shape (K + 1, 12), or None.
         delay_steps: input delay d [control steps].
+        shapes_input: the applied input differs from the commanded one (delay or lag).
     """
 
     def __init__(
@@ -121,7 +124,9 @@ class Disturbances:
         for t_switch, value in drag_schedule:
             theta[t >= t_switch - 1e-9 * dt] = value
         self.theta_steps = theta
-        self.varying_drag = len(drag_schedule) > 0
+        # A set lookup a step where a plant compared the arrays (2-3 us a step on drag_jump).
+        before = np.vstack((np.asarray(drag, dtype=float)[None], theta[:-1]))
+        self.drag_changes = frozenset(np.flatnonzero((theta != before).any(axis=1)).tolist())
         self.wind = np.asarray(wind, dtype=float)
         force = np.tile(np.concatenate((self.wind, self.wind)), (steps, 1))
         self.gusty = gust.intensity > 0.0
@@ -138,6 +143,7 @@ class Disturbances:
             self.noise = rng.standard_normal((steps + 1, 12)) * np.tile(scale, 2)
         self.delay_steps = round(input_delay / dt)
         self.lag = 1.0 - math.exp(-dt / actuator_tau) if actuator_tau > 0.0 else 1.0
+        self.shapes_input = self.delay_steps > 0 or self.lag < 1.0  # fixed for the run
         self.reset()
 
     @classmethod
@@ -155,11 +161,6 @@ class Disturbances:
             dt=dt,
             steps=steps,
         )
-
-    @property
-    def shapes_input(self) -> bool:
-        """The applied input differs from the commanded one (delay or lag)."""
-        return self.delay_steps > 0 or self.lag < 1.0
 
     def reset(self) -> None:
         """Back to step 0 (empty delay line, zero lag state)."""

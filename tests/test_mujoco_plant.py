@@ -342,7 +342,7 @@ def test_the_drag_schedule_sets_the_actuator_bias_of_every_step() -> None:
     )
     plant = MujocoPlant(s)
     theta = plant.disturbances.theta_steps
-    assert sorted(plant._drag_changes) == [0, 5, 8]
+    assert sorted(plant.disturbances.drag_changes) == [0, 5, 8]
     bias = plant.model.actuator_biasprm[plant._act_slice, 2]
     for _ in range(2):
         plant.reset()

@@ -186,16 +186,8 @@ class MujocoPlant:
         if act != list(range(act[0], act[0] + 6)):
             raise ValueError(f"actuators {ACTUATOR_NAMES} must be consecutive in the model")
         self._act_slice = slice(act[0], act[0] + 6)
-        self._theta_now = np.asarray(scenario.plant.drag, dtype=float)
         dist = self.disturbances
         self._control_dt = scenario.control_dt
-        self._shapes_input = dist.shapes_input  # fixed for the run
-        # The steps whose true drag differs from the step before's (step 0: from plant.drag, set
-        # on reset), where the schedule rewrites the actuators' bias: a set lookup a step instead
-        # of comparing the arrays (2-3 us a step on drag_jump).
-        theta = dist.theta_steps
-        before = np.vstack((np.asarray(scenario.plant.drag, dtype=float)[None], theta[:-1]))
-        self._drag_changes = frozenset(np.flatnonzero((theta != before).any(axis=1)).tolist())
         self._gust = dist.force_steps - np.tile(dist.wind, 2) if dist.gusty else None
         self._drone_bodies = np.asarray([_id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in DRONE_BODIES])
 
@@ -267,7 +259,6 @@ class MujocoPlant:
     def _set_drag(self, theta: FloatArray) -> None:
         """The true drag of the actuators' affine bias: force = ctrl + wind - theta * v."""
         self.model.actuator_biasprm[self._act_slice, 2] = -theta
-        self._theta_now = theta
 
     def step(self, u: FloatArray) -> FloatArray:
         """Holds ``u`` (shape (6,), [m/s^2]) for one control step; returns the new state, shape (12,).
@@ -447,11 +438,8 @@ class MujocoPlant:
         k = self._step_index
         u = checked_input(u, k, self._control_dt)
         dist = self.disturbances
-        if self._shapes_input:
-            u = dist.apply(u)
-        else:  # what apply does then, without its call and its property (0.2-0.3 us a step)
-            dist.last_applied = u
-        if k in self._drag_changes:
+        u = dist.apply(u)
+        if k in dist.drag_changes:  # the schedule rewrites the actuators' bias
             self._set_drag(dist.theta(k))
         if self._dirty:
             self._reset_step_signals()
