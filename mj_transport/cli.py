@@ -365,13 +365,18 @@ def cmd_check(args: argparse.Namespace) -> int:
     bad = violations(run.metrics, scenario)
     print(_summary(run.metrics))
     if bad:
-        print("VIOLATED:")
-        for line in bad:
-            print(f"  {line}")
+        _print_violations(bad)
         return EXIT_VIOLATION
     print("OK: no contact, every clearance positive")
     _print_notes(run.metrics, scenario.transport.rod_length)
     return EXIT_OK
+
+
+def _print_violations(lines: Sequence[str]) -> None:
+    """``check``'s verdict on a run or a replay that violated: what, where, when."""
+    print("VIOLATED:")
+    for line in lines:
+        print(f"  {line}")
 
 
 def _print_notes(m: dict[str, Any], rod_length: float) -> None:
@@ -407,10 +412,10 @@ def _audit(args: argparse.Namespace) -> int:
     from mj_transport.referee import audit
 
     given = [f"--{name.replace('_', '-')}" for name in ("controller", "out") if getattr(args, name, None) is not None]
-    if overrides(args) or given:
-        what = ", ".join(
-            [*given, *(["--plant/--set/--dt/--duration/--rod-constraint/--no-switching"] if overrides(args) else [])]
-        )
+    if overrides(args):
+        given.append("--plant/--set/--dt/--duration/--rod-constraint/--no-switching")
+    if given:
+        what = ", ".join(given)
         raise ScenarioError(
             "RUN_DIR",
             args.scenario,
@@ -442,9 +447,7 @@ def _audit(args: argparse.Namespace) -> int:
             f"{len(result.violations)} in the replay"
         )
     if result.violations:
-        print("VIOLATED:")
-        for line in result.violations:
-            print(f"  {line}")
+        _print_violations(result.violations)
     if not result.reproduced:
         print("NOT REPRODUCED: the recording does not come from this plant with these inputs (another version of")
         print("  the plant or of MuJoCo, another machine, or an edited log or scenario.toml)")
