@@ -193,23 +193,61 @@ def test_scene_xml_round_trips(scenario) -> None:  # type: ignore[no-untyped-def
 
 
 @pytest.mark.parametrize("kind", ["mujoco", "quadrotor"])
-def test_the_simulated_model_has_no_textures_and_steps_to_the_same_bits(kind: str) -> None:
-    """The plants compile their scene without textures (pixels for the renderer, most of the
-    compile time); the drawn scene keeps them, and a textured model steps to the same bits."""
+def test_the_simulated_model_has_nothing_drawn_only_and_steps_to_the_same_bits(kind: str) -> None:
+    """The plants compile their scene without textures, cameras, lights and drawn-only geoms
+    (what the renderer alone uses); the drawn scene keeps them, and both step to the same bits."""
     from mj_transport.mjcf_model import build_scene_model
     from mj_transport.plants import make_plant
 
     scenario = load_scenario("paper_quadrotor" if kind == "quadrotor" else "paper", {"plant.kind": kind})
     plant = make_plant(scenario)
-    drawn = build_scene_model(scenario)
-    assert plant.model.ntex == 0 and (plant.model.mat_texid == -1).all()
+    lean, drawn = plant.model, build_scene_model(scenario)
+    assert lean.ntex == 0 and (lean.mat_texid == -1).all()
     assert drawn.ntex == 2 and (drawn.mat_texid >= 0).any()  # the sky and the floor's checker
-    assert (plant.model.nbody, plant.model.ngeom, plant.model.nu) == (drawn.nbody, drawn.ngeom, drawn.nu)
-    data = [mujoco.MjData(m) for m in (plant.model, drawn)]
-    for m, d in zip((plant.model, drawn), data, strict=True):
+    assert (lean.ncam, lean.nlight, drawn.ncam, drawn.nlight) == (0, 0, 2, 2)
+    # The drawn-only geoms (17 on the point drones: hulls, arms, rotors, the rod's capsule; 19
+    # with the quadrotors' hook lines) are gone; every geom that can touch is kept, under its name.
+    assert drawn.ngeom - lean.ngeom == (19 if kind == "quadrotor" else 17)
+    assert {lean.geom(i).name for i in range(lean.ngeom)} == {
+        drawn.geom(i).name for i in range(drawn.ngeom) if drawn.geom(i).name in {*TRANSPORT_COLLISION_GEOMS, "floor"}
+    } | {f"obstacle_{i}" for i in range(4)}
+    assert (lean.nbody, lean.nu, lean.nsensor, lean.npair) == (drawn.nbody, drawn.nu, drawn.nsensor, drawn.npair)
+    assert np.array_equal(lean.body_mass, drawn.body_mass) and np.array_equal(lean.body_inertia, drawn.body_inertia)
+    data = [mujoco.MjData(m) for m in (lean, drawn)]
+    for m, d in zip((lean, drawn), data, strict=True):
         mujoco.mj_resetDataKeyframe(m, d, m.key("rest").id)
         d.ctrl[:] = d.ctrl * 1.01  # a little above hover: the transport moves
         mujoco.mj_step(m, d, 500)
     assert data[0].time == data[1].time == pytest.approx(0.5)
-    for name in ("qpos", "qvel", "qacc", "act", "sensordata"):
+    for name in ("qpos", "qvel", "qacc", "act", "sensordata", "cfrc_int"):
         assert np.array_equal(getattr(data[0], name), getattr(data[1], name)), name
+
+
+def test_drop_drawing_keeps_what_weighs_touches_or_is_sensed() -> None:
+    """A geom goes only when it can enter no contact, weighs nothing and no sensor reads it."""
+    from mj_transport.mjcf_model import drop_drawing
+
+    spec = mujoco.MjSpec.from_string(
+        """<mujoco>
+          <worldbody>
+            <geom name="ground" type="plane" size="1 1 0.1" contype="0" conaffinity="0"/>
+            <camera name="c"/><light name="l"/>
+            <body name="a"><freejoint/><inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/>
+              <geom name="drawn" size="0.1" contype="0" conaffinity="0"/>
+              <geom name="paired" size="0.1" contype="0" conaffinity="0"/>
+              <geom name="colliding" size="0.1"/>
+              <geom name="sensed" size="0.1" contype="0" conaffinity="0"/>
+            </body>
+            <body name="b" pos="1 0 0"><freejoint/>
+              <geom name="weighing" size="0.1" contype="0" conaffinity="0"/>
+            </body>
+          </worldbody>
+          <contact><pair geom1="paired" geom2="ground"/></contact>
+          <sensor><distance geom1="sensed" geom2="ground"/></sensor>
+        </mujoco>"""
+    )
+    drop_drawing(spec)
+    model = spec.compile()
+    names = {model.geom(i).name for i in range(model.ngeom)}
+    assert names == {"ground", "paired", "colliding", "sensed", "weighing"}
+    assert (model.ncam, model.nlight) == (0, 0)

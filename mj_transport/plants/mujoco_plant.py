@@ -159,13 +159,13 @@ class MujocoPlant:
         Args:
             scenario: the scenario; ``plant.physics_dt`` must divide ``control_dt``.
             model: the compiled model to simulate (default: :func:`build_model` of the scenario,
-                without its textures);
+                without what only the renderer uses);
                 it must hold the transport's named bodies, sensors, actuators and keyframe.
         """
         self.scenario = scenario
         if self._keeps_starts is None:
             self._keeps_starts = type(self).step is MujocoPlant.step
-        self.model = build_model(scenario, textures=False) if model is None else model
+        self.model = build_model(scenario, drawn=False) if model is None else model
         self.data = mujoco.MjData(self.model)
         self.model_masses = carried_masses(scenario)
         self.collision_radius = collision_radius(self.model)

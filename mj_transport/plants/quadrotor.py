@@ -368,7 +368,7 @@ class QuadrotorPlant(MujocoPlant):
             scenario = dataclasses.replace(scenario, plant=dataclasses.replace(scenario.plant, options=options))
         check_quadrotor(scenario)
         self.options = options
-        super().__init__(scenario, compile_spec(build_quadrotor_spec(scenario, options), textures=False))
+        super().__init__(scenario, compile_spec(build_quadrotor_spec(scenario, options), drawn=False))
         m, d = self.model, self.data
         self.collision_radius = collision_radius(m)
         self.n_att = round(1.0 / (options.attitude_rate * scenario.plant.physics_dt))
