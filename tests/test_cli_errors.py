@@ -600,3 +600,27 @@ def test_run_checks_the_memory_once_before_the_folder(tmp_path: Path, monkeypatc
 
     loop.simulate(load_scenario("paper", {"plant.kind": "pointmass", "duration": 0.05}))  # the library checks
     assert len(calls) == 2
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # refused before the scene's set-up squares 1e160
+@pytest.mark.parametrize(
+    ("key", "value", "field"),
+    [
+        ("transport.goal", {"center": [1e160, 0.0, 5.0], "direction": [0.0, 1.0, 0.0]}, "transport.goal"),
+        ("transport.goal", {"center": [0.0, 2e10, 5.0], "direction": [0.0, 1.0, 0.0]}, "transport.goal"),
+        ("transport.start", {"center": [0.0, 0.0, -3e10], "direction": [1.0, 0.0, 0.0]}, "transport.start"),
+        ("obstacles", [{"center": [9e9, 0.0, 0.0], "radius": 2e9}], "obstacles[0]"),
+    ],
+)
+@pytest.mark.parametrize("kind", ["mujoco", "quadrotor"])
+def test_a_mujoco_kind_refuses_points_beyond_mujocos_reach(kind: str, key: str, value: object, field: str) -> None:
+    """MuJoCo simulates coordinates up to mjMAXVAL = 1e10 m: beyond it, one error naming the key."""
+    from mj_transport.scenario import load_scenario
+
+    base = "paper_quadrotor" if kind == "quadrotor" else "paper"
+    with pytest.raises(ScenarioError, match=r"MuJoCo simulates positions within 1e\+10 m") as err:
+        load_scenario(base, {"plant.kind": kind, key: value})
+    assert err.value.field == field
+    near = {"center": [0.0, 1e9, 5.0], "direction": [0.0, 1.0, 0.0]}
+    load_scenario(base, {"plant.kind": kind, "transport.goal": near})  # within reach: accepted
+    load_scenario("paper", {"plant.kind": "pointmass", key: value})  # the point mass has no such limit

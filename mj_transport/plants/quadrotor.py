@@ -78,6 +78,7 @@ from mj_transport.mjcf_model import (
     compile_spec,
 )
 from mj_transport.plants import registry
+from mj_transport.plants.extent import check_extent
 from mj_transport.plants.mujoco_plant import MujocoPlant, _id
 from mj_transport.scenario import Scenario, _check_keys, _float, _vector
 
@@ -275,9 +276,11 @@ def check_quadrotor(scenario: Scenario) -> None:
     """Cross-field checks of a quadrotor scenario (options in ``scenario.plant.options``).
 
     Raises:
-        ScenarioError: the rotors cannot hover a drone with half the rod, or the attitude loop's
-            period is not a whole number of physics steps dividing the control step.
+        ScenarioError: a point beyond MuJoCo's reach (:func:`~mj_transport.plants.extent.check_extent`),
+            the rotors cannot hover a drone with half the rod, or the attitude loop's period is not
+            a whole number of physics steps dividing the control step.
     """
+    check_extent(scenario)
     _require_gravity(scenario)
     options = _options(scenario)
     path = "plant.quadrotor"

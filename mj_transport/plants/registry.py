@@ -150,6 +150,7 @@ register(
         name="mujoco",
         factory="mj_transport.plants.mujoco_plant:MujocoPlant",
         description="MuJoCo: rigid rod on a free joint, drones on ball joints, world-frame forces",
+        check="mj_transport.plants.extent:check_extent",
         physics_step=True,
         carries_rod=True,
     )
