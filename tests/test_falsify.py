@@ -7,6 +7,7 @@ from __future__ import annotations
 import itertools
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -231,6 +232,53 @@ def test_a_map_axis_over_a_normal_key_keeps_to_its_valid_values(tmp_path: Path) 
         ),
     )  # fmt: skip
     assert res.map is not None and not any(math.isnan(v) for v in res.map.min_score.ravel())
+
+
+def test_the_maps_cells_cover_exactly_the_sampled_ranges(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """map.png's mesh spans the sampled ranges, not half a cell past them: a loguniform key's
+    cells from its lower to its upper bound (before, cells centred on the values of the slices'
+    centres, their ends mirrored, began below 10 and ended above 20), a normal key's from its
+    first to its last sampled value (before, half a cell beyond each); the inner edges lie
+    between neighbouring cells' values."""
+    import numpy as np
+
+    import mj_transport.falsify.plots as plots
+
+    text = KNOWN.replace(
+        '"plant.gust.intensity" = { uniform = [0.0, 0.2] }',
+        '"plant.sensor_noise.position" = { normal = [0.02, 0.01] }\n"controller.u_max" = { loguniform = [10.0, 20.0] }',
+    )
+    path = _spec(tmp_path, text)
+    figures: list[Any] = []
+
+    def kept(*args: Any, **kwargs: Any) -> Any:
+        fig, axes = real(*args, **kwargs)
+        figures.append(fig)
+        return fig, axes
+
+    real = plots.subplots
+    monkeypatch.setattr(plots, "subplots", kept)
+    res = run_falsify(
+        path,
+        FalsifyOptions(
+            method="random", budget=1, workers=1, out=tmp_path / "out", worst=0, video=False, shrink=False,
+            map=("controller.u_max", "plant.sensor_noise.position"), map_size=4, map_reps=1,
+        ),
+    )  # fmt: skip
+    assert res.map is not None
+    dist = {d.key: d for d in load_spec(path).sample}
+    xs = [float(dist["controller.u_max"].ppf([u])) for u in res.map.ua]
+    ys = [float(dist["plant.sensor_noise.position"].ppf([u])) for u in res.map.ub]
+    (fig,) = [f for f in figures if len(f.axes) > 2]  # the map: two panels and their colour bars
+    for ax in fig.axes[:2]:
+        (mesh,) = [c for c in ax.collections if c.__class__.__name__ == "QuadMesh"]
+        corners = mesh.get_coordinates()  # (n_y + 1, n_x + 1, 2)
+        xe, ye = corners[0, :, 0], corners[:, 0, 1]
+        assert (len(xe), len(ye)) == (5, 5)
+        assert xe[0] == pytest.approx(10.0, rel=1e-12) and xe[-1] == pytest.approx(20.0, rel=1e-12)
+        assert ye[0] == pytest.approx(ys[0], rel=1e-12) and ye[-1] == pytest.approx(ys[-1], rel=1e-12)
+        assert np.all(xe[:-1] < np.array(xs)) and np.all(np.array(xs) < xe[1:])  # each value inside its cell
+        assert np.all(ye[1:-1] > np.array(ys[:-1])) and np.all(ye[1:-1] < np.array(ys[1:]))
 
 
 def test_falsify_flies_a_custom_controller_and_its_records_and_failures_name_it(

@@ -30,14 +30,6 @@ def plot_progress(curves: Mapping[str, np.ndarray], path: Path, score: str, firs
     return path
 
 
-def _edges(c: np.ndarray) -> np.ndarray:
-    """Cell edges around the centres ``c`` (midpoints, the ends mirrored)."""
-    if len(c) == 1:
-        return np.array([c[0] - 0.5, c[0] + 0.5])
-    mid = 0.5 * (c[1:] + c[:-1])
-    return np.concatenate([[2 * c[0] - mid[0]], mid, [2 * c[-1] - mid[-1]]])
-
-
 def plot_map(
     xs: Sequence[float],
     ys: Sequence[float],
@@ -46,26 +38,46 @@ def plot_map(
     labels: tuple[str, str],
     path: Path,
     score: str,
+    x_edges: Sequence[float],
+    y_edges: Sequence[float],
 ) -> Path:
     """Two panels over the keys: the least score (its 0 contour is the boundary) and the failure rate.
 
-    Cells with at least one failure are outlined in black; rows and columns without a valid
-    draw (a negative noise, say) are left out.
+    Cell (j, i), centred on ``(xs[i], ys[j])``, spans ``[x_edges[i], x_edges[i + 1]] x
+    [y_edges[j], y_edges[j + 1]]``: the mesh covers exactly the sampled ranges (the caller's
+    edges, at the distribution's bounds), not cells centred on the edge samples, which reached
+    half a cell past them. Cells with at least one failure are outlined in black; leading and
+    trailing rows and columns without a valid draw (a negative noise, say) are left out, an
+    inner one is left blank.
+
+    Args:
+        xs: the cells' values of the first key, increasing, shape ``(n_x,)``.
+        ys: the cells' values of the second key, increasing, shape ``(n_y,)``.
+        least: the least score per cell, shape ``(n_y, n_x)`` (NaN: no valid draw).
+        rate: the failure rate per cell, shape ``(n_y, n_x)``.
+        labels: the two keys.
+        path: where the PNG goes.
+        score: the score's name, for the labels.
+        x_edges: the cells' edges along the first key, shape ``(n_x + 1,)``.
+        y_edges: the cells' edges along the second key, shape ``(n_y + 1,)``.
     """
     from matplotlib.patches import Rectangle
 
     fig, axes = subplots(1, 2, figsize=(11, 4.5))
     x, y = np.asarray(xs, dtype=float), np.asarray(ys, dtype=float)
-    cols = ~np.all(np.isnan(least), axis=0)
-    rows = ~np.all(np.isnan(least), axis=1)
-    if cols.any() and rows.any():
-        x, y = x[cols], y[rows]
-        least, rate = least[np.ix_(rows, cols)], rate[np.ix_(rows, cols)]
-    xe, ye = _edges(x), _edges(y)
+    xe, ye = np.asarray(x_edges, dtype=float), np.asarray(y_edges, dtype=float)
+    if xe.shape != (len(x) + 1,) or ye.shape != (len(y) + 1,):
+        raise ValueError(f"expected {len(x) + 1} x edges and {len(y) + 1} y edges, got {len(xe)} and {len(ye)}")
+    cols = np.flatnonzero(~np.all(np.isnan(least), axis=0))
+    rows = np.flatnonzero(~np.all(np.isnan(least), axis=1))
+    if len(cols) and len(rows):  # the span of valid rows and columns, with their edges
+        c, r = slice(cols[0], cols[-1] + 1), slice(rows[0], rows[-1] + 1)
+        x, y, least, rate = x[c], y[r], least[r, c], rate[r, c]
+        xe, ye = xe[cols[0] : cols[-1] + 2], ye[rows[0] : rows[-1] + 2]
     lim = float(np.nanmax(np.abs(least[np.isfinite(least)]))) if np.isfinite(least).any() else 1.0
-    im0 = axes[0].pcolormesh(x, y, least, cmap="RdBu", vmin=-lim, vmax=lim, shading="nearest")
+    im0 = axes[0].pcolormesh(xe, ye, least, cmap="RdBu", vmin=-lim, vmax=lim, shading="flat")
     fig.colorbar(im0, ax=axes[0], label=f"least {score}")
-    im1 = axes[1].pcolormesh(x, y, rate, cmap="Reds", vmin=0.0, vmax=1.0, shading="nearest")
+    im1 = axes[1].pcolormesh(xe, ye, rate, cmap="Reds", vmin=0.0, vmax=1.0, shading="flat")
     fig.colorbar(im1, ax=axes[1], label="failure rate")
     for ax, title in zip(
         axes,

@@ -242,6 +242,26 @@ def _map_axis(spec: CampaignSpec, space: Space, key: str, n: int) -> np.ndarray:
     return np.asarray(special.ndtr(np.linspace(z[lo], z[hi], n)))
 
 
+def _map_edges(space: Space, key: str, axis: np.ndarray) -> np.ndarray:
+    """The cube coordinates of the map cells' edges along a key's axis (``n + 1`` for the ``n``
+    points of :func:`_map_axis`), so that the cells cover exactly the sampled range.
+
+    Equal slices: the slices' ends ``i / n``, ``i = 0..n``, whose first and last are the
+    distribution's bounds (``ppf(0)`` and ``ppf(1)``). A normal key (points even in z,
+    ``z_0 .. z_{n-1}``): the midpoints ``(z_k + z_{k+1}) / 2`` and the end points themselves,
+    ``Phi(z_0)`` and ``Phi(z_{n-1})``, the stretch that was sampled, so the two end cells are
+    half cells with their point on the bound.
+    """
+    col = space.columns(key)[0]
+    if space.dims[col].kind != "normal":
+        return np.linspace(0.0, 1.0, len(axis) + 1)
+    from scipy import special
+
+    z = special.ndtri(np.asarray(axis, dtype=float))
+    inner = special.ndtr(0.5 * (z[1:] + z[:-1]))
+    return np.concatenate([[axis[0]], inner, [axis[-1]]])
+
+
 def _curves_csv(path: Path, traces: Mapping[str, SearchTrace]) -> None:
     n = max(len(t.scores) for t in traces.values())
     with path.open("w", newline="") as fh:
@@ -483,7 +503,10 @@ def run_falsify(spec: CampaignSpec | str | Path, options: FalsifyOptions | None 
             dist = {d.key: d for d in spec.sample}
             xs = [float(dist[keys[0]].ppf([u])) for u in fm.ua]
             ys = [float(dist[keys[1]].ppf([u])) for u in fm.ub]
-            plot_map(xs, ys, fm.min_score, fm.fail_rate, keys, out / "map.png", o.score)
+            xe, ye = (
+                [float(dist[k].ppf([u])) for u in _map_edges(space, k, g)] for k, g in zip(keys, grids, strict=True)
+            )
+            plot_map(xs, ys, fm.min_score, fm.fail_rate, keys, out / "map.png", o.score, xe, ye)
             with (out / "map.csv").open("w", newline="") as fh:
                 w = csv.writer(fh, lineterminator="\n")
                 w.writerow([keys[0], keys[1], f"least_{o.score}", "failure_rate", "draws"])
