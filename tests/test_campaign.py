@@ -1143,6 +1143,58 @@ def test_a_campaign_whose_every_draw_is_invalid_is_one_line_exit_2_and_leaves_no
     assert (kept / "campaign.json").read_text() == meta and (kept / "notes.txt").read_text() == "mine"
 
 
+DERIVED = ("results.csv", "summary.json", "table.txt", "report.md", "distributions.png", "cells.png")
+
+
+def test_a_run_that_cannot_be_drawn_after_runs_finished_keeps_their_outputs_and_says_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Runs 0 and 1 can be drawn, run 2 cannot (every draw invalid): the two runs of each cell
+    are made and summarised (whatever the number of draws asked at a time), the stop is one line
+    on stderr, exit 2; a --resume asking for more, none of whose new runs can be drawn, rewrites
+    the outputs of the runs there and leaves campaign.json as it was. Before, the error went up
+    with no derived output at all (and the first call ran nothing: the draws of runs 0 and 1 were
+    asked with run 2's and lost with it)."""
+    from mj_transport.campaign import source
+
+    real = source.make_draw
+
+    def only_two(spec, run, u, seed_key=None):  # type: ignore[no-untyped-def]
+        if run >= 2:
+            raise ScenarioError("obstacles", f"draw of run {run}", "invalid (as a spec none of whose draws is)")
+        return real(spec, run, u, seed_key)
+
+    monkeypatch.setattr(source, "make_draw", only_two)
+    monkeypatch.setattr(source, "MAX_REDRAWS", 3)
+    spec = _spec(tmp_path, SMALL.format(runs=4))
+    out = tmp_path / "out"
+    assert main(["campaign", str(spec), "--workers", "2", "--out", str(out)]) == 2
+    printed = capsys.readouterr()
+    err = [line for line in printed.err.splitlines() if line.startswith("mj-transport")]  # not progress
+    assert len(err) == 1, err
+    assert err[0].startswith("mj-transport campaign: sample and obstacles: ") and "3 draws of run 2" in err[0]
+    assert "run 2 cannot be made" in err[0]
+    assert "the outputs summarise the 4 finished runs (2 per cell)" in err[0]
+    assert "switching.enabled" in printed.out  # the table of the runs made
+    indices = sorted(json.loads(line)["index"] for line in (out / "runs.jsonl").read_text().splitlines())
+    assert indices == [0, 1, 2, 3]
+    assert all((out / name).is_file() for name in DERIVED)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["summary"]["overall"]["n"] == 4 and "run 2" in summary["invalid"]
+    assert len((out / "results.csv").read_text().splitlines()) == 1 + 4
+
+    meta = (out / "campaign.json").read_bytes()
+    for name in DERIVED:
+        (out / name).unlink()
+    assert main(["campaign", str(spec), "--workers", "1", "--out", str(out), "--resume", "--runs", "5"]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("mj-transport")]
+    assert len(err) == 1 and "3 draws of run 2" in err[0] and "4 finished runs" in err[0], err
+    assert all((out / name).is_file() for name in DERIVED)
+    assert json.loads((out / "summary.json").read_text())["summary"]["overall"]["n"] == 4
+    assert (out / "campaign.json").read_bytes() == meta  # the campaign there is still the 4-run one
+    assert len((out / "runs.jsonl").read_text().splitlines()) == 4
+
+
 SHORT_ROD = """
 name = "short_rod"
 base = "paper"

@@ -3,6 +3,9 @@
 Exit codes: 0 when the campaign finished (whatever its runs' outcomes, unless every run ended in
 ``error``: 1, with one line on stderr naming the first run's message), 2 for a bad spec or
 option (one line naming it), 130 when Ctrl-C stopped it (the message says how to resume).
+A run none of whose draws is valid stops the campaign with exit 2: with one line naming the
+drawn table and the last draw's problem, and, when runs had finished (in this call or an
+earlier one), after their table and outputs, with how many that summary holds.
 """
 
 from __future__ import annotations
@@ -146,6 +149,14 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         f"{result.new_runs} runs in {result.elapsed_s:.1f} s: {result.throughput:.1f} simulated s per wall s; "
         f"wrote {result.out}/"
     )
+    if result.invalid is not None:  # the outputs summarise the runs made before it
+        n_cells = len(result.spec.cells)
+        print(
+            f"mj-transport campaign: {result.invalid}; stopped there, the outputs summarise the "
+            f"{len(result.records)} finished runs ({len(result.records) / n_cells:g} per cell)",
+            file=sys.stderr,
+        )
+        return 2
     if result.interrupted:
         again = " ".join(shlex.quote(a) for a in _resume_command(args, result.out))
         print(f"interrupted after {len(result.records)} runs; resume with: {again}", file=sys.stderr)

@@ -4,7 +4,9 @@
 draws, each draw becomes one job per grid cell (record index ``run * n_cells + cell``), the
 backend runs them and yields records as they finish, and each record is appended to
 ``runs.jsonl`` at once and told to the source. The derived outputs (results.csv, summary.json,
-report.md, videos) are written at the end, also after Ctrl-C.
+report.md, videos) are written at the end, also after Ctrl-C, and after a run none of whose
+draws was valid stopped the campaign (of the runs finished before it: no later run is asked,
+the runs already given to the workers finish; :attr:`CampaignResult.invalid` says why).
 """
 
 from __future__ import annotations
@@ -103,6 +105,9 @@ class CampaignResult:
         elapsed_s: wall time of this call [s].
         new_runs: runs finished by this call.
         sim_time_s: simulated time of those runs [s].
+        invalid: why a run could not be drawn (every draw invalid), when one stopped the
+            campaign after some runs had finished (then the records and outputs are those
+            runs'); None when every asked run was drawn.
     """
 
     out: Path
@@ -113,6 +118,7 @@ class CampaignResult:
     elapsed_s: float = 0.0
     new_runs: int = 0
     sim_time_s: float = 0.0
+    invalid: str | None = None
 
     @property
     def throughput(self) -> float:
@@ -393,6 +399,7 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
     asked = 0
     target = per_cell
     warned = RunWarnings()  # a warning every run gives (a short rod) is logged once
+    invalid: ScenarioError | None = None  # a run none of whose draws was valid
     try:
         backend = make_backend(o.backend, workers, o.address)
         exhausted = False
@@ -400,10 +407,14 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
         def stream(target: int) -> Iterator[Job]:
             """Independent draws stream (a few asked at a time, as workers free up); a search gets
             one whole batch, finished and told before the next is asked."""
-            nonlocal asked, exhausted
+            nonlocal asked, exhausted, invalid
             chunk = o.batch or 4 * workers
             while asked < target and not exhausted:
-                draws = source.ask(min(chunk, target - asked))
+                try:
+                    draws = source.ask(min(chunk, target - asked))
+                except ScenarioError as exc:  # no later run is asked; the jobs given finish
+                    invalid, exhausted = exc, True
+                    return
                 exhausted = not draws
                 asked += len(draws)
                 for d in draws:
@@ -446,11 +457,23 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
         if backend is not None:
             backend.close()
         runs_file.close()
+    if invalid is not None and not new:  # this call made no run: the folder as it was
+        before.restore()
+        if not done:  # nor did an earlier one: nothing to summarise
+            raise invalid
     records = read_runs(runs_path)
     summary = summarize(records, cells, spec.failures)
     elapsed = time.perf_counter() - t0
     result = CampaignResult(
-        out, spec, records, summary, interrupted, elapsed, len(new), float(sum(r["sim_time_s"] for r in new))
+        out,
+        spec,
+        records,
+        summary,
+        interrupted,
+        elapsed,
+        len(new),
+        float(sum(r["sim_time_s"] for r in new)),
+        None if invalid is None else str(invalid),
     )
     if records:  # stopped before any run finished: campaign.json (for --resume), no tables of nothing
         _write_outputs(result, o)
@@ -497,6 +520,7 @@ def _write_outputs(result: CampaignResult, o: CampaignOptions) -> None:
         "elapsed_s": result.elapsed_s,
         "new_runs": result.new_runs,
         "throughput_sim_s_per_wall_s": result.throughput,
+        "invalid": result.invalid,
     }
     (out / "summary.json").write_text(json.dumps(doc, indent=2, default=str))
     (out / "table.txt").write_text(format_table(result.summary) + "\n")

@@ -181,6 +181,7 @@ class IndependentSource:
         chosen = {*spec.fixed, *(k for k, _ in spec.grid), *(d.key for d in spec.sample)}
         # The campaign sets the disturbance seed unless its file fixes, grids or samples it.
         self._seed_key = SEED_KEY in scenario_keys() and SEED_KEY not in chosen
+        self._failed: tuple[int, ScenarioError] | None = None  # the run that could not be drawn
 
     def draw(self, run: int) -> Draw:
         """Run ``run``'s draw (the same every time).
@@ -206,13 +207,31 @@ class IndependentSource:
         raise ScenarioError(
             drawn or "sample",
             f"{MAX_REDRAWS} draws of run {run}",
-            f"every draw gave an invalid scenario, so no run can be made; the last draw failed on {rejections[-1]}",
+            f"every draw gave an invalid scenario, so {'no run can' if run == 0 else f'run {run} cannot'} be made; "
+            f"the last draw failed on {rejections[-1]}",
         )
 
     def ask(self, n: int) -> list[Draw]:
-        """The next ``n`` runs' draws."""
+        """The next ``n`` runs' draws, or those before the first run that cannot be drawn.
+
+        Raises:
+            ScenarioError: the next run cannot be drawn (see :meth:`draw`); a run before it in
+                the same call is handed out first, and the error comes on the next call, so the
+                runs that can be made do not depend on how many are asked at a time.
+        """
+        if self._failed is not None and self._failed[0] == self.next_run:
+            raise self._failed[1]
         end = self.next_run + n if self.stop is None else min(self.next_run + n, self.stop)
-        out = [self.draw(r) for r in range(self.next_run, end)]
+        out = []
+        for r in range(self.next_run, end):
+            try:
+                out.append(self.draw(r))
+            except ScenarioError as exc:
+                if not out:
+                    raise
+                self._failed = (r, exc)  # not drawn again: 1000 invalid draws take a while
+                self.next_run = r
+                return out
         self.next_run = max(self.next_run, end)
         return out
 
