@@ -429,6 +429,28 @@ def test_resume_after_a_torn_runs_file_gives_each_index_once(small_campaign: Pat
     assert _csv_without_wall(out / "results.csv") == _csv_without_wall(small_campaign / "w2" / "results.csv")
 
 
+def test_resume_asking_for_fewer_runs_than_the_folder_holds_is_refused_and_changes_nothing(
+    small_campaign: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A folder of 3 runs per cell resumed with --runs 2 (or --until-halfwidth up to --max-runs
+    2): one line naming the option and the 3 to give, exit 2, every file as it was. Before, it
+    ran nothing, exited 0 and summarised the 3 runs per cell as if 2 had been asked."""
+    import shutil
+
+    out = tmp_path / "held"
+    shutil.copytree(small_campaign / "w2", out)
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    spec = str(small_campaign / "spec.toml")
+    for extra, flag in (
+        (["--runs", "2"], "--runs: got 2; expected at least 3"),
+        (["--until-halfwidth", "0.4", "--max-runs", "2", "--runs", "1"], "--max-runs: got 2; expected at least 3"),
+    ):
+        assert main(["campaign", spec, "--out", str(out), "--workers", "1", "--resume", *extra]) == 2
+        err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+        assert len(err) == 1 and flag in err[0] and "runs up to 3 per cell" in err[0], err
+        assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+
+
 def test_ctrl_c_before_any_run_finished_leaves_campaign_json_alone(
     small_campaign: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -276,6 +276,40 @@ def _same_campaign(spec: CampaignSpec, o: CampaignOptions, meta_path: Path, opti
             )
 
 
+def _not_more_than_asked(
+    spec: CampaignSpec, o: CampaignOptions, done: Mapping[int, Mapping[str, Any]], runs_path: Path
+) -> None:
+    """Refuses to resume a folder that holds more runs per cell than this call asks for.
+
+    Record ``i`` is run ``i // n_cells``, so the folder holds ``held = max_i(i // n_cells) + 1``
+    runs per cell (some cells of its last run may be missing). The call asks for ``--runs`` (or
+    the spec's ``runs``), or ``--max-runs`` with ``--until-halfwidth``. Summarising all the runs
+    there would report more runs than asked for; summarising the first ones would make the
+    tables disagree with ``runs.jsonl``; so the folder is left as it is and the message says
+    what to give.
+
+    Raises:
+        ScenarioError: naming ``--runs`` (or ``--max-runs``) and the runs per cell to give.
+    """
+    if not done:
+        return
+    held = max(done) // len(spec.cells) + 1
+    given: int | str
+    if o.until_halfwidth is not None:
+        assert o.max_runs is not None
+        flag, asked, given = "--max-runs", o.max_runs, o.max_runs
+    else:
+        flag, asked = "--runs", o.runs or spec.runs
+        given = o.runs if o.runs is not None else f"not given: the spec's {spec.runs}"
+    if held > asked:
+        raise ScenarioError(
+            flag,
+            given,
+            f"expected at least {held}: {runs_path} holds runs up to {held} per cell, more than asked "
+            f"(nothing was changed); give {flag} {held} to resume and summarise them all, or choose another --out",
+        )
+
+
 def _same_controller(o: CampaignOptions, records: Sequence[Mapping[str, Any]], out: Path) -> None:
     """Refuses to replay a record with another controller than the one that flew it: a record
     names its custom controller (``controller``), a record without one the paper's stack flew."""
@@ -382,6 +416,7 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
         raise ScenarioError("--out", str(out), "holds a campaign already; add --resume, or choose another --out")
     if o.resume:
         _same_campaign(spec, o, meta_path, "--resume", bool(done))
+        _not_more_than_asked(spec, o, done, runs_path)
     out.mkdir(parents=True, exist_ok=True)
     before = _Before(meta_path, runs_path, made)
     meta_path.write_text(json.dumps(_meta(spec, o), indent=2, default=str))
