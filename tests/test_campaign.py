@@ -938,24 +938,163 @@ def test_a_ray_address_whose_server_speaks_http2_passes_the_probe() -> None:
         check_address(f"ray://{address}", timeout_s=2.0)
 
 
-def test_a_ray_address_with_tls_is_tried_by_its_connection_alone(monkeypatch: pytest.MonkeyPatch) -> None:
-    """With RAY_USE_TLS the cluster's gRPC is behind TLS, which answers no cleartext preface:
-    a port that accepts passes, one where nothing listens still fails."""
+SETTINGS_FRAME = b"\x00\x00\x06\x04\x00\x00\x00\x00\x00\x00\x03\x00\x00\x00\x64"  # what a gRPC server answers
+
+
+def _self_signed(folder: Path) -> tuple[Path, Path]:
+    """A self-signed certificate for 127.0.0.1 and its key (PEM), made with the ``cryptography``
+    package or the ``openssl`` command; the test is skipped where there is neither."""
+    cert, key = folder / "cert.pem", folder / "key.pem"
+    try:
+        import datetime
+
+        from cryptography import x509
+        from cryptography.hazmat.primitives import hashes, serialization
+        from cryptography.hazmat.primitives.asymmetric import ec
+        from cryptography.x509.oid import NameOID
+    except ImportError:
+        import shutil
+
+        openssl = shutil.which("openssl")
+        if openssl is None:
+            pytest.skip("neither the cryptography package nor openssl is available to make a certificate")
+        made = subprocess.run(
+            [openssl, "req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes",
+             "-keyout", str(key), "-out", str(cert), "-days", "2", "-subj", "/CN=127.0.0.1"],
+            capture_output=True, check=False, timeout=30,
+        )  # fmt: skip
+        if made.returncode != 0:
+            pytest.skip(f"openssl could not make a certificate: {made.stderr.decode(errors='replace')[-200:]}")
+        return cert, key
+    private = ec.generate_private_key(ec.SECP256R1())
+    name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "127.0.0.1")])
+    now = datetime.datetime.now(datetime.UTC)
+    certificate = (
+        x509.CertificateBuilder()
+        .subject_name(name)
+        .issuer_name(name)
+        .public_key(private.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(now - datetime.timedelta(minutes=5))
+        .not_valid_after(now + datetime.timedelta(days=2))
+        .add_extension(x509.BasicConstraints(ca=True, path_length=None), critical=True)
+        .sign(private, hashes.SHA256())
+    )
+    cert.write_bytes(certificate.public_bytes(serialization.Encoding.PEM))
+    key.write_bytes(
+        private.private_bytes(
+            serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()
+        )
+    )
+    return cert, key
+
+
+@contextlib.contextmanager
+def _tls_server(cert: Path, key: Path, answer: bytes) -> Iterator[str]:
+    """A TLS server on 127.0.0.1 with ``cert`` (ALPN h2, as gRPC's): after each handshake it reads
+    what comes and sends ``answer``. Yields its ``host:port``."""
+    import socket
+    import ssl
+    import threading
+
+    ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+    ctx.load_cert_chain(str(cert), str(key))
+    ctx.set_alpn_protocols(["h2"])
+    server = socket.create_server(("127.0.0.1", 0))
+    held: list[socket.socket] = []
+
+    def serve() -> None:
+        with contextlib.suppress(OSError):
+            while True:
+                raw, _ = server.accept()
+                held.append(raw)
+                try:
+                    conn = ctx.wrap_socket(raw, server_side=True)
+                except (OSError, ssl.SSLError):
+                    continue  # a client that refused our certificate
+                held.append(conn)
+                conn.recv(64)
+                conn.sendall(answer)
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    try:
+        yield f"127.0.0.1:{server.getsockname()[1]}"
+    finally:
+        server.close()
+        for conn in held:
+            conn.close()
+
+
+@pytest.mark.parametrize("answer", [None, b"", b"HTTP/1.1 400 Bad Request\r\n\r\n", SETTINGS_FRAME])
+def test_a_ray_address_with_tls_must_complete_a_tls_handshake(
+    tmp_path: Path, capsys, monkeypatch: pytest.MonkeyPatch, answer: bytes | None
+) -> None:
+    """With RAY_USE_TLS the probe only connected: any port that accepted passed, and ray.init then
+    waited. Now a plain TCP server (silent, closing, answering in clear, even with a SETTINGS
+    frame) is refused with one line within the time, exit 2, as a port where nothing listens."""
     import socket
 
+    from mj_transport.campaign import backends
     from mj_transport.campaign.backends import check_address
-    from mj_transport.errors import ScenarioError
+
+    def init(**kwargs: Any) -> None:  # the probe passed: ray.init would wait minutes
+        raise ConnectionError("the probe let it through")
 
     monkeypatch.setenv("RAY_USE_TLS", "1")
-    with _tcp_server(None) as address:  # accepts, says nothing (as TLS does to a cleartext preface)
-        check_address(address, timeout_s=0.5)
+    monkeypatch.setattr(backends, "CONNECT_TIMEOUT_S", 0.5)
+    monkeypatch.setattr("ray.init", init)
+    spec = _spec(tmp_path, SMALL.format(runs=2))
+    with _tcp_server(answer) as address:
+        t0 = time.perf_counter()
+        argv = ["campaign", str(spec), "--backend", "ray", "--address", address, "--out", str(tmp_path / "o")]
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(f"mj-transport: --address: got '{address}'"), err
+        assert f"something accepts connections at {address} but completes no TLS handshake" in err[0], err
+        assert time.perf_counter() - t0 < 5.0
+    assert not (tmp_path / "o").exists()
     with socket.socket() as free:  # a port where nothing listens
         free.bind(("127.0.0.1", 0))
         port = free.getsockname()[1]
     with pytest.raises(ScenarioError, match="no Ray cluster answers"):
         check_address(f"127.0.0.1:{port}", timeout_s=0.5)
-    monkeypatch.setenv("RAY_USE_TLS", "0")
-    with _tcp_server(None) as address, pytest.raises(ScenarioError, match="is not a Ray cluster"):
+
+
+def test_a_ray_address_with_tls_passes_where_a_tls_grpc_server_answers(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A TLS server (a self-signed certificate made here) that answers the preface with a SETTINGS
+    frame passes, without RAY_TLS_* files and with them (its own certificate as the CA, and as the
+    client's); one that completes the handshake and then says nothing is not Ray; a CA that did
+    not sign the server's certificate is refused; a RAY_TLS_* file that cannot be read is one line
+    naming the variable."""
+    from mj_transport.campaign.backends import check_address
+
+    cert, key = _self_signed(tmp_path)
+    (tmp_path / "other").mkdir()
+    other, _ = _self_signed(tmp_path / "other")
+    monkeypatch.setenv("RAY_USE_TLS", "1")
+    for name in ("RAY_TLS_SERVER_CERT", "RAY_TLS_SERVER_KEY", "RAY_TLS_CA_CERT"):
+        monkeypatch.delenv(name, raising=False)
+    with _tls_server(cert, key, SETTINGS_FRAME) as address:
+        check_address(address, timeout_s=2.0)
+        check_address(f"ray://{address}", timeout_s=2.0)
+        monkeypatch.setenv("RAY_TLS_SERVER_CERT", str(cert))
+        monkeypatch.setenv("RAY_TLS_SERVER_KEY", str(key))
+        monkeypatch.setenv("RAY_TLS_CA_CERT", str(cert))
+        check_address(address, timeout_s=2.0)
+        monkeypatch.setenv("RAY_TLS_CA_CERT", str(other))
+        with pytest.raises(ScenarioError, match=r"completes no TLS handshake.*certificate verify failed"):
+            check_address(address, timeout_s=2.0)
+        monkeypatch.setenv("RAY_TLS_CA_CERT", str(tmp_path / "missing.pem"))
+        with pytest.raises(ScenarioError, match=r"^RAY_TLS_CA_CERT: got '.*missing.pem'; a PEM file"):
+            check_address(address, timeout_s=2.0)
+    monkeypatch.delenv("RAY_TLS_CA_CERT")
+    with _tls_server(cert, key, b"") as address, pytest.raises(ScenarioError, match=r"preface over TLS.*sent nothing"):
+        check_address(address, timeout_s=0.5)
+    monkeypatch.setenv("RAY_USE_TLS", "0")  # without TLS, a cleartext preface to a TLS port is no gRPC answer
+    with _tls_server(cert, key, SETTINGS_FRAME) as address, pytest.raises(ScenarioError, match="is not a Ray cluster"):
         check_address(address, timeout_s=0.5)
 
 

@@ -10,8 +10,9 @@ killed and replaced (the run is a ``timeout``), one that dies is replaced (the r
 :class:`RayBackend` submits the jobs as Ray tasks with the same environment through the task's
 runtime environment, at most one per cluster CPU in flight (so a task's submission is close to
 its start and the time limit means what it says), and collects them with ``ray.wait``. An
-explicit cluster address is first tried with a plain TCP connection (:func:`check_address`):
-``ray.init`` waits for an address that does not answer without end.
+explicit cluster address is first tried (:func:`check_address`: a gRPC answer to an HTTP/2
+preface, through a TLS handshake with ``RAY_USE_TLS``): ``ray.init`` waits for an address that
+does not answer without end.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import logging
 import multiprocessing as mp
 import os
 import socket
+import ssl
 import time
 from collections.abc import Iterable, Iterator
 from multiprocessing.connection import Connection, wait
@@ -199,6 +201,45 @@ HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00
 HTTP/2 and answer with a SETTINGS frame of their own."""
 
 
+TLS_FILES = ("RAY_TLS_SERVER_CERT", "RAY_TLS_SERVER_KEY", "RAY_TLS_CA_CERT")
+"""The environment variables naming a TLS cluster's files, as Ray reads them: its clients present
+the server certificate and key as their own (mutual TLS) and check the server against the CA."""
+
+
+def _uses_tls() -> bool:
+    """Whether ``RAY_USE_TLS`` asks for gRPC over TLS, as Ray reads it."""
+    return os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true")
+
+
+def _tls_context() -> ssl.SSLContext:
+    """A client context as Ray's with ``RAY_USE_TLS``: ALPN ``h2`` (gRPC), the certificate and key
+    of ``RAY_TLS_SERVER_CERT`` and ``RAY_TLS_SERVER_KEY`` presented where both are set, the server
+    checked against ``RAY_TLS_CA_CERT`` where set (its chain, not its name: a head is often
+    reached by an address its certificate does not list), else not checked (the handshake alone).
+
+    Raises:
+        ScenarioError: naming the variable, when a file it names cannot be read as PEM.
+    """
+    paths = {name: os.environ.get(name) or None for name in TLS_FILES}
+    ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+    ctx.check_hostname = False
+    ctx.verify_mode = ssl.CERT_NONE
+    ctx.set_alpn_protocols(["h2"])
+    cert, key, ca = (paths[name] for name in TLS_FILES)
+    try:
+        if ca is not None:
+            ctx.verify_mode = ssl.CERT_REQUIRED
+            name = "RAY_TLS_CA_CERT"
+            ctx.load_verify_locations(cafile=ca)
+        if cert is not None and key is not None:
+            name = "RAY_TLS_SERVER_CERT"
+            ctx.load_cert_chain(certfile=cert, keyfile=key)
+    except (OSError, ssl.SSLError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+        raise ScenarioError(name, paths[name], f"a PEM file Ray can read with RAY_USE_TLS set ({reason})") from None
+    return ctx
+
+
 def check_address(address: str, timeout_s: float | None = None) -> None:
     """Raises a ScenarioError naming ``--address`` unless a gRPC (HTTP/2) server answers at the
     host and port of the Ray ``address`` within ``timeout_s`` [s] (``auto`` and ``local`` are left
@@ -207,23 +248,45 @@ def check_address(address: str, timeout_s: float | None = None) -> None:
     more than 2 minutes, measured, repeating "Failed to connect to GCS"): such a server answers
     the HTTP/2 preface with no SETTINGS frame (its first frame header's fourth byte, the type, is
     4), or closes, or says nothing. ``timeout_s`` None: :data:`CONNECT_TIMEOUT_S`, for the
-    connection and again for the answer. With ``RAY_USE_TLS`` set (a cluster whose gRPC is behind
-    TLS, which a cleartext preface cannot reach) the connection alone is tried."""
+    connection, again for the TLS handshake where there is one, and again for the answer.
+
+    With ``RAY_USE_TLS`` set (a cluster whose gRPC is behind TLS) the preface goes through a TLS
+    handshake first (:func:`_tls_context`: ALPN ``h2``, the files of :data:`TLS_FILES` where
+    set): a port that accepts but completes no handshake within the time (a plain TCP service,
+    one that closes) is refused, as is one whose certificate the CA does not sign.
+    """
     endpoint = ray_endpoint(address)
     if endpoint is None:
         return
     if timeout_s is None:
         timeout_s = CONNECT_TIMEOUT_S
     where = f"{endpoint[0]}:{endpoint[1]}"
+    tls = _tls_context() if _uses_tls() else None  # a bad file is its own line, before any connection
     try:
-        with socket.create_connection(endpoint, timeout=timeout_s) as conn:
-            if os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true"):  # as Ray reads it
-                return
+        with socket.create_connection(endpoint, timeout=timeout_s) as raw:
+            conn: socket.socket = raw
+            if tls is not None:
+                try:
+                    conn = tls.wrap_socket(raw, server_hostname=endpoint[0])  # handshakes within timeout_s
+                except (OSError, ssl.SSLError) as exc:
+                    why = f"none within {timeout_s:g} s" if isinstance(exc, TimeoutError) else _tls_reason(exc)
+                    raise ScenarioError(
+                        "--address",
+                        address,
+                        f"something accepts connections at {where} but completes no TLS handshake, which "
+                        f"RAY_USE_TLS asks for ({why}); give the port of a Ray head started with the same "
+                        "RAY_TLS_* files, or unset RAY_USE_TLS for a cluster without TLS",
+                    ) from None
             try:
                 conn.sendall(HTTP2_PREFACE)
                 reply = _read_at_most(conn, 9, time.monotonic() + timeout_s)
             except OSError:
                 reply = b""
+            finally:
+                if conn is not raw:
+                    conn.close()
+    except ScenarioError:
+        raise
     except OSError as exc:
         reason = f"no answer within {timeout_s:g} s" if isinstance(exc, TimeoutError) else exc.strerror or exc
         raise ScenarioError(
@@ -234,13 +297,23 @@ def check_address(address: str, timeout_s: float | None = None) -> None:
         ) from None
     if len(reply) < 9 or reply[3] != 0x04:
         said = "nothing" if not reply else f"{reply[:9]!r}"
+        over = " over TLS" if tls is not None else ""
         raise ScenarioError(
             "--address",
             address,
             f"something accepts connections at {where} but is not a Ray cluster (no gRPC answer to an HTTP/2 "
-            f"preface within {timeout_s:g} s: it sent {said}); give the port of the Ray head (6379 by default, "
+            f"preface{over} within {timeout_s:g} s: it sent {said}); give the port of the Ray head (6379 by default, "
             "ray:// for the client server's 10001), or leave --address out for a local cluster",
         )
+
+
+def _tls_reason(exc: Exception) -> str:
+    """A failed handshake in a few words: the SSL library's reason, or the socket's error."""
+    if isinstance(exc, ssl.SSLError):
+        return str(exc.reason or exc).lower().replace("_", " ")
+    if isinstance(exc, OSError) and exc.strerror:
+        return exc.strerror
+    return "the connection closed" if not str(exc) else str(exc).splitlines()[0]
 
 
 def _read_at_most(conn: socket.socket, n: int, deadline: float) -> bytes:
