@@ -2,13 +2,21 @@
 
 from __future__ import annotations
 
+import ctypes
+import multiprocessing as mp
 import os
 import signal
+import sys
+import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-__all__ = ["environment", "shield", "start_shielded"]
+__all__ = ["environment", "follow_parent", "shield", "start_shielded"]
+
+PR_SET_PDEATHSIG = 1  # prctl(2) option: the signal this process gets when its parent thread ends
+PARENT_POLL_S = 1.0  # [s] how often the fallback watcher looks for a new parent
 
 
 @contextmanager
@@ -54,9 +62,55 @@ def start_shielded(process: Any) -> None:
 def shield() -> None:
     """In a worker started by :func:`start_shielded`: ignore SIGINT, leave the terminal's process
     group (OSQP installs its own SIGINT handler for each solve: ignoring is not enough), then
-    unblock SIGINT (one pending is discarded). The parent stops its workers on a Ctrl-C."""
+    unblock SIGINT (one pending is discarded). The parent stops its workers on a Ctrl-C.
+
+    Out of the terminal's group, the worker no longer gets the SIGHUP of a closed terminal either,
+    nor anything else sent to the group: :func:`follow_parent` ends it with its parent instead.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if hasattr(os, "setpgrp"):  # POSIX
         os.setpgrp()
+    follow_parent()
     if hasattr(signal, "pthread_sigmask"):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+def follow_parent() -> None:
+    """Ends this worker (and its own process group: a render worker's ffmpeg) when the process
+    that started it ends, however it ends (SIGHUP of a closed terminal, SIGTERM, SIGKILL).
+
+    On Linux through ``prctl(PR_SET_PDEATHSIG, SIGKILL)`` (the kernel sends it when the parent's
+    thread that started this process ends), elsewhere through a daemon thread that checks every
+    :data:`PARENT_POLL_S` whether the parent is still ``os.getppid()``. A parent gone before the
+    call (the worker was reparented meanwhile) ends the worker at once. No-op on Windows and where
+    there is no multiprocessing parent.
+    """
+    parent = mp.parent_process()
+    if parent is None or not hasattr(os, "getppid") or sys.platform == "win32":
+        return
+    ppid = parent.pid
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != ppid:  # the parent ended before the signal was armed
+        _end_group()
+    if not armed:
+        threading.Thread(target=_watch_parent, args=(ppid,), name="follow-parent", daemon=True).start()
+
+
+def _watch_parent(ppid: int) -> None:
+    """Ends this process's group once its parent ``ppid`` is gone (it is reparented)."""
+    while os.getppid() == ppid:
+        time.sleep(PARENT_POLL_S)
+    _end_group()
+
+
+def _end_group() -> None:
+    """Kills this process's group when it leads one (its encoder with it), else itself."""
+    if hasattr(os, "killpg") and os.getpgrp() == os.getpid():
+        os.killpg(os.getpid(), signal.SIGKILL)
+    os._exit(1)
