@@ -42,7 +42,9 @@ def start_shielded(process: Any) -> None:
     """Starts a spawned ``process`` with SIGINT blocked in this thread, so that the new interpreter
     inherits the block: a Ctrl-C to the process group (a terminal's, ``timeout -s INT``) while it
     loads Python stays pending there until :func:`shield` ignores it, where it killed the child
-    with a KeyboardInterrupt traceback. Here a Ctrl-C meanwhile is delivered on unblocking.
+    with a KeyboardInterrupt traceback. Here a Ctrl-C meanwhile is delivered on unblocking, and one
+    already caught is handed to this process's SIGINT handler only once ``start()`` has returned
+    (SIGINT's handler is swapped for the length of the call, in the main thread).
     """
     if not hasattr(signal, "pthread_sigmask"):  # Windows: no signal masks, no process groups
         process.start()
@@ -52,11 +54,24 @@ def start_shielded(process: Any) -> None:
     # A first spawn starts multiprocessing's resource tracker, whose start unblocks SIGINT after
     # itself: start it first (the spawn would anyway), so that the block holds for the child.
     resource_tracker.ensure_running()
+    # A SIGINT that arrived just before the block has already been caught: Python would raise its
+    # KeyboardInterrupt inside start(), after the child is spawned and before multiprocessing
+    # knows it, leaving a worker nobody stops (it rendered on, its ffmpeg complaining on the
+    # terminal). It is held until start() returns, then raised.
+    held: list[int] = []
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum)) if main else None
     old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         process.start()
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        if main:
+            signal.signal(signal.SIGINT, previous)
+    if held and callable(previous):
+        previous(signal.SIGINT, None)
+    elif held and previous == signal.SIG_DFL:
+        raise KeyboardInterrupt
 
 
 def shield() -> None:

@@ -66,3 +66,36 @@ def _alive(pid: int) -> bool:
     except (FileNotFoundError, ProcessLookupError):
         return False
     return state != "Z"
+
+
+class _Starting:
+    """A process whose start() meets a SIGINT already caught (as Python runs its handler at the
+    next bytecode), between spawning the child and registering it."""
+
+    def __init__(self) -> None:
+        self.spawned = self.registered = False
+
+    def start(self) -> None:
+        import signal as _signal
+
+        self.spawned = True
+        handler = _signal.getsignal(_signal.SIGINT)
+        assert callable(handler)
+        handler(_signal.SIGINT, None)  # what the interpreter does with a tripped SIGINT
+        self.registered = True
+
+
+def test_a_ctrl_c_caught_while_a_worker_starts_waits_until_it_is_known() -> None:
+    """A Ctrl-C caught just before start_shielded blocked SIGINT raised its KeyboardInterrupt inside
+    start(), after the spawn and before multiprocessing registered the child: nobody stopped that
+    worker, which rendered on (ffmpeg's "Error opening output" on the terminal, a traceback when
+    the parent's semaphores were gone). Now start() completes and the interrupt follows it."""
+    import signal as _signal
+
+    from mj_transport.processes import start_shielded
+
+    p = _Starting()
+    with pytest.raises(KeyboardInterrupt):
+        start_shielded(p)
+    assert p.spawned and p.registered
+    assert _signal.getsignal(_signal.SIGINT) is _signal.default_int_handler  # restored

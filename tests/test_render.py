@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import imageio.v2 as iio
 import numpy as np
@@ -281,3 +282,29 @@ def test_render_workers_outlive_an_interrupt_that_reaches_them_while_they_start(
     timing = render_video(short_pointmass, path, VideoOptions(width=160, height=120, fps=10, workers=2))
     assert timing["frames"] == 10 and timing["workers"] == 2
     _check_video(path, 1.0, SMALL)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_an_interrupted_render_leaves_no_partial_video(
+    gl: Path, short_pointmass: RunLog, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, workers: int
+) -> None:
+    """A Ctrl-C while the workers encode (one worker wrote the video under its final name itself):
+    the workers are stopped, and neither a partial video.mp4 nor the hidden folder is left."""
+    from mj_transport.render import pool as pool_module
+
+    get = pool_module.Pool.get
+    pools: list[pool_module.Pool] = []
+
+    def interrupted(self: pool_module.Pool, i: int, timeout: float = pool_module.FRAME_TIMEOUT) -> tuple[str, Any]:
+        kind, payload = get(self, i, timeout)
+        if kind == "progress":  # frames are in the encoder: a file has begun
+            pools.append(self)
+            raise KeyboardInterrupt
+        return kind, payload
+
+    monkeypatch.setattr(pool_module.Pool, "get", interrupted)
+    path = tmp_path / "video.mp4"
+    with pytest.raises(KeyboardInterrupt):
+        render_video(short_pointmass, path, VideoOptions(width=160, height=120, fps=30, workers=workers))
+    assert pools and not any(p.is_alive() for p in pools[0].procs)
+    assert sorted(f.name for f in tmp_path.iterdir()) == []  # no video.mp4, no .video-* folder

@@ -81,16 +81,20 @@ def _encode(job: Job, path: Path, fps: int, n_workers: int, desc: str) -> dict[s
     t_start = time.perf_counter()
     n = max(1, min(n_workers, job.frames))
     bounds = np.linspace(0, job.frames, n + 1).round().astype(int)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.stem}-", dir=path.parent)) if n > 1 else None
-    segments = [path] if tmp is None else [tmp / f"part{i:02d}.mp4" for i in range(n)]
-    args = [(job, int(bounds[i]), int(bounds[i + 1]), str(segments[i]), fps, tmp is None) for i in range(n)]
+    # Everything is written in a hidden folder beside ``path`` and moved onto it once whole: an
+    # interrupt or an error leaves no partial video under the final name.
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.stem}-", dir=path.parent))
+    whole = tmp / path.name
+    segments = [whole] if n == 1 else [tmp / f"part{i:02d}.mp4" for i in range(n)]
+    args = [(job, int(bounds[i]), int(bounds[i + 1]), str(segments[i]), fps, n == 1) for i in range(n)]
     bar = _progress(job.frames, desc)
+    pool = None
+    stats: list[dict[str, float]] = []
+    finished = False  # else (an interrupt, an error) the workers are stopped at once
     try:
-        pool = start(segment_worker, args)
-        t_ready = time.perf_counter()
-        stats = []
-        finished = False  # else (an interrupt, an error) the workers are stopped at once
         try:
+            pool = start(segment_worker, args)
+            t_ready = time.perf_counter()
             seen = [0] * n
             done = [False] * n
             while not all(done):
@@ -109,16 +113,17 @@ def _encode(job: Job, path: Path, fps: int, n_workers: int, desc: str) -> dict[s
         except WorkerError as exc:
             raise RenderBackendError(f"rendering failed: {exc}") from None
         finally:
-            pool.close(abort=not finished)
+            if pool is not None:
+                pool.close(abort=not finished)
         t_join = time.perf_counter()
-        if tmp is not None:
-            concat(segments, path)
+        if n > 1:
+            concat(segments, whole)
         join_s = time.perf_counter() - t_join
+        os.replace(whole, path)
     finally:
         if bar is not None:
             bar.close()
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(tmp, ignore_errors=True)
     total = time.perf_counter() - t_start
     frames = job.frames
     render_s = sum(s["render_s"] for s in stats)

@@ -187,9 +187,15 @@ class Pool:
         env = {"MUJOCO_GL": backend, "IMAGEIO_FFMPEG_NO_PREVENT_SIGINT": "1"}
         if "LP_NUM_THREADS" not in os.environ:
             env["LP_NUM_THREADS"] = str(max(1, (os.cpu_count() or 1) // self.n))
-        with environment(env), _main_module_hidden():
+        try:
+            with environment(env), _main_module_hidden():
+                for p in self.procs:
+                    start_shielded(p)
+        except BaseException:  # a Ctrl-C while they start: none may be left rendering
             for p in self.procs:
-                start_shielded(p)
+                if p.pid is not None:
+                    _kill_group(p)
+            raise
 
     def get(self, i: int, timeout: float = FRAME_TIMEOUT) -> tuple[str, Any]:
         """The next message of worker ``i``; raises :class:`WorkerError` for an error or a dead worker."""
@@ -252,9 +258,7 @@ def start(target: Callable[..., None], worker_args: list[tuple[Any, ...]]) -> Po
         pool = Pool(target, worker_args, backend)
         try:
             pool.wait_ready()
-        except KeyboardInterrupt:
-            pool.close(abort=True)
-            raise
+            log.info("rendering with MUJOCO_GL=%s, %d workers", backend, pool.n)
         except WorkerError as exc:
             pool.close()
             message = str(exc)
@@ -263,6 +267,8 @@ def start(target: Callable[..., None], worker_args: list[tuple[Any, ...]]) -> Po
             log.warning("offscreen rendering with MUJOCO_GL=%s failed: %s", backend, message)
             errors.append(f"{backend}: {message}")
             continue
-        log.info("rendering with MUJOCO_GL=%s, %d workers", backend, pool.n)
+        except BaseException:  # a Ctrl-C: the workers stopped at once, their encoders with them
+            pool.close(abort=True)
+            raise
         return pool
     raise RenderBackendError(f"no offscreen OpenGL backend started ({'; '.join(errors)}); {INSTALL_HINT}")
