@@ -499,3 +499,98 @@ def test_every_physics_step_in_contact_is_counted() -> None:
             d = physics.data.ptr
             counted += any(int(g) in obstacles for g in d.contact.geom[: d.ncon].ravel())
     assert counted == int(run.arrays["contact_steps"].sum())
+
+
+_LOGGED_STEP_NAMES = {
+    "rod_axial_load",
+    "contact_steps",
+    "penetration",
+    "other_contact_steps",
+    "drone_quat",
+    "body_rates",
+    "tilt",
+    "tilt_max",
+    "rotor_thrust",
+    "rotor_command",
+    "rotor_saturation",
+    "u_realised",
+    "tilt_limited",
+    "collective_limited",
+    "descent_limited",
+}
+
+
+def _logged_and_per_step(plant: QuadrotorPlant, us: list[np.ndarray]) -> tuple[dict, dict]:
+    """run_signals after log_initial_signals and log_signals of every step, and signals() of each step."""
+    xs = [plant.reset()]
+    logged: dict[str, list[np.ndarray]] = {name: [np.array(v)] for name, v in plant.log_initial_signals().items()}
+    kept: dict[str, list[np.ndarray]] = {name: [v.copy()] for name, v in plant.initial_signals().items()}
+    for u in us:
+        xs.append(plant.step(u))
+        for name, value in plant.signals().items():
+            kept.setdefault(name, []).append(np.array(value))
+        for name, value in plant.log_signals().items():
+            logged.setdefault(name, []).append(np.array(value))
+    series = {"x": np.array(xs), **{name: np.array(rows) for name, rows in logged.items()}}
+    return {**series, **plant.run_signals(series)}, {name: np.array(rows) for name, rows in kept.items()}
+
+
+def test_the_logged_signals_equal_the_per_step_signals_bit_for_bit() -> None:
+    """log_signals keeps two rows a step and run_signals gives every signal of signals() from them
+    (the tilt, the rod load, the limit flags computed after the run): the same names, shapes,
+    dtypes and bits as signals() of each step and initial_signals(), under a gust, a delay and a
+    drag jump, in contact with an obstacle, past the rows made for the scenario's steps, and from
+    a reset on after a run that touched."""
+    s = load_scenario(
+        "collision",
+        {
+            **QUAD,
+            "duration": 0.5,
+            "plant.gust.intensity": 0.5,
+            "plant.input_delay": 0.02,
+            "plant.drag_schedule": [[0.1, [0.9, 1.0, 1.1, 1.2, 1.3, 1.4]]],
+        },
+    )
+    plant = QuadrotorPlant(s)
+    assert plant._logs_rows
+    sideways, up = np.tile([8.0, 0.0, -5.0], 2), np.tile([0.0, 0.0, 15.0], 2)  # beyond the tilt, the collective limit
+    toward = np.tile([1.5, 1.9, 1.9], 2)  # toward the obstacle: a contact from about step 250 on
+    runs = ([sideways] * 3 + [up] * 2 + [toward] * 225 + [np.zeros(6)] * 70, [np.zeros(6)] * 20)
+    for us, touched in zip(runs, (True, False), strict=True):
+        assert plant.log_signals.__func__ is QuadrotorPlant.log_signals  # type: ignore[attr-defined]
+        out, kept = _logged_and_per_step(plant, us)
+        assert set(kept) == {*_LOGGED_STEP_NAMES, "qpos", "qvel"}
+        for name, value in kept.items():
+            assert out[name].dtype == value.dtype and out[name].shape == value.shape, name
+            np.testing.assert_array_equal(out[name], value, err_msg=name)
+        assert (kept["contact_steps"].sum() > 0) == touched
+        assert len(us) > s.steps or not touched  # the first run grows the rows
+        flags = [bool(out[f"{name}_limited"].any()) for name in ("tilt", "collective", "descent")]
+        assert flags == [touched, touched, False], flags  # the flags are not all zero
+
+
+class _OwnSignalsQuadrotor(QuadrotorPlant):
+    """A plant kind on the quadrotor plant that adds a signal of its own."""
+
+    def signals(self) -> dict[str, np.ndarray]:
+        return {**super().signals(), "thrust_sum": np.array(self._rotor_act.sum())}
+
+
+class _OwnStepQuadrotor(QuadrotorPlant):
+    """A plant kind on the quadrotor plant whose step() is its own (here: the plant's, doubled)."""
+
+    def step(self, u: np.ndarray) -> np.ndarray:
+        return super().step(0.5 * u)
+
+
+@pytest.mark.parametrize("cls", [_OwnSignalsQuadrotor, _OwnStepQuadrotor])
+def test_a_subclass_with_its_own_signals_or_step_logs_what_its_signals_give(cls: type[QuadrotorPlant]) -> None:
+    """A subclass's own signals() is logged as it is (the kept rows would miss what it adds); a
+    subclass whose step() is its own keeps the rows as the plant does, read after its step."""
+    s = _scenario(duration=0.1)
+    plant = cls(s)
+    assert plant._logs_rows == (cls is _OwnStepQuadrotor)
+    out, kept = _logged_and_per_step(plant, [np.tile([1.0, -0.5, 0.5], 2)] * s.steps)
+    for name, value in kept.items():
+        np.testing.assert_array_equal(out[name], value, err_msg=name)
+    assert ("thrust_sum" in out) == (cls is _OwnSignalsQuadrotor)

@@ -252,6 +252,9 @@ class MujocoPlant:
         self._penetration_rows[:n] = 0.0
         self._other_rows[:n] = 0.0
         self._load_rows = 0
+        # The start, saved as every step's start is: the first state of run_signals also where a
+        # subclass's step() saves none.
+        mujoco.mj_getState(m, d, self._starts[0], _SAVED_STATE)
         self.disturbances.reset()
         self._set_drag(np.asarray(self.scenario.plant.drag, dtype=float))
         return self._state()
@@ -360,12 +363,7 @@ class MujocoPlant:
         """
         i = self._load_rows
         if i == len(self._load_f_act):  # more steps than the scenario's (the loop takes exactly those)
-            more = max(i, 1)
-            self._load_f_int = np.concatenate((self._load_f_int, np.empty((more, 2, 3))))
-            self._load_f_act = np.concatenate((self._load_f_act, np.empty((more, 6))))
-            self._contact_rows = np.concatenate((self._contact_rows, np.zeros((more, self.n_obs))))
-            self._penetration_rows = np.concatenate((self._penetration_rows, np.zeros((more, self.n_obs))))
-            self._other_rows = np.concatenate((self._other_rows, np.zeros(more)))
+            self._grow_log_rows(max(i, 1))
         if self._cfrc_pair is not None:
             self._load_f_int[i] = self._cfrc_pair
         else:
@@ -373,11 +371,23 @@ class MujocoPlant:
             self._load_f_int[i, 1] = self._cfrc_drones[1]
         self._load_f_act[i] = self._act_force
         if self._dirty:  # a transport contact in this step (a step without one leaves them all zero)
-            self._contact_rows[i] = self._contact_steps
-            self._penetration_rows[i] = self._penetration
-            self._other_rows[i] = self._other_steps
+            self._log_contacts(i)
         self._load_rows = i + 1
         return {} if self._keeps_starts else {"qpos": self._qpos, "qvel": self._qvel}
+
+    def _grow_log_rows(self, more: int) -> None:
+        """``more`` rows more of everything :meth:`log_signals` keeps per step."""
+        self._load_f_int = np.concatenate((self._load_f_int, np.empty((more, 2, 3))))
+        self._load_f_act = np.concatenate((self._load_f_act, np.empty((more, 6))))
+        self._contact_rows = np.concatenate((self._contact_rows, np.zeros((more, self.n_obs))))
+        self._penetration_rows = np.concatenate((self._penetration_rows, np.zeros((more, self.n_obs))))
+        self._other_rows = np.concatenate((self._other_rows, np.zeros(more)))
+
+    def _log_contacts(self, i: int) -> None:
+        """Row ``i`` of the contact signals, after a step with a transport contact."""
+        self._contact_rows[i] = self._contact_steps
+        self._penetration_rows[i] = self._penetration
+        self._other_rows[i] = self._other_steps
 
     def initial_signals(self) -> dict[str, FloatArray]:
         """``qpos`` (nq,) and ``qvel`` (nv,) at the start."""
@@ -412,11 +422,17 @@ class MujocoPlant:
         out["geometric_clearance"] = geometric_clearance(self.model, qpos, self.obstacle_geoms, self.transport_geoms)
         n = self._load_rows
         if n:
-            out["rod_axial_load"] = rod_axial_loads(series["x"][1 : n + 1], self._load_f_int[:n], self._load_f_act[:n])
+            out["rod_axial_load"] = self._rod_axial_loads(series["x"][1 : n + 1])
             out["contact_steps"] = self._contact_rows[:n].copy()
             out["penetration"] = self._penetration_rows[:n].copy()
             out["other_contact_steps"] = self._other_rows[:n].copy()
         return out
+
+    def _rod_axial_loads(self, states: FloatArray) -> FloatArray:
+        """The rod load (n, 2) [N] of the first n steps :meth:`log_signals` kept, from the states
+        ``x`` (n, 12) after each: :func:`rod_axial_loads` of the forces kept."""
+        n = len(states)
+        return rod_axial_loads(states, self._load_f_int[:n], self._load_f_act[:n])
 
     def close(self) -> None:
         """Nothing to release (MuJoCo's memory goes with the objects)."""

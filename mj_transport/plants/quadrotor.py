@@ -58,6 +58,7 @@ from typing import Any
 
 import mujoco
 import numpy as np
+from numpy.lib.stride_tricks import as_strided
 from numpy.typing import NDArray
 
 from controllers.attitude import (
@@ -353,7 +354,7 @@ class QuadrotorPlant(MujocoPlant):
     """
 
     kind = "quadrotor"
-    _keeps_starts = False  # its step() saves no start: qpos and qvel are logged from signals()
+    _keeps_starts = False  # its step() saves no start: log_signals keeps qpos and qvel in its own rows
 
     def __init__(self, scenario: Scenario, options: QuadrotorOptions | None = None) -> None:
         """Sets it up.
@@ -401,10 +402,37 @@ class QuadrotorPlant(MujocoPlant):
         self._g = scenario.plant.gravity
         self._carried = carried_masses(scenario)  # the true carried masses [kg]
         self._updates = self.n_sub // self.n_att
-        self._sat = np.zeros(2)
-        self._tilt_max = np.zeros(2)
-        self._u_realised = np.zeros(6)
         self._limited = [False] * (2 * len(LIMITS))  # drone after drone, in the order of LIMITS
+        # What step() computes of the step, one buffer written at once: rotor_saturation, tilt_max,
+        # u_realised, the limit flags (as self._limited, 1.0 where True).
+        self._step_values = np.zeros(10 + 2 * len(LIMITS))
+        self._sat = self._step_values[0:2]
+        self._tilt_max = self._step_values[2:4]
+        self._u_realised = self._step_values[4:10]
+        # What log_signals keeps of each step, for run_signals (rows grown as needed): the MjData
+        # numbers below, gathered in one indexing of one flat view (self._log_source[self._log_index]),
+        # and the row of self._step_values. From them run_signals makes the state, the drones' and
+        # rotors' signals, tilt and the rod load; the contact rows are the MuJoCo plant's.
+        # Where a subclass has its own signals() or rod_axial_load(), log_signals is signals().
+        self._logs_rows = (
+            type(self).signals is QuadrotorPlant.signals and type(self).rod_axial_load is QuadrotorPlant.rod_axial_load
+        )
+        kept = {
+            "qpos": self._qpos,
+            "qvel": self._qvel,
+            "drone_quat": self._quat_flat,
+            "body_rates": self._gyro_flat,
+            "rotor_thrust": self._rotor_act,
+            "rotor_command": self._rotor_ctrl,
+            "thrust_axis": self._R_flat[2::3],  # R e3 of each drone: R[2], R[5], R[8], R[11], ...
+            "rotor_force": self._rotor_force,
+            "act_force": self._act_force,
+            "f_int1": self._cfrc_drones[0],
+            "f_int2": self._cfrc_drones[1],
+        }
+        self._log_source, self._log_index, self._log_cols = _gather(kept)
+        self._log_rows = np.empty((scenario.steps, len(self._log_index)))
+        self._step_rows = np.empty((scenario.steps, len(self._step_values)))
 
     def step(self, u: FloatArray) -> FloatArray:
         """Holds ``u`` (shape (6,), [m/s^2]) for one control step through the attitude loop.
@@ -462,10 +490,20 @@ class QuadrotorPlant(MujocoPlant):
                 self._record_contacts()
         opt.disableflags = self._flags
         n = float(self._updates)
-        self._sat[:] = (sat1 / n, sat2 / n)
-        self._tilt_max[:] = (math.acos(max(min(cos_min1, 1.0), -1.0)), math.acos(max(min(cos_min2, 1.0), -1.0)))
         M1, M2, g = n * self._carried[0], n * self._carried[1], self._g
-        self._u_realised[:] = (t1x / M1, t1y / M1, t1z / M1 - g, t2x / M2, t2y / M2, t2z / M2 - g)
+        self._step_values[:] = (
+            sat1 / n,
+            sat2 / n,
+            math.acos(max(min(cos_min1, 1.0), -1.0)),
+            math.acos(max(min(cos_min2, 1.0), -1.0)),
+            t1x / M1,
+            t1y / M1,
+            t1z / M1 - g,
+            t2x / M2,
+            t2y / M2,
+            t2z / M2 - g,
+            *self._limited,
+        )
         return self._end_step(u)
 
     def signals(self) -> dict[str, FloatArray]:
@@ -475,7 +513,7 @@ class QuadrotorPlant(MujocoPlant):
         out["drone_quat"] = self._quat_flat
         out["body_rates"] = self._gyro_flat  # the gyros: computed in the last physics step
         c1, c2 = self._R_flat[8], self._R_flat[17]
-        out["tilt"] = np.array([math.acos(max(min(c1, 1.0), -1.0)), math.acos(max(min(c2, 1.0), -1.0))])
+        out["tilt"] = np.array([_tilt(c1), _tilt(c2)])
         out["tilt_max"] = self._tilt_max
         out["rotor_thrust"] = self._rotor_act
         out["rotor_command"] = self._rotor_ctrl
@@ -486,9 +524,86 @@ class QuadrotorPlant(MujocoPlant):
         return out
 
     def log_signals(self) -> dict[str, FloatArray]:
-        """:meth:`signals`, the rod load included: with the rotors' thrust in it, it is computed
-        at every step (:meth:`MujocoPlant.log_signals` keeps only the drag actuators' forces)."""
-        return self.signals()
+        """:meth:`signals` for the loop's log, less what :meth:`run_signals` gives after the run
+        from what is kept here: all of them. Each step keeps one row of the MjData numbers behind
+        them (gathered in one indexing) and one of what :meth:`step` computed; contacts as on the
+        MuJoCo plant (rows of zeros written only after a step with one). Where a subclass has
+        its own :meth:`signals` or :meth:`rod_axial_load`, it is :meth:`signals`, as before.
+        """
+        if not self._logs_rows:
+            return self.signals()
+        i = self._load_rows
+        if i == len(self._log_rows):  # more steps than the scenario's (the loop takes exactly those)
+            self._grow_log_rows(max(i, 1))
+        self._log_rows[i] = self._log_source[self._log_index]
+        self._step_rows[i] = self._step_values
+        if self._dirty:  # a transport contact in this step (a step without one leaves them all zero)
+            self._log_contacts(i)
+        self._load_rows = i + 1
+        return {}
+
+    def log_initial_signals(self) -> dict[str, FloatArray]:
+        """Nothing: :meth:`run_signals` gives ``qpos`` and ``qvel`` of every state, the start's
+        saved at :meth:`reset` (where a subclass logs :meth:`signals`, :meth:`initial_signals`)."""
+        return {} if self._logs_rows else self.initial_signals()
+
+    def run_signals(self, series: dict[str, FloatArray]) -> dict[str, FloatArray]:
+        """The MuJoCo plant's (:meth:`MujocoPlant.run_signals`) and, from the rows
+        :meth:`log_signals` kept since :meth:`reset`, every signal of :meth:`signals` of those K
+        steps: ``qpos`` (K + 1, nq) and ``qvel`` (K + 1, nv) with the start's first, each per-step
+        signal (K, width), ``tilt`` of each step from its attitude and ``rod_axial_load`` as
+        :meth:`rod_axial_load` computes it, the same operations in the same order on the same
+        numbers, so the same bits.
+        """
+        if not self._logs_rows:
+            return super().run_signals(series)
+        n = self._load_rows
+        rows = self._log_rows[:n]
+        cols = self._log_cols
+        start = self._starts[0]  # saved at reset
+        states = {
+            "qpos": np.concatenate((start[None, self._qpos_cols], rows[:, cols["qpos"]])),
+            "qvel": np.concatenate((start[None, self._qvel_cols], rows[:, cols["qvel"]])),
+        }
+        out = {**states, **super().run_signals({**series, **states})}
+        if not n:
+            return out
+        for name in ("drone_quat", "body_rates"):
+            out[name] = rows[:, cols[name]].copy()
+        axis = rows[:, cols["thrust_axis"]]
+        out["tilt"] = np.array([[_tilt(c1), _tilt(c2)] for c1, c2 in axis[:, [2, 5]].tolist()])
+        values = self._step_rows[:n]
+        out["tilt_max"] = values[:, 2:4].copy()
+        out["rotor_thrust"] = rows[:, cols["rotor_thrust"]].copy()
+        out["rotor_command"] = rows[:, cols["rotor_command"]].copy()
+        out["rotor_saturation"] = values[:, 0:2].copy()
+        out["u_realised"] = values[:, 4:10].copy()
+        for j, name in enumerate(LIMITS):
+            out[f"{name}_limited"] = values[:, 10 + j :: len(LIMITS)].copy()
+        return out
+
+    def _grow_log_rows(self, more: int) -> None:
+        """``more`` rows more of everything :meth:`log_signals` keeps per step."""
+        super()._grow_log_rows(more)
+        self._log_rows = np.concatenate((self._log_rows, np.empty((more, self._log_rows.shape[1]))))
+        self._step_rows = np.concatenate((self._step_rows, np.empty((more, self._step_rows.shape[1]))))
+
+    def _rod_axial_loads(self, states: FloatArray) -> FloatArray:
+        """:meth:`rod_axial_load` of the first n steps kept, from the states ``x`` (n, 12) after
+        each: the same operations in the same order on arrays (each one IEEE operation per
+        element), so the same bits, shape (n, 2) [N]."""
+        rows = self._log_rows[: len(states)]
+        cols = self._log_cols
+        x, R, T = states, rows[:, cols["thrust_axis"]], rows[:, cols["rotor_force"]]
+        fa, c1, c2 = rows[:, cols["act_force"]], rows[:, cols["f_int1"]], rows[:, cols["f_int2"]]
+        s1, s2 = T[:, 0] + T[:, 1] + T[:, 2] + T[:, 3], T[:, 4] + T[:, 5] + T[:, 6] + T[:, 7]
+        a = (x[:, 6] - x[:, 0], x[:, 7] - x[:, 1], x[:, 8] - x[:, 2])
+        f1 = (fa[:, 0] + R[:, 0] * s1, fa[:, 1] + R[:, 1] * s1, fa[:, 2] + R[:, 2] * s1)
+        f2 = (fa[:, 3] + R[:, 3] * s2, fa[:, 4] + R[:, 4] * s2, fa[:, 5] + R[:, 5] * s2)
+        t1 = a[0] * (c1[:, 0] - f1[0]) + a[1] * (c1[:, 1] - f1[1]) + a[2] * (c1[:, 2] - f1[2])
+        t2 = -(a[0] * (c2[:, 0] - f2[0]) + a[1] * (c2[:, 1] - f2[1]) + a[2] * (c2[:, 2] - f2[2]))
+        n = np.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+        return np.stack((t1 / n, t2 / n), axis=1)
 
     def rod_axial_load(self) -> FloatArray:
         """Axial force of the rod at each end in the last physics step [N], tension positive, (2,).
@@ -509,3 +624,43 @@ class QuadrotorPlant(MujocoPlant):
         t2 = -(a[0] * (c2[0] - f2[0]) + a[1] * (c2[1] - f2[1]) + a[2] * (c2[2] - f2[2]))
         n = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
         return np.array([t1 / n, t2 / n])
+
+
+def _tilt(cos_tilt: float) -> float:
+    """The angle [rad] whose cosine is ``cos_tilt``, clipped to [-1, 1] first (rounding)."""
+    return math.acos(max(min(cos_tilt, 1.0), -1.0))
+
+
+def _gather(views: Mapping[str, FloatArray]) -> tuple[FloatArray, NDArray[np.intp], dict[str, slice]]:
+    """One flat view over the memory of float64 ``views`` (of one MjData's buffers, which do not
+    move) and the index of their elements in it, view after view, each flattened in C order: one
+    indexing, ``flat[index]``, copies them all into one row, ``cols[name]`` the slice of that row
+    holding view ``name``.
+
+    The flat view starts at the lowest-addressed view and spans the memory up to the last element
+    indexed; only the elements of ``views`` are ever read through ``index``.
+
+    Raises:
+        ValueError: a view is not float64, has a negative stride, or is not on an 8-byte offset
+            from the others.
+    """
+    item = np.dtype(np.float64).itemsize
+    addresses, cols, col = [], {}, 0
+    for name, v in views.items():
+        if v.dtype != np.float64 or min(v.strides, default=0) < 0:
+            raise ValueError(f"{name}: expected a float64 view with nonnegative strides")
+        element = np.full(v.shape, v.__array_interface__["data"][0], dtype=np.int64)
+        for axis, stride in enumerate(v.strides):
+            shape = [1] * v.ndim
+            shape[axis] = v.shape[axis]
+            element = element + (np.arange(v.shape[axis], dtype=np.int64) * stride).reshape(shape)
+        addresses.append(element.ravel())
+        cols[name] = slice(col, col + v.size)
+        col += v.size
+    first = min(views.values(), key=lambda v: int(v.__array_interface__["data"][0]))
+    byte = np.concatenate(addresses) - first.__array_interface__["data"][0]
+    if (byte % item).any():
+        raise ValueError("the views must lie on 8-byte offsets from each other")
+    index = (byte // item).astype(np.intp)
+    flat = as_strided(first, shape=(int(index.max()) + 1,), strides=(item,), writeable=False)
+    return flat, index, cols
