@@ -521,7 +521,8 @@ _LOGGED_STEP_NAMES = {
 
 
 def _logged_and_per_step(plant: QuadrotorPlant, us: list[np.ndarray]) -> tuple[dict, dict]:
-    """run_signals after log_initial_signals and log_signals of every step, and signals() of each step."""
+    """What the loop logs (log_initial_signals, log_signals of every step, then run_signals), and
+    initial_signals() with signals() of each step."""
     xs = [plant.reset()]
     logged: dict[str, list[np.ndarray]] = {name: [np.array(v)] for name, v in plant.log_initial_signals().items()}
     kept: dict[str, list[np.ndarray]] = {name: [v.copy()] for name, v in plant.initial_signals().items()}
@@ -532,7 +533,9 @@ def _logged_and_per_step(plant: QuadrotorPlant, us: list[np.ndarray]) -> tuple[d
         for name, value in plant.log_signals().items():
             logged.setdefault(name, []).append(np.array(value))
     series = {"x": np.array(xs), **{name: np.array(rows) for name, rows in logged.items()}}
-    return {**series, **plant.run_signals(series)}, {name: np.array(rows) for name, rows in kept.items()}
+    run = plant.run_signals(series)
+    assert not set(run) & set(series)  # as the loop refuses
+    return {**series, **run}, {name: np.array(rows) for name, rows in kept.items()}
 
 
 def test_the_logged_signals_equal_the_per_step_signals_bit_for_bit() -> None:
@@ -557,8 +560,8 @@ def test_the_logged_signals_equal_the_per_step_signals_bit_for_bit() -> None:
     toward = np.tile([1.5, 1.9, 1.9], 2)  # toward the obstacle: a contact from about step 250 on
     runs = ([sideways] * 3 + [up] * 2 + [toward] * 225 + [np.zeros(6)] * 70, [np.zeros(6)] * 20)
     for us, touched in zip(runs, (True, False), strict=True):
-        assert plant.log_signals.__func__ is QuadrotorPlant.log_signals  # type: ignore[attr-defined]
         out, kept = _logged_and_per_step(plant, us)
+        assert plant.log_signals() == {} and plant.log_initial_signals() == {}
         assert set(kept) == {*_LOGGED_STEP_NAMES, "qpos", "qvel"}
         for name, value in kept.items():
             assert out[name].dtype == value.dtype and out[name].shape == value.shape, name
