@@ -58,7 +58,6 @@ from typing import Any
 
 import mujoco
 import numpy as np
-from numpy.lib.stride_tricks import as_strided
 from numpy.typing import NDArray
 
 from controllers.attitude import (
@@ -410,9 +409,10 @@ class QuadrotorPlant(MujocoPlant):
         self._tilt_max = self._step_values[2:4]
         self._u_realised = self._step_values[4:10]
         # What log_signals keeps of each step, for run_signals (rows grown as needed): the MjData
-        # numbers below, gathered in one indexing of one flat view (self._log_source[self._log_index]),
-        # and the row of self._step_values. From them run_signals makes the state, the drones' and
-        # rotors' signals, tilt and the rod load; the contact rows are the MuJoCo plant's.
+        # numbers below, copied into one row by one concatenate (1-D views of MjData's buffers,
+        # which do not move), and the row of self._step_values. From them run_signals makes the
+        # state, the drones' and rotors' signals, tilt and the rod load; the contact rows are the
+        # MuJoCo plant's.
         # Where a subclass has its own signals() or rod_axial_load(), log_signals is signals().
         self._logs_rows = (
             type(self).signals is QuadrotorPlant.signals and type(self).rod_axial_load is QuadrotorPlant.rod_axial_load
@@ -430,8 +430,15 @@ class QuadrotorPlant(MujocoPlant):
             "f_int1": self._cfrc_drones[0],
             "f_int2": self._cfrc_drones[1],
         }
-        self._log_source, self._log_index, self._log_cols = _gather(kept)
-        self._log_rows = np.empty((scenario.steps, len(self._log_index)))
+        self._log_views = tuple(kept.values())
+        self._log_cols: dict[str, slice] = {}
+        col = 0
+        for name, view in kept.items():
+            if view.ndim != 1:
+                raise ValueError(f"{name}: expected a 1-D view of the MjData buffers")
+            self._log_cols[name] = slice(col, col + view.size)
+            col += view.size
+        self._log_rows = np.empty((scenario.steps, col))
         self._step_rows = np.empty((scenario.steps, len(self._step_values)))
 
     def step(self, u: FloatArray) -> FloatArray:
@@ -526,7 +533,7 @@ class QuadrotorPlant(MujocoPlant):
     def log_signals(self) -> dict[str, FloatArray]:
         """:meth:`signals` for the loop's log, less what :meth:`run_signals` gives after the run
         from what is kept here: all of them. Each step keeps one row of the MjData numbers behind
-        them (gathered in one indexing) and one of what :meth:`step` computed; contacts as on the
+        them (one concatenate) and one of what :meth:`step` computed; contacts as on the
         MuJoCo plant (rows of zeros written only after a step with one). Where a subclass has
         its own :meth:`signals` or :meth:`rod_axial_load`, it is :meth:`signals`, as before.
         """
@@ -535,7 +542,7 @@ class QuadrotorPlant(MujocoPlant):
         i = self._load_rows
         if i == len(self._log_rows):  # more steps than the scenario's (the loop takes exactly those)
             self._grow_log_rows(max(i, 1))
-        self._log_rows[i] = self._log_source[self._log_index]
+        np.concatenate(self._log_views, out=self._log_rows[i])
         self._step_rows[i] = self._step_values
         if self._dirty:  # a transport contact in this step (a step without one leaves them all zero)
             self._log_contacts(i)
@@ -629,38 +636,3 @@ class QuadrotorPlant(MujocoPlant):
 def _tilt(cos_tilt: float) -> float:
     """The angle [rad] whose cosine is ``cos_tilt``, clipped to [-1, 1] first (rounding)."""
     return math.acos(max(min(cos_tilt, 1.0), -1.0))
-
-
-def _gather(views: Mapping[str, FloatArray]) -> tuple[FloatArray, NDArray[np.intp], dict[str, slice]]:
-    """One flat view over the memory of float64 ``views`` (of one MjData's buffers, which do not
-    move) and the index of their elements in it, view after view, each flattened in C order: one
-    indexing, ``flat[index]``, copies them all into one row, ``cols[name]`` the slice of that row
-    holding view ``name``.
-
-    The flat view starts at the lowest-addressed view and spans the memory up to the last element
-    indexed; only the elements of ``views`` are ever read through ``index``.
-
-    Raises:
-        ValueError: a view is not float64, has a negative stride, or is not on an 8-byte offset
-            from the others.
-    """
-    item = np.dtype(np.float64).itemsize
-    addresses, cols, col = [], {}, 0
-    for name, v in views.items():
-        if v.dtype != np.float64 or min(v.strides, default=0) < 0:
-            raise ValueError(f"{name}: expected a float64 view with nonnegative strides")
-        element = np.full(v.shape, v.__array_interface__["data"][0], dtype=np.int64)
-        for axis, stride in enumerate(v.strides):
-            shape = [1] * v.ndim
-            shape[axis] = v.shape[axis]
-            element = element + (np.arange(v.shape[axis], dtype=np.int64) * stride).reshape(shape)
-        addresses.append(element.ravel())
-        cols[name] = slice(col, col + v.size)
-        col += v.size
-    first = min(views.values(), key=lambda v: int(v.__array_interface__["data"][0]))
-    byte = np.concatenate(addresses) - first.__array_interface__["data"][0]
-    if (byte % item).any():
-        raise ValueError("the views must lie on 8-byte offsets from each other")
-    index = (byte // item).astype(np.intp)
-    flat = as_strided(first, shape=(int(index.max()) + 1,), strides=(item,), writeable=False)
-    return flat, index, cols
