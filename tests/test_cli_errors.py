@@ -624,3 +624,45 @@ def test_a_mujoco_kind_refuses_points_beyond_mujocos_reach(kind: str, key: str, 
     near = {"center": [0.0, 1e9, 5.0], "direction": [0.0, 1.0, 0.0]}
     load_scenario(base, {"plant.kind": kind, "transport.goal": near})  # within reach: accepted
     load_scenario("paper", {"plant.kind": "pointmass", key: value})  # the point mass has no such limit
+
+
+def test_ctrl_c_while_the_command_loads_is_one_line_and_exit_130() -> None:
+    """A Ctrl-C before the command's modules have loaded: ``mj-transport: interrupted``, exit 130
+    (as later), not a traceback; importing the package loads no numpy, so this covers start-up."""
+    code = (
+        "import sys\n"
+        "import mj_transport\n"
+        "assert 'numpy' not in sys.modules, 'the package imported numpy'\n"
+        "class Interrupt:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'mj_transport.cli':\n"
+        "            raise KeyboardInterrupt\n"
+        "sys.meta_path.insert(0, Interrupt())\n"
+        "from mj_transport.__main__ import main\n"
+        "sys.exit(main())\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert (proc.returncode, proc.stderr) == (130, "mj-transport: interrupted\n"), proc.stderr
+
+
+def test_an_interrupted_extension_import_is_an_interrupt_not_a_bad_plant_kind(monkeypatch: pytest.MonkeyPatch) -> None:
+    """pybind11 turns a Ctrl-C inside an extension's initialisation into an ImportError caused by
+    the KeyboardInterrupt: the registry hands on the interrupt, not a plant-kind error."""
+    from mj_transport.plants import registry
+
+    def interrupted(value: object) -> object:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise ImportError("initialization failed") from exc
+
+    monkeypatch.setattr(registry, "resolve", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        registry.attribute(registry.get("mujoco"), "factory")
+
+    def missing(value: object) -> object:
+        raise ImportError("No module named 'nowhere'")
+
+    monkeypatch.setattr(registry, "resolve", missing)
+    with pytest.raises(ScenarioError, match="cannot be resolved"):
+        registry.attribute(registry.get("mujoco"), "factory")

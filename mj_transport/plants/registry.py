@@ -105,12 +105,31 @@ def attribute(kind: PlantKind, field: str) -> Any:
     try:
         return resolve(value)
     except (ImportError, AttributeError) as exc:
+        if _interrupted(exc):  # Ctrl-C inside an extension module's import (see _interrupted)
+            raise KeyboardInterrupt from exc
         raise ScenarioError(
             "plant.kind",
             kind.name,
             f"its PlantKind.{field} {value!r} cannot be resolved ({type(exc).__name__}: {exc}); expected "
             '"module:attribute" naming an importable attribute',
         ) from exc
+
+
+def _interrupted(exc: BaseException) -> bool:
+    """Whether a KeyboardInterrupt is behind ``exc``, through its causes and contexts.
+
+    A Ctrl-C while an extension module initialises (MuJoCo's pybind11 module imports numpy) comes
+    out of the import as an ``ImportError`` caused by the KeyboardInterrupt: that is an
+    interrupted command, not a plant kind whose path cannot be resolved.
+    """
+    seen: set[int] = set()
+    cause: BaseException | None = exc
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, KeyboardInterrupt):
+            return True
+        seen.add(id(cause))
+        cause = cause.__cause__ or cause.__context__
+    return False
 
 
 def register(kind: PlantKind) -> None:
