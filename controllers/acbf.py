@@ -194,10 +194,15 @@ class ObstacleBarriers:
 
     def rows_scalar(self, x: FloatArray) -> BarrierRows:
         """:meth:`rows` in scalar arithmetic on Python floats, obstacle by obstacle."""
-        return self._scalar_table(x, None, 0.0)[0]
+        return self._scalar_table(x.tolist(), None, 0.0)[0]
 
     def constraints_at(
-        self, x: FloatArray, theta_hat: FloatArray, phi: float
+        self,
+        x: FloatArray,
+        theta_hat: FloatArray,
+        phi: float,
+        x_list: list[float] | None = None,
+        theta_list: list[float] | None = None,
     ) -> tuple[BarrierRows, FloatArray, FloatArray]:
         r""":meth:`rows` at x and their rows (36) ``(G, b)`` of :meth:`constraints`, in one pass.
 
@@ -206,6 +211,8 @@ class ObstacleBarriers:
         :meth:`constraints` of :meth:`rows` to rounding; a test checks 1e-12 on random states);
         otherwise it is that composition. With compiled kernels and without the force columns,
         the scalar loop compiled, for any number of obstacles (the same bits as the loop).
+        ``x_list`` and ``theta_list``: ``x.tolist()`` and ``theta_hat.tolist()`` where the caller
+        has them (the controller's step converts each once for every scalar path of the step).
 
         Returns:
             ``(rows, G, b)``, ``G`` of shape (n, 6), ``b`` of shape (n,).
@@ -219,13 +226,15 @@ class ObstacleBarriers:
             rows = self.rows(x)
             G, b = self.constraints(rows, theta_hat, phi)
             return rows, G, b
-        rows, t = self._scalar_table(x, theta_hat.tolist(), phi)
+        theta = theta_hat.tolist() if theta_list is None else theta_list
+        rows, t = self._scalar_table(x.tolist() if x_list is None else x_list, theta, phi)
         return rows, t[:, 17:23], t.T[16]
 
-    def _scalar_table(self, x: FloatArray, theta: list[float] | None, phi: float) -> tuple[BarrierRows, FloatArray]:
-        """The scalar loop: the rows and, with ``theta``, b of (36) in column 16 of the table and
-        G = -L_g h1 in columns 17-22 (negated entry by entry: a slice, not a numpy call, per step)."""
-        x1x, x1y, x1z, v1x, v1y, v1z, x2x, x2y, x2z, v2x, v2y, v2z = x.tolist()
+    def _scalar_table(self, x: list[float], theta: list[float] | None, phi: float) -> tuple[BarrierRows, FloatArray]:
+        """The scalar loop on the state as a list (``x.tolist()``): the rows and, with ``theta``, b
+        of (36) in column 16 of the table and G = -L_g h1 in columns 17-22 (negated entry by entry:
+        a slice, not a numpy call, per step)."""
+        x1x, x1y, x1z, v1x, v1y, v1z, x2x, x2y, x2z, v2x, v2y, v2z = x
         ax, ay, az = x1x - x2x, x1y - x2y, x1z - x2z  # x12
         bx, by, bz = v1x - v2x, v1y - v2y, v1z - v2z  # v12
         q = ax * ax + ay * ay + az * az

@@ -188,9 +188,19 @@ class QuadraticClf:
             LYV += [g * im for g, im in zip(LgV, self._inv_m_list, strict=True)]
         return V, LfV, LgV, LYV
 
-    def constraint(self, x: FloatArray, theta_hat: FloatArray, phi: float) -> tuple[FloatArray, float]:
+    def constraint(
+        self,
+        x: FloatArray,
+        theta_hat: FloatArray,
+        phi: float,
+        x_list: list[float] | None = None,
+        theta_list: list[float] | None = None,
+    ) -> tuple[FloatArray, float]:
         r"""Row (28) as :math:`a^T u \le b`: :math:`a = L_gV`,
         :math:`b = -c_3V - L_fV - L_YV\hat\theta - \|L_YV\|\varphi`.
+
+        ``x_list`` and ``theta_list``: ``x.tolist()`` and ``theta_hat.tolist()`` where the caller
+        has them (the controller's step converts each once for every scalar path of the step).
 
         Returns:
             ``(a, b)`` with ``a`` shape (6,).
@@ -201,7 +211,9 @@ class QuadraticClf:
             b = self._kernel(x, self._goal_flat, self._inv_m, self.p11, self.p12, self.p22, p.c3, theta_hat, phi, a)
             return a, b
         if not self._force:
-            return self._drag_constraint(x, theta_hat, phi)
+            return self._drag_constraint(
+                x.tolist() if x_list is None else x_list, theta_hat.tolist() if theta_list is None else theta_list, phi
+            )
         V, LfV, LgV, LYV = self._terms(x)
         ly_theta = ly_sq = 0.0
         for c, t in zip(LYV, theta_hat.tolist(), strict=True):
@@ -210,15 +222,16 @@ class QuadraticClf:
         b = -self.params.c3 * V - LfV - ly_theta - math.sqrt(ly_sq) * phi
         return np.array(LgV), b
 
-    def _drag_constraint(self, x: FloatArray, theta_hat: FloatArray, phi: float) -> tuple[FloatArray, float]:
-        """:meth:`constraint` without the force columns, the loops of :meth:`_terms` and of the
-        sums written out axis by axis: the same operations in the same order (each sum starts
-        from 0.0 and adds the axes left to right), so the same bits, without the loop's lists."""
+    def _drag_constraint(self, x: list[float], theta_hat: list[float], phi: float) -> tuple[FloatArray, float]:
+        """:meth:`constraint` without the force columns, on the state and the estimate as lists
+        (``tolist()``), the loops of :meth:`_terms` and of the sums written out axis by axis: the
+        same operations in the same order (each sum starts from 0.0 and adds the axes left to
+        right), so the same bits, without the loop's lists."""
         p11, p12, p22 = self.p11, self.p12, self.p22
-        x1, x2, x3, v1, v2, v3, x4, x5, x6, v4, v5, v6 = x.tolist()
+        x1, x2, x3, v1, v2, v3, x4, x5, x6, v4, v5, v6 = x
         o1, o2, o3, o4, o5, o6 = self._goal_list
         m1, m2, m3, m4, m5, m6 = self._inv_m_list
-        t1, t2, t3, t4, t5, t6 = theta_hat.tolist()
+        t1, t2, t3, t4, t5, t6 = theta_hat
         e1, e2, e3, e4, e5, e6 = x1 - o1, x2 - o2, x3 - o3, x4 - o4, x5 - o5, x6 - o6
         f1, f2, f3 = p11 * e1 + p12 * v1, p11 * e2 + p12 * v2, p11 * e3 + p12 * v3  # half the gradient in e
         f4, f5, f6 = p11 * e4 + p12 * v4, p11 * e5 + p12 * v5, p11 * e6 + p12 * v6

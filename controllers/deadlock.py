@@ -179,7 +179,9 @@ class DeadlockMonitor:
         """
         return bool((h < self.params.barrier_tol).any() or active.any())
 
-    def perturbation(self, x: FloatArray, barrier_near: bool | Callable[[], bool]) -> FloatArray:
+    def perturbation(
+        self, x: FloatArray, barrier_near: bool | Callable[[], bool], x_list: list[float] | None = None
+    ) -> FloatArray:
         """The perturbation to add to the nominal input at x, shape (6,) (zeros when none).
 
         With the ``escape`` policy a declared deadlock starts (or, while one is followed,
@@ -190,6 +192,7 @@ class DeadlockMonitor:
             barrier_near: :meth:`barrier_near` at x, or a function returning it (called only when the
                 transport is at rest off its goal, the one case that reads it); time at rest counts
                 only while it holds.
+            x_list: ``x.tolist()`` where the caller has it (the controller's step converts x once).
         """
         self.active = False
         self.stalled = False
@@ -200,7 +203,7 @@ class DeadlockMonitor:
             self.active = True
             return self._push
         p = self.params
-        x1x, x1y, x1z, v1x, v1y, v1z, x2x, x2y, x2z, v2x, v2y, v2z = x.tolist()
+        x1x, x1y, x1z, v1x, v1y, v1z, x2x, x2y, x2z, v2x, v2y, v2z = x.tolist() if x_list is None else x_list
         slow = max(v1x * v1x + v1y * v1y + v1z * v1z, v2x * v2x + v2y * v2y + v2z * v2z) < p.speed_tol**2
         if slow:
             g1x, g1y, g1z, g2x, g2y, g2z = self._goal_list

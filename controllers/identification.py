@@ -324,7 +324,7 @@ class IdentificationBank:
         checks against this. ``theta`` of :meth:`filter_error` and the estimates have p components."""
         return (x - self.omega0)[None, :] - self.theta_hat @ self.omega_t.T
 
-    def squared_errors(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def squared_errors(self, x: FloatArray, x_list: list[float] | None = None) -> tuple[FloatArray, FloatArray]:
         r""":math:`\|\omega_j\|^2` of every model, shape (N,), and the velocity part of
         :math:`\omega_j`, model by model along the last axis, shape (6, N), from the structure of
         :math:`\Omega^T`.
@@ -334,7 +334,8 @@ class IdentificationBank:
         :math:`d_{v,i} - w_i\hat\theta_{j,i}` (:math:`- z_i\hat\theta_{j,6+i}` with the force).
         Hence :math:`\|\omega_j\|^2 = \|d_{pos}\|^2 + \|\omega_{j,v}\|^2`: N x 6 numbers instead
         of the N x 12 product of :meth:`errors` (equal to it to rounding; a test checks 1e-12),
-        the six squares summed in axis order.
+        the six squares summed in axis order. ``x_list``: ``x.tolist()`` where the caller has it
+        (the controller's step converts x once for every scalar path of the step).
         """
         if self._kernels is not None:
             n = self._theta_t.shape[1]
@@ -342,8 +343,7 @@ class IdentificationBank:
             self._kernels.bank_errors(x, self._o0_arr, self._w_vec, self._z_vec, self._theta_t, sq_out, ev_out)
             return sq_out, ev_out
         o = self._o0
-        xs = x.tolist()
-        d = list(map(operator.sub, xs, o))  # x - Omega_0, twelve numbers
+        d = list(map(operator.sub, x.tolist() if x_list is None else x_list, o))  # x - Omega_0, twelve numbers
         pos_sq = d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + d[6] * d[6] + d[7] * d[7] + d[8] * d[8]
         self._dv_t[...] = (d[3], d[4], d[5], d[9], d[10], d[11])  # (N, 6) rows: no (6, 1) broadcast below
         theta = self._theta_t
@@ -391,7 +391,9 @@ class IdentificationBank:
             )
         return f"{text}; lower control_dt (now {dt:g} s) or check controller.estimation"
 
-    def advance(self, x: FloatArray, u: FloatArray, dt: float, errors: FloatArray) -> None:
+    def advance(
+        self, x: FloatArray, u: FloatArray, dt: float, errors: FloatArray, x_list: list[float] | None = None
+    ) -> None:
         r"""One forward-Euler step of the filters (3)-(4) and of the update law (10).
 
         Args:
@@ -401,6 +403,7 @@ class IdentificationBank:
             errors: the velocity part of :math:`\omega_j` at ``x``, model by model along the last
                 axis, shape (6, N), as :meth:`squared_errors` returns it (the update law reads no
                 more; from :meth:`errors`, that is ``errors(x)[:, VEL_INDEX].T``).
+            x_list: ``x.tolist()`` where the caller has it (as in :meth:`squared_errors`).
         """
         ev = errors
         gain = dt
@@ -416,12 +419,12 @@ class IdentificationBank:
         step += self._theta_t  # a new array: views of the old estimates keep their step's values
         self._theta_t = step
         if not self._force:
-            self._advance_drag_filters(x, u, dt)
+            self._advance_drag_filters(x.tolist() if x_list is None else x_list, u, dt)
             return
         # The filters entry by entry (M diagonal): Omega_0 += dt (M (Omega_0 - x) + f + g u);
         # Omega^T += dt (M Omega^T + Y), Y holding -v_i / m_i in (row i, column i) and, with the
         # force, 1 / m_i in (row i, column 6 + i).
-        xs = x.tolist()
+        xs = x.tolist() if x_list is None else x_list
         us = u.tolist()
         o = self._o0
         a0 = self.params.a0
@@ -443,12 +446,13 @@ class IdentificationBank:
         self._o0 = new_o
         self._arrays()
 
-    def _advance_drag_filters(self, x: FloatArray, u: FloatArray, dt: float) -> None:
+    def _advance_drag_filters(self, x: list[float], u: FloatArray, dt: float) -> None:
         """The filters' step of :meth:`advance` without the force columns, its two loops written out
         row by row: the same operations in the same order (so the same bits), without the loops'
         indexing. Position rows: o + dt (a0 (o - x) + v); velocity row i (entry w_i, speed v_i,
-        1 / m_i): m = a0 - mu p (v_i / m_i)^2, o + dt (m (o - v_i) + u_i), w_i (1 + dt m) - dt v_i / m_i."""
-        x1, x2, x3, v1, v2, v3, x4, x5, x6, v4, v5, v6 = x.tolist()
+        1 / m_i): m = a0 - mu p (v_i / m_i)^2, o + dt (m (o - v_i) + u_i), w_i (1 + dt m) - dt v_i / m_i.
+        ``x``: the state as a list (``x.tolist()``)."""
+        x1, x2, x3, v1, v2, v3, x4, x5, x6, v4, v5, v6 = x
         u1, u2, u3, u4, u5, u6 = u.tolist()
         o1, o2, o3, o4, o5, o6, o7, o8, o9, o10, o11, o12 = self._o0
         w1, w2, w3, w4, w5, w6 = self._w

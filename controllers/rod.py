@@ -76,19 +76,29 @@ class RodConstraint:
         self._inv_m = (1.0 / model.masses[0], 1.0 / model.masses[1])
         self._force = model.disturbance
 
-    def row(self, x: FloatArray, theta_hat: FloatArray) -> tuple[FloatArray, float]:
+    def row(
+        self,
+        x: FloatArray,
+        theta_hat: FloatArray,
+        x_list: list[float] | None = None,
+        theta_list: list[float] | None = None,
+    ) -> tuple[FloatArray, float]:
         """The equality :math:`a^Tu = b` at x, for the estimate ``theta_hat`` (shape (p,)).
+
+        ``x_list`` and ``theta_list``: ``x.tolist()`` and ``theta_hat.tolist()`` where the caller
+        has them (the controller's step converts each once for every scalar path of the step).
 
         Returns:
             ``(a, b)``, ``a`` of shape (6,).
         """
-        x1x, x1y, x1z, v1x, v1y, v1z, x2x, x2y, x2z, v2x, v2y, v2z = x.tolist()
+        x1x, x1y, x1z, v1x, v1y, v1z, x2x, x2y, x2z, v2x, v2y, v2z = x.tolist() if x_list is None else x_list
         ax, ay, az = x1x - x2x, x1y - x2y, x1z - x2z  # x12
         a = np.array((ax, ay, az, -ax, -ay, -az))
         variant = self.params.variant
         if variant == "literal":
             return a * self.dt, 0.0
-        t1x, t1y, t1z, t2x, t2y, t2z = theta_hat[0:6].tolist()
+        theta = theta_hat.tolist() if theta_list is None else theta_list
+        t1x, t1y, t1z, t2x, t2y, t2z = theta[0:6]
         im1, im2 = self._inv_m
         # x12^T (d1 - d2) with d_k = -v_k * theta_k / m_k
         d12 = -(
@@ -97,7 +107,7 @@ class RodConstraint:
             + az * (v1z * t1z * im1 - v2z * t2z * im2)
         )
         if self._force:  # d_k also holds F_k / m_k
-            f1x, f1y, f1z, f2x, f2y, f2z = theta_hat[6:12].tolist()
+            f1x, f1y, f1z, f2x, f2y, f2z = theta[6:12]
             d12 += ax * (f1x * im1 - f2x * im2) + ay * (f1y * im1 - f2y * im2) + az * (f1z * im1 - f2z * im2)
         bx, by, bz = v1x - v2x, v1y - v2y, v1z - v2z  # v12
         xv = ax * bx + ay * by + az * bz

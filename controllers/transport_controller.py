@@ -271,7 +271,11 @@ class TransportController:
         clock = time.perf_counter
         t0 = clock()
         x = np.asarray(x, dtype=float)
-        sq, errors = self.bank.squared_errors(x)  # ||omega_j||^2 and the velocity part of omega_j
+        # x and the estimate in use as Python lists once, for every scalar path of the step (the
+        # bank's errors and filters, the barrier table, the deadlock check, the CLF and rod rows):
+        # each made its own, about 1.5 us a step more.
+        x_list = x.tolist()
+        sq, errors = self.bank.squared_errors(x, x_list)  # ||omega_j||^2 and the velocity part of omega_j
         J = self.index.evaluate_squared(sq)
         switched = self.switch.update(J)
         j = self.switch.current
@@ -279,14 +283,15 @@ class TransportController:
         if restarted:
             j_before, j = j, self._restart(x, j)
             switched = switched or j != j_before
-            sq, errors = self.bank.squared_errors(x)
+            sq, errors = self.bank.squared_errors(x, x_list)
             J = self.index.evaluate_squared(sq)
         theta_models = self.bank.theta_hat  # replaced, never written in place, by bank.advance
         theta_hat = theta_models[j].copy()
+        theta_list = theta_hat.tolist()
         phi = self.bound.phi
         # No NaN or inf reaches the QPs or the log. The sum on Python floats: numpy's sum of the
         # six values costs about 1.5 us more (a reduction's set-up).
-        if not math.isfinite(phi + sum(theta_hat.tolist())):
+        if not math.isfinite(phi + sum(theta_list)):
             raise IdentificationDivergedError(self.bank.divergence_message(x, self.dt, j))
         if phi > self._phi_limit:  # the Euler step of (10) expanded the error past the width of S
             raise IdentificationDivergedError(
@@ -300,21 +305,21 @@ class TransportController:
         u_max = self._u_max
         G = bh = None
         if self._safety_filter:  # the rows (36) with the barrier values, in one pass
-            rows, G, bh = self.barriers.constraints_at(x, theta_hat, phi)
+            rows, G, bh = self.barriers.constraints_at(x, theta_hat, phi, x_list, theta_list)
         else:
             rows = self.barriers.rows(x)
         # Deadlock: only at rest next to a barrier (h close, or a row active at the last step).
         active_before = self._active
-        push = self.deadlock.perturbation(x, lambda: self.deadlock.barrier_near(rows.h, active_before))
+        push = self.deadlock.perturbation(x, lambda: self.deadlock.barrier_near(rows.h, active_before), x_list)
         perturbed = self.deadlock.active
         target = self.deadlock.target(x)
         clf = self.clf if target is None else QuadraticClf(self.model, self.config.settings.aclf, target, self.kernels)
-        a, b = clf.constraint(x, theta_hat, phi)
+        a, b = clf.constraint(x, theta_hat, phi, x_list, theta_list)
         if not math.isfinite(b):  # V overflowed (a non-finite a makes b so): the QP would refuse it, u = 0
             raise ClfOverflowError(clf_overflow_message(x, clf.goal))
         if self.combined_qp is not None:
             assert G is not None and bh is not None
-            rod_a, rod_b = self.rod.row(x, theta_hat)
+            rod_a, rod_b = self.rod.row(x, theta_hat, x_list, theta_list)
             t2 = clock()
             both = self.combined_qp.solve(a, b, rod_a, rod_b, G, bh, push)
             t3 = t4 = clock()
@@ -336,7 +341,7 @@ class TransportController:
             setup_us = nominal.result.setup_us
             aclf_slack = float(max(nominal.slack[0], 0.0))
             if G is not None and bh is not None:
-                rod_a, rod_b = self.rod.row(x, theta_hat)
+                rod_a, rod_b = self.rod.row(x, theta_hat, x_list, theta_list)
                 t4 = clock()
                 safe = self.safety_qp.solve(u_ref, rod_a, rod_b, G, bh)
                 status = safe.result.status
@@ -370,7 +375,7 @@ class TransportController:
             self.bound.advance(self.bank.axis_entries(), spectrum[2], self.dt)
         else:
             self.bound.advance(*spectrum, self.dt)
-        self.bank.advance(x, u, self.dt, errors)
+        self.bank.advance(x, u, self.dt, errors, x_list)
         self.index.advance(self.dt)
         t7 = clock()
         # Positionally, in the field order of ControlStep (26 keywords cost about 1 us more a step).

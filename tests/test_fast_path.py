@@ -92,8 +92,8 @@ class PlainBank:
     def errors(self, x: np.ndarray) -> np.ndarray:
         return np.stack([x - self.omega0 - self.omega_t @ th for th in self.theta_hat])
 
-    def squared_errors(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        e = self.errors(x)
+    def squared_errors(self, x: np.ndarray, x_list: list[float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        e = self.errors(x)  # x_list (the step's x.tolist()) unused: numpy throughout
         return np.array([float(row @ row) for row in e]), e
 
     def gram_spectrum(self) -> tuple[float, float, float]:
@@ -104,7 +104,9 @@ class PlainBank:
         q = self.params.n_param // 6
         return np.array([[self.omega_t[VEL_INDEX[i], i + 6 * c] for c in range(q)] for i in range(6)])
 
-    def advance(self, x: np.ndarray, u: np.ndarray, dt: float, errors: np.ndarray) -> None:
+    def advance(
+        self, x: np.ndarray, u: np.ndarray, dt: float, errors: np.ndarray, x_list: list[float] | None = None
+    ) -> None:
         m = self.model
         Y = m.Y(x)
         M = self.A0 - self.params.mu * Y @ Y.T @ self.P
@@ -168,12 +170,14 @@ def plain_controller(config: ControllerConfig, x0: np.ndarray, dt: float) -> Tra
     ctl.bank = PlainBank(ctl.model, config.settings.estimation, x0)  # type: ignore[assignment]
     barriers, clf, aclf_qp, safety_qp = ctl.barriers, ctl.clf, ctl.aclf_qp, ctl.safety_qp
 
-    def constraints_at(x: np.ndarray, theta: np.ndarray, phi: float) -> tuple[BarrierRows, np.ndarray, np.ndarray]:
-        rows = barriers.rows(x)
+    def constraints_at(
+        x: np.ndarray, theta: np.ndarray, phi: float, *lists: list[float]
+    ) -> tuple[BarrierRows, np.ndarray, np.ndarray]:
+        rows = barriers.rows(x)  # the step's lists of x and theta unused: numpy throughout
         return (rows, *barriers.constraints(rows, theta, phi))
 
     barriers.constraints_at = constraints_at  # type: ignore[method-assign]
-    clf.constraint = lambda x, theta, phi: plain_clf_constraint(clf, x, theta, phi)  # type: ignore[method-assign]
+    clf.constraint = lambda x, theta, phi, *lists: plain_clf_constraint(clf, x, theta, phi)  # type: ignore[method-assign]
     aclf_qp.solve = lambda a, b: plain_aclf_solve(aclf_qp, a, b)  # type: ignore[method-assign]
     safety_qp.solve = lambda *args: plain_safety_solve(safety_qp, *args)  # type: ignore[method-assign]
     return ctl
