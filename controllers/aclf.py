@@ -205,6 +205,21 @@ class QuadraticClf:
         Returns:
             ``(a, b)`` with ``a`` shape (6,).
         """
+        a, b = self.constraint_row(x, theta_hat, phi, x_list, theta_list)
+        return np.asarray(a), b
+
+    def constraint_row(
+        self,
+        x: FloatArray,
+        theta_hat: FloatArray,
+        phi: float,
+        x_list: list[float] | None = None,
+        theta_list: list[float] | None = None,
+    ) -> tuple[FloatArray | list[float], float]:
+        """:meth:`constraint` with ``a`` as the list of six Python floats the scalar path without
+        the force columns computes it in (:meth:`AclfQp.solve` works on them: no array made and
+        converted back, about 0.8 us a step); an array from the compiled kernel and with the force
+        columns."""
         if self._kernel is not None:
             a = np.empty(6)
             p = self.params
@@ -222,7 +237,7 @@ class QuadraticClf:
         b = -self.params.c3 * V - LfV - ly_theta - math.sqrt(ly_sq) * phi
         return np.array(LgV), b
 
-    def _drag_constraint(self, x: list[float], theta_hat: list[float], phi: float) -> tuple[FloatArray, float]:
+    def _drag_constraint(self, x: list[float], theta_hat: list[float], phi: float) -> tuple[list[float], float]:
         """:meth:`constraint` without the force columns, on the state and the estimate as lists
         (``tolist()``), the loops of :meth:`_terms` and of the sums written out axis by axis: the
         same operations in the same order (each sum starts from 0.0 and adds the axes left to
@@ -247,4 +262,4 @@ class QuadraticClf:
         ly_theta = 0.0 + y1 * t1 + y2 * t2 + y3 * t3 + y4 * t4 + y5 * t5 + y6 * t6
         ly_sq = 0.0 + y1 * y1 + y2 * y2 + y3 * y3 + y4 * y4 + y5 * y5 + y6 * y6
         b = -self.params.c3 * V - LfV - ly_theta - math.sqrt(ly_sq) * phi
-        return np.array((2.0 * g1, 2.0 * g2, 2.0 * g3, 2.0 * g4, 2.0 * g5, 2.0 * g6)), b
+        return [2.0 * g1, 2.0 * g2, 2.0 * g3, 2.0 * g4, 2.0 * g5, 2.0 * g6], b

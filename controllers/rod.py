@@ -91,12 +91,24 @@ class RodConstraint:
         Returns:
             ``(a, b)``, ``a`` of shape (6,).
         """
+        a, b = self.row_list(x, theta_hat, x_list, theta_list)
+        return np.array(a), b
+
+    def row_list(
+        self,
+        x: FloatArray,
+        theta_hat: FloatArray,
+        x_list: list[float] | None = None,
+        theta_list: list[float] | None = None,
+    ) -> tuple[list[float], float]:
+        """:meth:`row` with ``a`` as the list of six Python floats it is computed in (the safety
+        filter works on them: no array made and converted back, about 0.8 us a step)."""
         x1x, x1y, x1z, v1x, v1y, v1z, x2x, x2y, x2z, v2x, v2y, v2z = x.tolist() if x_list is None else x_list
         ax, ay, az = x1x - x2x, x1y - x2y, x1z - x2z  # x12
-        a = np.array((ax, ay, az, -ax, -ay, -az))
+        a = [ax, ay, az, -ax, -ay, -az]
         variant = self.params.variant
         if variant == "literal":
-            return a * self.dt, 0.0
+            return [c * self.dt for c in a], 0.0
         theta = theta_hat.tolist() if theta_list is None else theta_list
         t1x, t1y, t1z, t2x, t2y, t2z = theta[0:6]
         im1, im2 = self._inv_m
@@ -112,7 +124,7 @@ class RodConstraint:
         bx, by, bz = v1x - v2x, v1y - v2y, v1z - v2z  # v12
         xv = ax * bx + ay * by + az * bz
         if variant == "velocity":
-            return a * self.dt, -xv - self.dt * d12
+            return [c * self.dt for c in a], -xv - self.dt * d12
         c = 0.5 * (ax * ax + ay * ay + az * az - self.length**2)
         b = -(bx * bx + by * by + bz * bz) - d12 - self.params.baumgarte_kd * xv - self.params.baumgarte_kp * c
         return a, b

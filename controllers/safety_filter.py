@@ -245,12 +245,12 @@ class AclfQp(_FixedCost):
         self._zero_slack_list = [0.0]
         self._zero_duals = _read_only_zeros(self.m)
 
-    def solve(self, a: FloatArray, b: float) -> QpOutcome:
-        """Minimum-norm input with :math:`a^Tu \\le b` relaxed by the slack, in the box."""
+    def solve(self, a: FloatArray | list[float], b: float) -> QpOutcome:
+        """Minimum-norm input with :math:`a^Tu \\le b` relaxed by the slack, in the box (``a``: six
+        numbers, an array or the list :meth:`~controllers.aclf.QuadraticClf.constraint_row` gives)."""
         start = time.perf_counter()
         # The unit row and the closed form in Python floats (six numbers; numpy's cost is per call).
-        a_list = a.tolist()
-        c1, c2, c3, c4, c5, c6 = a_list
+        c1, c2, c3, c4, c5, c6 = a if isinstance(a, list) else a.tolist()
         norm = math.sqrt(c1 * c1 + c2 * c2 + c3 * c3 + c4 * c4 + c5 * c5 + c6 * c6)
         s = 1.0 / max(norm, ROW_FLOOR)
         b_unit = b * s
@@ -269,7 +269,7 @@ class AclfQp(_FixedCost):
         if shortcut:  # the box (or the slack) is active: the exact root of the dual
             row = [c1 * s, c2 * s, c3 * s, c4 * s, c5 * s, c6 * s]
             return self._exact(solve_one_row(row, b_unit, self.h_weight, self.slack_penalty, self.u_max), start)
-        self.A[0, 0:6] = a * s
+        self.A[0, 0:6] = np.multiply(a, s)
         self.upper[0] = b_unit
         res = self._osqp(self._fallback)
         res.solve_time_us = (time.perf_counter() - start) * 1e6 - res.setup_us  # the shortcuts tried included
@@ -352,12 +352,15 @@ class SafetyFilterQp(_FixedCost):
         self._warm: tuple[FloatArray, FloatArray | float] | None = None
         self._working: list[int] = []  # the rows active at the last step (see _working_set)
 
-    def solve(self, u_ref: FloatArray, rod_a: FloatArray, rod_b: float, G: FloatArray, b: FloatArray) -> QpOutcome:
+    def solve(
+        self, u_ref: FloatArray, rod_a: FloatArray | list[float], rod_b: float, G: FloatArray, b: FloatArray
+    ) -> QpOutcome:
         """The input closest to ``u_ref`` (in H) meeting the rod row and ACBF rows, relaxed.
 
         Args:
             u_ref: nominal input, shape (6,).
-            rod_a: rod row, shape (6,).
+            rod_a: rod row, six numbers: an array or the list
+                :meth:`~controllers.rod.RodConstraint.row_list` gives.
             rod_b: rod right-hand side.
             G: ACBF rows, shape (n, 6).
             b: ACBF right-hand sides, shape (n,).
@@ -365,7 +368,7 @@ class SafetyFilterQp(_FixedCost):
         start = time.perf_counter()
         # The unit rod row and the closed form in Python floats (six numbers; numpy's cost is per
         # call); the ACBF rows are checked unscaled (a positive row scale keeps the sign).
-        c1, c2, c3, c4, c5, c6 = rod_a.tolist()
+        c1, c2, c3, c4, c5, c6 = rod_a if isinstance(rod_a, list) else rod_a.tolist()
         norm = math.sqrt(c1 * c1 + c2 * c2 + c3 * c3 + c4 * c4 + c5 * c5 + c6 * c6)
         s = 1.0 / max(norm, ROW_FLOOR)
         rod_b_unit = rod_b * s
@@ -411,7 +414,7 @@ class SafetyFilterQp(_FixedCost):
                 sol = solve_hard_qp(u_ref_list, h, rod_list, rod_b_unit, G_unit, b_unit, p, self.u_max, self._working)
             if sol is not None:
                 return self._exact(sol, start)
-        rod_unit = rod_a * s
+        rod_unit = np.multiply(rod_a, s)
         G, b = unit_rows(G, b)
         r0, n_obs = self._r0, self.n_obs
         # OSQP's numbers are written only when OSQP is needed.

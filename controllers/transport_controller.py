@@ -314,14 +314,16 @@ class TransportController:
         perturbed = self.deadlock.active
         target = self.deadlock.target(x)
         clf = self.clf if target is None else QuadraticClf(self.model, self.config.settings.aclf, target, self.kernels)
-        a, b = clf.constraint(x, theta_hat, phi, x_list, theta_list)
+        # a and the rod row below as lists where they are computed in Python floats: the QPs work
+        # on those (an array made and converted back cost about 0.8 us each)
+        a, b = clf.constraint_row(x, theta_hat, phi, x_list, theta_list)
         if not math.isfinite(b):  # V overflowed (a non-finite a makes b so): the QP would refuse it, u = 0
             raise ClfOverflowError(clf_overflow_message(x, clf.goal))
         if self.combined_qp is not None:
             assert G is not None and bh is not None
             rod_a, rod_b = self.rod.row(x, theta_hat, x_list, theta_list)
             t2 = clock()
-            both = self.combined_qp.solve(a, b, rod_a, rod_b, G, bh, push)
+            both = self.combined_qp.solve(np.asarray(a), b, rod_a, rod_b, G, bh, push)
             t3 = t4 = clock()
             u = np.minimum(np.maximum(both.u, -u_max), u_max)
             u_ref = u
@@ -341,9 +343,9 @@ class TransportController:
             setup_us = nominal.result.setup_us
             aclf_slack = float(max(nominal.slack[0], 0.0))
             if G is not None and bh is not None:
-                rod_a, rod_b = self.rod.row(x, theta_hat, x_list, theta_list)
+                rod_list, rod_b = self.rod.row_list(x, theta_hat, x_list, theta_list)
                 t4 = clock()
-                safe = self.safety_qp.solve(u_ref, rod_a, rod_b, G, bh)
+                safe = self.safety_qp.solve(u_ref, rod_list, rod_b, G, bh)
                 status = safe.result.status
                 if status == CLOSED_FORM:  # in the box, slacks zero, no row active
                     u, acbf_slack, active = safe.u, safe.slack, self._no_row_active

@@ -143,10 +143,10 @@ def plain_aclf_solve(qp: AclfQp, a: np.ndarray, b: float) -> QpOutcome:
 
 
 def plain_safety_solve(
-    qp: SafetyFilterQp, u_ref: np.ndarray, rod_a: np.ndarray, rod_b: float, G: np.ndarray, b: np.ndarray
+    qp: SafetyFilterQp, u_ref: np.ndarray, rod_a: np.ndarray | list[float], rod_b: float, G: np.ndarray, b: np.ndarray
 ) -> QpOutcome:
     """Safety filter: the projection on the unit rod row, checked against the unit ACBF rows, else OSQP."""
-    rod_unit, rod_b_unit = unit_row(rod_a, rod_b)
+    rod_unit, rod_b_unit = unit_row(np.asarray(rod_a), rod_b)
     G_unit, b_unit = unit_rows(G, b)
     d0 = float(rod_unit @ u_ref) - rod_b_unit
     if qp.h_weight * abs(d0) <= qp.slack_penalty:
@@ -177,7 +177,7 @@ def plain_controller(config: ControllerConfig, x0: np.ndarray, dt: float) -> Tra
         return (rows, *barriers.constraints(rows, theta, phi))
 
     barriers.constraints_at = constraints_at  # type: ignore[method-assign]
-    clf.constraint = lambda x, theta, phi, *lists: plain_clf_constraint(clf, x, theta, phi)  # type: ignore[method-assign]
+    clf.constraint_row = lambda x, theta, phi, *lists: plain_clf_constraint(clf, x, theta, phi)  # type: ignore[method-assign]
     aclf_qp.solve = lambda a, b: plain_aclf_solve(aclf_qp, a, b)  # type: ignore[method-assign]
     safety_qp.solve = lambda *args: plain_safety_solve(safety_qp, *args)  # type: ignore[method-assign]
     return ctl
