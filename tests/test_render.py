@@ -308,3 +308,38 @@ def test_an_interrupted_render_leaves_no_partial_video(
         render_video(short_pointmass, path, VideoOptions(width=160, height=120, fps=30, workers=workers))
     assert pools and not any(p.is_alive() for p in pools[0].procs)
     assert sorted(f.name for f in tmp_path.iterdir()) == []  # no video.mp4, no .video-* folder
+
+
+def _drawn_rod(run: RunLog, width: int, height: int, camera: str) -> tuple[float, float]:
+    """The drawn rod's radius in the scene of frame 0 and the least radius drawn 2 px wide there."""
+    from mj_transport.render.frames import Job, panel
+    from mj_transport.render.scene import PanelRenderer, min_drawn_radius
+
+    job = Job([panel(run, np.array([0.0]), "rod")], width, height, camera, "fast", 1)
+    renderer = PanelRenderer(job.panels[0], job)
+    try:
+        renderer.render(0)
+        scene = renderer.renderer.scene
+        rod = next(g for g in scene.geoms[: scene.ngeom] if g.objtype == 5 and g.objid == renderer._rod)  # mjOBJ_GEOM
+        cam = scene.camera[0]
+        depth = float(np.dot(np.asarray(rod.pos) - np.asarray(cam.pos), np.asarray(cam.forward)))
+        least = min_drawn_radius(depth, float(cam.frustum_top - cam.frustum_bottom), float(cam.frustum_near), height)
+        return float(rod.size[0]), least
+    finally:
+        renderer.close()
+
+
+def test_a_long_rod_is_drawn_at_least_two_pixels_wide(gl: Path, short_pointmass: RunLog) -> None:
+    """A 12 m rod framed whole at 160 x 120 is drawn 2 px wide, not its 0.015 m (a fraction of a
+    pixel); paper's 1 m rod close up keeps its own radius."""
+    long = {
+        "plant.kind": "pointmass",
+        "duration": 0.1,
+        "transport.rod_length": 12.0,
+        "transport.start": {"center": [-10.0, -10.0, 2.0], "direction": [1.0, 0.0, 0.0]},
+        "transport.goal": {"center": [12.0, 12.0, 4.0], "direction": [1.0, 0.0, 0.0]},
+    }
+    radius, least = _drawn_rod(simulate(load_scenario("paper", long)), 160, 120, "overview")
+    assert least > 0.05 and radius == pytest.approx(least)  # widened: 0.015 m would be under a pixel
+    radius, least = _drawn_rod(short_pointmass, 640, 480, "follow")
+    assert least < 0.015 and radius == pytest.approx(0.015)  # already wider than 2 px: as modelled

@@ -14,6 +14,12 @@ cells of its grid spacing, 0.05 m: about 5 ms of a 13 ms frame), opaque rotor di
 buffer of the frame's size instead of the model's 1920x1080 (about 1.4 ms), and no skybox when the
 camera's view lies wholly below the horizon, where the floor hides it (about 0.8 ms). The
 ``high`` look is the model's own.
+
+In both looks the drawn rod is never thinner than :data:`MIN_ROD_PIXELS` on screen: its capsule
+is widened, frame by frame, where a camera far enough to frame a long rod whole would draw it
+below a pixel (a 12 m rod seen from 40 m at 320 x 240: 0.2 px). Only the picture changes: the
+drawn capsule is no part of the simulated model (:func:`~mj_transport.mjcf_model.drop_drawing`),
+and the collision capsule, which is the one that touches, is not drawn.
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ from numpy.typing import NDArray
 
 from mj_transport.render.frames import Job, Panel, frame_qpos
 
-__all__ = ["PanelRenderer", "obstacle_rgba"]
+__all__ = ["MIN_ROD_PIXELS", "PanelRenderer", "min_drawn_radius", "obstacle_rgba"]
 
 FloatArray = NDArray[np.float64]
 
@@ -39,6 +45,19 @@ FLOOR_RGBA = (0.22, 0.26, 0.3, 1.0)  # plain floor of the fast look
 FAST_FLOOR_CELLS = 64  # cells a side of the fast look's floor (lit per vertex: coarse enough, fine enough)
 OPAQUE_MATERIALS = ("rotor",)  # drawn opaque in the fast look (8 rotor discs: about 0.85 ms a frame)
 SKY_MARGIN = math.radians(2.0)  # [rad] the top of the view must be this far below the horizon to drop the sky
+MIN_ROD_PIXELS = 2.0  # [px] the least drawn width of the rod
+ROD_GEOM = "rod_visual"  # the drawn rod (a capsule)
+
+
+def min_drawn_radius(depth: float, frustum_height: float, near: float, pixels_high: int) -> float:
+    """Radius [m] of a capsule drawn :data:`MIN_ROD_PIXELS` wide at ``depth`` [m] along the view.
+
+    A perspective camera whose near plane, at distance ``near``, is ``frustum_height`` tall
+    (top minus bottom, in the same unit) over ``pixels_high`` rows sees one pixel at depth d as
+    d * frustum_height / (near * pixels_high) metres.
+    """
+    pixel = depth * frustum_height / (near * max(pixels_high, 1))
+    return 0.5 * MIN_ROD_PIXELS * pixel
 
 
 def obstacle_rgba(clear: float, margin: float, active: bool, contact: bool) -> tuple[float, float, float, float]:
@@ -77,6 +96,8 @@ class PanelRenderer:
             for f in ("mjRND_SHADOW", "mjRND_REFLECTION"):
                 self.flags[getattr(mujoco.mjtRndFlag, f)] = 0
         self._sky = int(mujoco.mjtRndFlag.mjRND_SKYBOX)
+        self._rod = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, ROD_GEOM)
+        self._height = job.height
         self.obstacle_ids = [
             mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle_{i}")
             for i in range(len(panel.scenario.obstacles))
@@ -143,11 +164,27 @@ class PanelRenderer:
         geom_type = int(mujoco.mjtObj.mjOBJ_GEOM)
         for g in range(scene.ngeom):
             sg = scene.geoms[g]
-            if sg.objtype == geom_type and sg.objid in colours:
-                sg.rgba[:] = colours[sg.objid]
-                sg.transparent = 1
+            if sg.objtype == geom_type:
+                if sg.objid in colours:
+                    sg.rgba[:] = colours[sg.objid]
+                    sg.transparent = 1
+                elif sg.objid == self._rod:
+                    self._widen(scene, sg)
         self._trails(scene, p.trails[f])
         return r.render(out=self._buffer)
+
+    def _widen(self, scene: Any, rod: Any) -> None:
+        """Widens the drawn rod (a scene capsule: size = radius, radius, half length) to
+        :func:`min_drawn_radius` at its centre's depth, where it would be drawn thinner."""
+        cam = scene.camera[0]
+        depth = float(np.dot(np.asarray(rod.pos) - np.asarray(cam.pos), np.asarray(cam.forward)))
+        if depth <= 0.0:  # behind the camera: not drawn
+            return
+        least = min_drawn_radius(
+            depth, float(cam.frustum_top - cam.frustum_bottom), float(cam.frustum_near), self._height
+        )
+        if rod.size[0] < least:
+            rod.size[0] = rod.size[1] = least
 
     def _trails(self, scene: Any, trails: FloatArray) -> None:
         """Adds both drones' trails to the scene as line segments fading towards the past."""
