@@ -1356,6 +1356,32 @@ def test_a_run_that_cannot_be_drawn_after_runs_finished_keeps_their_outputs_and_
     assert len((out / "runs.jsonl").read_text().splitlines()) == 4
 
 
+@pytest.mark.parametrize("workers", [1, 2])
+def test_the_progress_total_is_the_runs_made_once_a_run_cannot_be_drawn(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, workers: int
+) -> None:
+    """Runs 0 and 1 can be drawn of the 4 asked, run 2 cannot: the progress ends at 4 of 4 runs
+    made, not 4 of the 8 asked, and never shows more runs done than its total. Before, every call
+    gave the total asked (the last one 4/8)."""
+    from mj_transport.campaign import source
+
+    real = source.make_draw
+
+    def only_two(spec, run, u, seed_key=None):  # type: ignore[no-untyped-def]
+        if run >= 2:
+            raise ScenarioError("obstacles", f"draw of run {run}", "invalid")
+        return real(spec, run, u, seed_key)
+
+    monkeypatch.setattr(source, "make_draw", only_two)
+    monkeypatch.setattr(source, "MAX_REDRAWS", 3)
+    calls: list[tuple[int, int, int]] = []
+    opts = CampaignOptions(workers=workers, out=tmp_path / "out", keep_logs="none", progress=lambda *a: calls.append(a))
+    res = run_campaign(_spec(tmp_path, SMALL.format(runs=4)), opts)
+    assert res.invalid is not None and len(res.records) == 4
+    assert calls[-1][:2] == (4, 4), calls
+    assert all(done <= total for done, total, _ in calls), calls
+
+
 SHORT_ROD = """
 name = "short_rod"
 base = "paper"

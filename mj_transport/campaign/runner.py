@@ -66,7 +66,9 @@ class CampaignOptions:
         max_runs: cap of runs per cell with ``until_halfwidth``.
         video_worst: render videos of this many runs of least clearance.
         keep_logs: recordings kept: ``"failures"``, ``"all"`` or ``"none"``.
-        progress: called as ``progress(done, total, failing)`` after each run.
+        progress: called as ``progress(done, total, failing)`` after each run; ``total`` is the
+            runs asked until drawing stops early (a run that cannot be drawn), then the runs that
+            will be made, once more if the last call had shown the runs asked.
         source: where the draws come from (None: independent draws).
         batch: draws asked of the source at a time, each batch finished (and told) before the
             next is asked (None: all at once; a search sets its population size).
@@ -435,14 +437,22 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
     target = per_cell
     warned = RunWarnings()  # a warning every run gives (a short rod) is logged once
     invalid: ScenarioError | None = None  # a run none of whose draws was valid
+    held, given = len(done), 0  # runs there before this call; jobs handed to the backend
+    shown: int | None = None  # the total the progress last showed
     try:
         backend = make_backend(o.backend, workers, o.address)
         exhausted = False
 
+        def total() -> int:
+            """Runs the campaign will hold: ``target * n_cells`` while drawing goes on, and once it
+            stopped (a run that cannot be drawn, a source with no more), the runs there before
+            plus the jobs handed out, each of which finishes."""
+            return held + given if exhausted else target * n_cells
+
         def stream(target: int) -> Iterator[Job]:
             """Independent draws stream (a few asked at a time, as workers free up); a search gets
             one whole batch, finished and told before the next is asked."""
-            nonlocal asked, exhausted, invalid
+            nonlocal asked, exhausted, invalid, given
             chunk = o.batch or 4 * workers
             while asked < target and not exhausted:
                 try:
@@ -453,11 +463,10 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
                 exhausted = not draws
                 asked += len(draws)
                 for d in draws:
-                    yield from (
-                        j
-                        for j in jobs_for(spec, d, None, o.run_timeout, o.keep_logs, o.controller)
-                        if j.index not in done
-                    )
+                    for j in jobs_for(spec, d, None, o.run_timeout, o.keep_logs, o.controller):
+                        if j.index not in done:
+                            given += 1
+                            yield j
                 if o.batch is not None:
                     return
 
@@ -472,7 +481,11 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
                     new.append(rec)
                     failing += rec["outcome"] in spec.failures
                     if o.progress is not None:
-                        o.progress(len(done), target * n_cells, failing)
+                        shown = total()
+                        o.progress(len(done), shown, failing)
+            if o.progress is not None and shown is not None and shown != total():
+                shown = total()  # drawing stopped after the last line: it showed every run asked
+                o.progress(len(done), shown, failing)
             if o.until_halfwidth is None or exhausted:
                 break
             assert o.max_runs is not None
