@@ -598,6 +598,24 @@ def test_until_halfwidth_adds_runs_until_every_interval_is_narrow_enough(tmp_pat
     assert max_halfwidth(shorter) > 0.3  # it did not run more than it needed
 
 
+def test_until_halfwidth_logs_every_run_its_check_covers_on_a_resume(
+    small_campaign: Path, tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A folder of 3 runs per cell resumed with --runs 1 --max-runs 3: the check covers the 3
+    runs there, and its log line says 3 per cell. Before, it said 1 (the --runs asked)."""
+    import logging
+    import shutil
+
+    out = tmp_path / "held"
+    shutil.copytree(small_campaign / "w2", out)
+    opts = CampaignOptions(workers=1, out=out, resume=True, runs=1, until_halfwidth=0.49, max_runs=3)
+    with caplog.at_level(logging.INFO, logger="mj_transport.campaign.runner"):
+        res = run_campaign(small_campaign / "spec.toml", opts)
+    assert res.new_runs == 0 and len(res.records) == 6
+    checks = [r.getMessage() for r in caplog.records if "halfwidth" in r.getMessage()]
+    assert checks and all(c.startswith("3 runs per cell: ") for c in checks), checks
+
+
 def summarize_first(records: list, per_cell: int, cells: list) -> dict:
     from mj_transport.campaign.stats import summarize
 

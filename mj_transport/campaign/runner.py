@@ -490,7 +490,8 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
                 break
             assert o.max_runs is not None
             width = max_halfwidth(summarize(list(done.values()), cells, spec.failures))
-            log.info("%d runs per cell: widest 95 %% halfwidth %.4f", target, width)
+            # every run there, which may be more than target on --resume (up to --max-runs)
+            log.info("%g runs per cell: widest 95 %% halfwidth %.4f", len(done) / n_cells, width)
             if width <= o.until_halfwidth or target >= o.max_runs:
                 break
             target = min(o.max_runs, target + per_cell)
