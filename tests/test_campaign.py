@@ -1374,6 +1374,44 @@ def test_a_run_that_cannot_be_drawn_after_runs_finished_keeps_their_outputs_and_
     assert len((out / "runs.jsonl").read_text().splitlines()) == 4
 
 
+def test_ctrl_c_in_a_call_stopped_by_an_invalid_draw_prints_both_lines_and_exits_130(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Run 2 cannot be drawn, and Ctrl-C comes after 2 of the 4 runs given before it: the invalid
+    draw's line, then the resume command, exit 130. Before, the invalid line alone and exit 2."""
+    import mj_transport.campaign.runner as runner
+    from mj_transport.campaign import source
+
+    real = source.make_draw
+
+    def only_two(spec, run, u, seed_key=None):  # type: ignore[no-untyped-def]
+        if run >= 2:
+            raise ScenarioError("obstacles", f"draw of run {run}", "invalid")
+        return real(spec, run, u, seed_key)
+
+    class Greedy:
+        def run(self, jobs):  # type: ignore[no-untyped-def]
+            given = list(jobs)  # the stream ends at run 2, which cannot be drawn
+            assert len(given) == 4
+            yield from (run_job(j) for j in given[:2])
+            raise KeyboardInterrupt
+
+        def close(self) -> None:
+            pass
+
+    monkeypatch.setattr(source, "make_draw", only_two)
+    monkeypatch.setattr(source, "MAX_REDRAWS", 3)
+    monkeypatch.setattr(runner, "make_backend", lambda *a: Greedy())
+    out = tmp_path / "out"
+    spec = _spec(tmp_path, SMALL.format(runs=4))
+    assert main(["campaign", str(spec), "--workers", "1", "--out", str(out)]) == 130
+    err = [line for line in capsys.readouterr().err.splitlines() if "runs, " not in line]  # not progress
+    assert len(err) == 2, err
+    assert err[0].startswith("mj-transport campaign: ") and "run 2 cannot be made" in err[0]
+    assert "the outputs summarise the 2 finished runs" in err[0]
+    assert err[1].startswith("interrupted after 2 runs; resume with: mj-transport campaign ") and "--resume" in err[1]
+
+
 @pytest.mark.parametrize("workers", [1, 2])
 def test_the_progress_total_is_the_runs_made_once_a_run_cannot_be_drawn(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, workers: int

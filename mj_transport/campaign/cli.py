@@ -5,7 +5,10 @@ Exit codes: 0 when the campaign finished (whatever its runs' outcomes, unless ev
 option (one line naming it), 130 when Ctrl-C stopped it (the message says how to resume).
 A run none of whose draws is valid stops the campaign with exit 2: with one line naming the
 drawn table and the last draw's problem, and, when runs had finished (in this call or an
-earlier one), after their table and outputs, with how many that summary holds.
+earlier one), after their table and outputs, with how many that summary holds. When Ctrl-C
+also stopped that call (the runs given before the invalid one were still running), both lines
+are printed, the invalid draw's and then the resume command, and the exit code is 130; with no
+run finished at all, the invalid draw's line alone, exit 2 (the folder is left as it was).
 """
 
 from __future__ import annotations
@@ -156,11 +159,12 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             f"{len(result.records)} finished runs ({len(result.records) / n_cells:g} per cell)",
             file=sys.stderr,
         )
-        return 2
-    if result.interrupted:
+    if result.interrupted:  # after the invalid draw's line, if any: Ctrl-C's exit code wins
         again = " ".join(shlex.quote(a) for a in _resume_command(args, result.out))
         print(f"interrupted after {len(result.records)} runs; resume with: {again}", file=sys.stderr)
         return EXIT_INTERRUPTED
+    if result.invalid is not None:
+        return 2
     return _every_run_raised(result.records)
 
 
