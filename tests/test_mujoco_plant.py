@@ -147,6 +147,8 @@ def test_the_logged_states_load_and_contacts_equal_the_per_step_signals_bit_for_
             np.testing.assert_array_equal(out[name], np.array(kept[name]), err_msg=name)
         assert out["geometric_clearance"].shape == (steps + 1, len(s.obstacles))
         assert (np.array(kept["contact_steps"]).sum() > 0) == push  # the first run touched, the second not
+        # the rod load's forces and the starts are kept here, a row a step (a row a state)
+        assert len(plant._load_f_int) == len(plant._load_f_act) >= steps and len(plant._starts) > steps
     plant.reset()
     out = plant.run_signals({"x": np.array(xs[:1])})
     assert not set(_KEPT) & set(out) and out["qpos"].shape == (1, plant.model.nq)  # no step since the reset

@@ -572,6 +572,25 @@ def test_the_logged_signals_equal_the_per_step_signals_bit_for_bit() -> None:
         assert flags == [touched, touched, False], flags  # the flags are not all zero
 
 
+def _step_rows(plant: QuadrotorPlant) -> int:
+    """Rows of the MuJoCo plant's per-step buffers that the quadrotor plant never writes: its
+    rod-force rows and its saved starts past the first (the reset's)."""
+    return len(plant._load_f_int) + len(plant._load_f_act) + len(plant._starts) - 1
+
+
+def test_the_plant_holds_no_rod_force_or_start_rows_it_never_writes() -> None:
+    """The quadrotor plant's log keeps its own rows: it holds none of the MuJoCo plant's rod-force
+    rows (12 floats a step) and only the start's saved state, also after a run past the rows made
+    for the scenario's steps; the rod load is logged all the same (its bits are checked above).
+    Before, it held a row of each for every step of the scenario."""
+    s = _scenario(duration=0.1)
+    plant = QuadrotorPlant(s)
+    assert _step_rows(plant) == 0
+    out, kept = _logged_and_per_step(plant, [np.tile([1.0, -0.5, 0.5], 2)] * (s.steps + 5))
+    np.testing.assert_array_equal(out["rod_axial_load"], kept["rod_axial_load"])
+    assert _step_rows(plant) == 0 and len(plant._log_rows) > s.steps
+
+
 class _OwnSignalsQuadrotor(QuadrotorPlant):
     """A plant kind on the quadrotor plant that adds a signal of its own."""
 
@@ -597,3 +616,4 @@ def test_a_subclass_with_its_own_signals_or_step_logs_what_its_signals_give(cls:
     for name, value in kept.items():
         np.testing.assert_array_equal(out[name], value, err_msg=name)
     assert ("thrust_sum" in out) == (cls is _OwnSignalsQuadrotor)
+    assert _step_rows(plant) == 0  # neither logs through the MuJoCo plant's rows

@@ -152,6 +152,10 @@ class MujocoPlant:
     # step() of its own, which may save none, logs them from signals(); one that saves them may
     # say True).
     _keeps_starts: bool | None = None
+    # Whether log_signals keeps the rod load's forces, one row a step of both drones' interaction
+    # forces (2, 3) and the actuator forces (6,). A subclass whose log keeps its own rows (the
+    # quadrotor plant) says False: it holds no rows of them (its log_signals is not this class's).
+    _keeps_load_forces = True
 
     def __init__(self, scenario: Scenario, model: mujoco.MjModel | None = None) -> None:
         """Sets it up.
@@ -219,10 +223,12 @@ class MujocoPlant:
         self._cfrc_pair = d.cfrc_int[b1 : b1 + 2, 3:6] if b2 == b1 + 1 else None
         self._act_force = d.actuator_force[self._act_slice]
         # What log_signals keeps of each step (rows grown as needed): for the rod load
-        # (rod_axial_loads after the run) both drones' interaction forces and the actuator forces;
-        # the contact signals, rows of zeros written only after a step with a contact.
-        self._load_f_int = np.empty((scenario.steps, 2, 3))
-        self._load_f_act = np.empty((scenario.steps, 6))
+        # (rod_axial_loads after the run) both drones' interaction forces and the actuator forces
+        # (none where _keeps_load_forces is False); the contact signals, rows of zeros written
+        # only after a step with a contact.
+        load_rows = scenario.steps if self._keeps_load_forces else 0
+        self._load_f_int = np.empty((load_rows, 2, 3))
+        self._load_f_act = np.empty((load_rows, 6))
         self._contact_rows = np.zeros((scenario.steps, self.n_obs))
         self._penetration_rows = np.zeros((scenario.steps, self.n_obs))
         self._other_rows = np.zeros(scenario.steps)
@@ -231,10 +237,12 @@ class MujocoPlant:
         # The saved start of every control step since the reset, row k the state after k steps
         # (the last written by run_signals): what a redone step restores, and where the log's
         # qpos and qvel of every state are read after the run, so the loop copies no row of them.
+        # Where step() saves none (_keeps_starts False), the start's row alone, saved at reset.
         start = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_TIME)  # the state is time, qpos, qvel, ...
         self._qpos_cols = slice(start, start + m.nq)
         self._qvel_cols = slice(start + m.nq, start + m.nq + m.nv)
-        self._starts = np.empty((scenario.steps + 1, mujoco.mj_stateSize(m, _SAVED_STATE)))
+        starts = scenario.steps + 1 if self._keeps_starts else 1
+        self._starts = np.empty((starts, mujoco.mj_stateSize(m, _SAVED_STATE)))
         self.reset()
 
     # --- Plant protocol ------------------------------------------------------------------------
@@ -377,8 +385,9 @@ class MujocoPlant:
 
     def _grow_log_rows(self, more: int) -> None:
         """``more`` rows more of everything :meth:`log_signals` keeps per step."""
-        self._load_f_int = np.concatenate((self._load_f_int, np.empty((more, 2, 3))))
-        self._load_f_act = np.concatenate((self._load_f_act, np.empty((more, 6))))
+        if self._keeps_load_forces:
+            self._load_f_int = np.concatenate((self._load_f_int, np.empty((more, 2, 3))))
+            self._load_f_act = np.concatenate((self._load_f_act, np.empty((more, 6))))
         self._contact_rows = np.concatenate((self._contact_rows, np.zeros((more, self.n_obs))))
         self._penetration_rows = np.concatenate((self._penetration_rows, np.zeros((more, self.n_obs))))
         self._other_rows = np.concatenate((self._other_rows, np.zeros(more)))

@@ -354,6 +354,7 @@ class QuadrotorPlant(MujocoPlant):
 
     kind = "quadrotor"
     _keeps_starts = False  # its step() saves no start: log_signals keeps qpos and qvel in its own rows
+    _keeps_load_forces = False  # nor the MuJoCo plant's rod-force rows: the rod load's forces are in its rows
 
     def __init__(self, scenario: Scenario, options: QuadrotorOptions | None = None) -> None:
         """Sets it up.
