@@ -15,8 +15,12 @@ pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="re
 
 
 _PARENT = """
-import multiprocessing as mp, sys, time
+import multiprocessing as mp, signal, sys, time
 from mj_transport.processes import shield, start_shielded
+
+# As in a terminal's session: a SIGHUP ends the parent (under nohup, as a CI runner may start the
+# suite, it would be inherited as ignored and the parent would outlive it).
+signal.signal(signal.SIGHUP, signal.SIG_DFL)
 
 def worker():
     shield()
