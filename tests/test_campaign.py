@@ -613,7 +613,8 @@ def test_until_halfwidth_logs_every_run_its_check_covers_on_a_resume(
         res = run_campaign(small_campaign / "spec.toml", opts)
     assert res.new_runs == 0 and len(res.records) == 6
     checks = [r.getMessage() for r in caplog.records if "halfwidth" in r.getMessage()]
-    assert checks and all(c.startswith("3 runs per cell: ") for c in checks), checks
+    # One check over the 3 runs: before, the same 3 were checked again at 1, 2 and 3 runs per cell.
+    assert len(checks) == 1 and checks[0].startswith("3 runs per cell: "), checks
 
 
 def summarize_first(records: list, per_cell: int, cells: list) -> dict:

@@ -434,7 +434,10 @@ def run_campaign(spec: CampaignSpec | str | Path, options: CampaignOptions | Non
     interrupted = False
     backend = None
     asked = 0
-    target = per_cell
+    # Runs per cell to reach first: those asked, or, on a resume with --until-halfwidth, the runs
+    # the folder holds where more (up to --max-runs, _not_more_than_asked): its first check then
+    # covers them all once, instead of again at each target up to them, asking nothing new.
+    target = max(per_cell, max(done) // n_cells + 1) if done else per_cell
     warned = RunWarnings()  # a warning every run gives (a short rod) is logged once
     invalid: ScenarioError | None = None  # a run none of whose draws was valid
     held, given = len(done), 0  # runs there before this call; jobs handed to the backend
