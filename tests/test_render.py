@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -343,3 +344,25 @@ def test_a_long_rod_is_drawn_at_least_two_pixels_wide(gl: Path, short_pointmass:
     assert least > 0.05 and radius == pytest.approx(least)  # widened: 0.015 m would be under a pixel
     radius, least = _drawn_rod(short_pointmass, 640, 480, "follow")
     assert least < 0.015 and radius == pytest.approx(0.015)  # already wider than 2 px: as modelled
+
+
+def test_a_video_clears_the_work_folders_of_encodes_whose_process_is_gone(
+    gl: Path, short_pointmass: RunLog, tmp_path: Path
+) -> None:
+    """A parent killed with SIGKILL leaves its hidden encode folder beside the video (its workers
+    end with it and nothing cleans up): the next encode there removes it, not one of a process
+    that still runs, nor anything else hidden."""
+    import subprocess
+    import sys
+
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()  # its pid now names no process (reuse within the test is not a concern)
+    orphan = tmp_path / f".video-{gone.pid}-abc123"
+    live = tmp_path / f".video-{os.getppid()}-def456"
+    other = tmp_path / ".videos-of-mine"
+    for folder in (orphan, live, other):
+        folder.mkdir()
+        (folder / "part00.mp4").write_bytes(b"partial")
+    render_video(short_pointmass, tmp_path / "video.mp4", VideoOptions(width=160, height=120, fps=10))
+    assert (tmp_path / "video.mp4").stat().st_size > 0
+    assert not orphan.exists() and live.exists() and other.exists()

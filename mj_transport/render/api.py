@@ -72,6 +72,28 @@ def _progress(total: int, desc: str) -> Any:
     return tqdm(total=total, desc=desc, unit="frame", file=sys.stderr, leave=False)
 
 
+def _work_prefix(path: Path, pid: int) -> str:
+    """The name prefix of the hidden folder process ``pid`` encodes ``path`` in."""
+    return f".{path.stem}-{pid}-"
+
+
+def _remove_orphaned_work(path: Path) -> None:
+    """Removes the hidden folders beside ``path`` left by encodes whose process is gone (a parent
+    killed with SIGKILL cleans nothing up; its workers end with it, see
+    :func:`mj_transport.processes.follow_parent`). A folder of a process that runs is kept."""
+    for folder in path.parent.glob(f".{path.stem}-*-*"):
+        # .<stem>-<pid>-<mkdtemp's suffix, which has no "-">: not another video's, ".<stem>-2-<pid>-..."
+        pid_text, _, suffix = folder.name[len(path.stem) + 2 :].partition("-")
+        if not folder.is_dir() or not pid_text.isdigit() or "-" in suffix:
+            continue
+        try:
+            os.kill(int(pid_text), 0)
+        except ProcessLookupError:
+            shutil.rmtree(folder, ignore_errors=True)
+        except (PermissionError, OverflowError):  # another user's process, or no such pid at all
+            continue
+
+
 def _encode(job: Job, path: Path, fps: int, n_workers: int, desc: str) -> dict[str, Any]:
     """Renders and encodes the job: each worker a contiguous segment, joined at the end."""
     from mj_transport.render.encode import concat
@@ -81,9 +103,11 @@ def _encode(job: Job, path: Path, fps: int, n_workers: int, desc: str) -> dict[s
     t_start = time.perf_counter()
     n = max(1, min(n_workers, job.frames))
     bounds = np.linspace(0, job.frames, n + 1).round().astype(int)
-    # Everything is written in a hidden folder beside ``path`` and moved onto it once whole: an
-    # interrupt or an error leaves no partial video under the final name.
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.stem}-", dir=path.parent))
+    # Everything is written in a hidden folder beside ``path`` (named by this process, so that a
+    # later encode can tell an orphaned one) and moved onto it once whole: an interrupt or an
+    # error leaves no partial video under the final name.
+    _remove_orphaned_work(path)
+    tmp = Path(tempfile.mkdtemp(prefix=_work_prefix(path, os.getpid()), dir=path.parent))
     whole = tmp / path.name
     segments = [whole] if n == 1 else [tmp / f"part{i:02d}.mp4" for i in range(n)]
     args = [(job, int(bounds[i]), int(bounds[i + 1]), str(segments[i]), fps, n == 1) for i in range(n)]
