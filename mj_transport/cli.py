@@ -1,7 +1,8 @@
 """The command line: ``mj-transport run | check | compare | render | bench | list | campaign | falsify``.
 
-A thin shell over :mod:`mj_transport.experiment`: it parses, calls and prints. Nothing imports
-it. Bad input prints one line naming the field, the value and what is allowed, and exits 2.
+A thin shell over :mod:`mj_transport.experiment`: it parses, calls and prints. Nothing but the
+entry point (:mod:`mj_transport.__main__`) imports it. Bad input prints one line naming the
+field, the value and what is allowed, and exits 2.
 """
 
 from __future__ import annotations
