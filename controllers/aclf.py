@@ -188,24 +188,14 @@ class QuadraticClf:
             LYV += [g * im for g, im in zip(LgV, self._inv_m_list, strict=True)]
         return V, LfV, LgV, LYV
 
-    def constraint(
-        self,
-        x: FloatArray,
-        theta_hat: FloatArray,
-        phi: float,
-        x_list: list[float] | None = None,
-        theta_list: list[float] | None = None,
-    ) -> tuple[FloatArray, float]:
+    def constraint(self, x: FloatArray, theta_hat: FloatArray, phi: float) -> tuple[FloatArray, float]:
         r"""Row (28) as :math:`a^T u \le b`: :math:`a = L_gV`,
         :math:`b = -c_3V - L_fV - L_YV\hat\theta - \|L_YV\|\varphi`.
-
-        ``x_list`` and ``theta_list``: ``x.tolist()`` and ``theta_hat.tolist()`` where the caller
-        has them (the controller's step converts each once for every scalar path of the step).
 
         Returns:
             ``(a, b)`` with ``a`` shape (6,).
         """
-        a, b = self.constraint_row(x, theta_hat, phi, x_list, theta_list)
+        a, b = self.constraint_row(x, theta_hat, phi)
         return np.asarray(a), b
 
     def constraint_row(
@@ -219,7 +209,8 @@ class QuadraticClf:
         """:meth:`constraint` with ``a`` as the list of six Python floats the scalar path without
         the force columns computes it in (:meth:`AclfQp.solve` works on them: no array made and
         converted back, about 0.8 us a step); an array from the compiled kernel and with the force
-        columns."""
+        columns. ``x_list`` and ``theta_list``: ``x.tolist()`` and ``theta_hat.tolist()`` where the
+        caller has them (the controller's step converts each once for every scalar path)."""
         if self._kernel is not None:
             a = np.empty(6)
             p = self.params

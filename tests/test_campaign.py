@@ -1326,15 +1326,8 @@ def test_a_campaign_whose_every_draw_is_invalid_is_one_line_exit_2_and_leaves_no
 DERIVED = ("results.csv", "summary.json", "table.txt", "report.md", "distributions.png", "cells.png")
 
 
-def test_a_run_that_cannot_be_drawn_after_runs_finished_keeps_their_outputs_and_says_so(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """Runs 0 and 1 can be drawn, run 2 cannot (every draw invalid): the two runs of each cell
-    are made and summarised (whatever the number of draws asked at a time), the stop is one line
-    on stderr, exit 2; a --resume asking for more, none of whose new runs can be drawn, rewrites
-    the outputs of the runs there and leaves campaign.json as it was. Before, the error went up
-    with no derived output at all (and the first call ran nothing: the draws of runs 0 and 1 were
-    asked with run 2's and lost with it)."""
+def _only_two_drawable(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Runs 0 and 1 can be drawn; every draw of run 2 and later is invalid (3 redraws each)."""
     from mj_transport.campaign import source
 
     real = source.make_draw
@@ -1346,6 +1339,18 @@ def test_a_run_that_cannot_be_drawn_after_runs_finished_keeps_their_outputs_and_
 
     monkeypatch.setattr(source, "make_draw", only_two)
     monkeypatch.setattr(source, "MAX_REDRAWS", 3)
+
+
+def test_a_run_that_cannot_be_drawn_after_runs_finished_keeps_their_outputs_and_says_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Runs 0 and 1 can be drawn, run 2 cannot (every draw invalid): the two runs of each cell
+    are made and summarised (whatever the number of draws asked at a time), the stop is one line
+    on stderr, exit 2; a --resume asking for more, none of whose new runs can be drawn, rewrites
+    the outputs of the runs there and leaves campaign.json as it was. Before, the error went up
+    with no derived output at all (and the first call ran nothing: the draws of runs 0 and 1 were
+    asked with run 2's and lost with it)."""
+    _only_two_drawable(monkeypatch)
     spec = _spec(tmp_path, SMALL.format(runs=4))
     out = tmp_path / "out"
     assert main(["campaign", str(spec), "--workers", "2", "--out", str(out)]) == 2
@@ -1381,14 +1386,6 @@ def test_ctrl_c_in_a_call_stopped_by_an_invalid_draw_prints_both_lines_and_exits
     """Run 2 cannot be drawn, and Ctrl-C comes after 2 of the 4 runs given before it: the invalid
     draw's line, then the resume command, exit 130. Before, the invalid line alone and exit 2."""
     import mj_transport.campaign.runner as runner
-    from mj_transport.campaign import source
-
-    real = source.make_draw
-
-    def only_two(spec, run, u, seed_key=None):  # type: ignore[no-untyped-def]
-        if run >= 2:
-            raise ScenarioError("obstacles", f"draw of run {run}", "invalid")
-        return real(spec, run, u, seed_key)
 
     class Greedy:
         def run(self, jobs):  # type: ignore[no-untyped-def]
@@ -1400,8 +1397,7 @@ def test_ctrl_c_in_a_call_stopped_by_an_invalid_draw_prints_both_lines_and_exits
         def close(self) -> None:
             pass
 
-    monkeypatch.setattr(source, "make_draw", only_two)
-    monkeypatch.setattr(source, "MAX_REDRAWS", 3)
+    _only_two_drawable(monkeypatch)
     monkeypatch.setattr(runner, "make_backend", lambda *a: Greedy())
     out = tmp_path / "out"
     spec = _spec(tmp_path, SMALL.format(runs=4))
@@ -1420,17 +1416,7 @@ def test_the_progress_total_is_the_runs_made_once_a_run_cannot_be_drawn(
     """Runs 0 and 1 can be drawn of the 4 asked, run 2 cannot: the progress ends at 4 of 4 runs
     made, not 4 of the 8 asked, and never shows more runs done than its total. Before, every call
     gave the total asked (the last one 4/8)."""
-    from mj_transport.campaign import source
-
-    real = source.make_draw
-
-    def only_two(spec, run, u, seed_key=None):  # type: ignore[no-untyped-def]
-        if run >= 2:
-            raise ScenarioError("obstacles", f"draw of run {run}", "invalid")
-        return real(spec, run, u, seed_key)
-
-    monkeypatch.setattr(source, "make_draw", only_two)
-    monkeypatch.setattr(source, "MAX_REDRAWS", 3)
+    _only_two_drawable(monkeypatch)
     calls: list[tuple[int, int, int]] = []
     opts = CampaignOptions(workers=workers, out=tmp_path / "out", keep_logs="none", progress=lambda *a: calls.append(a))
     res = run_campaign(_spec(tmp_path, SMALL.format(runs=4)), opts)

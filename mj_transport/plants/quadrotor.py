@@ -502,8 +502,8 @@ class QuadrotorPlant(MujocoPlant):
         self._step_values[:] = (
             sat1 / n,
             sat2 / n,
-            math.acos(max(min(cos_min1, 1.0), -1.0)),
-            math.acos(max(min(cos_min2, 1.0), -1.0)),
+            _tilt(cos_min1),
+            _tilt(cos_min2),
             t1x / M1,
             t1y / M1,
             t1z / M1 - g,
